@@ -1,0 +1,121 @@
+"""``splatrl`` command line: one subcommand per pipeline stage, plus ``plan``.
+
+Standalone use (no Snakemake)::
+
+    splatrl dataset                                   # default config, runs missing upstream stages
+    splatrl coarse_gs --configfile config/tiny.yaml   # overlays merge onto config/config.yaml
+    splatrl dataset --set dataset.withheld_fraction=0
+    splatrl plan                                      # every job's key and folder
+
+Snakemake's rules call ``splatrl <stage> --job '<json spec>'`` with the job computed by the same
+:func:`splatrl.pipeline.plan`, so both ways write the same folders.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+import yaml
+
+from splatrl.config import ConfigError, deep_update, load_config
+from splatrl.pipeline import STAGES, ordered, plan, run_spec
+
+DEFAULT_BASE = Path("config/config.yaml")
+
+
+def _parse_set(items: list[str]) -> dict:
+    """``a.b=value`` pairs (value parsed as YAML) into a nested override mapping."""
+    out: dict = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"--set expects key=value, got {item!r}")
+        key, raw = item.split("=", 1)
+        node: dict = {}
+        cur = node
+        parts = key.split(".")
+        for p in parts[:-1]:
+            cur = cur.setdefault(p, {})
+        cur[parts[-1]] = yaml.safe_load(raw)
+        out = deep_update(out, node)
+    return out
+
+
+def _threads(n: int | None) -> None:
+    if n:
+        import torch
+
+        torch.set_num_threads(n)
+        os.environ.setdefault("OMP_NUM_THREADS", str(n))
+
+
+def _run_stage(args) -> int:
+    _threads(args.threads)
+    if args.job:
+        spec = json.loads(args.job)
+        if spec.get("stage") != args.stage:
+            raise ConfigError(f"--job is for stage {spec.get('stage')!r}, not {args.stage!r}")
+        print(run_spec(spec))
+        return 0
+    cfg = load_config([args.base, *args.configfile], _parse_set(args.set))
+    jobs = plan(cfg)
+    if args.stage not in jobs:
+        raise ConfigError(f"stage {args.stage!r} is not part of this configuration's plan")
+    todo = [jobs[args.stage]] if args.no_deps else ordered(jobs[args.stage])
+    for job in todo:
+        path = job.path(args.results)
+        if path.exists():
+            print(f"[{job.stage}] {path} (complete)")
+            continue
+        print(f"[{job.stage}] running -> {path}", flush=True)
+        run_spec(job.spec(args.results))
+    print(jobs[args.stage].path(args.results))
+    return 0
+
+
+def _plan(args) -> int:
+    cfg = load_config([args.base, *args.configfile], _parse_set(args.set))
+    for name, job in plan(cfg).items():
+        path = job.path(args.results)
+        state = "complete" if path.exists() else "missing"
+        print(f"{name:16s} {job.key}  {path}  [{state}]")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="splatrl", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True, metavar="<stage>|plan")
+
+    def common(sp):
+        sp.add_argument("--base", type=Path, default=DEFAULT_BASE, help="base config (default: config/config.yaml)")
+        sp.add_argument("--configfile", type=Path, action="append", default=[], help="overlay config (repeatable)")
+        sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override one value")
+        sp.add_argument("--results", type=Path, default=Path("results"), help="results root (default: results)")
+
+    for name, stage in STAGES.items():
+        sp = sub.add_parser(name, help=stage.doc)
+        common(sp)
+        sp.add_argument("--job", help="JSON job spec (how Snakemake calls a stage)")
+        sp.add_argument("--no-deps", action="store_true", help="fail instead of running missing upstream stages")
+        sp.add_argument("--threads", type=int, default=None, help="torch/OpenMP threads")
+        sp.set_defaults(func=_run_stage, stage=name)
+    sp = sub.add_parser("plan", help="print every job's content key and folder")
+    common(sp)
+    sp.set_defaults(func=_plan)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ConfigError, FileNotFoundError) as e:
+        print(f"splatrl: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Figures of the paper (PNG), one module per figure family."""

@@ -1,0 +1,62 @@
+$schema: "http://json-schema.org/draft-07/schema#"
+title: splatrl configuration
+description: >
+  Every key of the experiment. Unknown keys, wrong types and out-of-range values stop the run
+  before any job. The paper's value of each parameter is noted in config/config.yaml.
+type: object
+additionalProperties: false
+required: [seed, target, orbit, render, dataset]
+definitions:
+  axis: {type: string, enum: [x, y, z]}
+  posint: {type: integer, minimum: 1}
+  nonnegint: {type: integer, minimum: 0}
+  posnum: {type: number, exclusiveMinimum: 0}
+properties:
+  seed:
+    description: Master seed; every stage that draws random numbers reads it (part of its key).
+    type: integer
+    minimum: 0
+  target:
+    type: object
+    additionalProperties: false
+    required: [bus_diameter_m, bus_height_m, span_m, wing_width_m, wing_gap_m, panel_thickness_m, wing_axis, panel_normal]
+    properties:
+      bus_diameter_m: {type: number, minimum: 0.1, maximum: 10}
+      bus_height_m: {type: number, minimum: 0.1, maximum: 10}
+      span_m: {type: number, minimum: 0.2, maximum: 50}
+      wing_width_m: {type: number, minimum: 0.05, maximum: 10}
+      wing_gap_m: {type: number, minimum: 0.0, maximum: 2}
+      panel_thickness_m: {type: number, minimum: 0.001, maximum: 0.5}
+      wing_axis: {$ref: "#/definitions/axis"}
+      panel_normal: {$ref: "#/definitions/axis"}
+  orbit:
+    type: object
+    additionalProperties: false
+    required: [altitude_m, sun_longitude_deg, sun_elevation_deg]
+    properties:
+      altitude_m: {type: number, minimum: 100000, maximum: 100000000}
+      sun_longitude_deg: {type: number, minimum: -360, maximum: 360}
+      sun_elevation_deg: {type: number, minimum: -90, maximum: 90}
+  render:
+    type: object
+    additionalProperties: false
+    required: [shininess, shadow_bias]
+    properties:
+      shininess: {type: number, minimum: 1, maximum: 10000}
+      shadow_bias: {type: number, minimum: 0, maximum: 0.1}
+  dataset:
+    type: object
+    additionalProperties: false
+    required: [n_sun_contexts, n_train, withheld_fraction, width, height, camera_distance_m, n_eval_per_context, eval_seed]
+    properties:
+      n_sun_contexts: {type: integer, minimum: 2, maximum: 360}
+      n_train: {type: integer, minimum: 1, maximum: 100000}
+      withheld_fraction: {type: number, minimum: 0, exclusiveMaximum: 1}
+      width: {type: integer, minimum: 8, maximum: 4096}
+      height: {type: integer, minimum: 8, maximum: 4096}
+      camera_distance_m: {type: number, minimum: 2, maximum: 1000}
+      n_eval_per_context: {type: integer, minimum: 1, maximum: 10000}
+      eval_seed: {type: integer, minimum: 0}
+  gs: {type: object}
+  psnr_grid: {type: object}
+  reward_model: {type: object}

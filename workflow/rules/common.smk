@@ -1,0 +1,45 @@
+# Config validation, the content-hashed plan, and input/param functions shared by all rules.
+import json
+from pathlib import Path
+
+from splatrl.config import validate as validate_config
+from splatrl.pipeline import all_jobs, plan
+
+# Stops the run before any job with a message naming the offending key.
+validate_config(config)
+
+RESULTS = Path("results")
+JOBS = plan(config)
+ALL_JOBS = all_jobs(JOBS)
+
+
+wildcard_constraints:
+    key="[0-9a-f]{12}",
+
+
+def path_of(name):
+    """Folder of the planned job ``name`` (a stage, or stage + variant)."""
+    return str(JOBS[name].path(RESULTS))
+
+
+def _job(stage, key):
+    try:
+        return ALL_JOBS[(stage, key)]
+    except KeyError:
+        raise ValueError(f"results/{stage}/{key} is not a job of this configuration (see `splatrl plan`)")
+
+
+def job_inputs(stage):
+    return lambda w: {role: str(j.path(RESULTS)) for role, j in _job(stage, w.key).inputs.items()}
+
+
+def job_spec(stage):
+    return lambda w: json.dumps(_job(stage, w.key).spec(RESULTS), sort_keys=True)
+
+
+def stage_log(stage):
+    return f"results/logs/{stage}/{{key}}.log"
+
+
+def stage_benchmark(stage):
+    return f"results/benchmarks/{stage}/{{key}}.tsv"

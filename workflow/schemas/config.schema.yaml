@@ -1,0 +1,1 @@
+../../src/splatrl/schemas/config.schema.yaml
