@@ -1,0 +1,95 @@
+import json
+from pathlib import Path
+
+import pytest
+
+from splatrl.config import deep_update
+from splatrl.pipeline import STAGES, make_job, ordered, plan, run_spec, source_digest
+
+
+def keys(cfg):
+    return {name: job.key for name, job in plan(cfg).items()}
+
+
+def test_keys_are_deterministic_and_short(base_config):
+    a, b = keys(base_config), keys(base_config)
+    assert a == b
+    assert all(len(k) == 12 and int(k, 16) >= 0 for k in a.values())
+    assert len(set(a.values())) == len(a)
+
+
+def test_later_value_leaves_earlier_keys(base_config):
+    base = keys(base_config)
+    changed = keys(deep_update(base_config, {"dataset": {"n_train": 100}}))
+    assert changed["target"] == base["target"]
+    for stage in ("dataset", "coarse_gs", "psnr_grid", "reward_model"):
+        assert changed[stage] != base[stage], stage
+    # A value read by the target stage changes everything below it.
+    t = keys(deep_update(base_config, {"target": {"span_m": 2.0}}))
+    assert all(t[s] != base[s] for s in base)
+
+
+def test_setting_a_value_back_restores_the_key(base_config):
+    base = keys(base_config)
+    other = keys(deep_update(base_config, {"orbit": {"sun_elevation_deg": 10.0}}))
+    assert other["dataset"] != base["dataset"] and other["target"] == base["target"]
+    assert keys(deep_update(base_config, {"orbit": {"sun_elevation_deg": 0.0}})) == base
+
+
+def test_seed_is_part_of_keys_that_use_it(base_config):
+    base = keys(base_config)
+    s = keys(deep_update(base_config, {"seed": 7}))
+    assert s["target"] == base["target"]  # the target draws no random numbers
+    assert s["dataset"] != base["dataset"]
+
+
+def test_source_digest_tracks_module_files(tmp_path, monkeypatch):
+    d1 = source_digest(("splatrl.target",))
+    assert d1 == source_digest(("splatrl.target",))
+    assert d1 != source_digest(("splatrl.render",))
+    with pytest.raises(FileNotFoundError):
+        source_digest(("splatrl.no_such_module",))
+
+
+def test_ordered_lists_upstream_first(base_config):
+    names = [j.stage for j in ordered(plan(base_config)["reward_model"])]
+    assert names.index("target") < names.index("dataset") < names.index("coarse_gs") < names.index("psnr_grid")
+    assert names[-1] == "reward_model" and len(names) == len(set(names))
+
+
+def test_make_job_checks_roles(base_config):
+    with pytest.raises(ValueError, match="roles"):
+        make_job("dataset", base_config)
+
+
+def test_run_spec_is_atomic(tmp_path, base_config, monkeypatch):
+    job = plan(base_config)["target"]
+    spec = job.spec(tmp_path)
+    out = run_spec(spec)
+    assert (out / "target.json").exists() and json.loads((out / "stage.json").read_text())["key"] == job.key
+    # A failing stage leaves neither the key's folder nor its temporary folder.
+    import splatrl.target as tgt
+
+    def boom(cfg, inputs, out):
+        (Path(out) / "partial.txt").write_text("half")
+        raise RuntimeError("stage failed")
+
+    monkeypatch.setattr(tgt, "run_target", boom)
+    spec2 = plan(deep_update(base_config, {"target": {"span_m": 2.2}}))["target"].spec(tmp_path)
+    with pytest.raises(RuntimeError):
+        run_spec(spec2)
+    assert not Path(spec2["out"]).exists()
+    assert not list(Path(spec2["out"]).parent.glob(".tmp-*"))
+
+
+def test_missing_input_is_a_clear_error(tmp_path, base_config):
+    spec = plan(base_config)["dataset"].spec(tmp_path)
+    with pytest.raises(FileNotFoundError, match="input 'target'"):
+        run_spec(spec)
+
+
+def test_every_stage_names_an_importable_function():
+    from splatrl.pipeline import resolve
+
+    for s in STAGES.values():
+        assert callable(resolve(s.func)), s.name
