@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import open3d as o3d
 
-from splatrl.render.camera import pixel_rays
+from splatrl.render.camera import camera_center, pixel_rays
 
 
 class GroundTruthRenderer:
@@ -24,8 +24,10 @@ class GroundTruthRenderer:
         shadow_bias: offset [m] along the normal for shadow-ray origins (avoids self-hits).
     """
 
-    def __init__(self, target, shininess: float = 40.0, shadow_bias: float = 1e-4):
+    def __init__(self, target, shininess: float = 40.0, shadow_bias: float = 1e-4, threads: int = 0):
         self.target = target
+        self.threads = int(threads)  # open3d ray-casting threads; 0 = all cores
+        self._ray_cache: dict = {}
         self.shininess = float(shininess)
         self.shadow_bias = float(shadow_bias)
         mesh = o3d.t.geometry.TriangleMesh()
@@ -55,45 +57,64 @@ class GroundTruthRenderer:
         if not np.isfinite(ns) or ns == 0:
             raise ValueError(f"sun_dir must be a non-zero finite vector, got {sun_dir!r}")
         s = (s / ns).astype(np.float32)
-        origin, dirs, cosz = pixel_rays(viewmat, K, width, height)
-        rays = np.concatenate([origin, dirs], axis=1).astype(np.float32)
-        hit = self.scene.cast_rays(o3d.core.Tensor(rays))
-        t = hit["t_hit"].numpy()
-        prim = hit["primitive_ids"].numpy()
-        mask = np.isfinite(t)
+        dirs, cosz, c = self._rays(viewmat, K, width, height)
         n_pix = width * height
+        rays = np.empty((n_pix, 6), dtype=np.float32)
+        rays[:, :3] = c
+        rays[:, 3:] = dirs
+        hit = self.scene.cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=self.threads)
+        t = hit["t_hit"].numpy()
+        mask = np.isfinite(t)
         rgb = np.zeros((n_pix, 3), dtype=np.float32)
         normals = np.zeros((n_pix, 3), dtype=np.float32)
         depth = np.zeros(n_pix, dtype=np.float32)
-        idx = np.nonzero(mask)[0]
+        idx = np.flatnonzero(mask)
         if idx.size:
-            f = prim[idx]
+            f = hit["primitive_ids"].numpy()[idx]
             n = self.face_normals[f]
-            d = dirs[idx].astype(np.float32)
+            d = dirs[idx]
             # Thin parts are seen from both sides: shade the side facing the camera.
-            flip = np.sum(n * d, axis=1) > 0
-            n[flip] = -n[flip]
+            n *= np.where(np.einsum("ij,ij->i", n, d) > 0, -1.0, 1.0).astype(np.float32)[:, None]
             normals[idx] = n
             th = t[idx]
             depth[idx] = th * cosz[idx]
             if not eclipse:
                 ndl = n @ s
-                lit = ndl > 0
-                p = origin[idx].astype(np.float32) + th[:, None] * d
-                shadow_rays = np.concatenate(
-                    [p[lit] + self.shadow_bias * n[lit], np.broadcast_to(s, (int(lit.sum()), 3))], axis=1
-                )
-                occluded = np.zeros(idx.size, dtype=bool)
-                if shadow_rays.shape[0]:
-                    occluded[lit] = self.scene.test_occlusions(o3d.core.Tensor(shadow_rays.astype(np.float32))).numpy()
-                vis = (lit & ~occluded).astype(np.float32)
-                h = s[None, :] - d
-                h /= np.linalg.norm(h, axis=1, keepdims=True)
-                spec = self.specular[f] * np.clip(np.sum(n * h, axis=1), 0, None) ** self.shininess
-                rgb[idx] = vis[:, None] * (self.albedo[f] * np.clip(ndl, 0, None)[:, None] + spec[:, None])
+                lit = np.flatnonzero(ndl > 0)
+                if lit.size:
+                    shadow_rays = np.empty((lit.size, 6), dtype=np.float32)
+                    shadow_rays[:, :3] = c + th[lit, None] * d[lit] + self.shadow_bias * n[lit]
+                    shadow_rays[:, 3:] = s
+                    occluded = self.scene.test_occlusions(
+                        o3d.core.Tensor.from_numpy(shadow_rays), nthreads=self.threads
+                    ).numpy()
+                    lit = lit[~occluded]
+                    nl, dl, fl = n[lit], d[lit], f[lit]
+                    h = s[None, :] - dl
+                    h /= np.sqrt(np.einsum("ij,ij->i", h, h))[:, None]
+                    spec = self.specular[fl] * np.maximum(np.einsum("ij,ij->i", nl, h), 0.0) ** self.shininess
+                    rgb[idx[lit]] = self.albedo[fl] * ndl[lit, None] + spec[:, None]
         return {
-            "rgb": np.clip(rgb, 0.0, 1.0).reshape(height, width, 3),
+            "rgb": np.minimum(rgb, 1.0).reshape(height, width, 3),
             "depth": depth.reshape(height, width),
             "mask": mask.reshape(height, width),
             "normals": normals.reshape(height, width, 3),
         }
+
+    def _rays(self, viewmat, K, width: int, height: int):
+        """World-frame unit ray directions [H*W,3] float32, their camera-z components [H*W] and the
+        camera centre [3]. Camera-frame directions are cached per intrinsics and image size."""
+        K = np.asarray(K, dtype=np.float64)
+        viewmat = np.asarray(viewmat, dtype=np.float64)
+        key = (width, height, K[0, 0], K[1, 1], K[0, 2], K[1, 2])
+        cached = self._ray_cache.get(key)
+        if cached is None:
+            if len(self._ray_cache) > 64:
+                self._ray_cache.clear()
+            eye = np.eye(4)
+            _, d_cam, cosz = pixel_rays(eye, K, width, height)
+            # pixel_rays with the identity pose returns camera-frame directions.
+            cached = self._ray_cache[key] = (d_cam.astype(np.float32), cosz.astype(np.float32))
+        d_cam, cosz = cached
+        R = viewmat[:3, :3].astype(np.float32)
+        return d_cam @ R, cosz, camera_center(viewmat).astype(np.float32)
