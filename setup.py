@@ -1,0 +1,34 @@
+"""Build of the C rasterizer (src/splatrl/gs/csrc/raster.c).
+
+It is compiled as a plain shared library (no Python C API) that ``splatrl.gs.raster`` loads with
+ctypes, so the build needs only setuptools and a C compiler: no torch or numpy headers. Flags are
+portable x86-64 (AVX2 + FMA, OpenMP), not -march=native, so a built wheel runs on any AVX2 CPU.
+"""
+
+import platform
+
+from setuptools import Extension, setup
+from setuptools.command.build_ext import build_ext
+
+_X86 = platform.machine().lower() in ("x86_64", "amd64", "i686", "x86")
+_CFLAGS = ["-O3", "-fopenmp", "-std=c11", "-Wall"] + (["-mavx2", "-mfma"] if _X86 else [])
+
+
+class _BuildPlainLibrary(build_ext):
+    """build_ext for a ctypes library: no ``PyInit_`` export is required or looked for."""
+
+    def get_export_symbols(self, ext):
+        return []
+
+
+setup(
+    ext_modules=[
+        Extension(
+            "splatrl.gs._raster_c",
+            sources=["src/splatrl/gs/csrc/raster.c"],
+            extra_compile_args=_CFLAGS,
+            extra_link_args=["-fopenmp"],
+        )
+    ],
+    cmdclass={"build_ext": _BuildPlainLibrary},
+)

@@ -1,0 +1,392 @@
+/*
+ * Tile-based rasterization of projected 2D Gaussians, forward and hand-written backward,
+ * parallel over 16x16 tiles with OpenMP. Loaded through ctypes by splatrl/gs/raster.py; all
+ * arrays are contiguous float32 / int32 buffers owned by the caller (torch tensors).
+ *
+ * Conventions (the 3DGS / gsplat ones, see DESIGN.md):
+ *   pixel (x, y) has its centre at (x + 0.5, y + 0.5);
+ *   d = mean2d - pixel, power = 0.5 * (a dx^2 + c dy^2) + b dx dy with conic (a, b, c) = Sigma2d^-1;
+ *   alpha = min(0.999, opacity * exp(-power)); contributions with alpha < 1/255 are skipped;
+ *   a pixel stops at the first Gaussian whose inclusion would take its transmittance below 1e-4.
+ * Each tile row is processed LANES pixels at a time; forward and backward share gauss_alpha, so
+ * both make bit-identical decisions about which contributions exist.
+ * Gaussians arrive already sorted front to back (`order`), so every tile list is depth sorted.
+ * The per-Gaussian half-extents `radii` [n, 2] (x, y) [px] must bound the region where
+ * alpha >= 1/255; then the
+ * tiling changes nothing in the result, which is what lets the PyTorch reference skip it.
+ */
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+#ifdef _OPENMP
+#include <omp.h>
+#endif
+
+#define TILE 16
+#define ALPHA_MIN (1.0f / 255.0f)
+#define ALPHA_MAX 0.999f
+#define T_MIN 1e-4f
+#define MAX_CHANNELS 16
+#define LANES 8 /* pixels of one tile row processed together (AVX2: one 256-bit register) */
+
+/* GCC/Clang vector extensions: compiled to AVX2 with -mavx2, to NEON or scalar code elsewhere. */
+typedef float v8f __attribute__((vector_size(32)));
+typedef int32_t v8i __attribute__((vector_size(32)));
+
+static inline v8f vsplat(float f) { return (v8f){f, f, f, f, f, f, f, f}; }
+static inline v8i vsplati(int32_t i) { return (v8i){i, i, i, i, i, i, i, i}; }
+/* lane-wise m ? a : b for a mask m of all-ones / all-zeros lanes (comparison results) */
+static inline v8f vsel(v8i m, v8f a, v8f b) { return (v8f)(((v8i)a & m) | ((v8i)b & ~m)); }
+static inline v8i vseli(v8i m, v8i a, v8i b) { return (a & m) | (b & ~m); }
+static inline int vany(v8i m) {
+    int r = 0;
+    for (int l = 0; l < LANES; ++l) r |= m[l];
+    return r != 0;
+}
+static inline int vall(v8i m) {
+    int r = -1;
+    for (int l = 0; l < LANES; ++l) r &= m[l];
+    return r != 0;
+}
+static inline float vhsum(v8f v) {
+    float s = 0.0f;
+    for (int l = 0; l < LANES; ++l) s += v[l];
+    return s;
+}
+
+/* exp(x) for x <= 0 (Cephes expf: range reduction by ln 2, degree-6 polynomial, ~1 ulp). */
+static inline v8f vexp(v8f x) {
+    const v8f lo = vsplat(-87.0f);
+    x = vsel(x < lo, lo, x);
+    const v8f magic = vsplat(12582912.0f); /* 1.5 * 2^23: adding it rounds to the nearest integer */
+    v8f t = x * 1.44269504088896341f + magic;
+    v8i n = (v8i)t - (v8i)magic;
+    v8f fn = t - magic;
+    x = x - fn * 0.693359375f + fn * 2.12194440e-4f;
+    v8f z = x * x;
+    v8f y = vsplat(1.9875691500e-4f);
+    y = y * x + 1.3981999507e-3f;
+    y = y * x + 8.3334519073e-3f;
+    y = y * x + 4.1665795894e-2f;
+    y = y * x + 1.6666665459e-1f;
+    y = y * x + 5.0000001201e-1f;
+    y = y * z + x + 1.0f;
+    return (v8f)((v8i)y + (n << 23));
+}
+
+static void set_threads(int nthreads) {
+#ifdef _OPENMP
+    if (nthreads > 0) omp_set_num_threads(nthreads);
+#else
+    (void)nthreads;
+#endif
+}
+
+int gs_num_threads(void) {
+#ifdef _OPENMP
+    return omp_get_max_threads();
+#else
+    return 1;
+#endif
+}
+
+
+/* Inclusive tile range [t0, t1] covered by a Gaussian; returns 0 when it covers no pixel. */
+static int tile_range(float mx, float my, float rx, float ry, int width, int height, int *tx0,
+                      int *tx1, int *ty0, int *ty1) {
+    if (!(rx > 0.0f && ry > 0.0f)) return 0;
+    /* Far off-screen centres (and NaN) are culled before the float -> int conversions. */
+    const float lim = 1e7f;
+    if (!(fabsf(mx) < lim && fabsf(my) < lim)) return 0;
+    if (rx > lim) rx = lim;
+    if (ry > lim) ry = lim;
+    /* pixels whose centre lies within [m - r, m + r] */
+    int px0 = (int)ceilf(mx - rx - 0.5f), px1 = (int)floorf(mx + rx - 0.5f);
+    int py0 = (int)ceilf(my - ry - 0.5f), py1 = (int)floorf(my + ry - 0.5f);
+    if (px0 < 0) px0 = 0;
+    if (py0 < 0) py0 = 0;
+    if (px1 > width - 1) px1 = width - 1;
+    if (py1 > height - 1) py1 = height - 1;
+    if (px0 > px1 || py0 > py1) return 0;
+    *tx0 = px0 / TILE;
+    *tx1 = px1 / TILE;
+    *ty0 = py0 / TILE;
+    *ty1 = py1 / TILE;
+    return 1;
+}
+
+/*
+ * Bin Gaussians into tiles. `order` [n] lists Gaussian indices front to back; a Gaussian with a
+ * zero radius is culled.
+ * Pass 1 (ids == NULL): fills tile_offsets [n_tiles + 1] (CSR offsets) and returns the number of
+ * (tile, Gaussian) pairs. Pass 2 (ids != NULL, offsets from pass 1): writes ids [pairs].
+ */
+int64_t gs_bin(int64_t n, const float *means2d, const float *radii, const int64_t *order,
+               int width, int height, int32_t *tile_offsets, int32_t *ids) {
+    const int tiles_x = (width + TILE - 1) / TILE, tiles_y = (height + TILE - 1) / TILE;
+    const int n_tiles = tiles_x * tiles_y;
+    int64_t total = 0;
+    if (ids == NULL) {
+        memset(tile_offsets, 0, sizeof(int32_t) * (size_t)(n_tiles + 1));
+        for (int64_t k = 0; k < n; ++k) {
+            int64_t g = order[k];
+            int tx0, tx1, ty0, ty1;
+            if (!tile_range(means2d[2 * g], means2d[2 * g + 1], radii[2 * g], radii[2 * g + 1], width, height,
+                            &tx0, &tx1, &ty0, &ty1))
+                continue;
+            for (int ty = ty0; ty <= ty1; ++ty)
+                for (int tx = tx0; tx <= tx1; ++tx) tile_offsets[ty * tiles_x + tx + 1] += 1;
+        }
+        for (int t = 0; t < n_tiles; ++t) tile_offsets[t + 1] += tile_offsets[t];
+        return tile_offsets[n_tiles];
+    }
+    int32_t *cursor = (int32_t *)malloc(sizeof(int32_t) * (size_t)n_tiles);
+    if (!cursor) return -1;
+    memcpy(cursor, tile_offsets, sizeof(int32_t) * (size_t)n_tiles);
+    for (int64_t k = 0; k < n; ++k) {
+        int64_t g = order[k];
+        int tx0, tx1, ty0, ty1;
+        if (!tile_range(means2d[2 * g], means2d[2 * g + 1], radii[2 * g], radii[2 * g + 1], width, height,
+                        &tx0, &tx1, &ty0, &ty1))
+            continue;
+        for (int ty = ty0; ty <= ty1; ++ty)
+            for (int tx = tx0; tx <= tx1; ++tx) ids[cursor[ty * tiles_x + tx]++] = (int32_t)g;
+        total += (int64_t)(tx1 - tx0 + 1) * (ty1 - ty0 + 1);
+    }
+    free(cursor);
+    return total;
+}
+
+/* Per-tile copy of the Gaussians it lists, structure-of-arrays for the inner pixel loop. */
+typedef struct {
+    float *mx, *my, *a, *b, *c, *op, *cut, *col; /* col: [count, C] */
+} TileCache;
+
+/* alpha >= 1/255 needs power <= ln(255 o); the margin keeps this pre-test (which only saves the
+ * expf) from ever rejecting a contribution that the exact test below would accept. */
+#define CUT_MARGIN 1e-3f
+
+static int cache_alloc(TileCache *tc, int count, int C) {
+    size_t n = (size_t)(count > 0 ? count : 1);
+    float *buf = (float *)malloc(sizeof(float) * n * (7 + (size_t)C));
+    if (!buf) return 0;
+    tc->mx = buf;
+    tc->my = buf + n;
+    tc->a = buf + 2 * n;
+    tc->b = buf + 3 * n;
+    tc->c = buf + 4 * n;
+    tc->op = buf + 5 * n;
+    tc->cut = buf + 6 * n;
+    tc->col = buf + 7 * n;
+    return 1;
+}
+
+static void cache_fill(TileCache *tc, const int32_t *ids, int count, int C, const float *means2d,
+                       const float *conics, const float *opac, const float *colors) {
+    for (int k = 0; k < count; ++k) {
+        int g = ids[k];
+        tc->mx[k] = means2d[2 * g];
+        tc->my[k] = means2d[2 * g + 1];
+        tc->a[k] = conics[3 * g];
+        tc->b[k] = conics[3 * g + 1];
+        tc->c[k] = conics[3 * g + 2];
+        tc->op[k] = opac[g];
+        tc->cut[k] = opac[g] > ALPHA_MIN ? logf(opac[g] / ALPHA_MIN) + CUT_MARGIN : -1.0f;
+        for (int ch = 0; ch < C; ++ch) tc->col[k * C + ch] = colors[(size_t)g * C + ch];
+    }
+}
+
+/*
+ * Alpha of tile-list entry k at LANES pixels (px, py). *keep gets the lanes where the contribution
+ * exists (alpha >= 1/255), *G the Gaussian falloff exp(-power), *clamped the lanes at ALPHA_MAX.
+ * Returns 0 (and leaves the outputs undefined) when no lane of `lanes` has a contribution.
+ */
+static inline int gauss_alpha(const TileCache *tc, int k, v8f px, float py, v8i lanes, v8f *alpha,
+                              v8f *G, v8i *keep, v8i *clamped, v8f *dx, float *dy) {
+    *dx = tc->mx[k] - px;
+    *dy = tc->my[k] - py;
+    const v8f power = 0.5f * (tc->a[k] * *dx * *dx + tc->c[k] * *dy * *dy) + tc->b[k] * *dx * *dy;
+    v8i m = lanes & (power <= tc->cut[k]);
+    if (!vany(m)) return 0;
+    *G = vexp(-power);
+    const v8f raw = tc->op[k] * *G;
+    *clamped = raw > ALPHA_MAX;
+    *alpha = vsel(*clamped, vsplat(ALPHA_MAX), raw);
+    m &= *alpha >= ALPHA_MIN;
+    *keep = m;
+    return vany(m);
+}
+
+static inline v8f lane_offsets(void) { return (v8f){0.5f, 1.5f, 2.5f, 3.5f, 4.5f, 5.5f, 6.5f, 7.5f}; }
+
+/*
+ * Forward. colors [n, C]; out_img [H, W, C] (no background), out_T [H, W] final transmittance,
+ * out_last [H, W] (tile-list position just past the last Gaussian blended, i.e. the one at which
+ * the pixel stopped, or the list length). Returns 0, or -1 if C is out of range / out of memory.
+ */
+int gs_forward(int64_t n, int C, const float *means2d, const float *conics, const float *opac,
+               const float *colors, const int32_t *tile_offsets, const int32_t *ids, int width,
+               int height, float *out_img, float *out_T, int32_t *out_last, int nthreads) {
+    (void)n;
+    if (C < 1 || C > MAX_CHANNELS) return -1;
+    const int tiles_x = (width + TILE - 1) / TILE, tiles_y = (height + TILE - 1) / TILE;
+    const int n_tiles = tiles_x * tiles_y;
+    const v8i lane_id = {0, 1, 2, 3, 4, 5, 6, 7};
+    int failed = 0;
+    set_threads(nthreads);
+#pragma omp parallel for schedule(dynamic, 1) reduction(| : failed)
+    for (int t = 0; t < n_tiles; ++t) {
+        const int start = tile_offsets[t], count = tile_offsets[t + 1] - start;
+        const int x0 = (t % tiles_x) * TILE, y0 = (t / tiles_x) * TILE;
+        TileCache tc;
+        if (!cache_alloc(&tc, count, C)) {
+            failed = 1;
+            continue;
+        }
+        cache_fill(&tc, ids + start, count, C, means2d, conics, opac, colors);
+        for (int y = y0; y < y0 + TILE && y < height; ++y) {
+            const float py = (float)y + 0.5f;
+            for (int xg = x0; xg < x0 + TILE && xg < width; xg += LANES) {
+                const v8f px = (float)xg + lane_offsets();
+                const v8i inside = lane_id < vsplati(width - xg);
+                v8f T = vsplat(1.0f), acc[MAX_CHANNELS];
+                for (int ch = 0; ch < C; ++ch) acc[ch] = vsplat(0.0f);
+                v8i last = vsplati(count), done = ~inside;
+                for (int k = 0; k < count; ++k) {
+                    v8f alpha, G, dx;
+                    v8i m, clamped;
+                    float dy;
+                    if (!gauss_alpha(&tc, k, px, py, ~done, &alpha, &G, &m, &clamped, &dx, &dy)) continue;
+                    const v8f next_T = T * (1.0f - alpha);
+                    const v8i stop = m & (next_T < T_MIN); /* these lanes stop before blending k */
+                    last = vseli(stop, vsplati(k), last);
+                    done |= stop;
+                    m &= ~stop;
+                    const v8f w = vsel(m, alpha * T, vsplat(0.0f));
+                    for (int ch = 0; ch < C; ++ch) acc[ch] += w * tc.col[k * C + ch];
+                    T = vsel(m, next_T, T);
+                    if (vall(done)) break;
+                }
+                for (int l = 0; l < LANES && xg + l < width; ++l) {
+                    const size_t p = (size_t)y * width + xg + l;
+                    for (int ch = 0; ch < C; ++ch) out_img[p * C + ch] = acc[ch][l];
+                    out_T[p] = T[l];
+                    out_last[p] = last[l];
+                }
+            }
+        }
+        free(tc.mx);
+    }
+    return failed ? -1 : 0;
+}
+
+/*
+ * Backward. grad_img [H, W, C] = dL/d out_img, grad_alpha [H, W] = dL/d (1 - out_T).
+ * Outputs (overwritten): g_means2d [n, 2], g_conics [n, 3], g_opac [n], g_colors [n, C].
+ * Each (tile, Gaussian) pair accumulates into its own slot, and the slots are summed per Gaussian
+ * in list order afterwards, so the result does not depend on the number of threads or the schedule.
+ */
+int gs_backward(int64_t n, int C, const float *means2d, const float *conics, const float *opac,
+                const float *colors, const int32_t *tile_offsets, const int32_t *ids, int width,
+                int height, const float *out_T, const int32_t *out_last, const float *grad_img,
+                const float *grad_alpha, float *g_means2d, float *g_conics, float *g_opac,
+                float *g_colors, int nthreads) {
+    if (C < 1 || C > MAX_CHANNELS) return -1;
+    const int tiles_x = (width + TILE - 1) / TILE, tiles_y = (height + TILE - 1) / TILE;
+    const int n_tiles = tiles_x * tiles_y;
+    const int64_t pairs = tile_offsets[n_tiles];
+    const int K = 6 + C; /* per pair: d/d mx, my, conic a, b, c, opacity, then colours */
+    float *slots = (float *)calloc((size_t)(pairs > 0 ? pairs : 1) * K, sizeof(float));
+    if (!slots) return -1;
+    int failed = 0;
+    set_threads(nthreads);
+#pragma omp parallel for schedule(dynamic, 1) reduction(| : failed)
+    for (int t = 0; t < n_tiles; ++t) {
+        const int start = tile_offsets[t], count = tile_offsets[t + 1] - start;
+        if (count == 0) continue;
+        const int x0 = (t % tiles_x) * TILE, y0 = (t / tiles_x) * TILE;
+        TileCache tc;
+        /* lane-wise accumulators per entry, reduced across lanes once per tile */
+        v8f *acc = (v8f *)aligned_alloc(32, sizeof(v8f) * (size_t)count * K);
+        if (!acc || !cache_alloc(&tc, count, C)) {
+            free(acc);
+            failed = 1;
+            continue;
+        }
+        memset(acc, 0, sizeof(v8f) * (size_t)count * K);
+        cache_fill(&tc, ids + start, count, C, means2d, conics, opac, colors);
+        for (int y = y0; y < y0 + TILE && y < height; ++y) {
+            const float py = (float)y + 0.5f;
+            for (int xg = x0; xg < x0 + TILE && xg < width; xg += LANES) {
+                const v8f px = (float)xg + lane_offsets();
+                v8f T_final = vsplat(1.0f), ga = vsplat(0.0f), gi[MAX_CHANNELS], behind[MAX_CHANNELS];
+                v8i last = vsplati(0);
+                int kmax = 0;
+                for (int ch = 0; ch < C; ++ch) gi[ch] = behind[ch] = vsplat(0.0f);
+                for (int l = 0; l < LANES && xg + l < width; ++l) {
+                    const size_t p = (size_t)y * width + xg + l;
+                    T_final[l] = out_T[p];
+                    ga[l] = grad_alpha[p];
+                    last[l] = out_last[p];
+                    if (last[l] > kmax) kmax = last[l];
+                    for (int ch = 0; ch < C; ++ch) gi[ch][l] = grad_img[p * C + ch];
+                }
+                /* Walk back to front, recovering the transmittance in front of each entry by
+                 * dividing its alpha out of T. */
+                v8f T = T_final;
+                for (int k = kmax - 1; k >= 0; --k) {
+                    v8f alpha, G, dx;
+                    v8i m, clamped;
+                    float dy;
+                    if (!gauss_alpha(&tc, k, px, py, vsplati(k) < last, &alpha, &G, &m, &clamped, &dx, &dy)) continue;
+                    const v8f one_minus = 1.0f - alpha;
+                    T = vsel(m, T / one_minus, T);
+                    const v8f w = vsel(m, alpha * T, vsplat(0.0f));
+                    v8f *s = acc + (size_t)k * K;
+                    v8f dalpha = ga * T_final / one_minus;
+                    for (int ch = 0; ch < C; ++ch) {
+                        const float col = tc.col[k * C + ch];
+                        s[6 + ch] += w * gi[ch];
+                        dalpha += gi[ch] * (col * T - behind[ch] / one_minus);
+                        behind[ch] += w * col;
+                    }
+                    /* saturated alpha passes no gradient to opacity or shape */
+                    dalpha = vsel(m & ~clamped, dalpha, vsplat(0.0f));
+                    s[5] += dalpha * G;
+                    const v8f dpower = -dalpha * alpha;
+                    s[0] += dpower * (tc.a[k] * dx + tc.b[k] * dy);
+                    s[1] += dpower * (tc.b[k] * dx + tc.c[k] * dy);
+                    s[2] += dpower * 0.5f * dx * dx;
+                    s[3] += dpower * dx * dy;
+                    s[4] += dpower * 0.5f * dy * dy;
+                }
+            }
+        }
+        float *tile_slots = slots + (size_t)start * K;
+        for (size_t e = 0; e < (size_t)count * K; ++e) tile_slots[e] = vhsum(acc[e]);
+        free(acc);
+        free(tc.mx);
+    }
+    if (failed) {
+        free(slots);
+        return -1;
+    }
+    memset(g_means2d, 0, sizeof(float) * (size_t)n * 2);
+    memset(g_conics, 0, sizeof(float) * (size_t)n * 3);
+    memset(g_opac, 0, sizeof(float) * (size_t)n);
+    memset(g_colors, 0, sizeof(float) * (size_t)n * C);
+    for (int64_t e = 0; e < pairs; ++e) {
+        const int32_t g = ids[e];
+        const float *s = slots + (size_t)e * K;
+        g_means2d[2 * g] += s[0];
+        g_means2d[2 * g + 1] += s[1];
+        g_conics[3 * g] += s[2];
+        g_conics[3 * g + 1] += s[3];
+        g_conics[3 * g + 2] += s[4];
+        g_opac[g] += s[5];
+        for (int ch = 0; ch < C; ++ch) g_colors[(size_t)g * C + ch] += s[6 + ch];
+    }
+    free(slots);
+    return 0;
+}

@@ -1,0 +1,334 @@
+"""Differentiable Gaussian rasterization: EWA projection (PyTorch) + alpha compositing (backends).
+
+``rasterize`` is the one entry point. The projection of 3D Gaussians to screen-space ellipses is
+shared PyTorch code (autograd handles it); the compositing of the depth-sorted ellipses has three
+interchangeable backends:
+
+- ``"cpu"``: the compiled C library ``_raster_c`` (csrc/raster.c): 16x16 tile binning, forward and a
+  hand-written backward, parallel over tiles with OpenMP (threads = ``torch.get_num_threads()``).
+- ``"torch"``: a pure-PyTorch reference, dense per tile, which the tests compare ``cpu`` against.
+- ``"gsplat"``: gsplat's CUDA rasterizer, used when gsplat is installed and tensors are on CUDA.
+
+Conventions (DESIGN.md): OpenCV camera, world→camera ``viewmat``; pixel centres at integer + 0.5;
+quats (w, x, y, z); linear scales; EWA projection with a 0.3 px² low-pass; alpha =
+min(0.999, o·exp(-power)); contributions with alpha < 1/255 skipped; a pixel stops before the
+Gaussian that would take its transmittance below 1e-4.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import glob
+import os
+
+import numpy as np
+import torch
+
+TILE = 16
+NEAR_PLANE = 0.01  # [m] Gaussians closer to (or behind) the camera are culled
+EPS2D = 0.3  # [px²] screen-space low-pass added to every projected covariance
+ALPHA_MIN = 1.0 / 255.0
+ALPHA_MAX = 0.999
+T_MIN = 1e-4
+MAX_CHANNELS = 15  # the C library blends at most 16 channels, one of which carries depth
+BACKENDS = ("auto", "cpu", "torch", "gsplat")
+
+_LIB = None
+
+
+def _lib() -> ctypes.CDLL:
+    """The compiled C library (built by setup.py into this package's folder)."""
+    global _LIB
+    if _LIB is None:
+        here = os.path.dirname(os.path.abspath(__file__))
+        found = sorted(glob.glob(os.path.join(here, "_raster_c*.so")) + glob.glob(os.path.join(here, "_raster_c*.pyd")))
+        if not found:
+            raise ImportError(
+                f"the compiled rasterizer _raster_c is missing from {here}; build it with "
+                "`pip install --no-build-isolation -e .`"
+            )
+        lib = ctypes.CDLL(found[0])
+        p, i64, i32 = ctypes.c_void_p, ctypes.c_int64, ctypes.c_int
+        lib.gs_bin.argtypes = [i64, p, p, p, i32, i32, p, p]
+        lib.gs_bin.restype = i64
+        lib.gs_forward.argtypes = [i64, i32, p, p, p, p, p, p, i32, i32, p, p, p, i32]
+        lib.gs_forward.restype = i32
+        lib.gs_backward.argtypes = [i64, i32, p, p, p, p, p, p, i32, i32, p, p, p, p, p, p, p, p, i32]
+        lib.gs_backward.restype = i32
+        lib.gs_num_threads.argtypes = []
+        lib.gs_num_threads.restype = i32
+        _LIB = lib
+    return _LIB
+
+
+def quat_to_rotmat(quats: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices [N,3,3] of quaternions [N,4] (w, x, y, z; normalised here)."""
+    q = quats / quats.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    w, x, y, z = q.unbind(-1)
+    return torch.stack(
+        [
+            1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+        ],
+        dim=-1,
+    ).reshape(q.shape[:-1] + (3, 3))
+
+
+def project(means, quats, scales, opacities, viewmat, K, width: int, height: int) -> dict:
+    """EWA projection of 3D Gaussians to screen-space ellipses (differentiable, PyTorch).
+
+    Args:
+        means [N,3] (m, world), quats [N,4] (w,x,y,z), scales [N,3] (m, linear), opacities [N] in
+        (0,1), viewmat [4,4] world→camera, K [3,3], width/height [px].
+
+    Returns dict with means2d [N,2] (px), conics [N,3] (a, b, c of the inverse 2D covariance,
+    1/px²), depths [N] (camera z, m), radii [N,2] (px half-extents of the region where
+    alpha >= 1/255; 0 where culled: behind the near plane or opacity < 1/255).
+    """
+    R, t = viewmat[:3, :3], viewmat[:3, 3]
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    p_cam = means @ R.T + t
+    x, y, z = p_cam.unbind(-1)
+    in_front = z > NEAR_PLANE
+    zs = torch.where(in_front, z, torch.ones_like(z))  # keeps culled entries finite
+    # Clamp the Jacobian's evaluation point to a little beyond the frustum (as 3DGS/gsplat do), so
+    # Gaussians far off-screen do not get degenerate, huge footprints.
+    tan_x, tan_y = 0.5 * width / fx, 0.5 * height / fy
+    lim_xp, lim_xn = (width - cx) / fx + 0.3 * tan_x, cx / fx + 0.3 * tan_x
+    lim_yp, lim_yn = (height - cy) / fy + 0.3 * tan_y, cy / fy + 0.3 * tan_y
+    tx = zs * torch.clamp(x / zs, -lim_xn, lim_xp)
+    ty = zs * torch.clamp(y / zs, -lim_yn, lim_yp)
+    zero = torch.zeros_like(zs)
+    J = torch.stack([fx / zs, zero, -fx * tx / zs**2, zero, fy / zs, -fy * ty / zs**2], -1).reshape(-1, 2, 3)
+    M = quat_to_rotmat(quats) * scales[:, None, :]  # rotation times diag(scale)
+    cov_world = M @ M.transpose(1, 2)
+    cov_cam = R @ cov_world @ R.T
+    cov2d = J @ cov_cam @ J.transpose(1, 2)
+    a = cov2d[:, 0, 0] + EPS2D
+    b = cov2d[:, 0, 1]
+    c = cov2d[:, 1, 1] + EPS2D
+    det = (a * c - b * b).clamp_min(1e-12)
+    conics = torch.stack([c / det, -b / det, a / det], -1)
+    means2d = torch.stack([fx * x / zs + cx, fy * y / zs + cy], -1)
+    with torch.no_grad():
+        # alpha >= 1/255 iff power <= ln(255 o); the ellipse's x half-extent is sqrt(2 ln(255 o) Σxx).
+        level = torch.log(opacities.detach().clamp_min(1e-12) / ALPHA_MIN)
+        visible = in_front & (level > 0)
+        level = level.clamp_min(0)
+        # 0.1 % + 0.01 px margin so rounding never culls a pixel the reference would blend
+        rx = torch.sqrt(2 * level * a.detach()) * 1.001 + 0.01
+        ry = torch.sqrt(2 * level * c.detach()) * 1.001 + 0.01
+        radii = torch.where(visible[:, None], torch.stack([rx, ry], -1), torch.zeros(1, 2, dtype=rx.dtype))
+        radii = torch.nan_to_num(radii, nan=0.0, posinf=0.0)
+    return {"means2d": means2d, "conics": conics, "depths": z, "radii": radii}
+
+
+def _tile_lists(means2d: torch.Tensor, radii: torch.Tensor, depths: torch.Tensor, width: int, height: int):
+    """C binning: CSR tile offsets [n_tiles+1] int32 and Gaussian ids [pairs] int32, front to back."""
+    lib = _lib()
+    visible = (radii > 0).all(-1)
+    idx = torch.nonzero(visible).squeeze(1)
+    order = idx[torch.argsort(depths.detach()[idx], stable=True)].to(torch.int64).contiguous()
+    m2 = means2d.detach().float().contiguous()
+    rr = radii.float().contiguous()
+    n_tiles = ((width + TILE - 1) // TILE) * ((height + TILE - 1) // TILE)
+    offsets = torch.zeros(n_tiles + 1, dtype=torch.int32)
+    pairs = lib.gs_bin(order.numel(), m2.data_ptr(), rr.data_ptr(), order.data_ptr(), width, height, offsets.data_ptr(), None)
+    ids = torch.empty(max(int(pairs), 1), dtype=torch.int32)
+    if lib.gs_bin(order.numel(), m2.data_ptr(), rr.data_ptr(), order.data_ptr(), width, height, offsets.data_ptr(), ids.data_ptr()) < 0:
+        raise MemoryError("gs_bin: out of memory")
+    return offsets, ids
+
+
+class _CompositeCPU(torch.autograd.Function):
+    """Alpha compositing by the C library; returns (image [H,W,C], alpha [H,W,1])."""
+
+    @staticmethod
+    def forward(ctx, means2d, conics, opacities, colors, offsets, ids, width, height):
+        lib = _lib()
+        n, C = colors.shape
+        m2, cn, op, col = (v.detach().float().contiguous() for v in (means2d, conics, opacities, colors))
+        img = torch.empty(height, width, C, dtype=torch.float32)
+        T = torch.empty(height, width, dtype=torch.float32)
+        last = torch.empty(height, width, dtype=torch.int32)
+        rc = lib.gs_forward(n, C, m2.data_ptr(), cn.data_ptr(), op.data_ptr(), col.data_ptr(), offsets.data_ptr(),
+                            ids.data_ptr(), width, height, img.data_ptr(), T.data_ptr(), last.data_ptr(), torch.get_num_threads())
+        if rc != 0:
+            raise MemoryError("gs_forward failed (out of memory)")
+        ctx.save_for_backward(m2, cn, op, col, offsets, ids, T, last)
+        ctx.size = (width, height)
+        ctx.mark_non_differentiable(T)
+        return img, (1.0 - T).unsqueeze(-1)
+
+    @staticmethod
+    def backward(ctx, grad_img, grad_alpha):
+        lib = _lib()
+        m2, cn, op, col, offsets, ids, T, last = ctx.saved_tensors
+        width, height = ctx.size
+        n, C = col.shape
+        gi = grad_img.float().contiguous()
+        ga = grad_alpha.float().reshape(height, width).contiguous()
+        g_m2, g_cn = torch.empty(n, 2), torch.empty(n, 3)
+        g_op, g_col = torch.empty(n), torch.empty(n, C)
+        rc = lib.gs_backward(n, C, m2.data_ptr(), cn.data_ptr(), op.data_ptr(), col.data_ptr(), offsets.data_ptr(),
+                             ids.data_ptr(), width, height, T.data_ptr(), last.data_ptr(), gi.data_ptr(), ga.data_ptr(),
+                             g_m2.data_ptr(), g_cn.data_ptr(), g_op.data_ptr(), g_col.data_ptr(), torch.get_num_threads())
+        if rc != 0:
+            raise MemoryError("gs_backward failed (out of memory)")
+        return g_m2, g_cn, g_op, g_col, None, None, None, None
+
+
+def _composite_torch(means2d, conics, opacities, colors, radii, depths, width: int, height: int):
+    """Pure-PyTorch reference compositing, dense within each 16x16 tile.
+
+    Every Gaussian whose extent box touches a tile is evaluated at every pixel of that tile; the
+    1/255 alpha threshold then decides, exactly as in the definition, so the tiling is only a memory
+    bound and not part of the result. Returns (image [H,W,C], alpha [H,W,1]).
+    """
+    C = colors.shape[1]
+    visible = (radii > 0).all(-1)
+    order = torch.nonzero(visible).squeeze(1)
+    order = order[torch.argsort(depths.detach()[order], stable=True)]
+    m2, cn, op, col, rr = means2d[order], conics[order], opacities[order], colors[order], radii[order]
+    rows = []
+    for y0 in range(0, height, TILE):
+        row = []
+        for x0 in range(0, width, TILE):
+            x1, y1 = min(x0 + TILE, width), min(y0 + TILE, height)
+            md = m2.detach()
+            touch = ((md[:, 0] + rr[:, 0] >= x0 + 0.5) & (md[:, 0] - rr[:, 0] <= x1 - 0.5)
+                     & (md[:, 1] + rr[:, 1] >= y0 + 0.5) & (md[:, 1] - rr[:, 1] <= y1 - 0.5))
+            sel = torch.nonzero(touch).squeeze(1)
+            ys, xs = torch.meshgrid(torch.arange(y0, y1) + 0.5, torch.arange(x0, x1) + 0.5, indexing="ij")
+            pix = torch.stack([xs.reshape(-1), ys.reshape(-1)], -1)  # [P,2]
+            d = m2[sel][None, :, :] - pix[:, None, :]  # [P,G,2]
+            a, b, c = cn[sel].unbind(-1)
+            power = 0.5 * (a * d[..., 0] ** 2 + c * d[..., 1] ** 2) + b * d[..., 0] * d[..., 1]
+            alpha = torch.clamp(op[sel] * torch.exp(-power), max=ALPHA_MAX)
+            alpha = torch.where(alpha >= ALPHA_MIN, alpha, torch.zeros_like(alpha))
+            # A pixel blends the Gaussians up to (not including) the first one whose blending would
+            # take T below T_MIN; T only decreases, so "T after >= T_MIN" marks exactly that prefix.
+            with torch.no_grad():
+                keep = torch.cumprod(1 - alpha, dim=1) >= T_MIN
+            alpha = alpha * keep
+            T_after = torch.cumprod(1 - alpha, dim=1)
+            T_before = torch.cat([torch.ones_like(T_after[:, :1]), T_after[:, :-1]], dim=1)
+            img = (alpha * T_before) @ col[sel]  # [P,C]
+            acc = 1 - T_after[:, -1:] if sel.numel() else torch.zeros(pix.shape[0], 1)
+            row.append(torch.cat([img, acc], -1).reshape(y1 - y0, x1 - x0, C + 1))
+        rows.append(torch.cat(row, dim=1))
+    out = torch.cat(rows, dim=0)
+    return out[..., :C], out[..., C:]
+
+
+def _as_tensor(v, dtype=torch.float32, device=None) -> torch.Tensor:
+    if isinstance(v, torch.Tensor):
+        return v.to(dtype=dtype, device=device if device is not None else v.device)
+    return torch.as_tensor(np.asarray(v), dtype=dtype, device=device)
+
+
+def _check(name: str, t: torch.Tensor, shape: tuple):
+    if t.dim() != len(shape) or any(s is not None and s != d for s, d in zip(shape, t.shape)):
+        raise ValueError(f"{name} must have shape {tuple('N' if s is None else s for s in shape)}, got {tuple(t.shape)}")
+
+
+def rasterize(means, quats, scales, opacities, colors, viewmat, K, width: int, height: int,
+              background=None, backend: str = "auto") -> dict:
+    """Render Gaussians into one camera (differentiable w.r.t. means, quats, scales, opacities, colors).
+
+    Args:
+        means: [N,3] centres (m, world frame).
+        quats: [N,4] orientations (w, x, y, z), need not be normalised.
+        scales: [N,3] standard deviations along the local axes (m, linear, > 0).
+        opacities: [N] in (0, 1).
+        colors: [N,D] per-Gaussian colour for this view (D = 3 for RGB; 1 <= D <= 15).
+        viewmat: [4,4] world→camera (OpenCV). K: [3,3] intrinsics (pixel centres at integer + 0.5).
+        width, height: image size [px].
+        background: [D] colour behind the Gaussians (default black).
+        backend: "cpu", "torch", "gsplat" or "auto" (gsplat for CUDA tensors when installed, else cpu).
+
+    Returns dict:
+        rgb [H,W,D] composited colour plus (1 - alpha)·background;
+        alpha [H,W,1] accumulated opacity;
+        depth [H,W,1] expected camera-z depth (m) of the visible Gaussians, Σ w_i z_i / alpha (0 where
+        nothing is hit);
+        means2d [N,2] projected centres (px; the trainer reads its gradient for densification;
+        only for cpu/torch, None for gsplat) and radii [N,2] (px half-extents, 0 = not rendered).
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    width, height = int(width), int(height)
+    if width < 1 or height < 1:
+        raise ValueError(f"image size must be positive, got width={width}, height={height}")
+    device = means.device if isinstance(means, torch.Tensor) else None
+    means, quats, scales = (_as_tensor(v, device=device) for v in (means, quats, scales))
+    opacities, colors = _as_tensor(opacities, device=device), _as_tensor(colors, device=device)
+    viewmat, K = _as_tensor(viewmat, device=device), _as_tensor(K, device=device)
+    N = means.shape[0]
+    _check("means", means, (None, 3))
+    _check("quats", quats, (N, 4))
+    _check("scales", scales, (N, 3))
+    _check("opacities", opacities, (N,))
+    if colors.dim() != 2 or colors.shape[0] != N or not 1 <= colors.shape[1] <= MAX_CHANNELS:
+        raise ValueError(f"colors must have shape (N={N}, D) with 1 <= D <= {MAX_CHANNELS}, got {tuple(colors.shape)}")
+    _check("viewmat", viewmat, (4, 4))
+    _check("K", K, (3, 3))
+    D = colors.shape[1]
+    bg = None if background is None else _as_tensor(background, device=means.device).reshape(-1)
+    if bg is not None and bg.numel() != D:
+        raise ValueError(f"background must have {D} values (one per colour channel), got {bg.numel()}")
+
+    if backend == "auto":
+        backend = "gsplat" if means.is_cuda and _gsplat_available() else "cpu"
+    if backend == "gsplat":
+        return _rasterize_gsplat(means, quats, scales, opacities, colors, viewmat, K, width, height, bg)
+    if means.is_cuda:
+        raise ValueError(f"backend {backend!r} runs on CPU tensors; use backend='gsplat' for CUDA")
+
+    proj = project(means, quats, scales, opacities, viewmat, K, width, height)
+    color_depth = torch.cat([colors, proj["depths"][:, None]], -1)  # depth rides along as a channel
+    if backend == "cpu":
+        offsets, ids = _tile_lists(proj["means2d"], proj["radii"], proj["depths"], width, height)
+        img, alpha = _CompositeCPU.apply(proj["means2d"], proj["conics"], opacities, color_depth, offsets, ids, width, height)
+    else:
+        img, alpha = _composite_torch(proj["means2d"], proj["conics"], opacities, color_depth, proj["radii"],
+                                      proj["depths"], width, height)
+    rgb, depth_sum = img[..., :D], img[..., D:]
+    if bg is not None:
+        rgb = rgb + (1 - alpha) * bg
+    depth = torch.where(alpha > 0, depth_sum / alpha.clamp_min(1e-10), torch.zeros_like(alpha))
+    return {"rgb": rgb, "alpha": alpha, "depth": depth, "means2d": proj["means2d"], "radii": proj["radii"]}
+
+
+def _gsplat_available() -> bool:
+    try:
+        import gsplat  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _rasterize_gsplat(means, quats, scales, opacities, colors, viewmat, K, width, height, bg) -> dict:
+    """gsplat's CUDA rasterizer ("RGB+ED": colour plus expected depth), same conventions."""
+    if not means.is_cuda:
+        raise ValueError("backend 'gsplat' needs CUDA tensors")
+    if not _gsplat_available():
+        raise ImportError("backend 'gsplat' needs the gsplat package (pip install gsplat)")
+    from gsplat import rasterization
+
+    colors_out, alphas, meta = rasterization(
+        means, quats, scales, opacities, colors, viewmat[None], K[None], width, height,
+        near_plane=NEAR_PLANE, eps2d=EPS2D, render_mode="RGB+ED",
+        backgrounds=None if bg is None else torch.cat([bg, bg.new_zeros(1)])[None],
+    )
+    return {"rgb": colors_out[0, ..., :-1], "alpha": alphas[0], "depth": colors_out[0, ..., -1:],
+            "means2d": None, "radii": meta.get("radii")}
+
+
+def num_threads() -> int:
+    """OpenMP threads the C library would use by default (its runtime's max threads)."""
+    return int(_lib().gs_num_threads())
+
+
+__all__ = ["rasterize", "project", "quat_to_rotmat", "num_threads", "BACKENDS"]
