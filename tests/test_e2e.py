@@ -70,6 +70,9 @@ def test_full_tiny_dag_then_nothing_to_do(workdir):
 
 
 def test_later_value_reruns_only_downstream(workdir):
-    over = "reward_model={epochs: 7}"
-    dry = snakemake(workdir, "-n", "all", "--configfile", "config/tiny.yaml", "--config", over)
+    (workdir / "later.yaml").write_text("reward_model:\n  epochs: 7\n")
+    dry = snakemake(workdir, "-n", "all", "--configfile", "config/tiny.yaml", "later.yaml")
     assert scheduled(dry) == {"reward_model_job"}
+    # Setting the value back finds the old folders: nothing to do.
+    back = snakemake(workdir, "-n", "all", "--configfile", "config/tiny.yaml")
+    assert scheduled(back) == set()
