@@ -1,0 +1,137 @@
+"""Typed configuration of the inspection environments (config sections ``env`` and ``coverage``;
+``orbit`` is :class:`splatrl.orbit.OrbitConfig`).
+
+Each dataclass carries the paper's values as defaults; ``from_dict`` builds one from a YAML
+section and rejects unknown keys by name, and construction validates every range
+(:class:`splatrl.config.ConfigError`, a ValueError, names the key).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from splatrl.config import from_dict
+from splatrl.orbit.config import OrbitConfig, _check, _finite
+
+__all__ = ["CoverageConfig", "EnvConfig", "OrbitConfig"]
+
+INIT_VELOCITY_MODES = ("drift_free", "rest")
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Inspection sMDP parameters (config section ``env``), shared by both environments."""
+
+    r_collision_m: float = 1.0
+    """Collision radius r_coll [m], > 0: range ≤ r_coll terminates, captures need range > r_coll. Paper: 1."""
+    r_inspect_m: float = 250.0
+    """Inspection radius r_insp [m], > r_collision_m: captures need range ≤ r_insp (eq. 15). Paper: 250.
+    Also the position scale of the observation."""
+    r_keepin_m: float = 1000.0
+    """Keep-in radius [m], > r_inspect_m: range > r_keepin terminates the episode. Paper: 1000."""
+    init_r_min_m: float = 8.0
+    """Inner radius of the initial-position shell [m], in (r_collision_m, init_r_max_m]. Paper: 8."""
+    init_r_max_m: float = 250.0
+    """Outer radius of the initial-position shell [m], ≤ r_keepin_m; positions are uniform in the
+    shell's volume. Paper: 250."""
+    init_velocity: str = "drift_free"
+    """Mean initial relative velocity: "drift_free" = [0, -2 n x0, 0], the HCW condition without
+    secular along-track drift (the unforced chaser stays on a bounded relative orbit), or "rest" =
+    zero relative velocity. The paper does not publish its distribution."""
+    init_velocity_sigma_mps: float = 0.01
+    """Per-axis standard deviation [m/s], ≥ 0, of isotropic Gaussian noise added to the mean
+    initial velocity. Project choice (the paper gives none)."""
+    dv_max_mps: float = 0.1
+    """Maximum impulsive Δv norm per decision [m/s], > 0. The action's first three components
+    map to Δv = dv_max · a / max(1, ‖a‖). Paper: 0.1."""
+    tau_min_s: float = 10.0
+    """Shortest coast [s], > 0; u_τ = -1 maps to it. Paper: 10."""
+    tau_max_s: float = 300.0
+    """Longest coast [s], ≥ tau_min_s; u_τ = +1 maps to it (linear in between). Paper: 300."""
+    capture_threshold: float = 0.0
+    """A capture is requested when u_cap > capture_threshold, in [-1, 1). Paper: "decision threshold" (0)."""
+    novelty_deg: float = 10.0
+    """A capture is novel when its view direction is ≥ this angle [deg] from every earlier
+    successful capture of the episode, in [0, 180]. Paper: 10."""
+    budget: int = 31
+    """Successful (valid and novel) captures per episode, ≥ 1; reaching it terminates. Paper: 31."""
+    max_orbits: float = 10.0
+    """Episode duration limit in target orbital periods, > 0; reaching it truncates. Paper: 10."""
+    collision_penalty: float = 1.0
+    """Reward subtracted when an episode ends by collision, ≥ 0. Not given in the paper; the same in both envs."""
+    escape_penalty: float = 1.0
+    """Reward subtracted when the chaser leaves the keep-in sphere, ≥ 0. Not given in the paper."""
+    coast_check_dt_s: float = 30.0
+    """Spacing [s], ≥ 0, of the samples inside each coast at which collision and keep-in are also
+    checked (0: only at decisions). Project choice: a 300 s coast can pass through the 1 m sphere
+    between decisions; the paper does not say how it checks."""
+    sun_table_size: int = 3600
+    """Samples of the reward model's coefficients ĉ(s(ν)) tabulated over one orbit of true
+    anomaly, ≥ 16; the observation interpolates linearly (0.1° spacing by default). Project choice."""
+
+    def __post_init__(self) -> None:
+        for name in ("r_collision_m", "dv_max_mps", "tau_min_s", "max_orbits"):
+            v = getattr(self, name)
+            _check(_finite(v) and v > 0, name, v, "> 0")
+        for name in ("init_velocity_sigma_mps", "collision_penalty", "escape_penalty", "coast_check_dt_s"):
+            v = getattr(self, name)
+            _check(_finite(v) and v >= 0, name, v, ">= 0")
+        _check(
+            _finite(self.r_inspect_m) and self.r_inspect_m > self.r_collision_m,
+            "r_inspect_m", self.r_inspect_m, f"> r_collision_m ({self.r_collision_m})",
+        )
+        _check(
+            _finite(self.r_keepin_m) and self.r_keepin_m > self.r_inspect_m,
+            "r_keepin_m", self.r_keepin_m, f"> r_inspect_m ({self.r_inspect_m})",
+        )
+        _check(
+            _finite(self.init_r_max_m) and self.init_r_max_m <= self.r_keepin_m,
+            "init_r_max_m", self.init_r_max_m, f"<= r_keepin_m ({self.r_keepin_m})",
+        )
+        _check(
+            _finite(self.init_r_min_m) and self.r_collision_m < self.init_r_min_m <= self.init_r_max_m,
+            "init_r_min_m", self.init_r_min_m,
+            f"in (r_collision_m, init_r_max_m] = ({self.r_collision_m}, {self.init_r_max_m}]",
+        )
+        _check(self.init_velocity in INIT_VELOCITY_MODES, "init_velocity", self.init_velocity,
+               f"one of {INIT_VELOCITY_MODES}")
+        _check(_finite(self.tau_max_s) and self.tau_max_s >= self.tau_min_s,
+               "tau_max_s", self.tau_max_s, f">= tau_min_s ({self.tau_min_s})")
+        _check(_finite(self.capture_threshold) and -1 <= self.capture_threshold < 1,
+               "capture_threshold", self.capture_threshold, "in [-1, 1)")
+        _check(_finite(self.novelty_deg) and 0 <= self.novelty_deg <= 180,
+               "novelty_deg", self.novelty_deg, "in [0, 180]")
+        for name, low in (("budget", 1), ("sun_table_size", 16)):
+            v = getattr(self, name)
+            _check(isinstance(v, int) and not isinstance(v, bool) and v >= low, name, v, f"an int >= {low}")
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any] | None) -> "EnvConfig":
+        """From config section ``env`` (None: defaults); unknown keys raise ConfigError naming them."""
+        return from_dict(cls, dict(d or {}), "env")
+
+
+@dataclass(frozen=True)
+class CoverageConfig:
+    """Coverage-baseline waypoint rule (config section ``coverage``), after Stephenson et al. / bsk_rl."""
+
+    n_waypoints: int = 100
+    """Fibonacci waypoints on the unit sphere with outward normals, ≥ 1. Paper/bsk_rl: 100."""
+    view_angle_deg: float = 30.0
+    """A waypoint is seen when the view direction is within this angle [deg] of its normal, in (0, 180]. bsk_rl: 30."""
+    sun_angle_deg: float = 60.0
+    """...and the Sun is within this angle [deg] of its normal, in (0, 180]. Paper: 60."""
+
+    def __post_init__(self) -> None:
+        n = self.n_waypoints
+        _check(isinstance(n, int) and not isinstance(n, bool) and n >= 1, "coverage.n_waypoints", n, "an int >= 1")
+        for name in ("view_angle_deg", "sun_angle_deg"):
+            v = getattr(self, name)
+            _check(_finite(v) and 0 < v <= 180, f"coverage.{name}", v, "in (0, 180]")
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any] | None) -> "CoverageConfig":
+        """From config section ``coverage`` (None: defaults); unknown keys raise ConfigError naming them."""
+        return from_dict(cls, dict(d or {}), "coverage")

@@ -1,0 +1,401 @@
+"""Orbital inspection sMDP (paper: "SMDP Formulation", "Orbital and Inspection Environment").
+
+A chaser moves about a nadir-locked target on a circular orbit under HCW dynamics, in the target's
+LVLH/body frame (x radial, y along-track, z orbit normal; m, s). Each decision is
+
+    action a = [Δv_x, Δv_y, Δv_z, u_τ, u_cap] ∈ [-1, 1]^5                               (eq. 13)
+
+    Δv = dv_max · a[0:3] / max(1, ‖a[0:3]‖)       (impulsive, LVLH, ‖Δv‖ ≤ 0.1 m/s)
+    τ  = τ_min + (u_τ + 1)/2 · (τ_max − τ_min)     (coast, 10–300 s)
+    capture requested when u_cap > capture_threshold.
+
+Order within a step: a requested capture is evaluated at the current state s_t, **before** the
+manoeuvre; then Δv is applied and the state coasts for τ. A capture succeeds when it is valid
+(r_coll < ‖x‖ ≤ r_insp and the target not in eclipse, eq. 15) and novel (view direction
+v = x/‖x‖ at least ``novelty_deg`` from every earlier successful capture). Successful captures
+count against the budget (31); the step that uses the last one terminates the episode without
+coasting. An episode also terminates when the chaser comes within r_coll (collision) or leaves
+the keep-in sphere r_keepin (escape) at a decision or at a coast sample every ``coast_check_dt_s``
+(the state stops at that sample, and ``info["tau"]`` is the coast time up to it), and is truncated once ``max_orbits`` orbital periods have elapsed.
+
+Observation (float32), eq. (12), scaled to order one:
+
+    [0:3]   position x / r_insp                       (inspection sphere = unit ball)
+    [3:6]   velocity ẋ / (n r_insp)                   (n r_insp ≈ 0.28 m/s at 400 km)
+    [6]     consumed budget fraction b = k / budget   in [0, 1]
+    [7:9]   sin ν, cos ν of the target true anomaly
+    [9:12]  body-frame unit Sun direction s(ν)
+    [12]    I_valid at the current state (0/1)
+    [13]    I_novel at the current state (0/1)
+    [14:39] Splat-RL: SH coefficients ĉ(s) / √(4π) (so [14] is the sphere-mean predicted reward)
+    [14:14+W] coverage: inspected flag (0/1) of each of the W = 100 waypoints
+
+Rewards: Splat-RL r_t = I_cap I_valid I_novel r̂_GS(s_t, v_t) (eq. 14); coverage r_t = fraction of
+waypoints newly inspected by a successful capture; both minus ``collision_penalty`` or
+``escape_penalty`` on those terminations.
+
+``info`` of every step: ``tau`` [s] (coast duration, for the sMDP discount γ_t = exp(-β τ_t)),
+``delta_v`` [3] m/s (the impulse applied this step, LVLH),
+``capture`` (None, or a dict of the attempted capture: position [3] m, view_dir [3], sun_dir [3],
+true_anomaly rad, time_s, valid, novel, success, reward), ``delta_v_used`` [m/s] (Σ‖Δv‖ so far),
+``n_captures``, ``time_s``, ``true_anomaly`` and ``event`` ("", "collision", "escape", "budget",
+"time_limit").
+
+Episode start: position uniform in the volume of the shell init_r_min ≤ ‖x‖ ≤ init_r_max; velocity
+from ``init_velocity`` ("drift_free": [0, −2 n x0, 0], the no-drift HCW condition; "rest": 0) plus
+isotropic Gaussian noise of ``init_velocity_sigma_mps`` per axis; true anomaly uniform in [0, 2π).
+``reset(options={"state": [6], "true_anomaly": ν})`` fixes either (for tests and evaluation).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from splatrl.env.config import CoverageConfig, EnvConfig, OrbitConfig
+from splatrl.env.coverage import fibonacci_waypoints, inspected_by
+from splatrl.env.reward_model import N_COEFFS, RewardModel, SyntheticRewardModel
+from splatrl.orbit.hcw import mean_motion, stm_basis, stm_modes
+from splatrl.orbit.sun import eclipse_half_angle, sun_direction_body
+
+OBS_BASE = 14  # position, velocity, budget, sin/cos ν, Sun, valid, novel
+TWO_PI = 2.0 * math.pi
+EVENTS = ("", "collision", "escape", "budget", "time_limit")
+
+
+def _config(cls, value):
+    if value is None or isinstance(value, Mapping):
+        return cls.from_dict(value)
+    if isinstance(value, cls):
+        return value
+    raise TypeError(f"expected {cls.__name__}, a mapping or None, got {type(value).__name__}")
+
+
+class InspectionEnv(gym.Env):
+    """Shared sMDP dynamics, capture logic and termination; subclasses supply the image reward.
+
+    Subclass hooks: ``_extra_size`` (observation entries after index 14), ``_extra_bounds()``,
+    ``_reset_extra()``, ``_write_extra(tail)`` (fill the float32 observation tail in place; the
+    tail keeps its content between steps) and ``_image_reward(view [3], sun [3], record)`` -> float
+    for a successful capture (may add fields to ``record``).
+
+    The step works on Python floats and a few preallocated arrays because numpy's per-call
+    overhead on 3- and 6-vectors, not arithmetic, bounds the throughput.
+    """
+
+    metadata = {"render_modes": []}
+    _extra_size = 0
+
+    def __init__(self, config: EnvConfig | Mapping | None = None, orbit: OrbitConfig | Mapping | None = None):
+        super().__init__()
+        self.cfg: EnvConfig = _config(EnvConfig, config)
+        self.orbit_cfg: OrbitConfig = _config(OrbitConfig, orbit)
+        cfg = self.cfg
+        self.n = mean_motion(self.orbit_cfg.altitude_m)
+        self.period_s = TWO_PI / self.n
+        self.time_limit_s = cfg.max_orbits * self.period_s
+        self._pos_scale = 1.0 / cfg.r_inspect_m
+        self._vel_scale = 1.0 / (self.n * cfg.r_inspect_m)
+        # Eclipse is an arc of half-width h in true anomaly about the anti-Sun point; cos(h) > 1 never hits.
+        h = eclipse_half_angle(self.orbit_cfg.altitude_m, self.orbit_cfg.sun_elevation)
+        self._ecl_centre = self.orbit_cfg.sun_longitude + math.pi
+        self._cos_ecl_half = math.cos(h) if h > 0.0 else 2.0
+        self._sun_lon = self.orbit_cfg.sun_longitude
+        self._sun_cb = math.cos(self.orbit_cfg.sun_elevation)
+        self._sun_sb = math.sin(self.orbit_cfg.sun_elevation)
+        self._cos_novel = math.cos(math.radians(cfg.novelty_deg))
+        self._r_coll2 = cfg.r_collision_m**2
+        self._r_keep2 = cfg.r_keepin_m**2
+        # Φ(t) x0 = [1, cos nt, sin nt, nt] · (B x0). Interior coast samples sit at fixed times
+        # Δ, 2Δ, ... < τ, so their trig basis is computed once; only the end row changes per step.
+        self._check_dt = cfg.coast_check_dt_s
+        n_check = math.ceil(cfg.tau_max_s / self._check_dt) if self._check_dt > 0 else 0
+        self._check_basis = stm_basis(self.n, self._check_dt * np.arange(1, n_check + 1)).reshape(n_check, 4)
+        self._coast_basis = np.empty((n_check + 1, 4))
+        self._modes_t = stm_modes(self.n).reshape(24, 6)  # rows j*6+i: (B_j)_i, so ._dot(x0) = [B_j x0]_j
+        self._dirs = np.zeros((cfg.budget, 3))  # view directions of successful captures
+
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(5,), dtype=np.float32)
+        low = np.full(OBS_BASE + self._extra_size, -np.inf, dtype=np.float32)
+        high = -low
+        low[6:14], high[6:14] = -1.0, 1.0
+        low[6], low[12:14] = 0.0, 0.0
+        low[OBS_BASE:], high[OBS_BASE:] = self._extra_bounds()
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self._obs_buf = np.zeros(OBS_BASE + self._extra_size, dtype=np.float32)
+
+        self._state = np.zeros(6)
+        self._nu0 = 0.0
+        self._t = 0.0
+        self._k = 0
+        self._dv_used = 0.0
+
+    # -- subclass hooks -------------------------------------------------------------------------
+    def _extra_bounds(self) -> tuple[float, float]:
+        return -np.inf, np.inf
+
+    def _reset_extra(self) -> None:
+        pass
+
+    def _write_extra(self, tail: np.ndarray) -> None:
+        pass
+
+    def _image_reward(self, view: np.ndarray, sun: np.ndarray, record: dict) -> float:
+        raise NotImplementedError(f"{type(self).__name__} must define the image reward of a successful capture")
+
+    # -- state helpers --------------------------------------------------------------------------
+    @property
+    def true_anomaly(self) -> float:
+        """Current target true anomaly ν [rad] in [0, 2π)."""
+        return (self._nu0 + self.n * self._t) % TWO_PI
+
+    @property
+    def state(self) -> np.ndarray:
+        """Current chaser LVLH state [x, y, z, vx, vy, vz] (m, m/s), a copy."""
+        return self._state.copy()
+
+    def _indicators(self) -> None:
+        """Validity (eq. 15), novelty, view and Sun direction at the current state."""
+        x, y, z = self._state[:3].tolist()
+        r = math.sqrt(x * x + y * y + z * z)
+        nu = self.true_anomaly
+        self._nu = nu
+        self._eclipse = math.cos(nu - self._ecl_centre) > self._cos_ecl_half
+        self._valid = self.cfg.r_collision_m < r <= self.cfg.r_inspect_m and not self._eclipse
+        self._view = np.array((x / r, y / r, z / r) if r > 0.0 else (1.0, 0.0, 0.0))
+        k = self._k
+        # Python max over ≤ 31 floats beats a numpy reduction call on arrays this small.
+        self._novel = k == 0 or max(self._dirs[:k].dot(self._view).tolist()) <= self._cos_novel
+        d = nu - self._sun_lon
+        self._sun = (self._sun_cb * math.cos(d), -self._sun_cb * math.sin(d), self._sun_sb)
+
+    def _obs(self) -> np.ndarray:
+        x, y, z, vx, vy, vz = self._state.tolist()
+        p, v = self._pos_scale, self._vel_scale
+        buf = self._obs_buf
+        buf[:OBS_BASE] = (
+            x * p, y * p, z * p, vx * v, vy * v, vz * v, self._k / self.cfg.budget,
+            math.sin(self._nu), math.cos(self._nu), *self._sun, self._valid, self._novel,
+        )  # fmt: skip
+        self._write_extra(buf[OBS_BASE:])
+        return buf.copy()  # callers (vector envs, buffers) keep observations
+
+    def _info(self, tau: float, record: dict | None, event: str, dv: np.ndarray) -> dict[str, Any]:
+        return {
+            "tau": tau,
+            "delta_v": dv,
+            "capture": record,
+            "delta_v_used": self._dv_used,
+            "n_captures": self._k,
+            "time_s": self._t,
+            "true_anomaly": self._nu,
+            "event": event,
+        }
+
+    # -- gymnasium API --------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = sorted(set(options) - {"state", "true_anomaly"})
+        if unknown:
+            raise KeyError(f"unknown reset option(s) {unknown}; valid: ['state', 'true_anomaly']")
+        rng = self.np_random
+        cfg = self.cfg
+        if "state" in options:
+            state = np.asarray(options["state"], dtype=np.float64)
+            if state.shape != (6,) or not np.all(np.isfinite(state)):
+                raise ValueError(f"reset option 'state' must be a finite [6] vector, got {options['state']!r}")
+        else:
+            direction = rng.normal(size=3)
+            direction /= np.linalg.norm(direction)
+            lo, hi = cfg.init_r_min_m**3, cfg.init_r_max_m**3
+            pos = direction * (lo + rng.random() * (hi - lo)) ** (1.0 / 3.0)  # uniform in volume
+            vel = rng.normal(scale=cfg.init_velocity_sigma_mps, size=3)
+            if cfg.init_velocity == "drift_free":
+                vel[1] += -2.0 * self.n * pos[0]
+            state = np.concatenate([pos, vel])
+        nu0 = options["true_anomaly"] if "true_anomaly" in options else rng.random() * TWO_PI
+        if not np.isfinite(nu0):
+            raise ValueError(f"reset option 'true_anomaly' must be finite, got {nu0!r}")
+        self._state = state.copy()
+        self._nu0 = float(nu0) % TWO_PI
+        self._t = 0.0
+        self._k = 0
+        self._dv_used = 0.0
+        self._reset_extra()
+        self._indicators()
+        return self._obs(), self._info(0.0, None, "", np.zeros(3))
+
+    def step(self, action):
+        if type(action) is np.ndarray and action.ndim == 1:
+            a = action.tolist()
+        else:
+            a = np.ravel(np.asarray(action, dtype=np.float64)).tolist()
+        if len(a) != 5 or not math.isfinite(sum(a)):  # a NaN or ±inf entry makes the sum non-finite
+            raise ValueError(f"action must be a finite vector of 5 entries, got {action!r}")
+        ax, ay, az, u_tau, u_cap = [1.0 if u > 1.0 else (-1.0 if u < -1.0 else float(u)) for u in a]
+        cfg = self.cfg
+        reward = 0.0
+        record = None
+        if u_cap > cfg.capture_threshold:
+            success = self._valid and self._novel
+            record = {
+                "position": self._state[:3].copy(),
+                "view_dir": self._view.copy(),
+                "sun_dir": np.array(self._sun),
+                "true_anomaly": self._nu,
+                "time_s": self._t,
+                "valid": self._valid,
+                "novel": self._novel,
+                "success": success,
+                "reward": 0.0,
+            }
+            if success:
+                record["reward"] = reward = float(self._image_reward(self._view, record["sun_dir"], record))
+                self._dirs[self._k] = self._view
+                self._k += 1
+                if self._k >= cfg.budget:
+                    # The last image ends the episode at the capture: no manoeuvre, no coast.
+                    self._indicators()
+                    return self._obs(), reward, True, False, self._info(0.0, record, "budget", np.zeros(3))
+
+        # Impulse of norm ≤ dv_max, then coast for τ.
+        scale = cfg.dv_max_mps / max(1.0, math.sqrt(ax * ax + ay * ay + az * az))
+        dvx, dvy, dvz = ax * scale, ay * scale, az * scale
+        self._dv_used += math.sqrt(dvx * dvx + dvy * dvy + dvz * dvz)
+        x, y, z, vx, vy, vz = self._state.tolist()
+        kicked = np.array((x, y, z, vx + dvx, vy + dvy, vz + dvz))
+        tau = cfg.tau_min_s + 0.5 * (u_tau + 1.0) * (cfg.tau_max_s - cfg.tau_min_s)
+        m = max(0, math.ceil(tau / self._check_dt) - 1) if self._check_dt > 0 else 0  # interior samples < τ
+        basis = self._coast_basis
+        basis[:m] = self._check_basis[:m]
+        nt = self.n * tau
+        basis[m] = (1.0, math.cos(nt), math.sin(nt), nt)
+        # [m+1][6] states along the coast (ndarray.dot: less call overhead than @ at this size)
+        traj = basis[: m + 1].dot(self._modes_t.dot(kicked).reshape(4, 6)).tolist()
+        r2 = [p[0] * p[0] + p[1] * p[1] + p[2] * p[2] for p in traj]  # Python beats numpy calls at this size
+        event = ""
+        terminated = False
+        if min(r2) <= self._r_coll2 or max(r2) > self._r_keep2:
+            i = next(j for j, q in enumerate(r2) if q <= self._r_coll2 or q > self._r_keep2)  # first in time
+            terminated = True
+            event = "collision" if r2[i] <= self._r_coll2 else "escape"
+            reward -= cfg.collision_penalty if event == "collision" else cfg.escape_penalty
+            tau = tau if i == m else (i + 1) * self._check_dt
+            m = i
+        self._state = np.array(traj[m])
+        self._t += tau
+        truncated = not terminated and self._t >= self.time_limit_s
+        if truncated:
+            event = "time_limit"
+        self._indicators()
+        return self._obs(), reward, terminated, truncated, self._info(tau, record, event, np.array((dvx, dvy, dvz)))
+
+
+class SplatRLInspectionEnv(InspectionEnv):
+    """Splat-RL environment: image reward eq. (14) from a Sun-conditioned SH reward model.
+
+    Args:
+        config: :class:`EnvConfig`, a mapping (config section ``env``) or None for the paper's values.
+        orbit: :class:`OrbitConfig`, a mapping (section ``orbit``) or None.
+        reward_model: any :class:`RewardModel`; None builds :class:`SyntheticRewardModel`.
+
+    Observation entries [14:39] hold ĉ(s(ν)) / √(4π), tabulated once over ν (``sun_table_size``
+    points, linear interpolation) because the Sun, and so ĉ, depends on the true anomaly only.
+    The capture reward itself calls ``reward_model.reward`` exactly.
+    """
+
+    _extra_size = N_COEFFS
+
+    def __init__(
+        self,
+        config: EnvConfig | Mapping | None = None,
+        orbit: OrbitConfig | Mapping | None = None,
+        reward_model: RewardModel | None = None,
+    ):
+        self.reward_model = SyntheticRewardModel() if reward_model is None else reward_model
+        if not isinstance(self.reward_model, RewardModel):
+            raise TypeError(
+                f"reward_model must provide reward(sun_dirs, view_dirs) and coefficients(sun_dirs), "
+                f"got {type(self.reward_model).__name__}"
+            )
+        super().__init__(config, orbit)
+        m = self.cfg.sun_table_size
+        nu = np.arange(m + 1) * (TWO_PI / m)  # closed table: row m repeats row 0
+        sun = sun_direction_body(nu, self.orbit_cfg.sun_longitude, self.orbit_cfg.sun_elevation)
+        coeffs = np.asarray(self.reward_model.coefficients(sun), dtype=np.float64)
+        if coeffs.shape != (m + 1, N_COEFFS) or not np.all(np.isfinite(coeffs)):
+            raise ValueError(f"reward_model.coefficients must return finite [N, {N_COEFFS}], got {coeffs.shape}")
+        table = coeffs / math.sqrt(4.0 * math.pi)
+        self._coeff_table = table[:-1].astype(np.float32)
+        self._coeff_delta = np.diff(table, axis=0).astype(np.float32)  # for linear interpolation
+        self._table_step = m / TWO_PI
+
+    def _write_extra(self, tail: np.ndarray) -> None:
+        u = (self._nu % TWO_PI) * self._table_step
+        i = min(int(u), self.cfg.sun_table_size - 1)
+        np.multiply(self._coeff_delta[i], u - i, out=tail)
+        tail += self._coeff_table[i]
+
+    def _image_reward(self, view: np.ndarray, sun: np.ndarray, record: dict) -> float:
+        r = float(np.asarray(self.reward_model.reward(sun[None], view[None])).reshape(-1)[0])
+        if not 0.0 <= r <= 1.0:
+            raise ValueError(f"reward_model.reward returned {r!r}, outside [0, 1]")
+        return r
+
+
+class CoverageInspectionEnv(InspectionEnv):
+    """Illumination-aware coverage baseline (Stephenson et al.; bsk_rl RSO inspection).
+
+    A successful capture with view v and Sun s inspects every uninspected waypoint n̂ with
+    n̂·v ≥ cos(view_angle) and n̂·s ≥ cos(sun_angle); the reward is the fraction of all
+    waypoints newly inspected. Observation entries [14:14+W] are the inspected flags.
+
+    Args:
+        config, orbit: as for :class:`SplatRLInspectionEnv`.
+        coverage: :class:`CoverageConfig`, a mapping (section ``coverage``) or None.
+        initial_inspected: bool [W] waypoints already inspected at every reset (e.g.
+            :func:`splatrl.env.coverage.initial_coverage` of the coarse-GS training views); None: none.
+    """
+
+    def __init__(
+        self,
+        config: EnvConfig | Mapping | None = None,
+        orbit: OrbitConfig | Mapping | None = None,
+        coverage: CoverageConfig | Mapping | None = None,
+        initial_inspected: np.ndarray | None = None,
+    ):
+        self.coverage_cfg: CoverageConfig = _config(CoverageConfig, coverage)
+        w = self.coverage_cfg.n_waypoints
+        self._extra_size = w
+        self.waypoints = fibonacci_waypoints(w)
+        if initial_inspected is None:
+            initial_inspected = np.zeros(w, dtype=bool)
+        init = np.asarray(initial_inspected)
+        if init.shape != (w,) or not (init.dtype == bool or np.isin(init, (0, 1)).all()):
+            raise ValueError(f"initial_inspected must be bool [{w}] (n_waypoints), got shape {init.shape}, dtype {init.dtype}")
+        self.initial_inspected = init.astype(bool)
+        self.inspected = self.initial_inspected.copy()
+        super().__init__(config, orbit)
+
+    def _extra_bounds(self) -> tuple[float, float]:
+        return 0.0, 1.0
+
+    def _reset_extra(self) -> None:
+        self.inspected = self.initial_inspected.copy()
+        self._obs_buf[OBS_BASE:] = self.inspected
+
+    # The flags change only at captures, so the observation tail is written there, not every step.
+
+    def _image_reward(self, view: np.ndarray, sun: np.ndarray, record: dict) -> float:
+        new = inspected_by(view[None], sun[None], self.waypoints, self.coverage_cfg)[0] & ~self.inspected
+        self.inspected |= new
+        self._obs_buf[OBS_BASE:] = self.inspected
+        n_new = int(new.sum())
+        record["waypoints_new"] = n_new
+        return n_new / self.coverage_cfg.n_waypoints
