@@ -68,8 +68,9 @@ class EnvConfig:
     checked (0: only at decisions). Project choice: a 300 s coast can pass through the 1 m sphere
     between decisions; the paper does not say how it checks."""
     sun_table_size: int = 3600
-    """Samples of the reward model's coefficients ĉ(s(ν)) tabulated over one orbit of true
-    anomaly, ≥ 16; the observation interpolates linearly (0.1° spacing by default). Project choice."""
+    """Samples of the reward model's coefficients ĉ(s(ν)) tabulated over one orbit of true anomaly,
+    ≥ 16; the observation uses the nearest sample (0.1° spacing by default). Project choice:
+    evaluating the MLP every step would dominate the step time."""
 
     def __post_init__(self) -> None:
         for name in ("r_collision_m", "dv_max_mps", "tau_min_s", "max_orbits"):

@@ -15,8 +15,9 @@ manoeuvre; then Δv is applied and the state coasts for τ. A capture succeeds w
 v = x/‖x‖ at least ``novelty_deg`` from every earlier successful capture). Successful captures
 count against the budget (31); the step that uses the last one terminates the episode without
 coasting. An episode also terminates when the chaser comes within r_coll (collision) or leaves
-the keep-in sphere r_keepin (escape) at a decision or at a coast sample every ``coast_check_dt_s``
-(the state stops at that sample, and ``info["tau"]`` is the coast time up to it), and is truncated once ``max_orbits`` orbital periods have elapsed.
+the keep-in sphere r_keepin (escape) during a coast, checked on samples every ``coast_check_dt_s``
+and, for collision, on the chords between them (the state stops where it happened and
+``info["tau"]`` is the coast time up to it); it is truncated once ``max_orbits`` orbital periods have elapsed.
 
 Observation (float32), eq. (12), scaled to order one:
 
@@ -129,7 +130,7 @@ class InspectionEnv(gym.Env):
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self._obs_buf = np.zeros(OBS_BASE + self._extra_size, dtype=np.float32)
 
-        self._state = np.zeros(6)
+        self._state = [0.0] * 6  # Python floats: cheaper than a 6-array for per-step scalar math
         self._nu0 = 0.0
         self._t = 0.0
         self._k = 0
@@ -157,11 +158,11 @@ class InspectionEnv(gym.Env):
     @property
     def state(self) -> np.ndarray:
         """Current chaser LVLH state [x, y, z, vx, vy, vz] (m, m/s), a copy."""
-        return self._state.copy()
+        return np.array(self._state)
 
     def _indicators(self) -> None:
         """Validity (eq. 15), novelty, view and Sun direction at the current state."""
-        x, y, z = self._state[:3].tolist()
+        x, y, z = self._state[:3]
         r = math.sqrt(x * x + y * y + z * z)
         nu = self.true_anomaly
         self._nu = nu
@@ -175,7 +176,7 @@ class InspectionEnv(gym.Env):
         self._sun = (self._sun_cb * math.cos(d), -self._sun_cb * math.sin(d), self._sun_sb)
 
     def _obs(self) -> np.ndarray:
-        x, y, z, vx, vy, vz = self._state.tolist()
+        x, y, z, vx, vy, vz = self._state
         p, v = self._pos_scale, self._vel_scale
         buf = self._obs_buf
         buf[:OBS_BASE] = (
@@ -197,6 +198,36 @@ class InspectionEnv(gym.Env):
             "event": event,
         }
 
+    def _collision_time(self, start, traj, r2, tau: float) -> float:
+        """Earliest time [s] in the coast at which the range reaches r_coll (inf if it does not).
+
+        ``start`` is the position at the decision, ``traj`` the coast samples (at Δ, 2Δ, ... and τ,
+        Δ = ``coast_check_dt_s``) and ``r2`` their squared ranges. Between samples (an arc of
+        ≤ n Δ ≈ 2° of the orbit) the path is taken as the chord; range along a chord is convex, so
+        the closest approach lies on one of the two chords beside the closest sample, and only
+        those are solved for the entry into the sphere |p + u (q − p)| = r_coll.
+        """
+        i = r2.index(min(r2))
+        last = len(traj) - 1
+        dt = self._check_dt
+        for j in (i - 1, i):  # chord from sample j (j = -1: the decision point) to sample j + 1
+            if j + 1 > last:
+                break
+            p = start if j < 0 else traj[j]
+            q = traj[j + 1]
+            d0, d1, d2 = q[0] - p[0], q[1] - p[1], q[2] - p[2]
+            dd = d0 * d0 + d1 * d1 + d2 * d2
+            pd = p[0] * d0 + p[1] * d1 + p[2] * d2
+            disc = pd * pd - dd * (p[0] * p[0] + p[1] * p[1] + p[2] * p[2] - self._r_coll2)
+            if dd == 0.0 or disc < 0.0:
+                continue
+            u = (-pd - math.sqrt(disc)) / dd  # first root: entering the sphere
+            if 0.0 <= u <= 1.0:
+                t0 = (j + 1) * dt
+                t1 = tau if j + 1 == last else (j + 2) * dt
+                return t0 + u * (t1 - t0)
+        return math.inf
+
     # -- gymnasium API --------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -210,6 +241,12 @@ class InspectionEnv(gym.Env):
             state = np.asarray(options["state"], dtype=np.float64)
             if state.shape != (6,) or not np.all(np.isfinite(state)):
                 raise ValueError(f"reset option 'state' must be a finite [6] vector, got {options['state']!r}")
+            r = float(np.linalg.norm(state[:3]))
+            if not cfg.r_collision_m < r <= cfg.r_keepin_m:
+                raise ValueError(
+                    f"reset option 'state' has range {r} m, outside (r_collision_m, r_keepin_m] = "
+                    f"({cfg.r_collision_m}, {cfg.r_keepin_m}]"
+                )
         else:
             direction = rng.normal(size=3)
             direction /= np.linalg.norm(direction)
@@ -222,7 +259,7 @@ class InspectionEnv(gym.Env):
         nu0 = options["true_anomaly"] if "true_anomaly" in options else rng.random() * TWO_PI
         if not np.isfinite(nu0):
             raise ValueError(f"reset option 'true_anomaly' must be finite, got {nu0!r}")
-        self._state = state.copy()
+        self._state = state.tolist()
         self._nu0 = float(nu0) % TWO_PI
         self._t = 0.0
         self._k = 0
@@ -245,7 +282,7 @@ class InspectionEnv(gym.Env):
         if u_cap > cfg.capture_threshold:
             success = self._valid and self._novel
             record = {
-                "position": self._state[:3].copy(),
+                "position": np.array(self._state[:3]),
                 "view_dir": self._view.copy(),
                 "sun_dir": np.array(self._sun),
                 "true_anomaly": self._nu,
@@ -268,7 +305,7 @@ class InspectionEnv(gym.Env):
         scale = cfg.dv_max_mps / max(1.0, math.sqrt(ax * ax + ay * ay + az * az))
         dvx, dvy, dvz = ax * scale, ay * scale, az * scale
         self._dv_used += math.sqrt(dvx * dvx + dvy * dvy + dvz * dvz)
-        x, y, z, vx, vy, vz = self._state.tolist()
+        x, y, z, vx, vy, vz = self._state
         kicked = np.array((x, y, z, vx + dvx, vy + dvy, vz + dvz))
         tau = cfg.tau_min_s + 0.5 * (u_tau + 1.0) * (cfg.tau_max_s - cfg.tau_min_s)
         m = max(0, math.ceil(tau / self._check_dt) - 1) if self._check_dt > 0 else 0  # interior samples < τ
@@ -279,16 +316,21 @@ class InspectionEnv(gym.Env):
         # [m+1][6] states along the coast (ndarray.dot: less call overhead than @ at this size)
         traj = basis[: m + 1].dot(self._modes_t.dot(kicked).reshape(4, 6)).tolist()
         r2 = [p[0] * p[0] + p[1] * p[1] + p[2] * p[2] for p in traj]  # Python beats numpy calls at this size
-        event = ""
-        terminated = False
-        if min(r2) <= self._r_coll2 or max(r2) > self._r_keep2:
-            i = next(j for j, q in enumerate(r2) if q <= self._r_coll2 or q > self._r_keep2)  # first in time
-            terminated = True
-            event = "collision" if r2[i] <= self._r_coll2 else "escape"
+        t_event, event = math.inf, ""
+        if max(r2) > self._r_keep2:
+            j = next(j for j, q in enumerate(r2) if q > self._r_keep2)  # the first sample outside
+            t_event, event = (tau if j == m else (j + 1) * self._check_dt), "escape"  # to within Δ
+        t_hit = self._collision_time((x, y, z), traj, r2, tau)
+        if t_hit <= t_event and t_hit < math.inf:
+            t_event, event = t_hit, "collision"
+        terminated = bool(event)
+        if terminated:
             reward -= cfg.collision_penalty if event == "collision" else cfg.escape_penalty
-            tau = tau if i == m else (i + 1) * self._check_dt
-            m = i
-        self._state = np.array(traj[m])
+            tau = t_event
+            basis[0] = (1.0, math.cos(self.n * tau), math.sin(self.n * tau), self.n * tau)
+            self._state = basis[0].dot(self._modes_t.dot(kicked).reshape(4, 6)).tolist()
+        else:
+            self._state = traj[m]
         self._t += tau
         truncated = not terminated and self._t >= self.time_limit_s
         if truncated:
@@ -306,7 +348,8 @@ class SplatRLInspectionEnv(InspectionEnv):
         reward_model: any :class:`RewardModel`; None builds :class:`SyntheticRewardModel`.
 
     Observation entries [14:39] hold ĉ(s(ν)) / √(4π), tabulated once over ν (``sun_table_size``
-    points, linear interpolation) because the Sun, and so ĉ, depends on the true anomaly only.
+    points; the observation takes the nearest, ≤ 0.05° of true anomaly away by default) because the
+    Sun, and so ĉ, depends on the true anomaly only.
     The capture reward itself calls ``reward_model.reward`` exactly.
     """
 
@@ -326,21 +369,15 @@ class SplatRLInspectionEnv(InspectionEnv):
             )
         super().__init__(config, orbit)
         m = self.cfg.sun_table_size
-        nu = np.arange(m + 1) * (TWO_PI / m)  # closed table: row m repeats row 0
-        sun = sun_direction_body(nu, self.orbit_cfg.sun_longitude, self.orbit_cfg.sun_elevation)
+        sun = sun_direction_body(np.arange(m) * (TWO_PI / m), self.orbit_cfg.sun_longitude, self.orbit_cfg.sun_elevation)
         coeffs = np.asarray(self.reward_model.coefficients(sun), dtype=np.float64)
-        if coeffs.shape != (m + 1, N_COEFFS) or not np.all(np.isfinite(coeffs)):
+        if coeffs.shape != (m, N_COEFFS) or not np.all(np.isfinite(coeffs)):
             raise ValueError(f"reward_model.coefficients must return finite [N, {N_COEFFS}], got {coeffs.shape}")
-        table = coeffs / math.sqrt(4.0 * math.pi)
-        self._coeff_table = table[:-1].astype(np.float32)
-        self._coeff_delta = np.diff(table, axis=0).astype(np.float32)  # for linear interpolation
+        self._coeff_table = (coeffs / math.sqrt(4.0 * math.pi)).astype(np.float32)
         self._table_step = m / TWO_PI
 
     def _write_extra(self, tail: np.ndarray) -> None:
-        u = (self._nu % TWO_PI) * self._table_step
-        i = min(int(u), self.cfg.sun_table_size - 1)
-        np.multiply(self._coeff_delta[i], u - i, out=tail)
-        tail += self._coeff_table[i]
+        tail[:] = self._coeff_table[int(self._nu * self._table_step + 0.5) % self.cfg.sun_table_size]
 
     def _image_reward(self, view: np.ndarray, sun: np.ndarray, record: dict) -> float:
         r = float(np.asarray(self.reward_model.reward(sun[None], view[None])).reshape(-1)[0])
