@@ -1,0 +1,133 @@
+"""PSNR grid: the reconstruction error of a GS model over Sun contexts × view directions (eqs. 9–10).
+
+For each Sun context and each full-sphere view direction the GS model and the ground truth are
+rendered with the same camera; PSNR (eq. 9) of the pair is mapped to a reward in [0, 1] (eq. 10).
+Eclipse contexts are not rendered: their reward is 0 by the paper's rule and their PSNR is NaN.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable, Sequence
+
+import numpy as np
+import pandas as pd
+
+# MSE floor: identical images would give PSNR = +inf, which CSV and the mean per context cannot
+# hold; 1e-10 caps PSNR at 100 dB, far above any reward bound, so the reward is unaffected.
+MSE_FLOOR = 1e-10
+
+# Columns of the grid table, in order (directions are body-frame unit vectors).
+GRID_COLUMNS = [
+    "context", "true_anomaly", "eclipse", "sun_x", "sun_y", "sun_z",
+    "view", "view_x", "view_y", "view_z", "mse", "psnr", "reward",
+]  # fmt: skip
+
+RenderFn = Callable[..., object]
+"""``render(viewmat [4,4], K [3,3], width, height, sun_dir [3]) -> rgb [H,W,3] in [0,1]``."""
+
+
+def psnr(pred, target) -> float:
+    """PSNR [dB] of eq. (9), 10·log10(1 / MSE), for images with values normalised to [0, 1].
+
+    ``pred`` and ``target`` are arrays of equal shape (e.g. [H,W,3]); the MSE runs over all
+    entries, background included. MSE is floored at :data:`MSE_FLOOR` (PSNR ≤ 100 dB).
+    """
+    pred = np.asarray(pred, dtype=np.float64)
+    target = np.asarray(target, dtype=np.float64)
+    if pred.shape != target.shape:
+        raise ValueError(f"psnr: image shapes differ, pred {pred.shape} vs target {target.shape}")
+    mse = float(np.mean((pred - target) ** 2))
+    if not np.isfinite(mse):
+        raise ValueError("psnr: images contain non-finite values")
+    return float(10.0 * np.log10(1.0 / max(mse, MSE_FLOOR)))
+
+
+def psnr_reward(p, low_db: float = 20.0, high_db: float = 35.0):
+    """Reward of eq. (10): clip((high - p) / (high - low), 0, 1); 1 at or below ``low_db``, 0 at or above ``high_db``.
+
+    ``p`` is a PSNR [dB], scalar or array; NaN stays NaN. Returns float or array like ``p``.
+    """
+    if not high_db > low_db:
+        raise ValueError(f"psnr_reward: high_db ({high_db}) must exceed low_db ({low_db})")
+    r = np.clip((high_db - np.asarray(p, dtype=np.float64)) / (high_db - low_db), 0.0, 1.0)
+    return float(r) if r.ndim == 0 else r
+
+
+def _rgb_numpy(img) -> np.ndarray:
+    """Render output (numpy or torch, possibly on a GPU or requiring grad) as float64 numpy."""
+    if hasattr(img, "detach"):
+        img = img.detach().cpu().numpy()
+    return np.asarray(img, dtype=np.float64)
+
+
+def compute_psnr_grid(
+    render_pred: RenderFn,
+    render_gt: RenderFn,
+    camera: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    sun_contexts: Sequence[dict],
+    view_dirs: np.ndarray,
+    width: int,
+    height: int,
+    psnr_low_db: float = 20.0,
+    psnr_high_db: float = 35.0,
+) -> tuple[pd.DataFrame, dict]:
+    """Render prediction and ground truth per (Sun context, view direction) and score them.
+
+    Args:
+        render_pred: GS model renderer ``(viewmat, K, width, height, sun_dir) -> rgb [H,W,3]``.
+        render_gt: ground-truth renderer with the same signature.
+        camera: ``view_dir [3] -> (viewmat [4,4], K [3,3])`` (e.g. :func:`splatrl.render.camera.look_at`
+            with the dataset's distance and radius bound in).
+        sun_contexts: dicts with ``index`` (int), ``true_anomaly`` [rad], ``sun_dir`` [3] (body
+            frame) and ``eclipse`` (bool), as in the dataset's ``meta.json``.
+        view_dirs: [V,3] unit view directions (target → camera, body frame).
+        width, height: image size [px].
+        psnr_low_db, psnr_high_db: bounds of eq. (10).
+
+    Returns:
+        (table, timing): ``table`` has one row per (context, view) with :data:`GRID_COLUMNS`;
+        eclipse rows have NaN mse/psnr and reward 0. ``timing`` holds seconds spent in
+        ``render_pred`` and ``render_gt`` and the number of rendered pairs.
+    """
+    view_dirs = np.asarray(view_dirs, dtype=np.float64)
+    if view_dirs.ndim != 2 or view_dirs.shape[1] != 3 or len(view_dirs) == 0:
+        raise ValueError(f"view_dirs must have shape [V,3] with V >= 1, got {view_dirs.shape}")
+    if not sun_contexts:
+        raise ValueError("sun_contexts is empty")
+    cams = [camera(v) for v in view_dirs]  # the same cameras for every context
+    rows = []
+    t_pred = t_gt = 0.0
+    n_rendered = 0
+    for ctx in sun_contexts:
+        missing = {"index", "true_anomaly", "sun_dir", "eclipse"} - set(ctx)
+        if missing:
+            raise ValueError(f"sun context {ctx!r} lacks key(s) {sorted(missing)}")
+        sun = np.asarray(ctx["sun_dir"], dtype=np.float64)
+        if sun.shape != (3,):
+            raise ValueError(f"sun context {ctx['index']}: sun_dir must have 3 components, got {ctx['sun_dir']!r}")
+        eclipse = bool(ctx["eclipse"])
+        for vi, (v, (viewmat, K)) in enumerate(zip(view_dirs, cams)):
+            mse = p = np.nan
+            reward = 0.0  # the paper's rule: no reward in eclipse
+            if not eclipse:
+                t0 = time.perf_counter()
+                pred = _rgb_numpy(render_pred(viewmat, K, width, height, sun))
+                t1 = time.perf_counter()
+                gt = _rgb_numpy(render_gt(viewmat, K, width, height, sun))
+                t2 = time.perf_counter()
+                t_pred += t1 - t0
+                t_gt += t2 - t1
+                n_rendered += 1
+                if pred.shape != (height, width, 3) or gt.shape != (height, width, 3):
+                    raise ValueError(
+                        f"renderers must return [H,W,3] = {(height, width, 3)}, got pred {pred.shape}, gt {gt.shape}"
+                    )
+                mse = float(np.mean((pred - gt) ** 2))
+                p = psnr(pred, gt)
+                reward = psnr_reward(p, psnr_low_db, psnr_high_db)
+            rows.append(
+                (int(ctx["index"]), float(ctx["true_anomaly"]), eclipse, *sun, vi, *v, mse, p, reward)
+            )
+    table = pd.DataFrame(rows, columns=GRID_COLUMNS)
+    return table, {"render_pred_s": t_pred, "render_gt_s": t_gt, "n_rendered": n_rendered}
