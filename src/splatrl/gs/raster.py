@@ -61,18 +61,31 @@ def _lib() -> ctypes.CDLL:
     return _LIB
 
 
+def _rotation_basis() -> torch.Tensor:
+    """[16, 9]: maps the outer product q qᵀ (flattened, index 4a+b over w,x,y,z) of a unit
+    quaternion to R - I (flattened row-major), R the rotation matrix."""
+    w, x, y, z = range(4)
+    terms = {  # entry (row, col) of R - I: list of (coefficient, a, b) for q_a q_b
+        (0, 0): [(-2, y, y), (-2, z, z)], (0, 1): [(2, x, y), (-2, w, z)], (0, 2): [(2, x, z), (2, w, y)],
+        (1, 0): [(2, x, y), (2, w, z)], (1, 1): [(-2, x, x), (-2, z, z)], (1, 2): [(2, y, z), (-2, w, x)],
+        (2, 0): [(2, x, z), (-2, w, y)], (2, 1): [(2, y, z), (2, w, x)], (2, 2): [(-2, x, x), (-2, y, y)],
+    }
+    basis = torch.zeros(16, 9)
+    for (r, c), lst in terms.items():
+        for coef, i, j in lst:
+            basis[4 * i + j, 3 * r + c] += coef
+    return basis
+
+
+_ROT_BASIS = _rotation_basis()
+
+
 def quat_to_rotmat(quats: torch.Tensor) -> torch.Tensor:
-    """Rotation matrices [N,3,3] of quaternions [N,4] (w, x, y, z; normalised here)."""
+    """Rotation matrices [N,3,3] of quaternions [N,4] (w, x, y, z; need not be unit length)."""
     q = quats / quats.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-    w, x, y, z = q.unbind(-1)
-    return torch.stack(
-        [
-            1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
-        ],
-        dim=-1,
-    ).reshape(q.shape[:-1] + (3, 3))
+    qq = (q[:, :, None] * q[:, None, :]).reshape(-1, 16)
+    eye = torch.eye(3, dtype=q.dtype, device=q.device).reshape(9)
+    return (qq @ _ROT_BASIS.to(q) + eye).reshape(-1, 3, 3)
 
 
 def project(means, quats, scales, opacities, viewmat, K, width: int, height: int) -> dict:
@@ -87,30 +100,29 @@ def project(means, quats, scales, opacities, viewmat, K, width: int, height: int
     alpha >= 1/255; 0 where culled: behind the near plane or opacity < 1/255).
     """
     R, t = viewmat[:3, :3], viewmat[:3, 3]
-    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    # Intrinsics as Python floats: scalar-tensor ops cost a dispatch each, and K gets no gradient.
+    fx, fy, cx, cy = (float(v) for v in (K[0, 0], K[1, 1], K[0, 2], K[1, 2]))
     p_cam = means @ R.T + t
     x, y, z = p_cam.unbind(-1)
     in_front = z > NEAR_PLANE
-    zs = torch.where(in_front, z, torch.ones_like(z))  # keeps culled entries finite
-    # Clamp the Jacobian's evaluation point to a little beyond the frustum (as 3DGS/gsplat do), so
-    # Gaussians far off-screen do not get degenerate, huge footprints.
+    inv_z = 1.0 / torch.where(in_front, z, torch.ones_like(z))  # keeps culled entries finite
+    # Evaluate the Jacobian at a point clamped to a little beyond the frustum (as 3DGS/gsplat do),
+    # so Gaussians far off-screen do not get degenerate, huge footprints.
     tan_x, tan_y = 0.5 * width / fx, 0.5 * height / fy
-    lim_xp, lim_xn = (width - cx) / fx + 0.3 * tan_x, cx / fx + 0.3 * tan_x
-    lim_yp, lim_yn = (height - cy) / fy + 0.3 * tan_y, cy / fy + 0.3 * tan_y
-    tx = zs * torch.clamp(x / zs, -lim_xn, lim_xp)
-    ty = zs * torch.clamp(y / zs, -lim_yn, lim_yp)
-    zero = torch.zeros_like(zs)
-    J = torch.stack([fx / zs, zero, -fx * tx / zs**2, zero, fy / zs, -fy * ty / zs**2], -1).reshape(-1, 2, 3)
-    M = quat_to_rotmat(quats) * scales[:, None, :]  # rotation times diag(scale)
-    cov_world = M @ M.transpose(1, 2)
-    cov_cam = R @ cov_world @ R.T
-    cov2d = J @ cov_cam @ J.transpose(1, 2)
-    a = cov2d[:, 0, 0] + EPS2D
-    b = cov2d[:, 0, 1]
-    c = cov2d[:, 1, 1] + EPS2D
+    ux = torch.clamp(x * inv_z, -(cx / fx + 0.3 * tan_x), (width - cx) / fx + 0.3 * tan_x)
+    uy = torch.clamp(y * inv_z, -(cy / fy + 0.3 * tan_y), (height - cy) / fy + 0.3 * tan_y)
+    # Σ2d = J W M Mᵀ Wᵀ Jᵀ with M = rot(q)·diag(s): form the two rows of J W M directly (one GEMM
+    # and elementwise ops; batched 3x3 matmuls are far slower in PyTorch on CPU).
+    Mt = quat_to_rotmat(quats).transpose(1, 2) * scales[:, :, None]  # [N, column j of M, xyz]
+    WM = (Mt.reshape(-1, 3) @ R.T).reshape(-1, 3, 3)  # [N, column j, camera axis]
+    j0 = (fx * inv_z)[:, None] * (WM[..., 0] - ux[:, None] * WM[..., 2])
+    j1 = (fy * inv_z)[:, None] * (WM[..., 1] - uy[:, None] * WM[..., 2])
+    a = (j0 * j0).sum(-1) + EPS2D
+    b = (j0 * j1).sum(-1)
+    c = (j1 * j1).sum(-1) + EPS2D
     det = (a * c - b * b).clamp_min(1e-12)
     conics = torch.stack([c / det, -b / det, a / det], -1)
-    means2d = torch.stack([fx * x / zs + cx, fy * y / zs + cy], -1)
+    means2d = torch.stack([fx * x * inv_z + cx, fy * y * inv_z + cy], -1)
     with torch.no_grad():
         # alpha >= 1/255 iff power <= ln(255 o); the ellipse's x half-extent is sqrt(2 ln(255 o) Σxx).
         level = torch.log(opacities.detach().clamp_min(1e-12) / ALPHA_MIN)

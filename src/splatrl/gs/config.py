@@ -1,0 +1,144 @@
+"""Typed config of Gaussian-splatting training (YAML section ``gs``).
+
+Defaults are the 3DGS paper's (Kerbl et al. 2023; the paper under reproduction trains 30,000
+iterations with Nerfstudio's splatfacto, which uses them too). ``config/config.yaml`` shortens the
+schedule for 2 CPU cores; every schedule field is an absolute iteration count so a shorter run
+states its own schedule explicitly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+from splatrl.config import from_dict
+from splatrl.gs.raster import BACKENDS
+
+APPEARANCES = ("sun", "sh")
+INITS = ("depth", "random")
+
+
+@dataclass(frozen=True)
+class GSConfig:
+    """Hyperparameters of :func:`splatrl.gs.train.train` (one field per hyperparameter)."""
+
+    iterations: int = 30000
+    """Optimisation steps, one training image per step, >= 1. Paper / 3DGS: 30000."""
+    appearance: str = "sun"
+    """Colour model: "sun" (per-Gaussian albedo, normal, Sun-visibility and specular terms lit by the
+    body-frame Sun direction, plus a view-dependent SH residual) or "sh" (static view-dependent SH,
+    plain 3DGS, which ignores the Sun)."""
+    sh_degree: int = 3
+    """Largest degree of the view-dependent SH colour (residual in "sun" mode), 0..3. 3DGS: 3."""
+    sh_degree_interval: int = 1000
+    """Iterations between increases of the active SH degree (starts at 0), >= 1. 3DGS: 1000."""
+    sun_vis_degree: int = 2
+    """Degree of the per-Gaussian real-SH function of the Sun direction whose sigmoid is the
+    Gaussian's Sun visibility (cast shadows), 0..4. Only "sun" mode."""
+    specular_exponent: float = 32.0
+    """Blinn-Phong exponent of the learned specular lobe ("sun" mode), > 0."""
+    init: str = "depth"
+    """Initial point cloud: "depth" back-projects the training images' depth maps (the analogue of
+    SfM points from the training images), "random" samples the bounding sphere."""
+    init_points: int = 5000
+    """Initial number of Gaussians, >= 1. (3DGS: the SfM points.)"""
+    init_opacity: float = 0.1
+    """Initial opacity, in (0, 1). 3DGS: 0.1."""
+    lr_means: float = 1.6e-4
+    """Initial learning rate of means, times the scene extent [m]. 3DGS: 1.6e-4."""
+    lr_means_final: float = 1.6e-6
+    """Final learning rate of means (exponential decay over ``iterations``), times the scene extent. 3DGS: 1.6e-6."""
+    lr_scales: float = 5e-3
+    """Learning rate of log-scales. 3DGS: 5e-3."""
+    lr_quats: float = 1e-3
+    """Learning rate of quaternions. 3DGS: 1e-3."""
+    lr_opacities: float = 5e-2
+    """Learning rate of opacity logits. 3DGS: 5e-2 (gsplat; the 3DGS code uses 2.5e-2 after its v1)."""
+    lr_color: float = 2.5e-3
+    """Learning rate of the base colour (SH DC, or albedo logits in "sun" mode). 3DGS: 2.5e-3."""
+    lr_sh_rest: float = 1.25e-4
+    """Learning rate of higher SH coefficients. 3DGS: 2.5e-3 / 20."""
+    lr_normals: float = 1e-2
+    """Learning rate of per-Gaussian normals ("sun" mode)."""
+    lr_sun_vis: float = 2.5e-2
+    """Learning rate of the Sun-visibility coefficients ("sun" mode)."""
+    lr_specular: float = 5e-3
+    """Learning rate of the specular-weight logits ("sun" mode)."""
+    ssim_lambda: float = 0.2
+    """Weight λ of the D-SSIM term: loss = (1-λ)·L1 + λ·(1-SSIM), in [0, 1]. 3DGS: 0.2."""
+    densify_from: int = 500
+    """First iteration of densification, >= 0. 3DGS: 500."""
+    densify_until: int = 15000
+    """Last iteration of densification. 3DGS: 15000."""
+    densify_interval: int = 100
+    """Iterations between densification steps, >= 1. 3DGS: 100."""
+    densify_grad_threshold: float = 2e-4
+    """Mean view-space positional gradient (NDC units) above which a Gaussian is cloned/split. 3DGS: 2e-4."""
+    percent_dense: float = 0.01
+    """Gaussians larger than this fraction of the scene extent are split, smaller ones cloned. 3DGS: 0.01."""
+    prune_opacity: float = 0.005
+    """Gaussians with opacity below this are pruned at densification steps. 3DGS: 0.005."""
+    prune_scale: float = 0.1
+    """Gaussians with a scale above this fraction of the scene extent are pruned (after the first
+    opacity reset). 3DGS: 0.1."""
+    prune_screen_px: float = 20.0
+    """Gaussians with a screen radius above this [px] are pruned (after the first opacity reset),
+    scaled with image size from 3DGS's 20 px at ~1000 px; <= 0 disables."""
+    opacity_reset_interval: int = 3000
+    """Iterations between opacity resets (to 0.01), >= 1. 3DGS: 3000."""
+    max_gaussians: int = 200000
+    """Cap on the number of Gaussians: densification stops growing beyond it, >= 1."""
+    backend: str = "auto"
+    """Rasterizer backend ("auto", "cpu", "torch", "gsplat"); see :func:`splatrl.gs.raster.rasterize`."""
+    threads: int = 0
+    """Torch / OpenMP threads during training; 0 keeps torch's setting."""
+    log_interval: int = 100
+    """Iterations between rows of the training curve, >= 1."""
+    eval_interval: int = 0
+    """Iterations between evaluations on ``eval_views`` in the curve (0: only at the end)."""
+
+    def __post_init__(self):
+        ints = {
+            "iterations": 1, "sh_degree_interval": 1, "init_points": 1, "densify_from": 0, "densify_until": 0,
+            "densify_interval": 1, "opacity_reset_interval": 1, "max_gaussians": 1, "threads": 0,
+            "log_interval": 1, "eval_interval": 0,
+        }
+        for name, lo in ints.items():
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+                raise ValueError(f"gs.{name} must be an integer >= {lo}, got {v!r}")
+        for name, lo, hi in (("sh_degree", 0, 3), ("sun_vis_degree", 0, 4)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+                raise ValueError(f"gs.{name} must be an integer in [{lo}, {hi}], got {v!r}")
+        positive = ("specular_exponent", "lr_means", "lr_means_final", "lr_scales", "lr_quats", "lr_opacities",
+                    "lr_color", "lr_sh_rest", "lr_normals", "lr_sun_vis", "lr_specular", "densify_grad_threshold",
+                    "percent_dense", "prune_scale")
+        for name in positive:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+                raise ValueError(f"gs.{name} must be a positive number, got {v!r}")
+        for name, lo, hi in (("init_opacity", 0.0, 1.0), ("prune_opacity", 0.0, 1.0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo < v < hi:
+                raise ValueError(f"gs.{name} must be in ({lo}, {hi}), got {v!r}")
+        if isinstance(self.ssim_lambda, bool) or not isinstance(self.ssim_lambda, (int, float)) or not 0 <= self.ssim_lambda <= 1:
+            raise ValueError(f"gs.ssim_lambda must be in [0, 1], got {self.ssim_lambda!r}")
+        if not isinstance(self.prune_screen_px, (int, float)) or isinstance(self.prune_screen_px, bool):
+            raise ValueError(f"gs.prune_screen_px must be a number, got {self.prune_screen_px!r}")
+        if self.appearance not in APPEARANCES:
+            raise ValueError(f"gs.appearance must be one of {APPEARANCES}, got {self.appearance!r}")
+        if self.init not in INITS:
+            raise ValueError(f"gs.init must be one of {INITS}, got {self.init!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"gs.backend must be one of {BACKENDS}, got {self.backend!r}")
+
+    @classmethod
+    def from_dict(cls, section: Mapping[str, Any] | None) -> "GSConfig":
+        """Build from the ``gs`` YAML section (missing keys take the defaults; unknown keys are an
+        error naming the key)."""
+        return from_dict(cls, dict(section or {}), "gs")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)

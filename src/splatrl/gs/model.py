@@ -1,0 +1,264 @@
+"""The Gaussian model: geometry, Sun-conditioned appearance, rendering, .pt and 3DGS-PLY files.
+
+Appearance ("sun" mode, the default). The ground truth is lit by one directional Sun and nothing
+else (space imagery: Lambert + Blinn-Phong, hard cast shadows, black in eclipse), and one model
+must reproduce all 24 Sun contexts. Each Gaussian therefore carries the terms of that image
+formation instead of a baked colour (after Park & D'Amico 2025 and AstroSplat, which feed the Sun
+direction and per-Gaussian reflectance into GS):
+
+    c = v(s) · (albedo · max(0, n·s) + k_s · max(0, n·h)^p) + Σ_{l>=1} SH_l(view) · f_rest
+
+with s the body-frame Sun direction, n the Gaussian's learned normal turned towards the camera
+(thin panels are seen from both sides, as the ground-truth renderer shades them), h the half
+vector of s and the view direction, and v(s) = sigmoid(Σ_k w_k Y_k(s)) a learned per-Gaussian
+Sun visibility over the Sun direction (real SH of degree ``sun_vis_degree``): it is what lets a
+Gaussian go dark when another part of the spacecraft shadows it for some Sun directions only. The
+view-dependent SH residual (zero at start, degree schedule as in 3DGS) absorbs what the rest
+misses. A zero ``sun_dir`` means eclipse: everything is black, as in the ground truth.
+"sh" mode is plain 3DGS (colour = SH(view) + 0.5, Sun ignored), kept for comparison.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from splatrl.gs.raster import rasterize
+from splatrl.reward.sh import n_basis, real_sh_basis
+
+SH_C0 = 0.28209479177387814  # Y_00; 3DGS stores colour = SH_C0 * f_dc + 0.5
+PARAM_NAMES = {
+    "sh": ("means", "log_scales", "quats", "opacity_logits", "sh_dc", "sh_rest"),
+    "sun": ("means", "log_scales", "quats", "opacity_logits", "albedo_logits", "sh_rest", "normals",
+            "sun_vis", "specular_logits"),
+}
+
+
+def _sh_signs(degree: int) -> torch.Tensor:
+    """(-1)^m per basis function: turns ``real_sh_basis`` into the 3DGS/gsplat SH convention (whose
+    degree-1 row is -C1·y, C1·z, -C1·x), so the PLY's f_rest are what standard viewers expect."""
+    return torch.tensor([(-1.0) ** abs(m) for l in range(degree + 1) for m in range(-l, l + 1)])
+
+
+def view_sh_basis(dirs: torch.Tensor, degree: int) -> torch.Tensor:
+    """3DGS-convention real SH [N,(degree+1)²] at unit view directions dirs [N,3] (Gaussian→camera)."""
+    return real_sh_basis(dirs, degree) * _sh_signs(degree).to(dirs)
+
+
+def _as_float_tensor(v, shape: tuple, name: str) -> torch.Tensor:
+    t = v.detach().to(torch.float32) if isinstance(v, torch.Tensor) else torch.as_tensor(np.asarray(v, dtype=np.float32))
+    if tuple(t.shape) != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {tuple(t.shape)}")
+    if not bool(torch.isfinite(t).all()):
+        raise ValueError(f"{name} contains non-finite values: {t.tolist()}")
+    return t
+
+
+class GaussianModel(torch.nn.Module):
+    """N anisotropic 3D Gaussians with a Sun-conditioned ("sun") or static-SH ("sh") colour.
+
+    Parameters (torch.nn.Parameter, body frame, metres):
+        means [N,3]; log_scales [N,3] (log of the linear scales); quats [N,4] (w,x,y,z, unnormalised);
+        opacity_logits [N]; sh_rest [N,(L+1)²-1,3] (view-dependent SH, l >= 1, 3DGS convention);
+        "sh": sh_dc [N,3]; "sun": albedo_logits [N,3], normals [N,3] (unnormalised),
+        sun_vis [N,(Lv+1)²] (Sun-visibility SH coefficients), specular_logits [N].
+
+    Args:
+        params: mapping name → tensor (see above); the names must match ``appearance``.
+        appearance: "sun" or "sh".
+        sh_degree: maximum view-dependent SH degree L (0..3).
+        sun_vis_degree: degree Lv of the Sun-visibility function ("sun").
+        specular_exponent: Blinn-Phong exponent ("sun").
+        backend: rasterizer backend passed to :func:`splatrl.gs.raster.rasterize`.
+    """
+
+    def __init__(self, params: dict, appearance: str = "sun", sh_degree: int = 3, sun_vis_degree: int = 2,
+                 specular_exponent: float = 32.0, backend: str = "auto"):
+        super().__init__()
+        if appearance not in PARAM_NAMES:
+            raise ValueError(f"appearance must be one of {tuple(PARAM_NAMES)}, got {appearance!r}")
+        missing = sorted(set(PARAM_NAMES[appearance]) - set(params))
+        extra = sorted(set(params) - set(PARAM_NAMES[appearance]))
+        if missing or extra:
+            raise ValueError(f"parameters for appearance {appearance!r}: missing {missing}, unexpected {extra}")
+        self.appearance = appearance
+        self.sh_degree = int(sh_degree)
+        self.sun_vis_degree = int(sun_vis_degree)
+        self.specular_exponent = float(specular_exponent)
+        self.backend = backend
+        self.active_sh_degree = self.sh_degree
+        for name in PARAM_NAMES[appearance]:
+            self.register_parameter(name, torch.nn.Parameter(torch.as_tensor(params[name], dtype=torch.float32).clone()))
+        n = self.means.shape[0]
+        expect = {"sh_rest": (n, n_basis(self.sh_degree) - 1, 3), "sun_vis": (n, n_basis(self.sun_vis_degree))}
+        for name, shape in expect.items():
+            if name in params and tuple(getattr(self, name).shape) != shape:
+                raise ValueError(f"{name} must have shape {shape}, got {tuple(getattr(self, name).shape)}")
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_points(cls, points, colors, normals=None, scales=None, opacity: float = 0.1, appearance: str = "sun",
+                    sh_degree: int = 3, sun_vis_degree: int = 2, specular_exponent: float = 32.0,
+                    backend: str = "auto") -> "GaussianModel":
+        """Isotropic Gaussians at ``points`` [N,3] (m) with base colours ``colors`` [N,3] in [0,1].
+
+        ``normals`` [N,3] initialise the "sun" normals (default: radially outward); ``scales`` [N]
+        (m) default to the mean distance to the 3 nearest neighbours, as in 3DGS.
+        """
+        pts = torch.as_tensor(np.asarray(points, dtype=np.float32))
+        if pts.dim() != 2 or pts.shape[1] != 3 or pts.shape[0] < 1:
+            raise ValueError(f"points must have shape [N>=1, 3], got {tuple(pts.shape)}")
+        n = pts.shape[0]
+        col = torch.as_tensor(np.asarray(colors, dtype=np.float32)).clamp(0.02, 0.98)
+        if tuple(col.shape) != (n, 3):
+            raise ValueError(f"colors must have shape {(n, 3)}, got {tuple(col.shape)}")
+        if scales is None:
+            scales = knn_scale(pts.numpy())
+        sc = torch.as_tensor(np.asarray(scales, dtype=np.float32)).reshape(n).clamp_min(1e-6)
+        if not 0 < opacity < 1:
+            raise ValueError(f"opacity must be in (0, 1), got {opacity!r}")
+        params = {
+            "means": pts,
+            "log_scales": torch.log(sc)[:, None].repeat(1, 3),
+            "quats": torch.tensor([1.0, 0.0, 0.0, 0.0]).repeat(n, 1),
+            "opacity_logits": torch.full((n,), float(np.log(opacity / (1 - opacity)))),
+            "sh_rest": torch.zeros(n, n_basis(sh_degree) - 1, 3),
+        }
+        if appearance == "sh":
+            params["sh_dc"] = (col - 0.5) / SH_C0
+        else:
+            nrm = pts if normals is None else torch.as_tensor(np.asarray(normals, dtype=np.float32))
+            nrm = nrm / nrm.norm(dim=1, keepdim=True).clamp_min(1e-9)
+            vis = torch.zeros(n, n_basis(sun_vis_degree))
+            vis[:, 0] = 2.0 / 0.28209479177387814  # sigmoid(2) = 0.88: start mostly lit
+            params.update(albedo_logits=torch.logit(col), normals=nrm, sun_vis=vis,
+                          specular_logits=torch.full((n,), -3.0))
+        return cls(params, appearance, sh_degree, sun_vis_degree, specular_exponent, backend)
+
+    # ------------------------------------------------------------------ activations
+    @property
+    def num_gaussians(self) -> int:
+        return int(self.means.shape[0])
+
+    @property
+    def scales(self) -> torch.Tensor:
+        return torch.exp(self.log_scales)
+
+    @property
+    def opacities(self) -> torch.Tensor:
+        return torch.sigmoid(self.opacity_logits)
+
+    def colors(self, cam_center: torch.Tensor, sun_dir: torch.Tensor) -> torch.Tensor:
+        """Per-Gaussian RGB [N,3] for a camera at ``cam_center`` [3] and body-frame ``sun_dir`` [3]
+        (unit; zero = eclipse)."""
+        view = cam_center[None, :] - self.means
+        view = view / view.norm(dim=1, keepdim=True).clamp_min(1e-9)
+        deg = self.active_sh_degree
+        residual = 0.0
+        if deg > 0:
+            basis = view_sh_basis(view, deg)[:, 1:]  # [N,(deg+1)²-1]
+            residual = (basis[:, :, None] * self.sh_rest[:, : basis.shape[1]]).sum(1)
+        if self.appearance == "sh":
+            return torch.clamp_min(SH_C0 * self.sh_dc + 0.5 + residual, 0.0)
+        if float(sun_dir.norm()) == 0.0:  # eclipse: no light at all
+            return torch.zeros_like(self.means)
+        n = self.normals / self.normals.norm(dim=1, keepdim=True).clamp_min(1e-9)
+        n = torch.where(((n * view).sum(1, keepdim=True) < 0), -n, n)  # face the camera
+        s = sun_dir[None, :]
+        ndl = torch.clamp_min((n * s).sum(1), 0.0)
+        h = s + view
+        h = h / h.norm(dim=1, keepdim=True).clamp_min(1e-9)
+        spec = torch.sigmoid(self.specular_logits) * torch.clamp_min((n * h).sum(1), 0.0) ** self.specular_exponent
+        vis = torch.sigmoid((real_sh_basis(sun_dir[None, :], self.sun_vis_degree) * self.sun_vis).sum(1))
+        lit = vis[:, None] * (torch.sigmoid(self.albedo_logits) * ndl[:, None] + spec[:, None])
+        return torch.clamp_min(lit + residual, 0.0)
+
+    # ------------------------------------------------------------------ rendering
+    def render(self, viewmat, K, width: int, height: int, sun_dir, background=None) -> dict:
+        """Render one view. ``viewmat`` [4,4] world→camera (OpenCV), ``K`` [3,3], ``sun_dir`` [3]
+        body-frame unit Sun direction (zero vector: eclipse), numpy or torch.
+
+        Returns dict rgb [H,W,3], alpha [H,W,1], depth [H,W,1] (expected camera-z depth, m) as torch
+        tensors (differentiable), plus means2d / radii for the trainer's densification statistics.
+        """
+        dev = self.means.device
+        vm = _as_float_tensor(viewmat, (4, 4), "viewmat").to(dev)
+        Kt = _as_float_tensor(K, (3, 3), "K").to(dev)
+        s = _as_float_tensor(sun_dir, (3,), "sun_dir").to(dev)
+        ns = float(s.norm())
+        if ns > 0:
+            s = s / ns
+        R, t = vm[:3, :3], vm[:3, 3]
+        cam_center = -R.T @ t
+        colors = self.colors(cam_center, s)
+        return rasterize(self.means, self.quats, self.scales, self.opacities, colors, vm, Kt, width, height,
+                         background=background, backend=self.backend)
+
+    # ------------------------------------------------------------------ files
+    def _meta(self) -> dict:
+        return {"appearance": self.appearance, "sh_degree": self.sh_degree, "sun_vis_degree": self.sun_vis_degree,
+                "specular_exponent": self.specular_exponent, "backend": self.backend}
+
+    def save(self, path) -> None:
+        """Write the model to a ``.pt`` file (parameters and settings; no optimizer state)."""
+        torch.save({"format": "splatrl.gs.GaussianModel/1", "meta": self._meta(),
+                    "params": {k: v.detach().cpu() for k, v in self.named_parameters()}}, Path(path))
+
+    @classmethod
+    def load(cls, path, backend: str | None = None) -> "GaussianModel":
+        """Read a model written by :meth:`save`; ``backend`` overrides the stored backend."""
+        path = Path(path)
+        if not path.exists():
+            raise FileNotFoundError(f"no Gaussian model at {path}")
+        doc = torch.load(path, map_location="cpu", weights_only=True)
+        if not isinstance(doc, dict) or doc.get("format") != "splatrl.gs.GaussianModel/1":
+            raise ValueError(f"{path} is not a splatrl GaussianModel file")
+        meta = dict(doc["meta"])
+        if backend is not None:
+            meta["backend"] = backend
+        return cls(doc["params"], **meta)
+
+    def save_ply(self, path) -> None:
+        """Write a standard 3DGS PLY: x,y,z, nx,ny,nz, f_dc_0..2, f_rest_0.., opacity (logit),
+        scale_0..2 (log), rot_0..3 (w,x,y,z). In "sun" mode f_dc holds the albedo lit head-on
+        (so viewers show the base colour), nx,ny,nz the learned normals, and the Sun terms follow
+        as extra properties (sun_vis_*, specular) that standard viewers ignore."""
+        from plyfile import PlyData, PlyElement
+
+        with torch.no_grad():
+            n = self.num_gaussians
+            if self.appearance == "sh":
+                f_dc, normals = self.sh_dc, torch.zeros(n, 3)
+            else:
+                f_dc = (torch.sigmoid(self.albedo_logits) - 0.5) / SH_C0
+                normals = self.normals / self.normals.norm(dim=1, keepdim=True).clamp_min(1e-9)
+            # 3DGS stores f_rest channel-major: f_rest_{c*(K-1)+k}
+            f_rest = self.sh_rest.transpose(1, 2).reshape(n, -1)
+            cols = [("x", self.means[:, 0]), ("y", self.means[:, 1]), ("z", self.means[:, 2]),
+                    ("nx", normals[:, 0]), ("ny", normals[:, 1]), ("nz", normals[:, 2])]
+            cols += [(f"f_dc_{i}", f_dc[:, i]) for i in range(3)]
+            cols += [(f"f_rest_{i}", f_rest[:, i]) for i in range(f_rest.shape[1])]
+            cols += [("opacity", self.opacity_logits)]
+            cols += [(f"scale_{i}", self.log_scales[:, i]) for i in range(3)]
+            cols += [(f"rot_{i}", self.quats[:, i]) for i in range(4)]
+            if self.appearance == "sun":
+                cols += [(f"sun_vis_{i}", self.sun_vis[:, i]) for i in range(self.sun_vis.shape[1])]
+                cols += [("specular", self.specular_logits)]
+            data = np.empty(n, dtype=[(name, "f4") for name, _ in cols])
+            for name, v in cols:
+                data[name] = v.detach().cpu().numpy()
+        PlyData([PlyElement.describe(data, "vertex")]).write(str(Path(path)))
+
+
+def knn_scale(points: np.ndarray, k: int = 3) -> np.ndarray:
+    """Mean distance [N] (m) from each point [N,3] to its k nearest neighbours (3DGS's initial scale)."""
+    from scipy.spatial import cKDTree
+
+    n = points.shape[0]
+    if n < 2:
+        return np.full(n, 0.01, dtype=np.float32)
+    kk = min(k, n - 1)
+    d, _ = cKDTree(points).query(points, k=kk + 1)
+    return np.maximum(d[:, 1:].mean(axis=1), 1e-6).astype(np.float32)

@@ -1,0 +1,341 @@
+"""3DGS training on posed images under known Sun directions.
+
+``train`` reads top to bottom like the 3DGS recipe: initial points, Adam groups with the 3DGS
+learning rates (means decaying exponentially), one random training image per step, loss
+(1-λ)·L1 + λ·(1-SSIM), and the growth policy (:class:`Densifier`: clone/split by view-space
+gradient, prune, opacity reset) called at fixed hooks, plus the SH-degree schedule.
+It takes any :class:`splatrl.render.dataset.Views` (coarse views, or coarse + policy captures).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+
+import numpy as np
+import pandas as pd
+import torch
+
+from splatrl.gs.config import GSConfig
+from splatrl.gs.model import GaussianModel, SH_C0
+from splatrl.gs.raster import quat_to_rotmat
+from splatrl.reward.psnr import psnr
+
+CURVE_COLUMNS = ("iteration", "loss", "l1", "psnr_train", "psnr_eval", "n_gaussians", "elapsed_s")
+
+
+# ---------------------------------------------------------------------------------------- loss
+@functools.lru_cache(maxsize=8)
+def _blur_matrix(n: int, size: int = 11, sigma: float = 1.5) -> torch.Tensor:
+    """[n,n] banded matrix of the 1D Gaussian window (zero padding at the borders): B @ img @ Bᵀ is
+    the 11x11 Gaussian blur of 3DGS's SSIM, as two GEMMs (much faster than conv2d on CPU)."""
+    x = torch.arange(size, dtype=torch.float32) - (size - 1) / 2
+    g = torch.exp(-(x**2) / (2 * sigma**2))
+    g = g / g.sum()
+    i = torch.arange(n)
+    d = i[None, :] - i[:, None] + (size - 1) // 2
+    return torch.where((d >= 0) & (d < size), g[d.clamp(0, size - 1)], torch.zeros(()))
+
+
+def ssim(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Mean SSIM of two images [H,W,3] in [0,1] (11x11 Gaussian window, σ = 1.5, as 3DGS)."""
+    H, W, _ = pred.shape
+    x, y = pred.permute(2, 0, 1), target.permute(2, 0, 1)
+    stats = _blur_matrix(H).to(x) @ torch.cat([x, y, x * x, y * y, x * y]) @ _blur_matrix(W).to(x).T
+    mu_x, mu_y, xx, yy, xy = stats.split(3)
+    sxx, syy, sxy = xx - mu_x**2, yy - mu_y**2, xy - mu_x * mu_y
+    c1, c2 = 0.01**2, 0.03**2
+    s = ((2 * mu_x * mu_y + c1) * (2 * sxy + c2)) / ((mu_x**2 + mu_y**2 + c1) * (sxx + syy + c2))
+    return s.mean()
+
+
+def photometric_loss(pred: torch.Tensor, target: torch.Tensor, ssim_lambda: float):
+    """(1-λ)·L1 + λ·(1-SSIM) of images [H,W,3]; returns (loss, l1)."""
+    l1 = (pred - target).abs().mean()
+    return (1 - ssim_lambda) * l1 + ssim_lambda * (1 - ssim(pred, target)), l1
+
+
+# ---------------------------------------------------------------------------------------- init
+def backproject_depths(views, max_points: int | None = None, rng: np.random.Generator | None = None):
+    """World points [M,3], their pixel colours [M,3] and unit directions towards the camera that saw
+    them [M,3], from every foreground pixel of the views' depth maps (camera-z depth, 0 = background).
+    With ``max_points`` a uniform random subset of that size is returned."""
+    pts, cols, dirs = [], [], []
+    H, W = views.height, views.width
+    u, v = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
+    for i in range(len(views)):
+        m = views.depths[i] > 0
+        if not m.any():
+            continue
+        K = views.Ks[i].astype(np.float64)
+        z = views.depths[i][m].astype(np.float64)
+        p_cam = np.stack([(u[m] - K[0, 2]) / K[0, 0] * z, (v[m] - K[1, 2]) / K[1, 1] * z, z], 1)
+        R, t = views.viewmats[i][:3, :3].astype(np.float64), views.viewmats[i][:3, 3].astype(np.float64)
+        p = (p_cam - t) @ R  # R^T (p_cam - t), row-wise
+        c = -R.T @ t
+        d = c[None, :] - p
+        pts.append(p)
+        cols.append(views.images[i][m])
+        dirs.append(d / np.linalg.norm(d, axis=1, keepdims=True))
+    if not pts:
+        raise ValueError("backproject_depths: no view has foreground depth (all depth maps are 0)")
+    pts, cols, dirs = np.concatenate(pts), np.concatenate(cols), np.concatenate(dirs)
+    if max_points is not None and pts.shape[0] > max_points:
+        rng = rng if rng is not None else np.random.default_rng(0)
+        idx = np.sort(rng.choice(pts.shape[0], size=max_points, replace=False))
+        pts, cols, dirs = pts[idx], cols[idx], dirs[idx]
+    return pts.astype(np.float32), cols.astype(np.float32), dirs.astype(np.float32)
+
+
+def scene_bound(views) -> float:
+    """Radius [m] of the sphere around the origin that the cameras frame (zoom framing: the image's
+    half-width at the target centre's distance)."""
+    centres = -np.einsum("nji,nj->ni", views.viewmats[:, :3, :3], views.viewmats[:, :3, 3])
+    dist = np.linalg.norm(centres, axis=1)
+    half = 0.5 * min(views.width, views.height) / views.Ks[:, 0, 0]
+    return float(np.median(dist * half))
+
+
+def initial_model(views, cfg: GSConfig, rng: np.random.Generator) -> tuple[GaussianModel, float]:
+    """The starting Gaussians and the scene extent [m] (radius of the initial cloud), which scales
+    the means' learning rate and the split/prune size thresholds."""
+    kw = dict(opacity=cfg.init_opacity, appearance=cfg.appearance, sh_degree=cfg.sh_degree,
+              sun_vis_degree=cfg.sun_vis_degree, specular_exponent=cfg.specular_exponent, backend=cfg.backend)
+    if cfg.init == "depth":
+        pts, cols, dirs = backproject_depths(views, cfg.init_points, rng)
+        # "sun" albedo starts mid-grey: pixel colours mix albedo with the (unknown) shading.
+        base = cols if cfg.appearance == "sh" else np.full_like(cols, 0.5)
+        model = GaussianModel.from_points(pts, base, normals=dirs, **kw)
+        extent = float(np.linalg.norm(pts, axis=1).max())
+    else:
+        r = scene_bound(views)
+        d = rng.normal(size=(cfg.init_points, 3))
+        pts = d / np.linalg.norm(d, axis=1, keepdims=True) * r * rng.random((cfg.init_points, 1)) ** (1 / 3)
+        model = GaussianModel.from_points(pts, np.full_like(pts, 0.5), **kw)
+        extent = r
+    return model, max(extent, 1e-3)
+
+
+# ---------------------------------------------------------------------------------------- optimizer
+def make_optimizer(model: GaussianModel, cfg: GSConfig, extent: float) -> torch.optim.Adam:
+    """Adam with one parameter group per parameter (named), at the 3DGS learning rates."""
+    lrs = {"means": cfg.lr_means * extent, "log_scales": cfg.lr_scales, "quats": cfg.lr_quats,
+           "opacity_logits": cfg.lr_opacities, "sh_dc": cfg.lr_color, "albedo_logits": cfg.lr_color,
+           "sh_rest": cfg.lr_sh_rest, "normals": cfg.lr_normals, "sun_vis": cfg.lr_sun_vis,
+           "specular_logits": cfg.lr_specular}
+    groups = [{"params": [p], "lr": lrs[name], "name": name} for name, p in model.named_parameters()]
+    return torch.optim.Adam(groups, eps=1e-15, fused=True)
+
+
+def means_lr(cfg: GSConfig, extent: float, step: int) -> float:
+    """Exponential decay of the means' learning rate from lr_means to lr_means_final (× extent)."""
+    t = min(max(step / max(cfg.iterations, 1), 0.0), 1.0)
+    return extent * math.exp((1 - t) * math.log(cfg.lr_means) + t * math.log(cfg.lr_means_final))
+
+
+def _replace(model: GaussianModel, opt: torch.optim.Adam, edit) -> None:
+    """Swap every parameter p (named ``name``) for ``edit(name, p, is_moment)`` and carry Adam's
+    moments through the same edit (``is_moment``: new rows must start at 0, not at a value)."""
+    for group in opt.param_groups:
+        old, name = group["params"][0], group["name"]
+        new = torch.nn.Parameter(edit(name, old.detach(), False))
+        state = opt.state.pop(old, None)
+        if state:
+            opt.state[new] = {k: (edit(name, v, True) if torch.is_tensor(v) and v.shape == old.shape else v)
+                              for k, v in state.items()}
+        group["params"][0] = new
+        setattr(model, name, new)
+
+
+class Densifier:
+    """The 3DGS growth policy: accumulate view-space gradients, clone/split, prune, reset opacity."""
+
+    def __init__(self, cfg: GSConfig, extent: float, n: int):
+        self.cfg, self.extent = cfg, extent
+        self._reset_stats(n)
+
+    def _reset_stats(self, n: int) -> None:
+        self.grad_sum = torch.zeros(n)
+        self.count = torch.zeros(n)
+        self.max_radius = torch.zeros(n)
+
+    def observe(self, out: dict, width: int, height: int) -> None:
+        """Accumulate after backward: |∂L/∂means2d| in NDC units (× W/2, H/2) of visible Gaussians."""
+        g = out["means2d"].grad
+        if g is None:
+            return
+        visible = (out["radii"] > 0).all(-1)
+        gn = (g * torch.tensor([width / 2.0, height / 2.0])).norm(dim=-1)
+        self.grad_sum += torch.where(visible, gn, torch.zeros_like(gn))
+        self.count += visible.float()
+        self.max_radius = torch.maximum(self.max_radius, out["radii"].max(-1).values)
+
+    def step(self, model: GaussianModel, opt, it: int, gen: torch.Generator) -> None:
+        """Hook after the optimizer step of iteration ``it`` (1-based)."""
+        cfg = self.cfg
+        if it > cfg.densify_until:
+            return
+        if it > cfg.densify_from and it % cfg.densify_interval == 0:
+            self._densify_and_prune(model, opt, it, gen)
+        if it % cfg.opacity_reset_interval == 0:
+            with torch.no_grad():
+                capped = torch.logit(torch.clamp_max(model.opacities, 0.01))
+            _replace_one(model, opt, "opacity_logits", capped)
+
+    def _densify_and_prune(self, model: GaussianModel, opt, it: int, gen: torch.Generator) -> None:
+        cfg = self.cfg
+        n = model.num_gaussians
+        with torch.no_grad():
+            avg = self.grad_sum / self.count.clamp_min(1)
+            max_scale = model.scales.max(-1).values
+            cand = avg >= cfg.densify_grad_threshold
+            room = max(cfg.max_gaussians - n, 0)
+            if int(cand.sum()) > room:  # keep the strongest gradients within the cap
+                keep_idx = torch.argsort(avg, descending=True, stable=True)[:room]
+                cand = torch.zeros_like(cand)
+                cand[keep_idx] = True
+            big = max_scale > cfg.percent_dense * self.extent
+            clone, split = cand & ~big, cand & big
+            # split: two samples from the Gaussian itself, scales / 1.6 (3DGS); the original goes
+            idx_s = torch.nonzero(split).squeeze(1)
+            rot = quat_to_rotmat(model.quats[idx_s])
+            offs = torch.randn(2, idx_s.numel(), 3, generator=gen) * model.scales[idx_s]
+            new_means = (model.means[idx_s][None] + (rot[None] @ offs[..., None]).squeeze(-1)).reshape(-1, 3)
+            idx_c = torch.nonzero(clone).squeeze(1)
+            src = torch.cat([idx_c, idx_s, idx_s])
+            added = {name: p.detach()[src].clone() for name, p in model.named_parameters()}
+            added["means"] = torch.cat([model.means.detach()[idx_c], new_means])
+            added["log_scales"][idx_c.numel():] -= math.log(1.6)
+            prune = model.opacities < cfg.prune_opacity
+            if it > cfg.opacity_reset_interval:
+                prune |= max_scale > cfg.prune_scale * self.extent
+                if cfg.prune_screen_px > 0:
+                    prune |= self.max_radius > cfg.prune_screen_px
+            keep = torch.cat([~(prune | split), torch.ones(src.numel(), dtype=torch.bool)])
+        def edit(name, t, is_moment):
+            extra = torch.zeros_like(added[name]) if is_moment else added[name]
+            return torch.cat([t, extra])[keep]
+
+        _replace(model, opt, edit)
+        self._reset_stats(model.num_gaussians)
+
+
+def _replace_one(model: GaussianModel, opt, name: str, value: torch.Tensor) -> None:
+    """Set one parameter to ``value`` (same shape) and zero its Adam moments."""
+    def edit(n, t, is_moment):
+        if n != name:
+            return t
+        return torch.zeros_like(t) if is_moment else value.detach().clone()
+
+    _replace(model, opt, edit)
+
+
+# ---------------------------------------------------------------------------------------- evaluation
+def evaluate(model: GaussianModel, views) -> np.ndarray:
+    """Per-view PSNR [N] (dB, eq. 9, over the whole image) of the model against ``views``; eclipse
+    views are rendered with no Sun."""
+    out = np.empty(len(views))
+    with torch.no_grad():
+        for i in range(len(views)):
+            sun = np.zeros(3) if views.eclipse[i] else views.sun_dirs[i]
+            r = model.render(views.viewmats[i], views.Ks[i], views.width, views.height, sun)
+            out[i] = psnr(r["rgb"].clamp(0, 1).numpy(), views.images[i])
+    return out
+
+
+# ---------------------------------------------------------------------------------------- training
+def train(views, cfg, seed: int, eval_views=None, progress: bool = True):
+    """Fit a Gaussian model to ``views`` (a :class:`splatrl.render.dataset.Views`).
+
+    Args:
+        views: training images with poses and body-frame Sun directions (eclipse views, black, are
+            skipped for the photometric loss but their depth maps still seed the initial points).
+        cfg: :class:`GSConfig` or its dict.
+        seed: seeds the initial points, the image order and the splits; on CPU the result is
+            bit-for-bit reproducible for a given seed and thread count.
+        eval_views: optional views for the curve's ``psnr_eval`` (mean per-view PSNR of the lit ones).
+        progress: show a tqdm progress bar.
+
+    Returns:
+        (model, curve) with curve a DataFrame of :data:`CURVE_COLUMNS`, one row per ``log_interval``.
+
+    Raises:
+        FloatingPointError: if the loss becomes NaN or infinite (names the iteration).
+        ValueError: if there is no lit training view.
+    """
+    from tqdm.auto import tqdm
+
+    cfg = cfg if isinstance(cfg, GSConfig) else GSConfig.from_dict(cfg)
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise ValueError(f"seed must be an integer, got {seed!r}")
+    lit = np.nonzero(~np.asarray(views.eclipse, dtype=bool))[0]
+    if lit.size == 0:
+        raise ValueError(f"train: none of the {len(views)} training views is lit (all in eclipse)")
+    eval_lit = None
+    if eval_views is not None:
+        eval_lit = eval_views.subset(~np.asarray(eval_views.eclipse, dtype=bool))
+    old_threads = torch.get_num_threads()
+    if cfg.threads > 0:
+        torch.set_num_threads(cfg.threads)
+    try:
+        rng = np.random.default_rng(int(seed))
+        gen = torch.Generator().manual_seed(int(seed))
+        model, extent = initial_model(views, cfg, rng)
+        model.active_sh_degree = 0
+        opt = make_optimizer(model, cfg, extent)
+        densifier = Densifier(cfg, extent, model.num_gaussians)
+        images = torch.as_tensor(views.images)
+        W, H = views.width, views.height
+        rows, acc = [], {"loss": 0.0, "l1": 0.0, "psnr": 0.0, "k": 0}
+        t0 = time.perf_counter()
+        order: list[int] = []
+        bar = tqdm(range(1, cfg.iterations + 1), desc="gs train", disable=not progress, mininterval=1.0)
+        for it in bar:
+            if not order:
+                order = list(rng.permutation(lit))
+            i = int(order.pop())
+            for group in opt.param_groups:
+                if group["name"] == "means":
+                    group["lr"] = means_lr(cfg, extent, it)
+            if it % cfg.sh_degree_interval == 0:
+                model.active_sh_degree = min(model.active_sh_degree + 1, model.sh_degree)
+            out = model.render(views.viewmats[i], views.Ks[i], W, H, views.sun_dirs[i])
+            if out["means2d"] is not None:
+                out["means2d"].retain_grad()
+            loss, l1 = photometric_loss(out["rgb"], images[i], cfg.ssim_lambda)
+            if not bool(torch.isfinite(loss)):
+                raise FloatingPointError(
+                    f"gs training diverged: loss is {float(loss)} at iteration {it} (view {i}, "
+                    f"{model.num_gaussians} Gaussians); lower the learning rates")
+            loss.backward()
+            densifier.observe(out, W, H)
+            opt.step()
+            opt.zero_grad(set_to_none=True)
+            densifier.step(model, opt, it, gen)
+            with torch.no_grad():
+                mse = float(((out["rgb"].detach().clamp(0, 1) - images[i]) ** 2).mean())
+            acc["loss"] += float(loss.detach())
+            acc["l1"] += float(l1.detach())
+            acc["psnr"] += 10 * math.log10(1 / max(mse, 1e-10))
+            acc["k"] += 1
+            last = it == cfg.iterations
+            if it % cfg.log_interval == 0 or last:
+                do_eval = eval_lit is not None and len(eval_lit) > 0 and (
+                    last or (cfg.eval_interval > 0 and it % cfg.eval_interval == 0))
+                k = acc["k"]
+                rows.append({
+                    "iteration": it, "loss": acc["loss"] / k, "l1": acc["l1"] / k, "psnr_train": acc["psnr"] / k,
+                    "psnr_eval": float(evaluate(model, eval_lit).mean()) if do_eval else float("nan"),
+                    "n_gaussians": model.num_gaussians, "elapsed_s": time.perf_counter() - t0,
+                })
+                acc = {"loss": 0.0, "l1": 0.0, "psnr": 0.0, "k": 0}
+                bar.set_postfix(n=model.num_gaussians, psnr=f"{rows[-1]['psnr_train']:.1f}")
+        bar.close()
+    finally:
+        torch.set_num_threads(old_threads)
+    return model, pd.DataFrame(rows, columns=list(CURVE_COLUMNS))
+
+
+__all__ = ["train", "evaluate", "ssim", "photometric_loss", "backproject_depths", "initial_model", "Densifier",
+           "make_optimizer", "means_lr", "CURVE_COLUMNS", "SH_C0"]
