@@ -60,13 +60,14 @@ from gymnasium import spaces
 
 from splatrl.env.config import CoverageConfig, EnvConfig, OrbitConfig
 from splatrl.env.coverage import fibonacci_waypoints, inspected_by
-from splatrl.env.reward_model import N_COEFFS, RewardModel, SyntheticRewardModel
+from splatrl.env.reward_model import N_COEFFS, RewardModel, SyntheticRewardModel, image_reward
 from splatrl.orbit.hcw import mean_motion, stm_basis, stm_modes
 from splatrl.orbit.sun import eclipse_half_angle, sun_direction_body
 
 OBS_BASE = 14  # position, velocity, budget, sin/cos ν, Sun, valid, novel
 TWO_PI = 2.0 * math.pi
 EVENTS = ("", "collision", "escape", "budget", "time_limit")
+_TRUE1 = np.ones(1, dtype=bool)
 
 
 def _config(cls, value):
@@ -82,8 +83,8 @@ class InspectionEnv(gym.Env):
 
     Subclass hooks: ``_extra_size`` (observation entries after index 14), ``_extra_bounds()``,
     ``_reset_extra()``, ``_write_extra(tail)`` (fill the float32 observation tail in place; the
-    tail keeps its content between steps) and ``_image_reward(view [3], sun [3], record)`` -> float
-    for a successful capture (may add fields to ``record``).
+    tail keeps its content between steps), ``_record_defaults`` (extra capture-record fields) and
+    ``_image_reward(view [3], sun [3], record)`` -> float for a successful capture (may set them).
 
     The step works on Python floats and a few preallocated arrays because numpy's per-call
     overhead on 3- and 6-vectors, not arithmetic, bounds the throughput.
@@ -91,6 +92,7 @@ class InspectionEnv(gym.Env):
 
     metadata = {"render_modes": []}
     _extra_size = 0
+    _record_defaults: dict[str, Any] = {}  # env-specific capture-record fields, set on success
 
     def __init__(self, config: EnvConfig | Mapping | None = None, orbit: OrbitConfig | Mapping | None = None):
         super().__init__()
@@ -291,6 +293,7 @@ class InspectionEnv(gym.Env):
                 "novel": self._novel,
                 "success": success,
                 "reward": 0.0,
+                **self._record_defaults,
             }
             if success:
                 record["reward"] = reward = float(self._image_reward(self._view, record["sun_dir"], record))
@@ -380,7 +383,8 @@ class SplatRLInspectionEnv(InspectionEnv):
         tail[:] = self._coeff_table[int(self._nu * self._table_step + 0.5) % self.cfg.sun_table_size]
 
     def _image_reward(self, view: np.ndarray, sun: np.ndarray, record: dict) -> float:
-        r = float(np.asarray(self.reward_model.reward(sun[None], view[None])).reshape(-1)[0])
+        # Called for successful captures only, i.e. where I_cap I_valid I_novel = 1 in eq. (14).
+        r = float(image_reward(self.reward_model, _TRUE1, _TRUE1, _TRUE1, sun[None], view[None])[0])
         if not 0.0 <= r <= 1.0:
             raise ValueError(f"reward_model.reward returned {r!r}, outside [0, 1]")
         return r
@@ -398,7 +402,11 @@ class CoverageInspectionEnv(InspectionEnv):
         coverage: :class:`CoverageConfig`, a mapping (section ``coverage``) or None.
         initial_inspected: bool [W] waypoints already inspected at every reset (e.g.
             :func:`splatrl.env.coverage.initial_coverage` of the coarse-GS training views); None: none.
+
+    Capture records add ``waypoints_new`` (count newly inspected; 0 unless the capture succeeded).
     """
+
+    _record_defaults = {"waypoints_new": 0}
 
     def __init__(
         self,
