@@ -282,3 +282,29 @@ def test_run_episode_accepts_sb3_models():
     res = E.run_episode(env, model, seed=1)
     assert res.event in E.inspection.EVENTS and len(res.decisions) > 0
     assert res.captures.empty or "waypoints_new" in res.captures.columns
+
+
+def test_make_inspection_env_from_project_config():
+    cfg = {"orbit": {"altitude_m": 500e3}, "env": {"budget": 5}, "coverage": {"n_waypoints": 20}}
+    cov = E.make_inspection_env(cfg, "coverage", initial_inspected=np.zeros(20, bool))
+    assert isinstance(cov, E.CoverageInspectionEnv) and cov.observation_space.shape == (34,)
+    assert cov.cfg.budget == 5 and cov.orbit_cfg.altitude_m == 500e3
+    srl = E.make_inspection_env({}, "splatrl", reward_model=E.SyntheticRewardModel(lobe_weight=0.0))
+    assert isinstance(srl, E.SplatRLInspectionEnv) and srl.cfg == E.EnvConfig()
+    with pytest.raises(ValueError, match="kind"):
+        E.make_inspection_env(cfg, "ppo")
+    with pytest.raises(ValueError, match="initial_inspected"):
+        E.make_inspection_env(cfg, "splatrl", initial_inspected=np.zeros(20, bool))
+
+
+@pytest.mark.parametrize("orbit", [{}, {"sun_longitude_deg": 40.0, "sun_elevation_deg": 20.0}])
+def test_env_eclipse_and_sun_agree_with_orbit_module(orbit):
+    from splatrl.orbit import in_eclipse
+
+    env = E.SplatRLInspectionEnv(orbit=orbit)
+    oc = env.orbit_cfg
+    for nu in np.linspace(0.0, 2 * np.pi, 97, endpoint=False):
+        obs, _ = reset_at(env, [0.0, 100.0, 0.0, 0.0, 0.0, 0.0], nu=nu)
+        lit = not in_eclipse(nu, oc.altitude_m, oc.sun_longitude, oc.sun_elevation)
+        assert obs[12] == float(lit)
+        np.testing.assert_allclose(obs[9:12], sun_direction_body(nu, oc.sun_longitude, oc.sun_elevation), atol=1e-6)

@@ -10,7 +10,7 @@ import gymnasium as gym
 
 from splatrl.env.config import CoverageConfig, EnvConfig, OrbitConfig
 from splatrl.env.coverage import fibonacci_waypoints, initial_coverage, initial_coverage_from_views, inspected_by
-from splatrl.env.inspection import CoverageInspectionEnv, InspectionEnv, SplatRLInspectionEnv
+from splatrl.env.inspection import CoverageInspectionEnv, InspectionEnv, SplatRLInspectionEnv, make_inspection_env
 from splatrl.env.reward_model import RewardModel, SyntheticRewardModel, image_reward
 from splatrl.env.rollout import EpisodeResult, run_episode
 
@@ -41,5 +41,6 @@ __all__ = [
     "initial_coverage",
     "initial_coverage_from_views",
     "inspected_by",
+    "make_inspection_env",
     "run_episode",
 ]

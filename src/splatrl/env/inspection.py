@@ -444,3 +444,27 @@ class CoverageInspectionEnv(InspectionEnv):
         n_new = int(new.sum())
         record["waypoints_new"] = n_new
         return n_new / self.coverage_cfg.n_waypoints
+
+
+ENV_KINDS = ("splatrl", "coverage")
+
+
+def make_inspection_env(
+    cfg: Mapping[str, Any],
+    kind: str,
+    reward_model: RewardModel | None = None,
+    initial_inspected: np.ndarray | None = None,
+) -> InspectionEnv:
+    """Build the ``kind`` env ("splatrl" or "coverage") from a project config's ``orbit``, ``env``
+    and ``coverage`` sections (missing sections: defaults). ``reward_model`` is for "splatrl" and
+    ``initial_inspected`` (bool [n_waypoints]) for "coverage"; passing either to the other kind raises.
+    """
+    if kind == "splatrl":
+        if initial_inspected is not None:
+            raise ValueError("initial_inspected applies to the coverage env, not 'splatrl'")
+        return SplatRLInspectionEnv(cfg.get("env"), cfg.get("orbit"), reward_model=reward_model)
+    if kind == "coverage":
+        if reward_model is not None:
+            raise ValueError("reward_model applies to the Splat-RL env, not 'coverage'")
+        return CoverageInspectionEnv(cfg.get("env"), cfg.get("orbit"), cfg.get("coverage"), initial_inspected)
+    raise ValueError(f"env kind must be one of {ENV_KINDS}, got {kind!r}")
