@@ -188,7 +188,10 @@ class SHRewardModel(SHRewardField):
     def load(cls, path) -> "SHRewardModel":
         """Read a model written by :meth:`save`."""
         path = Path(path)
-        with np.load(path, allow_pickle=False) as z:
+        z = np.load(path, allow_pickle=False)
+        if not isinstance(z, np.lib.npyio.NpzFile):
+            raise ValueError(f"{path}: not a {MODEL_FORMAT} file (not an .npz archive)")
+        with z:
             fmt = str(z["format"]) if "format" in z else None
             if fmt != MODEL_FORMAT:
                 raise ValueError(f"{path}: not a {MODEL_FORMAT} file (format {fmt!r})")

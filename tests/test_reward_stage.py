@@ -1,0 +1,118 @@
+"""Stages psnr_grid and reward_model on small inputs (a few seconds each)."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from splatrl.orbit import in_eclipse, sun_direction_body
+from splatrl.render.camera import fibonacci_sphere
+from splatrl.reward.model import SHRewardModel, eclipse_sun_x
+from splatrl.reward.psnr import GRID_COLUMNS, psnr_reward
+from splatrl.reward.stage import (
+    GRID_META_FILE,
+    MODEL_FILE,
+    grid_eclipse_gate,
+    load_psnr_grid,
+    run_psnr_grid,
+    run_reward_model,
+    split_grid,
+)
+
+ALTITUDE = 400e3
+
+
+def _contexts(n: int):
+    nu = 2 * np.pi * np.arange(n) / n
+    s, e = sun_direction_body(nu), in_eclipse(nu, ALTITUDE)
+    return [{"index": i, "true_anomaly": float(nu[i]), "sun_dir": s[i].tolist(), "eclipse": bool(e[i])} for i in range(n)]
+
+
+def _write_grid(folder, n_ctx: int = 24, n_views: int = 60):
+    """A PSNR-grid folder whose PSNR depends on view and Sun: low towards +z and for back-lit views."""
+    rows = []
+    views = fibonacci_sphere(n_views)
+    for c in _contexts(n_ctx):
+        s = np.asarray(c["sun_dir"])
+        for i, v in enumerate(views):
+            p = 36.0 - 12.0 * np.exp(4.0 * (v[2] - 1.0)) - 8.0 * max(0.0, -float(s @ v))
+            mse, p, r = (np.nan, np.nan, 0.0) if c["eclipse"] else (10 ** (-p / 10), p, psnr_reward(p))
+            rows.append((c["index"], c["true_anomaly"], c["eclipse"], *s, i, *v, mse, p, r))
+    folder.mkdir(parents=True, exist_ok=True)
+    pd.DataFrame(rows, columns=GRID_COLUMNS).to_csv(folder / "psnr_grid.csv", index=False)
+    (folder / GRID_META_FILE).write_text(json.dumps({"orbit": {"altitude_m": ALTITUDE}}))
+    return folder
+
+
+def test_run_reward_model_writes_model_report_and_figures(tmp_path):
+    grid = _write_grid(tmp_path / "grid", n_ctx=12)
+    out = tmp_path / "out"
+    out.mkdir()
+    run_reward_model({"reward_model": {"epochs": 300, "val_contexts": [0, 3, 6]}, "seed": 1}, {"psnr_grid": grid}, out)
+    for name in (MODEL_FILE, "fit_report.json", "fit_report.csv", "fit_report_per_context.csv", "metrics.json",
+                 "reward_polar_heldout.png", "reward_polar_all_contexts.png"):  # fmt: skip
+        assert (out / name).stat().st_size > 0, name
+    report = json.loads((out / "fit_report.json").read_text())  # standard JSON: no NaN
+    assert report["saved_model"] == "sun_mlp+gate" and report["val_contexts"] == [0, 3, 6]
+    assert report["train_contexts"] == [1, 2, 4, 5, 7, 8, 9, 10, 11]
+    table = pd.read_csv(out / "fit_report.csv")
+    methods = {"sun_mlp", "static_sh", "nearest_context_sh", "linear_context_sh"}
+    assert set(table["method"]) == methods | {m + "+gate" for m in methods}
+    assert set(table["split"]) == {"train", "val"}
+    assert set(table.loc[table.split == "train", "n"]) == {9 * 60} and set(table.loc[table.split == "val", "n"]) == {3 * 60}
+    model = SHRewardModel.load(out / MODEL_FILE)
+    grid_table = load_psnr_grid(grid)
+    _, val = split_grid(grid_table, [0, 3, 6])
+    s = val[["sun_x", "sun_y", "sun_z"]].to_numpy()
+    v = val[["view_x", "view_y", "view_z"]].to_numpy()
+    mse = np.mean((model.reward(s, v) - val["reward"].to_numpy()) ** 2)
+    assert mse == pytest.approx(report["scores"]["sun_mlp+gate/val"]["mse"], rel=1e-9)
+    assert report["scores"]["sun_mlp+gate/train"]["r2"] > 0.8
+
+
+def test_reward_model_checks_its_inputs(tmp_path):
+    grid = _write_grid(tmp_path / "grid", n_ctx=8, n_views=10)
+    table = load_psnr_grid(grid)
+    assert grid_eclipse_gate(grid, table) == pytest.approx(eclipse_sun_x(ALTITUDE))
+    with pytest.raises(ValueError, match=r"val_contexts \[30\]"):
+        split_grid(table, [30])
+    with pytest.raises(ValueError, match="no Sun context to train"):
+        split_grid(table, list(range(8)))
+    (grid / GRID_META_FILE).write_text(json.dumps({"orbit": {"altitude_m": 5000e3}}))
+    with pytest.raises(ValueError, match="disagree"):
+        grid_eclipse_gate(grid, table)
+    with pytest.raises(Exception, match="reward_model"):
+        run_reward_model({"reward_model": {"epochs": 10, "hidden_width": 8}}, {"psnr_grid": grid}, tmp_path)
+
+
+def test_run_psnr_grid_on_a_small_gs_model(tmp_path, target):
+    """End to end on real components: a crude GS model of the target against the ray tracer."""
+    import trimesh
+
+    from splatrl.gs.model import GaussianModel
+    from splatrl.target import save_target
+
+    (tmp_path / "target").mkdir()
+    save_target(target, tmp_path / "target")
+    pts, faces = trimesh.sample.sample_surface(target.mesh, 1500, seed=0)
+    gs = GaussianModel.from_points(pts, np.asarray(target.albedo)[faces], normals=target.mesh.face_normals[faces])
+    (tmp_path / "gs").mkdir()
+    gs.save(tmp_path / "gs" / "model.pt")
+    (tmp_path / "dataset").mkdir()
+    meta = {"sun_contexts": _contexts(4), "camera_distance": 10.0, "target_radius": float(target.radius),
+            "width": 32, "height": 24, "orbit": {"altitude_m": ALTITUDE}}  # fmt: skip
+    (tmp_path / "dataset" / "meta.json").write_text(json.dumps(meta))
+    out = tmp_path / "out"
+    out.mkdir()
+    cfg = {"psnr_grid": {"n_views": 6}, "render": {}}
+    run_psnr_grid(cfg, {"gs": tmp_path / "gs", "target": tmp_path / "target", "dataset": tmp_path / "dataset"}, out)
+    table = load_psnr_grid(out)
+    assert len(table) == 4 * 6
+    lit = ~table["eclipse"]
+    assert lit.sum() == 6 * sum(not c["eclipse"] for c in meta["sun_contexts"]) > 0
+    assert table.loc[lit, "psnr"].between(5, 100).all()
+    np.testing.assert_allclose(table.loc[lit, "reward"], psnr_reward(table.loc[lit, "psnr"].to_numpy()))
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["n_rendered"] == lit.sum() and metrics["width"] == 32 and metrics["height"] == 24
+    assert json.loads((out / GRID_META_FILE).read_text())["orbit"]["altitude_m"] == ALTITUDE
