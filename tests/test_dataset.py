@@ -5,7 +5,6 @@ import pytest
 
 from splatrl.render.dataset import (
     DatasetConfig,
-    OrbitConfig,
     build_frames,
     concat_views,
     cone_half_angle,
@@ -13,6 +12,7 @@ from splatrl.render.dataset import (
     run_dataset,
     sun_contexts,
 )
+from splatrl.orbit import OrbitConfig
 from splatrl.target import run_target
 
 AXIS = np.array([0.0, 0.0, 1.0])

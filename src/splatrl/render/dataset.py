@@ -29,7 +29,7 @@ import numpy as np
 from PIL import Image
 
 from splatrl.config import from_dict
-from splatrl.orbit import in_eclipse, sun_direction_body
+from splatrl.orbit import OrbitConfig, in_eclipse, sun_direction_body
 from splatrl.render.camera import fibonacci_sphere, look_at
 from splatrl.render.raytrace import GroundTruthRenderer
 from splatrl.target import load_target
@@ -61,26 +61,6 @@ class DatasetConfig:
     def __post_init__(self):
         if not 0.0 <= self.withheld_fraction < 1.0:
             raise ValueError(f"dataset.withheld_fraction must be in [0, 1), got {self.withheld_fraction}")
-
-
-@dataclass(frozen=True)
-class OrbitConfig:
-    """Target orbit and Sun geometry."""
-
-    altitude_m: float = 400e3
-    """Circular orbit altitude (paper: 400 km)."""
-    sun_longitude_deg: float = 0.0
-    """Inertial in-plane Sun longitude; the Sun is at the target's zenith at this true anomaly."""
-    sun_elevation_deg: float = 0.0
-    """Sun elevation above the orbital plane (beta angle; paper: 0, Sun in plane)."""
-
-    @property
-    def sun_longitude(self) -> float:
-        return math.radians(self.sun_longitude_deg)
-
-    @property
-    def sun_elevation(self) -> float:
-        return math.radians(self.sun_elevation_deg)
 
 
 @dataclass
@@ -250,7 +230,7 @@ def build_frames(cfg: DatasetConfig, orbit: OrbitConfig, radius: float, axis: np
 def run_dataset(cfg: dict, inputs: dict, out: Path) -> None:
     """Stage ``dataset``: render training/evaluation images of ``inputs["target"]`` into ``out``."""
     dcfg = from_dict(DatasetConfig, cfg["dataset"], "dataset")
-    ocfg = from_dict(OrbitConfig, cfg["orbit"], "orbit")
+    ocfg = OrbitConfig.from_dict(cfg["orbit"])
     target = load_target(inputs["target"])
     renderer = GroundTruthRenderer(target, **cfg["render"])
     axis = target.wing_axis_vector / np.linalg.norm(target.wing_axis_vector)
