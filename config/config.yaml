@@ -33,6 +33,31 @@ dataset:
   n_eval_per_context: 8       # fixed evaluation views per lit context, full sphere
   eval_seed: 12345
 
+env:                          # inspection sMDP, shared by both policies (paper: "Orbital and Inspection Environment")
+  r_collision_m: 1.0          # paper: collision radius 1 m
+  r_inspect_m: 250.0          # paper: inspection radius 250 m (captures need range <= it)
+  r_keepin_m: 1000.0          # paper: keep-in sphere 1000 m
+  init_r_min_m: 8.0           # paper: initial position in the 8-250 m shell
+  init_r_max_m: 250.0
+  init_velocity: drift_free   # mean initial velocity [0, -2 n x0, 0] (no secular drift); paper gives none
+  init_velocity_sigma_mps: 0.01  # Gaussian noise per axis; paper gives none
+  dv_max_mps: 0.1             # paper: impulse norm <= 0.1 m/s per decision
+  tau_min_s: 10.0             # paper: coast 10..300 s
+  tau_max_s: 300.0
+  capture_threshold: 0.0      # paper: capture when the command exceeds the decision threshold
+  novelty_deg: 10.0           # paper: novel when >= 10 deg from every earlier successful capture
+  budget: 31                  # paper: 31 successful captures
+  max_orbits: 10.0            # paper: ten-orbit duration limit
+  collision_penalty: 1.0      # not given in the paper; the same in both envs
+  escape_penalty: 1.0
+  coast_check_dt_s: 30.0      # collision/keep-in also checked inside coasts
+  sun_table_size: 3600        # SH coefficients tabulated over true anomaly (0.1 deg)
+
+coverage:                     # baseline: Stephenson et al. / bsk_rl RSO inspection semantics
+  n_waypoints: 100            # paper: 100 Fibonacci waypoints
+  view_angle_deg: 30.0        # bsk_rl: instrument within 30 deg of the waypoint normal
+  sun_angle_deg: 60.0         # paper: Sun within 60 deg of the normal
+
 gs: {}
 psnr_grid: {}
 reward_model: {}

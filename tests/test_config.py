@@ -48,3 +48,32 @@ def test_overlay_merges_deeply(repo_root):
     cfg = load_config([repo_root / "config" / "config.yaml", repo_root / "config" / "tiny.yaml"])
     assert cfg["dataset"]["width"] == 48
     assert cfg["dataset"]["withheld_fraction"] == pytest.approx(5 / 6)  # kept from the base
+
+
+def _section_classes():
+    from splatrl.env import CoverageConfig, EnvConfig
+    from splatrl.orbit import OrbitConfig
+    from splatrl.render.dataset import DatasetConfig
+    from splatrl.target import TargetConfig
+
+    return {
+        "target": TargetConfig,
+        "orbit": OrbitConfig,
+        "dataset": DatasetConfig,
+        "env": EnvConfig,
+        "coverage": CoverageConfig,
+    }
+
+
+def test_schema_and_typed_configs_agree(base_config):
+    """Every schema section names exactly its dataclass's fields, and the default config builds it."""
+    import dataclasses
+
+    from splatrl.config import from_dict, schema
+
+    props = schema()["properties"]
+    for section, cls in _section_classes().items():
+        fields = {f.name for f in dataclasses.fields(cls)}
+        assert set(props[section]["properties"]) == fields, section
+        assert set(props[section]["required"]) == fields, section
+        from_dict(cls, base_config[section], section)

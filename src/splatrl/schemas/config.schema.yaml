@@ -57,6 +57,41 @@ properties:
       camera_distance_m: {type: number, minimum: 2, maximum: 1000}
       n_eval_per_context: {type: integer, minimum: 1, maximum: 10000}
       eval_seed: {type: integer, minimum: 0}
+  env:
+    description: Inspection sMDP shared by the Splat-RL and coverage environments (splatrl.env.EnvConfig).
+    type: object
+    additionalProperties: false
+    required: [r_collision_m, r_inspect_m, r_keepin_m, init_r_min_m, init_r_max_m, init_velocity,
+               init_velocity_sigma_mps, dv_max_mps, tau_min_s, tau_max_s, capture_threshold, novelty_deg,
+               budget, max_orbits, collision_penalty, escape_penalty, coast_check_dt_s, sun_table_size]
+    properties:
+      r_collision_m: {type: number, exclusiveMinimum: 0}
+      r_inspect_m: {type: number, exclusiveMinimum: 0}
+      r_keepin_m: {type: number, exclusiveMinimum: 0}
+      init_r_min_m: {type: number, exclusiveMinimum: 0}
+      init_r_max_m: {type: number, exclusiveMinimum: 0}
+      init_velocity: {type: string, enum: [drift_free, rest]}
+      init_velocity_sigma_mps: {type: number, minimum: 0}
+      dv_max_mps: {type: number, exclusiveMinimum: 0}
+      tau_min_s: {type: number, exclusiveMinimum: 0}
+      tau_max_s: {type: number, exclusiveMinimum: 0}
+      capture_threshold: {type: number, minimum: -1, exclusiveMaximum: 1}
+      novelty_deg: {type: number, minimum: 0, maximum: 180}
+      budget: {type: integer, minimum: 1}
+      max_orbits: {type: number, exclusiveMinimum: 0}
+      collision_penalty: {type: number, minimum: 0}
+      escape_penalty: {type: number, minimum: 0}
+      coast_check_dt_s: {type: number, minimum: 0}
+      sun_table_size: {type: integer, minimum: 16}
+  coverage:
+    description: Coverage-baseline waypoint rule (splatrl.env.CoverageConfig).
+    type: object
+    additionalProperties: false
+    required: [n_waypoints, view_angle_deg, sun_angle_deg]
+    properties:
+      n_waypoints: {type: integer, minimum: 1}
+      view_angle_deg: {type: number, exclusiveMinimum: 0, maximum: 180}
+      sun_angle_deg: {type: number, exclusiveMinimum: 0, maximum: 180}
   gs: {type: object}
   psnr_grid: {type: object}
   reward_model: {type: object}
