@@ -1,0 +1,132 @@
+"""Stage ``coarse_gs``: train the coarse Gaussian model on the dataset's training views and
+measure it on the evaluation views (PSNR overall, inside and outside the withheld cone).
+
+Outputs (``out``): model.pt, point_cloud.ply (standard 3DGS), train_curve.csv, metrics.json,
+depth_eval.png (GT vs GS images and depth maps of evaluation views inside and outside the cone).
+:func:`write_model_outputs` is shared with the refinement stages, which train with the same
+function on other views.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from splatrl.gs.config import GSConfig
+from splatrl.gs.train import evaluate, train
+
+MODEL_FILE = "model.pt"
+PLY_FILE = "point_cloud.ply"
+CURVE_FILE = "train_curve.csv"
+METRICS_FILE = "metrics.json"
+DEPTH_FIGURE = "depth_eval.png"
+
+
+def _mean_or_none(x: np.ndarray):
+    return float(np.mean(x)) if x.size else None
+
+
+def _pooled_or_none(mse: np.ndarray):
+    return float(10 * np.log10(1 / max(float(np.mean(mse)), 1e-10))) if mse.size else None
+
+
+def psnr_summary(psnrs: np.ndarray, eval_views) -> dict:
+    """PSNR [dB] of the lit evaluation views: all, inside and outside the withheld cone (None where
+    a group is empty, e.g. inside the cone when nothing is withheld).
+
+    ``psnr_*`` is the mean of per-view PSNRs (the per-image PSNR of eq. 9, as the reward uses it);
+    ``psnr_pooled_*`` is the PSNR of the mean MSE over the group, which all-black views (camera on
+    the target's shadowed side, ~70 dB each) cannot inflate.
+    """
+    lit = ~np.asarray(eval_views.eclipse, dtype=bool)
+    cone = np.asarray(eval_views.in_cone, dtype=bool)
+    mse = 10.0 ** (-np.asarray(psnrs) / 10.0)
+    groups = {"eval_lit": lit, "in_cone": lit & cone, "out_cone": lit & ~cone}
+    doc = {f"psnr_{k}": _mean_or_none(psnrs[m]) for k, m in groups.items()}
+    doc.update({f"psnr_pooled_{k}": _pooled_or_none(mse[m]) for k, m in groups.items()})
+    doc.update({f"n_{k}": int(m.sum()) for k, m in groups.items()})
+    return doc
+
+
+def figure_views(eval_views, per_group: int = 3) -> np.ndarray:
+    """Indices of up to ``per_group`` lit evaluation views inside and outside the cone, the ones
+    with the most sunlit target pixels (most informative images and depth maps)."""
+    lit = ~np.asarray(eval_views.eclipse, dtype=bool)
+    fg = (eval_views.images.max(-1) > 0.05).reshape(len(eval_views), -1).sum(1)
+    picks = []
+    for group in (lit & eval_views.in_cone, lit & ~eval_views.in_cone):
+        idx = np.nonzero(group)[0]
+        picks.extend(idx[np.argsort(-fg[idx], kind="stable")][:per_group].tolist())
+    return np.asarray(picks, dtype=int)
+
+
+def write_depth_figure(model, eval_views, psnrs: np.ndarray, path: Path, title: str) -> None:
+    from splatrl.plots.gs import plot_depth_comparison
+
+    idx = figure_views(eval_views)
+    if idx.size == 0:
+        raise ValueError("no lit evaluation view to plot")
+    rgb, depth, alpha = [], [], []
+    with torch.no_grad():
+        for i in idx:
+            r = model.render(eval_views.viewmats[i], eval_views.Ks[i], eval_views.width, eval_views.height,
+                             eval_views.sun_dirs[i])
+            rgb.append(r["rgb"].clamp(0, 1).numpy())
+            depth.append(r["depth"][..., 0].numpy())
+            alpha.append(r["alpha"][..., 0].numpy())
+    titles = [f"{'in' if eval_views.in_cone[i] else 'out'} cone, ctx {int(eval_views.context[i])}\n"
+              f"PSNR {psnrs[i]:.1f} dB" for i in idx]
+    plot_depth_comparison(eval_views.images[idx], np.stack(rgb), eval_views.depths[idx], np.stack(depth),
+                          np.stack(alpha), titles, path, suptitle=title)
+
+
+def write_model_outputs(model, curve, eval_views, out: Path, extra: dict, title: str) -> dict:
+    """Write model.pt, point_cloud.ply, train_curve.csv, depth_eval.png and metrics.json (the PSNR
+    summary on ``eval_views`` plus ``extra``) into ``out``; returns the metrics."""
+    out = Path(out)
+    model.save(out / MODEL_FILE)
+    model.save_ply(out / PLY_FILE)
+    curve.to_csv(out / CURVE_FILE, index=False)
+    psnrs = evaluate(model, eval_views)
+    metrics = {**psnr_summary(psnrs, eval_views), "n_gaussians": model.num_gaussians, **extra}
+    write_depth_figure(model, eval_views, psnrs, out / DEPTH_FIGURE, title)
+    for k, v in metrics.items():
+        if isinstance(v, float) and not math.isfinite(v):
+            raise FloatingPointError(f"metric {k} is {v}")
+    (out / METRICS_FILE).write_text(json.dumps(metrics, indent=2))
+    return metrics
+
+
+def run_coarse_gs(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
+    """Stage coarse_gs. Reads ``cfg["gs"]`` (:class:`GSConfig`) and ``cfg["seed"]`` (int);
+    ``inputs["dataset"]`` is the dataset folder (``inputs["target"]`` is not needed: the dataset's
+    images carry everything)."""
+    from splatrl.render.dataset import load_views
+
+    t_start = time.perf_counter()
+    gs_cfg = GSConfig.from_dict(cfg.get("gs"))
+    seed = cfg.get("seed")
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise ValueError(f"config key 'seed' must be an integer, got {seed!r}")
+    if "dataset" not in inputs:
+        raise KeyError(f"coarse_gs needs inputs['dataset'], got inputs {sorted(inputs)}")
+    dataset = Path(inputs["dataset"])
+    train_views, eval_views = load_views(dataset, "train"), load_views(dataset, "eval")
+    meta = json.loads((dataset / "meta.json").read_text())
+    t0 = time.perf_counter()
+    model, curve = train(train_views, gs_cfg, seed, progress=True)
+    train_s = time.perf_counter() - t0
+    extra = {
+        "iterations": gs_cfg.iterations, "appearance": gs_cfg.appearance, "seed": seed,
+        "n_train_views": len(train_views), "withheld_fraction": meta.get("withheld_fraction"),
+        "train_time_s": train_s, "threads": torch.get_num_threads() if gs_cfg.threads == 0 else gs_cfg.threads,
+    }
+    metrics = write_model_outputs(model, curve, eval_views, out, extra,
+                                  title=f"coarse GS ({gs_cfg.iterations} it., withheld {meta.get('withheld_fraction', 0):.2f})")
+    metrics["wall_time_s"] = time.perf_counter() - t_start
+    (Path(out) / METRICS_FILE).write_text(json.dumps(metrics, indent=2))
