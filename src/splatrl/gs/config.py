@@ -92,7 +92,10 @@ class GSConfig:
     backend: str = "auto"
     """Rasterizer backend ("auto", "cpu", "torch", "gsplat"); see :func:`splatrl.gs.raster.rasterize`."""
     threads: int = 0
-    """Torch / OpenMP threads during training; 0 keeps torch's setting."""
+    """Threads of the C rasterizer during training; 0: torch's thread count when training starts.
+    PyTorch's own (small, per-image) operations run on one thread while training: measured on the
+    2-core machine, their OpenMP regions cost more than they gain, and far more when the cores are
+    shared with other work (80 iterations at 128 px: 3.3 s with 1 torch thread, 8.7-29 s with 2)."""
     log_interval: int = 100
     """Iterations between rows of the training curve, >= 1."""
     eval_interval: int = 0

@@ -5,7 +5,8 @@ shared PyTorch code (autograd handles it); the compositing of the depth-sorted e
 interchangeable backends:
 
 - ``"cpu"``: the compiled C library ``_raster_c`` (csrc/raster.c): 16x16 tile binning, forward and a
-  hand-written backward, parallel over tiles with OpenMP (threads = ``torch.get_num_threads()``).
+  hand-written backward, parallel over tiles with OpenMP (threads: :func:`set_num_threads`, by default
+  ``torch.get_num_threads()``).
 - ``"torch"``: a pure-PyTorch reference, dense per tile, which the tests compare ``cpu`` against.
 - ``"gsplat"``: gsplat's CUDA rasterizer, used when gsplat is installed and tensors are on CUDA.
 
@@ -34,6 +35,21 @@ MAX_CHANNELS = 15  # the C library blends at most 16 channels, one of which carr
 BACKENDS = ("auto", "cpu", "torch", "gsplat")
 
 _LIB = None
+_THREADS = 0  # 0: follow torch.get_num_threads()
+
+
+def set_num_threads(n: int) -> int:
+    """Set the threads of the C rasterizer (0: follow ``torch.get_num_threads()``, the default);
+    returns the previous setting."""
+    global _THREADS
+    if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+        raise ValueError(f"set_num_threads needs an integer >= 0, got {n!r}")
+    old, _THREADS = _THREADS, n
+    return old
+
+
+def _threads() -> int:
+    return _THREADS or torch.get_num_threads()
 
 
 def _lib() -> ctypes.CDLL:
@@ -165,7 +181,7 @@ class _CompositeCPU(torch.autograd.Function):
         T = torch.empty(height, width, dtype=torch.float32)
         last = torch.empty(height, width, dtype=torch.int32)
         rc = lib.gs_forward(n, C, m2.data_ptr(), cn.data_ptr(), op.data_ptr(), col.data_ptr(), offsets.data_ptr(),
-                            ids.data_ptr(), width, height, img.data_ptr(), T.data_ptr(), last.data_ptr(), torch.get_num_threads())
+                            ids.data_ptr(), width, height, img.data_ptr(), T.data_ptr(), last.data_ptr(), _threads())
         if rc != 0:
             raise MemoryError("gs_forward failed (out of memory)")
         ctx.save_for_backward(m2, cn, op, col, offsets, ids, T, last)
@@ -185,7 +201,7 @@ class _CompositeCPU(torch.autograd.Function):
         g_op, g_col = torch.empty(n), torch.empty(n, C)
         rc = lib.gs_backward(n, C, m2.data_ptr(), cn.data_ptr(), op.data_ptr(), col.data_ptr(), offsets.data_ptr(),
                              ids.data_ptr(), width, height, T.data_ptr(), last.data_ptr(), gi.data_ptr(), ga.data_ptr(),
-                             g_m2.data_ptr(), g_cn.data_ptr(), g_op.data_ptr(), g_col.data_ptr(), torch.get_num_threads())
+                             g_m2.data_ptr(), g_cn.data_ptr(), g_op.data_ptr(), g_col.data_ptr(), _threads())
         if rc != 0:
             raise MemoryError("gs_backward failed (out of memory)")
         return g_m2, g_cn, g_op, g_col, None, None, None, None
@@ -343,4 +359,4 @@ def num_threads() -> int:
     return int(_lib().gs_num_threads())
 
 
-__all__ = ["rasterize", "project", "quat_to_rotmat", "num_threads", "BACKENDS"]
+__all__ = ["rasterize", "project", "quat_to_rotmat", "num_threads", "set_num_threads", "BACKENDS"]

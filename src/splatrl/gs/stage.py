@@ -124,7 +124,7 @@ def run_coarse_gs(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     extra = {
         "iterations": gs_cfg.iterations, "appearance": gs_cfg.appearance, "seed": seed,
         "n_train_views": len(train_views), "withheld_fraction": meta.get("withheld_fraction"),
-        "train_time_s": train_s, "threads": torch.get_num_threads() if gs_cfg.threads == 0 else gs_cfg.threads,
+        "train_time_s": train_s, "raster_threads": gs_cfg.threads or torch.get_num_threads(),
     }
     metrics = write_model_outputs(model, curve, eval_views, out, extra,
                                   title=f"coarse GS ({gs_cfg.iterations} it., withheld {meta.get('withheld_fraction', 0):.2f})")

@@ -19,6 +19,7 @@ import torch
 
 from splatrl.gs.config import GSConfig
 from splatrl.gs.model import GaussianModel, SH_C0
+from splatrl.gs import raster
 from splatrl.gs.raster import quat_to_rotmat
 from splatrl.reward.psnr import psnr
 
@@ -276,8 +277,8 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True):
     if eval_views is not None:
         eval_lit = eval_views.subset(~np.asarray(eval_views.eclipse, dtype=bool))
     old_threads = torch.get_num_threads()
-    if cfg.threads > 0:
-        torch.set_num_threads(cfg.threads)
+    old_raster = raster.set_num_threads(cfg.threads or old_threads)
+    torch.set_num_threads(1)  # see GSConfig.threads
     try:
         rng = np.random.default_rng(int(seed))
         gen = torch.Generator().manual_seed(int(seed))
@@ -306,7 +307,7 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True):
             loss, l1 = photometric_loss(out["rgb"], images[i], cfg.ssim_lambda)
             if not bool(torch.isfinite(loss)):
                 raise FloatingPointError(
-                    f"gs training diverged: loss is {float(loss)} at iteration {it} (view {i}, "
+                    f"gs training diverged: loss is {float(loss.detach())} at iteration {it} (view {i}, "
                     f"{model.num_gaussians} Gaussians); lower the learning rates")
             loss.backward()
             densifier.observe(out, W, H)
@@ -334,6 +335,7 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True):
         bar.close()
     finally:
         torch.set_num_threads(old_threads)
+        raster.set_num_threads(old_raster)
     return model, pd.DataFrame(rows, columns=list(CURVE_COLUMNS))
 
 

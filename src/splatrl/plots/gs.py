@@ -32,8 +32,7 @@ def plot_depth_comparison(gt_rgb, gs_rgb, gt_depth, gs_depth, gs_alpha, titles, 
     if V == 0:
         raise ValueError("plot_depth_comparison: no views to plot")
     fig, axes = plt.subplots(V, 4, figsize=(8.4, 2.2 * V + 0.5), squeeze=False)
-    cmap = plt.get_cmap("viridis").copy()
-    cmap.set_bad("black")
+    cmap = plt.get_cmap("viridis").with_extremes(bad="black")
     for r in range(V):
         gt = np.where(gt_depth[r] > 0, gt_depth[r], np.nan)
         gs = np.where(gs_alpha[r] >= 0.5, gs_depth[r], np.nan)

@@ -75,11 +75,15 @@ static inline v8f vexp(v8f x) {
     return (v8f)((v8i)y + (n << 23));
 }
 
-static void set_threads(int nthreads) {
+/* Threads for one parallel region. A num_threads clause, not omp_set_num_threads: torch shares
+ * this OpenMP runtime (its bundled libgomp.so.1 satisfies our dependency), and setting the calling
+ * thread's default would silently change the thread count of every later torch operation. */
+static int region_threads(int nthreads) {
 #ifdef _OPENMP
-    if (nthreads > 0) omp_set_num_threads(nthreads);
+    return nthreads > 0 ? nthreads : omp_get_max_threads();
 #else
     (void)nthreads;
+    return 1;
 #endif
 }
 
@@ -234,8 +238,8 @@ int gs_forward(int64_t n, int C, const float *means2d, const float *conics, cons
     const int n_tiles = tiles_x * tiles_y;
     const v8i lane_id = {0, 1, 2, 3, 4, 5, 6, 7};
     int failed = 0;
-    set_threads(nthreads);
-#pragma omp parallel for schedule(dynamic, 1) reduction(| : failed)
+    const int nth = region_threads(nthreads);
+#pragma omp parallel for schedule(dynamic, 1) reduction(| : failed) num_threads(nth)
     for (int t = 0; t < n_tiles; ++t) {
         const int start = tile_offsets[t], count = tile_offsets[t + 1] - start;
         const int x0 = (t % tiles_x) * TILE, y0 = (t / tiles_x) * TILE;
@@ -300,8 +304,8 @@ int gs_backward(int64_t n, int C, const float *means2d, const float *conics, con
     float *slots = (float *)calloc((size_t)(pairs > 0 ? pairs : 1) * K, sizeof(float));
     if (!slots) return -1;
     int failed = 0;
-    set_threads(nthreads);
-#pragma omp parallel for schedule(dynamic, 1) reduction(| : failed)
+    const int nth = region_threads(nthreads);
+#pragma omp parallel for schedule(dynamic, 1) reduction(| : failed) num_threads(nth)
     for (int t = 0; t < n_tiles; ++t) {
         const int start = tile_offsets[t], count = tile_offsets[t + 1] - start;
         if (count == 0) continue;

@@ -1,0 +1,152 @@
+"""Trainer (loss, densification, determinism, divergence) and the coarse_gs stage."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+import torch.nn.functional as F
+
+from splatrl.gs.model import GaussianModel
+from splatrl.gs.train import CURVE_COLUMNS, evaluate, ssim, train
+from splatrl.render.camera import fibonacci_sphere, look_at
+from splatrl.render.dataset import Views
+
+SIZE = 32
+
+
+def _teacher_views(n_views: int = 12, seed: int = 0) -> Views:
+    """Views rendered from a random Sun-mode 'teacher' model under changing Sun directions."""
+    rng = np.random.default_rng(seed)
+    pts = rng.normal(size=(80, 3)) * 0.35
+    teacher = GaussianModel.from_points(pts, rng.uniform(0.3, 0.9, (80, 3)), normals=rng.normal(size=(80, 3)),
+                                        scales=np.full(80, 0.12), opacity=0.8, sh_degree=1)
+    dirs = fibonacci_sphere(n_views)
+    az = np.linspace(0, 2 * np.pi, n_views, endpoint=False)
+    suns = np.stack([np.cos(az), np.sin(az), np.zeros_like(az)], 1)
+    imgs, depths, masks, vms, Ks = [], [], [], [], []
+    with torch.no_grad():
+        for d, s in zip(dirs, suns):
+            vm, K = look_at(d, 6.0, 1.0, SIZE, SIZE)
+            r = teacher.render(vm, K, SIZE, SIZE, s)
+            m = r["alpha"][..., 0].numpy() > 0.5
+            imgs.append(r["rgb"].clamp(0, 1).numpy())
+            depths.append(np.where(m, r["depth"][..., 0].numpy(), 0.0))
+            masks.append(m)
+            vms.append(vm)
+            Ks.append(K)
+    f32 = np.float32
+    return Views(images=np.stack(imgs).astype(f32), masks=np.stack(masks), depths=np.stack(depths).astype(f32),
+                 viewmats=np.stack(vms).astype(f32), Ks=np.stack(Ks).astype(f32), sun_dirs=suns.astype(f32),
+                 view_dirs=dirs.astype(f32), true_anomaly=az, eclipse=np.zeros(n_views, bool),
+                 in_cone=dirs[:, 2] > 0.5, context=np.arange(n_views), width=SIZE, height=SIZE)
+
+
+CFG = dict(iterations=120, init_points=300, densify_from=20, densify_until=100, densify_interval=20,
+           opacity_reset_interval=1000, sh_degree_interval=40, log_interval=20, backend="cpu")
+
+
+@pytest.fixture(scope="module")
+def views():
+    return _teacher_views()
+
+
+@pytest.fixture(scope="module")
+def trained(views):
+    return train(views, CFG, seed=3, progress=False)
+
+
+def test_training_fits_and_densifies(views, trained):
+    model, curve = trained
+    assert list(curve.columns) == list(CURVE_COLUMNS) and len(curve) == 6
+    assert curve["loss"].iloc[-1] < 0.6 * curve["loss"].iloc[0]
+    assert model.num_gaussians > 300  # densification added Gaussians
+    assert model.active_sh_degree == model.sh_degree == 3
+    start = GaussianModel.from_points(*_init_like(views), sh_degree=3)
+    assert evaluate(model, views).mean() > evaluate(start, views).mean() + 3
+
+
+def _init_like(views):
+    from splatrl.gs.train import backproject_depths
+
+    pts, cols, dirs = backproject_depths(views, 300, np.random.default_rng(3))
+    return pts, np.full_like(cols, 0.5), dirs
+
+
+def test_training_is_deterministic(views, trained):
+    cfg = dict(CFG, iterations=45)
+    a, ca = train(views, cfg, seed=3, progress=False)
+    b, cb = train(views, cfg, seed=3, progress=False)
+    for (name, pa), (_, pb) in zip(a.named_parameters(), b.named_parameters()):
+        assert torch.equal(pa, pb), name
+    pd.testing.assert_series_equal(ca["loss"], cb["loss"])
+    c, _ = train(views, cfg, seed=4, progress=False)
+    assert not torch.equal(a.means, c.means)
+
+
+def test_static_sh_mode_trains(views):
+    model, curve = train(views, dict(CFG, iterations=40, appearance="sh"), seed=0, progress=False)
+    assert model.appearance == "sh" and np.isfinite(curve["loss"]).all()
+
+
+def test_divergence_stops_with_a_clear_error(views):
+    bad = views.subset(np.arange(len(views)))
+    bad.images[:] = np.nan
+    with pytest.raises(FloatingPointError, match="iteration 1"):
+        train(bad, dict(CFG, iterations=5), seed=0, progress=False)
+    dark = views.subset(np.arange(len(views)))
+    dark.eclipse[:] = True
+    with pytest.raises(ValueError, match="lit"):
+        train(dark, dict(CFG, iterations=5), seed=0, progress=False)
+
+
+def test_ssim_matches_conv2d_definition():
+    g = torch.Generator().manual_seed(0)
+    x, y = torch.rand(20, 24, 3, generator=g), torch.rand(20, 24, 3, generator=g)
+    assert ssim(x, x).item() == pytest.approx(1.0, abs=1e-5)
+    t = torch.arange(11.0) - 5
+    w1 = torch.exp(-t**2 / (2 * 1.5**2))
+    w = (w1[:, None] * w1[None, :]) / w1.sum() ** 2
+    w = w[None, None].repeat(3, 1, 1, 1)
+    a, b = x.permute(2, 0, 1)[None], y.permute(2, 0, 1)[None]
+
+    def blur(z):
+        return F.conv2d(z, w, padding=5, groups=3)
+
+    mx, my = blur(a), blur(b)
+    sxx, syy, sxy = blur(a * a) - mx**2, blur(b * b) - my**2, blur(a * b) - mx * my
+    c1, c2 = 0.01**2, 0.03**2
+    ref = (((2 * mx * my + c1) * (2 * sxy + c2)) / ((mx**2 + my**2 + c1) * (sxx + syy + c2))).mean()
+    assert ssim(x, y).item() == pytest.approx(ref.item(), abs=1e-5)
+
+
+def test_coarse_gs_stage_writes_its_outputs(tmp_path):
+    from plyfile import PlyData
+
+    from splatrl.gs.stage import run_coarse_gs
+    from splatrl.render.dataset import run_dataset
+    from splatrl.target import run_target
+
+    for d in ("t", "d", "gs"):
+        (tmp_path / d).mkdir()
+    run_target({"target": {}}, {}, tmp_path / "t")
+    dcfg = {"dataset": {"n_sun_contexts": 6, "n_train": 24, "width": 32, "height": 32, "n_eval_per_context": 2,
+                        "withheld_fraction": 0.5},
+            "orbit": {}, "render": {"shininess": 40.0, "shadow_bias": 1e-4}, "seed": 0}
+    run_dataset(dcfg, {"target": tmp_path / "t"}, tmp_path / "d")
+    gs = dict(CFG, iterations=30, init_points=500)
+    run_coarse_gs({"gs": gs, "seed": 0}, {"dataset": tmp_path / "d", "target": tmp_path / "t"}, tmp_path / "gs")
+    out = tmp_path / "gs"
+    metrics = json.loads((out / "metrics.json").read_text())
+    for key in ("psnr_eval_lit", "psnr_in_cone", "psnr_out_cone", "psnr_pooled_eval_lit", "iterations",
+                "train_time_s", "wall_time_s", "n_gaussians"):
+        assert key in metrics, key
+    assert metrics["iterations"] == 30 and metrics["n_in_cone"] > 0 and metrics["n_out_cone"] > 0
+    assert 5 < metrics["psnr_pooled_eval_lit"] < 100
+    assert GaussianModel.load(out / "model.pt").num_gaussians == metrics["n_gaussians"]
+    assert PlyData.read(str(out / "point_cloud.ply"))["vertex"].count == metrics["n_gaussians"]
+    assert len(pd.read_csv(out / "train_curve.csv")) == 2
+    assert (out / "depth_eval.png").stat().st_size > 5000
+    with pytest.raises(ValueError, match="seed"):
+        run_coarse_gs({"gs": gs, "seed": "zero"}, {"dataset": tmp_path / "d"}, tmp_path / "gs")
