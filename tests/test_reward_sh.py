@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from splatrl.reward.sh import n_basis, real_sh_basis, sh_index
+from splatrl.reward.sh import n_basis, real_sh_basis, real_sh_basis_recurrence, sh_index
 
 
 def _gauss_sphere(n_theta: int = 12, n_phi: int = 24):
@@ -61,6 +61,12 @@ def test_degree4_zonal_and_sectoral():
     np.testing.assert_allclose(
         Y[:, sh_index(4, 4)], 3 / 16 * math.sqrt(35 / math.pi) * (x**4 - 6 * x**2 * y**2 + y**4), atol=1e-14
     )
+
+
+@pytest.mark.parametrize("degree", range(9))
+def test_monomial_form_matches_recurrence(degree):
+    d = np.random.default_rng(degree).normal(size=(300, 3))
+    np.testing.assert_allclose(real_sh_basis(d, degree), real_sh_basis_recurrence(d, degree), atol=1e-11)
 
 
 def test_torch_matches_numpy_and_is_differentiable():

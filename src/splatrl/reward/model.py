@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from scipy.special import expit
 
 from splatrl.orbit import R_EARTH, orbit_radius
 from splatrl.reward.config import RewardModelConfig
@@ -26,8 +27,8 @@ def unit_directions(a, name: str) -> np.ndarray:
     a = np.asarray(a, dtype=np.float64)
     if a.shape[-1:] != (3,):
         raise ValueError(f"{name} must have shape [..., 3], got {a.shape}")
-    n = np.linalg.norm(a, axis=-1, keepdims=True)
-    if not np.all(np.isfinite(n) & (n > 0)):
+    n = np.sqrt(np.einsum("...i,...i->...", a, a))[..., None]
+    if not np.all((n > 0) & (n < np.inf)):  # NaN fails both tests
         raise ValueError(f"{name} contains zero-length or non-finite directions")
     return a / n
 
@@ -85,7 +86,7 @@ class SHRewardField:
         Leading shapes broadcast; directions need not be unit length (they are normalised).
         """
         c = self.coefficients(sun_dirs)
-        y = real_sh_basis(unit_directions(view_dirs, "view_dirs"), self.degree)
+        y = real_sh_basis(np.asarray(view_dirs, dtype=np.float64), self.degree)  # validates and normalises
         return np.clip(np.sum(y * c, axis=-1), 0.0, 1.0)
 
 
@@ -123,8 +124,8 @@ def build_coefficient_mlp(degree: int = 4, hidden: int = 64, layers: int = 3) ->
 
 
 def _silu(x: np.ndarray) -> np.ndarray:
-    # x·sigmoid(x) with sigmoid written through tanh: no overflow for large |x|.
-    return x * (0.5 + 0.5 * np.tanh(0.5 * x))
+    """SiLU x·σ(x); scipy's expit is one ufunc pass and does not overflow for large |x|."""
+    return x * expit(x)
 
 
 class SHRewardModel(SHRewardField):

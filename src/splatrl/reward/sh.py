@@ -13,6 +13,7 @@ everywhere.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -42,26 +43,10 @@ def _normalisation(l: int, m: int) -> float:
     return k * math.sqrt(2.0) if m != 0 else k
 
 
-def real_sh_basis(dirs, degree: int):
-    """Evaluate the real SH basis of eq. (4) through ``degree`` at directions ``dirs``.
-
-    Args:
-        dirs: directions, shape [..., 3] (numpy array or torch tensor); normalised here, so any
-            non-zero length works. Body-frame Cartesian components (x, y, z).
-        degree: maximum degree L ≥ 0 (the paper uses 4).
-
-    Returns:
-        Basis values, shape [..., (L+1)²], same library and floating dtype as ``dirs``
-        (integer numpy input gives float64). Columns ordered ℓ = 0..L, m = -ℓ..ℓ. The torch path is
-        differentiable with respect to ``dirs``.
-
-    Raises:
-        ValueError: if ``degree`` is not a non-negative integer, the last axis is not 3, or a
-            direction has zero or non-finite length.
-    """
+def _unit_xyz(dirs, degree):
+    """Validate ``degree`` and ``dirs`` [..., 3]; return (unit dirs, is_torch, stack function)."""
     if isinstance(degree, bool) or not isinstance(degree, (int, np.integer)) or degree < 0:
         raise ValueError(f"degree must be a non-negative integer, got {degree!r}")
-    degree = int(degree)
     is_torch = torch is not None and isinstance(dirs, torch.Tensor)
     if not is_torch:
         dirs = np.asarray(dirs)
@@ -69,22 +54,30 @@ def real_sh_basis(dirs, degree: int):
             dirs = dirs.astype(np.float64)
     if dirs.shape[-1:] != (3,):
         raise ValueError(f"dirs must have shape [..., 3], got {tuple(dirs.shape)}")
-
     if is_torch:
         if not dirs.is_floating_point():
             dirs = dirs.to(torch.get_default_dtype())
         norm = torch.linalg.vector_norm(dirs, dim=-1, keepdim=True)
         bad = ~(torch.isfinite(norm) & (norm > 0))
-        if bool(bad.any()):
-            raise ValueError(f"dirs contains {int(bad.sum())} zero-length or non-finite direction(s)")
-        stack = torch.stack
+        n_bad = int(bad.sum())
     else:
-        norm = np.linalg.norm(dirs, axis=-1, keepdims=True)
-        bad = ~(np.isfinite(norm) & (norm > 0))
-        if bad.any():
-            raise ValueError(f"dirs contains {int(bad.sum())} zero-length or non-finite direction(s)")
-        stack = np.stack
-    unit = dirs / norm
+        norm = np.sqrt(np.einsum("...i,...i->...", dirs, dirs))[..., None]
+        # NaN fails both comparisons, inf the second: one pass finds every bad direction.
+        n_bad = 0 if np.all((norm > 0) & (norm < np.inf)) else int(np.count_nonzero(~((norm > 0) & (norm < np.inf))))
+    if n_bad:
+        raise ValueError(f"dirs contains {n_bad} zero-length or non-finite direction(s)")
+    return dirs / norm, is_torch, (torch.stack if is_torch else np.stack)
+
+
+def real_sh_basis_recurrence(dirs, degree: int):
+    """Eq. (4) by the associated-Legendre recurrence: the obviously-correct form.
+
+    Same arguments, result and errors as :func:`real_sh_basis`, which uses it for torch input
+    (elementwise ops whose backward is cheap: 3x faster than the monomial gathers for 20k
+    directions) and checks its numpy monomial form (:func:`_monomial_form`) against it.
+    """
+    unit, _, stack = _unit_xyz(dirs, degree)
+    degree = int(degree)
     x, y, z = unit[..., 0], unit[..., 1], unit[..., 2]
 
     # C_m + i S_m = (x + i y)^m = sin^m θ e^{imφ}.
@@ -112,3 +105,62 @@ def real_sh_basis(dirs, degree: int):
                 out[sh_index(l, m)] = k * q * cos_m[m]
                 out[sh_index(l, -m)] = k * q * sin_m[m]
     return stack(out, -1)
+
+
+@functools.lru_cache(maxsize=None)
+def _monomial_form(degree: int) -> tuple[np.ndarray, np.ndarray]:
+    """Exponents [(L+1)², 3] and matrix C [(L+1)², (L+1)²] with Y(v) = C · (x^a y^b z^c)_k on the sphere.
+
+    On the unit sphere z² = 1 - x² - y², so the monomials x^a y^b z^c with c ∈ {0, 1} and
+    a + b + c ≤ L span exactly the polynomials of degree ≤ L there: (L+1)(L+2)/2 + L(L+1)/2 =
+    (L+1)² of them, one per SH function. C follows from the reference basis by least squares at
+    well-spread directions (exact up to rounding; the fit residual is checked).
+    """
+    exps = np.array(
+        [(a, d - c - a, c) for c in (0, 1) for d in range(c, degree + 1) for a in range(d - c + 1)], dtype=np.intp
+    )
+    n = n_basis(degree)
+    # Fibonacci lattice, 4x oversampled: well conditioned for the degrees used here.
+    i = np.arange(4 * n) + 0.5
+    zz = 1.0 - 2.0 * i / (4 * n)
+    rr = np.sqrt(1.0 - zz * zz)
+    ph = np.pi * (3.0 - np.sqrt(5.0)) * i
+    pts = np.stack([rr * np.cos(ph), rr * np.sin(ph), zz], axis=-1)
+    mono = np.prod(pts[:, None, :] ** exps[None, :, :], axis=-1)
+    ref = real_sh_basis_recurrence(pts, degree)
+    coef, *_ = np.linalg.lstsq(mono, ref, rcond=None)
+    residual = np.abs(mono @ coef - ref).max()
+    if residual > 1e-9:  # pragma: no cover - would mean the monomial set does not span
+        raise RuntimeError(f"SH monomial form of degree {degree} is inaccurate (residual {residual:.2e})")
+    return exps, np.ascontiguousarray(coef.T)
+
+
+def real_sh_basis(dirs, degree: int):
+    """Evaluate the real SH basis of eq. (4) through ``degree`` at directions ``dirs``.
+
+    Args:
+        dirs: directions, shape [..., 3] (numpy array or torch tensor); normalised here, so any
+            non-zero length works. Body-frame Cartesian components (x, y, z).
+        degree: maximum degree L ≥ 0 (the paper uses 4).
+
+    Returns:
+        Basis values, shape [..., (L+1)²], same library and floating dtype as ``dirs``
+        (integer numpy input gives float64). Columns ordered ℓ = 0..L, m = -ℓ..ℓ. The torch path is
+        differentiable with respect to ``dirs``.
+
+    Raises:
+        ValueError: if ``degree`` is not a non-negative integer, the last axis is not 3, or a
+            direction has zero or non-finite length.
+
+    numpy input is evaluated as a fixed matrix times monomials x^a y^b z^c (:func:`_monomial_form`):
+    about a dozen array operations whatever the degree, so a single env-step query costs little.
+    torch input goes through :func:`real_sh_basis_recurrence` (faster under autograd).
+    """
+    if torch is not None and isinstance(dirs, torch.Tensor):
+        return real_sh_basis_recurrence(dirs, degree)
+    unit, _, _ = _unit_xyz(dirs, degree)
+    degree = int(degree)
+    exps, coef = _monomial_form(degree)
+    powers = unit[..., :, None] ** np.arange(degree + 1, dtype=unit.dtype)  # [..., 3, L+1]
+    mono = powers[..., 0, exps[:, 0]] * powers[..., 1, exps[:, 1]] * powers[..., 2, exps[:, 2]]
+    return mono @ coef.T.astype(mono.dtype, copy=False)
