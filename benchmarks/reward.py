@@ -1,6 +1,6 @@
 """Reward-model timings: env-step queries, the default-config fit, and the default-config PSNR grid.
 
-    python benchmarks/reward.py [--part query|fit|grid|all] [--gaussians 20000] [--size 128]
+    python benchmarks/reward.py [--part query|fit|grid|all] [--gaussians 5000] [--size 128] [--views 200]
 
 * query: µs per call of ``SHRewardModel.reward`` / ``coefficients`` and ``real_sh_basis`` for one
   query (what the RL env does every step) and per sample for a batch of 1000 (best of 5 runs).
@@ -9,7 +9,8 @@
   on the values).
 * grid: wall seconds of the PSNR grid at the default config (24 Sun contexts × 200 views,
   128×128), a crude GS model of ``--gaussians`` Gaussians on the target's surface against the ray
-  tracer; eclipse contexts are not rendered, as in the stage.
+  tracer; eclipse contexts are not rendered, as in the stage. ``--views`` below 200 measures a
+  subset and also prints the time scaled to 200 views (the cost is linear in the view count).
 """
 
 import argparse
@@ -74,7 +75,7 @@ def bench_fit() -> None:
     )
 
 
-def bench_grid(n_gaussians: int, size: int) -> None:
+def bench_grid(n_gaussians: int, size: int, n_views: int) -> None:
     import functools
 
     import trimesh
@@ -100,11 +101,13 @@ def bench_grid(n_gaussians: int, size: int) -> None:
         return gt.render(viewmat, K, w, h, sun_dir)["rgb"]
 
     t0 = time.perf_counter()
-    table, timing = compute_psnr_grid(gs_render_fn(gs), render_gt, camera, contexts, fibonacci_sphere(200), size, size)
+    views = fibonacci_sphere(200)[:: max(1, 200 // n_views)][:n_views]  # spread subset of the 200
+    table, timing = compute_psnr_grid(gs_render_fn(gs), render_gt, camera, contexts, views, size, size)
     total = time.perf_counter() - t0
     n = timing["n_rendered"]
+    scaled = f" (x{200 / len(views):.1f}: {total * 200 / len(views):.0f} s at 200 views)" if len(views) < 200 else ""
     print(
-        f"grid   24 contexts x 200 views at {size}x{size}, {n_gaussians} Gaussians: {total:.1f} s total, "
+        f"grid   24 contexts x {len(views)} views at {size}x{size}, {n_gaussians} Gaussians: {total:.1f} s total{scaled}, "
         f"{n} rendered pairs, GS {1e3 * timing['render_pred_s'] / n:.2f} ms/image, "
         f"GT {1e3 * timing['render_gt_s'] / n:.2f} ms/image; mean PSNR {table['psnr'].mean():.1f} dB"
     )
@@ -113,7 +116,8 @@ def bench_grid(n_gaussians: int, size: int) -> None:
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--part", choices=["query", "fit", "grid", "all"], default="all")
-    ap.add_argument("--gaussians", type=int, default=20000, help="Gaussians in the crude GS model (grid part)")
+    ap.add_argument("--gaussians", type=int, default=5000, help="Gaussians in the crude GS model (grid part)")
+    ap.add_argument("--views", type=int, default=200, help="view directions to measure (grid part), <= 200")
     ap.add_argument("--size", type=int, default=128, help="image side [px] (grid part)")
     args = ap.parse_args()
     if args.part in ("query", "all"):
@@ -121,7 +125,7 @@ def main():
     if args.part in ("fit", "all"):
         bench_fit()
     if args.part in ("grid", "all"):
-        bench_grid(args.gaussians, args.size)
+        bench_grid(args.gaussians, args.size, min(max(args.views, 1), 200))
 
 
 if __name__ == "__main__":

@@ -71,6 +71,7 @@ def compute_psnr_grid(
     height: int,
     psnr_low_db: float = 20.0,
     psnr_high_db: float = 35.0,
+    progress: bool = False,
 ) -> tuple[pd.DataFrame, dict]:
     """Render prediction and ground truth per (Sun context, view direction) and score them.
 
@@ -84,6 +85,7 @@ def compute_psnr_grid(
         view_dirs: [V,3] unit view directions (target → camera, body frame).
         width, height: image size [px].
         psnr_low_db, psnr_high_db: bounds of eq. (10).
+        progress: show a tqdm progress bar over the rendered (context, view) pairs.
 
     Returns:
         (table, timing): ``table`` has one row per (context, view) with :data:`GRID_COLUMNS`;
@@ -95,17 +97,22 @@ def compute_psnr_grid(
         raise ValueError(f"view_dirs must have shape [V,3] with V >= 1, got {view_dirs.shape}")
     if not sun_contexts:
         raise ValueError("sun_contexts is empty")
+    from tqdm.auto import tqdm
+
+    for ctx in sun_contexts:  # all checked before the first (slow) render
+        missing = {"index", "true_anomaly", "sun_dir", "eclipse"} - set(ctx)
+        if missing:
+            raise ValueError(f"sun context {ctx!r} lacks key(s) {sorted(missing)}")
+        if np.shape(ctx["sun_dir"]) != (3,):
+            raise ValueError(f"sun context {ctx['index']}: sun_dir must have 3 components, got {ctx['sun_dir']!r}")
     cams = [camera(v) for v in view_dirs]  # the same cameras for every context
+    n_lit = sum(not bool(c["eclipse"]) for c in sun_contexts)
+    bar = tqdm(total=n_lit * len(view_dirs), desc="psnr_grid", disable=not progress, mininterval=1.0)
     rows = []
     t_pred = t_gt = 0.0
     n_rendered = 0
     for ctx in sun_contexts:
-        missing = {"index", "true_anomaly", "sun_dir", "eclipse"} - set(ctx)
-        if missing:
-            raise ValueError(f"sun context {ctx!r} lacks key(s) {sorted(missing)}")
         sun = np.asarray(ctx["sun_dir"], dtype=np.float64)
-        if sun.shape != (3,):
-            raise ValueError(f"sun context {ctx['index']}: sun_dir must have 3 components, got {ctx['sun_dir']!r}")
         eclipse = bool(ctx["eclipse"])
         for vi, (v, (viewmat, K)) in enumerate(zip(view_dirs, cams)):
             mse = p = np.nan
@@ -119,6 +126,7 @@ def compute_psnr_grid(
                 t_pred += t1 - t0
                 t_gt += t2 - t1
                 n_rendered += 1
+                bar.update()
                 if pred.shape != (height, width, 3) or gt.shape != (height, width, 3):
                     raise ValueError(
                         f"renderers must return [H,W,3] = {(height, width, 3)}, got pred {pred.shape}, gt {gt.shape}"
@@ -129,5 +137,6 @@ def compute_psnr_grid(
             rows.append(
                 (int(ctx["index"]), float(ctx["true_anomaly"]), eclipse, *sun, vi, *v, mse, p, reward)
             )
+    bar.close()
     table = pd.DataFrame(rows, columns=GRID_COLUMNS)
     return table, {"render_pred_s": t_pred, "render_gt_s": t_gt, "n_rendered": n_rendered}

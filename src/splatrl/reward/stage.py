@@ -93,7 +93,7 @@ def run_psnr_grid(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     )
     table, timing = compute_psnr_grid(
         gs_render_fn(model), render_gt, camera, meta["sun_contexts"], fibonacci_sphere(gcfg.n_views),
-        width, height, gcfg.psnr_low_db, gcfg.psnr_high_db,
+        width, height, gcfg.psnr_low_db, gcfg.psnr_high_db, progress=True,
     )  # fmt: skip
     out = Path(out)
     table.to_csv(out / GRID_FILE, index=False, float_format="%.9g")
