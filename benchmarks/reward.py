@@ -4,6 +4,8 @@
 
 * query: µs per call of ``SHRewardModel.reward`` / ``coefficients`` and ``real_sh_basis`` for one
   query (what the RL env does every step) and per sample for a batch of 1000 (best of 5 runs).
+  Batch figures depend on BLAS threading: on a busy 2-core machine multi-threaded OpenBLAS
+  spins on these small matrices (run with OPENBLAS_NUM_THREADS=1 for the single-thread figure).
 * fit: wall seconds of fitting the Sun-conditioned MLP on 20 contexts × 200 views = 4000 samples
   × 5000 epochs (paper defaults), on a synthetic Sun-dependent field (the fit cost does not depend
   on the values).
