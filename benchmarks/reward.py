@@ -11,8 +11,9 @@
   on the values).
 * grid: wall seconds of the PSNR grid at the default config (24 Sun contexts × 200 views,
   128×128), a crude GS model of ``--gaussians`` Gaussians on the target's surface against the ray
-  tracer; eclipse contexts are not rendered, as in the stage. ``--views`` below 200 measures a
-  subset and also prints the time scaled to 200 views (the cost is linear in the view count).
+  tracer; eclipse contexts are not rendered and threads are set as in the stage
+  (``grid_render_threads``). ``--views`` below 200 measures a subset and also prints the time
+  scaled to 200 views (the cost is linear in the view count).
 """
 
 import argparse
@@ -87,7 +88,7 @@ def bench_grid(n_gaussians: int, size: int, n_views: int) -> None:
     from splatrl.render import GroundTruthRenderer
     from splatrl.render.camera import fibonacci_sphere, look_at
     from splatrl.reward.psnr import compute_psnr_grid
-    from splatrl.reward.stage import gs_render_fn
+    from splatrl.reward.stage import grid_render_threads, gs_render_fn
     from splatrl.target import build_target
 
     target = build_target()
@@ -102,9 +103,10 @@ def bench_grid(n_gaussians: int, size: int, n_views: int) -> None:
     def render_gt(viewmat, K, w, h, sun_dir):
         return gt.render(viewmat, K, w, h, sun_dir)["rgb"]
 
-    t0 = time.perf_counter()
     views = fibonacci_sphere(200)[:: max(1, 200 // n_views)][:n_views]  # spread subset of the 200
-    table, timing = compute_psnr_grid(gs_render_fn(gs), render_gt, camera, contexts, views, size, size)
+    t0 = time.perf_counter()
+    with grid_render_threads():  # as run_psnr_grid renders
+        table, timing = compute_psnr_grid(gs_render_fn(gs), render_gt, camera, contexts, views, size, size)
     total = time.perf_counter() - t0
     n = timing["n_rendered"]
     scaled = f" (x{200 / len(views):.1f}: {total * 200 / len(views):.0f} s at 200 views)" if len(views) < 200 else ""

@@ -8,6 +8,7 @@ because the RL environment queries it at every step.
 
 from __future__ import annotations
 
+import contextlib
 import time
 from pathlib import Path
 
@@ -20,6 +21,22 @@ from splatrl.reward.config import RewardModelConfig
 from splatrl.reward.sh import n_basis, real_sh_basis
 
 MODEL_FORMAT = "splatrl.reward.SHRewardModel/1"
+
+
+@contextlib.contextmanager
+def torch_single_threaded():
+    """Run torch ops on one thread inside the block, then restore the previous count.
+
+    The reward code's tensors are small (a few thousand rows): a second intra-op thread only adds
+    synchronisation, and on a busy 2-core machine it made a 5000-Gaussian GS render 12x slower
+    (177 vs 14 ms at 128x128, benchmarks/reward.py).
+    """
+    n_threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield n_threads
+    finally:
+        torch.set_num_threads(n_threads)
 
 
 def unit_directions(a, name: str) -> np.ndarray:
@@ -253,10 +270,7 @@ def fit_sh_reward_model(
 
     record_every = max(1, config.epochs // max(1, n_history))
     history = []
-    # The tensors are tiny (20×64 activations), so a second thread only adds synchronisation.
-    n_threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
+    with torch_single_threaded():  # 20×64 activations: a second thread only synchronises
         t0 = time.perf_counter()
         for epoch in range(1, config.epochs + 1):
             opt.zero_grad(set_to_none=True)
@@ -270,8 +284,6 @@ def fit_sh_reward_model(
                         entry["val_mse"] = float(torch.mean((val_batch.predict(mlp, clip=True) - val_batch.r) ** 2))
                 history.append(entry)
         fit_s = time.perf_counter() - t0
-    finally:
-        torch.set_num_threads(n_threads)
     return SHRewardModel.from_torch(mlp, config.degree, eclipse_gate), {"fit_s": fit_s, "history": history}
 
 
