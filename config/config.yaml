@@ -59,5 +59,21 @@ coverage:                     # baseline: Stephenson et al. / bsk_rl RSO inspect
   sun_angle_deg: 60.0         # paper: Sun within 60 deg of the normal
 
 gs: {}
-psnr_grid: {}
-reward_model: {}
+psnr_grid:                    # paper: "PSNR-Derived Reward", eqs. (9)-(10)
+  n_views: 200                # paper: 200 full-sphere view directions per Sun context (24 x 200 = 4800 samples)
+  psnr_low_db: 20.0           # paper: reward 1 at or below 20 dB
+  psnr_high_db: 35.0          # paper: reward 0 at or above 35 dB
+  width: null                 # null: the dataset's image size
+  height: null
+
+reward_model:                 # paper: "Spherical-Harmonics", eqs. (5)-(6)
+  degree: 4                   # paper: L = 4, 25 coefficients
+  hidden: 64                  # paper: 3 hidden layers of width 64, SiLU
+  layers: 3
+  lr: 0.003                   # paper: AdamW, lr 3e-3
+  weight_decay: 0.00001       # paper: weight decay 1e-5
+  epochs: 5000                # paper: 5000 epochs, MSE
+  val_contexts: [0, 6, 12, 18]  # paper: held-out Sun contexts {0, 6, 12, 18}
+  eclipse_gate: true          # project choice: eclipsed Sun directions get zero coefficients and the MLP
+                              # fits lit contexts only (paper: one MLP over all contexts = false); the fit
+                              # report scores both

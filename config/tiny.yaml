@@ -6,3 +6,8 @@ dataset:
   width: 48
   height: 48
   n_eval_per_context: 3
+psnr_grid:
+  n_views: 40
+reward_model:
+  epochs: 300
+  val_contexts: [0, 4]        # the tiny run has 8 Sun contexts

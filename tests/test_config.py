@@ -54,6 +54,7 @@ def _section_classes():
     from splatrl.env import CoverageConfig, EnvConfig
     from splatrl.orbit import OrbitConfig
     from splatrl.render.dataset import DatasetConfig
+    from splatrl.reward.config import PSNRGridConfig, RewardModelConfig
     from splatrl.target import TargetConfig
 
     return {
@@ -62,6 +63,8 @@ def _section_classes():
         "dataset": DatasetConfig,
         "env": EnvConfig,
         "coverage": CoverageConfig,
+        "psnr_grid": PSNRGridConfig,
+        "reward_model": RewardModelConfig,
     }
 
 

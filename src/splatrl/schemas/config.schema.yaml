@@ -93,5 +93,28 @@ properties:
       view_angle_deg: {type: number, exclusiveMinimum: 0, maximum: 180}
       sun_angle_deg: {type: number, exclusiveMinimum: 0, maximum: 180}
   gs: {type: object}
-  psnr_grid: {type: object}
-  reward_model: {type: object}
+  psnr_grid:
+    description: PSNR grid of a GS model over Sun contexts x view directions (splatrl.reward.PSNRGridConfig).
+    type: object
+    additionalProperties: false
+    required: [n_views, psnr_low_db, psnr_high_db, width, height]
+    properties:
+      n_views: {type: integer, minimum: 1, maximum: 100000}
+      psnr_low_db: {type: number}
+      psnr_high_db: {type: number}
+      width: {type: [integer, "null"], minimum: 8, maximum: 4096}
+      height: {type: [integer, "null"], minimum: 8, maximum: 4096}
+  reward_model:
+    description: Sun-conditioned SH MLP, eqs. (5)-(6) (splatrl.reward.RewardModelConfig).
+    type: object
+    additionalProperties: false
+    required: [degree, hidden, layers, lr, weight_decay, epochs, val_contexts, eclipse_gate]
+    properties:
+      degree: {type: integer, minimum: 0, maximum: 8}
+      hidden: {type: integer, minimum: 1, maximum: 4096}
+      layers: {type: integer, minimum: 1, maximum: 32}
+      lr: {type: number, exclusiveMinimum: 0}
+      weight_decay: {type: number, minimum: 0}
+      epochs: {type: integer, minimum: 1}
+      val_contexts: {type: array, items: {type: integer, minimum: 0}, uniqueItems: true}
+      eclipse_gate: {type: boolean}
