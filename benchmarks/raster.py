@@ -14,7 +14,7 @@ import time
 
 import torch
 
-from splatrl.gs.raster import num_threads, rasterize
+from splatrl.gs.raster import num_threads, rasterize, set_num_threads
 from splatrl.render.camera import look_at
 
 
@@ -59,6 +59,11 @@ def main() -> None:
         cpu = time_backend("cpu", n, size, args.repeats)
         ref = time_backend("torch", n, size, args.torch_repeats)
         print(f"N={n:6d} {size}x{size}: cpu {cpu:8.2f} ms/iter   torch {ref:9.1f} ms/iter   speed-up {ref / cpu:6.1f}x")
+    # OpenMP scaling of the C part alone (projection etc. stay on torch's threads)
+    for threads in (1, 2):
+        set_num_threads(threads)
+        print(f"N=  5000 128x128: cpu with {threads} rasterizer thread(s): {time_backend('cpu', 5000, 128, args.repeats):.2f} ms/iter")
+    set_num_threads(0)
 
 
 if __name__ == "__main__":

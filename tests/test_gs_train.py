@@ -10,37 +10,11 @@ import torch.nn.functional as F
 
 from splatrl.gs.model import GaussianModel
 from splatrl.gs.train import CURVE_COLUMNS, evaluate, ssim, train
-from splatrl.render.camera import fibonacci_sphere, look_at
+from splatrl.gs.synthetic import teacher_views
 from splatrl.render.dataset import Views
 
-SIZE = 32
-
-
-def _teacher_views(n_views: int = 12, seed: int = 0) -> Views:
-    """Views rendered from a random Sun-mode 'teacher' model under changing Sun directions."""
-    rng = np.random.default_rng(seed)
-    pts = rng.normal(size=(80, 3)) * 0.35
-    teacher = GaussianModel.from_points(pts, rng.uniform(0.3, 0.9, (80, 3)), normals=rng.normal(size=(80, 3)),
-                                        scales=np.full(80, 0.12), opacity=0.8, sh_degree=1)
-    dirs = fibonacci_sphere(n_views)
-    az = np.linspace(0, 2 * np.pi, n_views, endpoint=False)
-    suns = np.stack([np.cos(az), np.sin(az), np.zeros_like(az)], 1)
-    imgs, depths, masks, vms, Ks = [], [], [], [], []
-    with torch.no_grad():
-        for d, s in zip(dirs, suns):
-            vm, K = look_at(d, 6.0, 1.0, SIZE, SIZE)
-            r = teacher.render(vm, K, SIZE, SIZE, s)
-            m = r["alpha"][..., 0].numpy() > 0.5
-            imgs.append(r["rgb"].clamp(0, 1).numpy())
-            depths.append(np.where(m, r["depth"][..., 0].numpy(), 0.0))
-            masks.append(m)
-            vms.append(vm)
-            Ks.append(K)
-    f32 = np.float32
-    return Views(images=np.stack(imgs).astype(f32), masks=np.stack(masks), depths=np.stack(depths).astype(f32),
-                 viewmats=np.stack(vms).astype(f32), Ks=np.stack(Ks).astype(f32), sun_dirs=suns.astype(f32),
-                 view_dirs=dirs.astype(f32), true_anomaly=az, eclipse=np.zeros(n_views, bool),
-                 in_cone=dirs[:, 2] > 0.5, context=np.arange(n_views), width=SIZE, height=SIZE)
+def _teacher_views() -> Views:
+    return teacher_views(n_views=12, size=32, n_gaussians=80, seed=0)
 
 
 CFG = dict(iterations=120, init_points=300, densify_from=20, densify_until=100, densify_interval=20,

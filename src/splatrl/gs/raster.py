@@ -282,7 +282,7 @@ def rasterize(means, quats, scales, opacities, colors, viewmat, K, width: int, h
         depth [H,W,1] expected camera-z depth (m) of the visible Gaussians, Σ w_i z_i / alpha (0 where
         nothing is hit);
         means2d [N,2] projected centres (px; the trainer reads its gradient for densification;
-        only for cpu/torch, None for gsplat) and radii [N,2] (px half-extents, 0 = not rendered).
+        gsplat: its [1,N,2] tensor) and radii [N,2] (px half-extents, 0 = not rendered; gsplat: its own).
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
@@ -350,8 +350,9 @@ def _rasterize_gsplat(means, quats, scales, opacities, colors, viewmat, K, width
         near_plane=NEAR_PLANE, eps2d=EPS2D, render_mode="RGB+ED",
         backgrounds=None if bg is None else torch.cat([bg, bg.new_zeros(1)])[None],
     )
+    means2d = meta["means2d"]  # [1, N, 2] px; the trainer reads its gradient for densification
     return {"rgb": colors_out[0, ..., :-1], "alpha": alphas[0], "depth": colors_out[0, ..., -1:],
-            "means2d": None, "radii": meta.get("radii")}
+            "means2d": means2d, "radii": meta["radii"]}
 
 
 def num_threads() -> int:

@@ -76,9 +76,9 @@ def write_depth_figure(model, eval_views, psnrs: np.ndarray, path: Path, title: 
         for i in idx:
             r = model.render(eval_views.viewmats[i], eval_views.Ks[i], eval_views.width, eval_views.height,
                              eval_views.sun_dirs[i])
-            rgb.append(r["rgb"].clamp(0, 1).numpy())
-            depth.append(r["depth"][..., 0].numpy())
-            alpha.append(r["alpha"][..., 0].numpy())
+            rgb.append(r["rgb"].clamp(0, 1).cpu().numpy())
+            depth.append(r["depth"][..., 0].cpu().numpy())
+            alpha.append(r["alpha"][..., 0].cpu().numpy())
     titles = [f"{'in' if eval_views.in_cone[i] else 'out'} cone, ctx {int(eval_views.context[i])}\n"
               f"PSNR {psnrs[i]:.1f} dB" for i in idx]
     plot_depth_comparison(eval_views.images[idx], np.stack(rgb), eval_views.depths[idx], np.stack(depth),

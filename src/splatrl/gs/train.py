@@ -152,25 +152,28 @@ def _replace(model: GaussianModel, opt: torch.optim.Adam, edit) -> None:
 class Densifier:
     """The 3DGS growth policy: accumulate view-space gradients, clone/split, prune, reset opacity."""
 
-    def __init__(self, cfg: GSConfig, extent: float, n: int):
-        self.cfg, self.extent = cfg, extent
+    def __init__(self, cfg: GSConfig, extent: float, n: int, device: torch.device | str = "cpu"):
+        self.cfg, self.extent, self.device = cfg, extent, torch.device(device)
         self._reset_stats(n)
 
     def _reset_stats(self, n: int) -> None:
-        self.grad_sum = torch.zeros(n)
-        self.count = torch.zeros(n)
-        self.max_radius = torch.zeros(n)
+        self.grad_sum = torch.zeros(n, device=self.device)
+        self.count = torch.zeros(n, device=self.device)
+        self.max_radius = torch.zeros(n, device=self.device)
 
     def observe(self, out: dict, width: int, height: int) -> None:
         """Accumulate after backward: |∂L/∂means2d| in NDC units (× W/2, H/2) of visible Gaussians."""
         g = out["means2d"].grad
         if g is None:
             return
-        visible = (out["radii"] > 0).all(-1)
-        gn = (g * torch.tensor([width / 2.0, height / 2.0])).norm(dim=-1)
+        n = self.grad_sum.shape[0]
+        g = g.reshape(n, 2)  # gsplat returns [1, N, 2] (one camera)
+        radii = out["radii"].reshape(n, -1).float()
+        visible = (radii > 0).all(-1)
+        gn = (g * torch.tensor([width / 2.0, height / 2.0], device=g.device)).norm(dim=-1)
         self.grad_sum += torch.where(visible, gn, torch.zeros_like(gn))
         self.count += visible.float()
-        self.max_radius = torch.maximum(self.max_radius, out["radii"].max(-1).values)
+        self.max_radius = torch.maximum(self.max_radius, radii.max(-1).values)
 
     def step(self, model: GaussianModel, opt, it: int, gen: torch.Generator) -> None:
         """Hook after the optimizer step of iteration ``it`` (1-based)."""
@@ -201,7 +204,7 @@ class Densifier:
             # split: two samples from the Gaussian itself, scales / 1.6 (3DGS); the original goes
             idx_s = torch.nonzero(split).squeeze(1)
             rot = quat_to_rotmat(model.quats[idx_s])
-            offs = torch.randn(2, idx_s.numel(), 3, generator=gen) * model.scales[idx_s]
+            offs = torch.randn(2, idx_s.numel(), 3, generator=gen).to(model.means.device) * model.scales[idx_s]
             new_means = (model.means[idx_s][None] + (rot[None] @ offs[..., None]).squeeze(-1)).reshape(-1, 3)
             idx_c = torch.nonzero(clone).squeeze(1)
             src = torch.cat([idx_c, idx_s, idx_s])
@@ -213,7 +216,7 @@ class Densifier:
                 prune |= max_scale > cfg.prune_scale * self.extent
                 if cfg.prune_screen_px > 0:
                     prune |= self.max_radius > cfg.prune_screen_px
-            keep = torch.cat([~(prune | split), torch.ones(src.numel(), dtype=torch.bool)])
+            keep = torch.cat([~(prune | split), torch.ones(src.numel(), dtype=torch.bool, device=src.device)])
         def edit(name, t, is_moment):
             extra = torch.zeros_like(added[name]) if is_moment else added[name]
             return torch.cat([t, extra])[keep]
@@ -241,11 +244,20 @@ def evaluate(model: GaussianModel, views) -> np.ndarray:
         for i in range(len(views)):
             sun = np.zeros(3) if views.eclipse[i] else views.sun_dirs[i]
             r = model.render(views.viewmats[i], views.Ks[i], views.width, views.height, sun)
-            out[i] = psnr(r["rgb"].clamp(0, 1).numpy(), views.images[i])
+            out[i] = psnr(r["rgb"].clamp(0, 1).cpu().numpy(), views.images[i])
     return out
 
 
 # ---------------------------------------------------------------------------------------- training
+def training_device(backend: str) -> torch.device:
+    """CUDA when the backend may use gsplat there ("auto"/"gsplat") and both are available, else CPU."""
+    if backend in ("auto", "gsplat") and torch.cuda.is_available() and raster._gsplat_available():
+        return torch.device("cuda")
+    if backend == "gsplat":
+        raise RuntimeError("gs.backend 'gsplat' needs CUDA and the gsplat package")
+    return torch.device("cpu")
+
+
 def train(views, cfg, seed: int, eval_views=None, progress: bool = True):
     """Fit a Gaussian model to ``views`` (a :class:`splatrl.render.dataset.Views`).
 
@@ -283,9 +295,11 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True):
         rng = np.random.default_rng(int(seed))
         gen = torch.Generator().manual_seed(int(seed))
         model, extent = initial_model(views, cfg, rng)
+        device = training_device(cfg.backend)
+        model = model.to(device)
         model.active_sh_degree = 0
         opt = make_optimizer(model, cfg, extent)
-        densifier = Densifier(cfg, extent, model.num_gaussians)
+        densifier = Densifier(cfg, extent, model.num_gaussians, device)
         images = torch.as_tensor(views.images)
         W, H = views.width, views.height
         rows, acc = [], {"loss": 0.0, "l1": 0.0, "psnr": 0.0, "k": 0}
@@ -304,7 +318,8 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True):
             out = model.render(views.viewmats[i], views.Ks[i], W, H, views.sun_dirs[i])
             if out["means2d"] is not None:
                 out["means2d"].retain_grad()
-            loss, l1 = photometric_loss(out["rgb"], images[i], cfg.ssim_lambda)
+            target = images[i].to(device)
+            loss, l1 = photometric_loss(out["rgb"], target, cfg.ssim_lambda)
             if not bool(torch.isfinite(loss)):
                 raise FloatingPointError(
                     f"gs training diverged: loss is {float(loss.detach())} at iteration {it} (view {i}, "
@@ -315,7 +330,7 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True):
             opt.zero_grad(set_to_none=True)
             densifier.step(model, opt, it, gen)
             with torch.no_grad():
-                mse = float(((out["rgb"].detach().clamp(0, 1) - images[i]) ** 2).mean())
+                mse = float(((out["rgb"].detach().clamp(0, 1) - target) ** 2).mean())
             acc["loss"] += float(loss.detach())
             acc["l1"] += float(l1.detach())
             acc["psnr"] += 10 * math.log10(1 / max(mse, 1e-10))
