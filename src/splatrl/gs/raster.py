@@ -1,13 +1,13 @@
-"""Differentiable Gaussian rasterization: EWA projection (PyTorch) + alpha compositing (backends).
+"""Differentiable Gaussian rasterization: EWA projection + alpha compositing, three backends.
 
-``rasterize`` is the one entry point. The projection of 3D Gaussians to screen-space ellipses is
-shared PyTorch code (autograd handles it); the compositing of the depth-sorted ellipses has three
-interchangeable backends:
+``rasterize`` is the one entry point. The projection of 3D Gaussians to screen-space ellipses and the
+compositing of the depth-sorted ellipses have three interchangeable backends:
 
-- ``"cpu"``: the compiled C library ``_raster_c`` (csrc/raster.c): 16x16 tile binning, forward and a
-  hand-written backward, parallel over tiles with OpenMP (threads: :func:`set_num_threads`, by default
-  ``torch.get_num_threads()``).
-- ``"torch"``: a pure-PyTorch reference, dense per tile, which the tests compare ``cpu`` against.
+- ``"cpu"``: the compiled C library ``_raster_c`` (csrc/raster.c): EWA projection, 16x16 tile
+  binning and compositing, each with a hand-written backward, parallel with OpenMP (threads:
+  :func:`set_num_threads`, by default ``torch.get_num_threads()``).
+- ``"torch"``: a pure-PyTorch reference (:func:`project` with autograd, dense compositing per tile),
+  which the tests compare ``cpu`` against.
 - ``"gsplat"``: gsplat's CUDA rasterizer, used when gsplat is installed and tensors are on CUDA.
 
 Conventions (DESIGN.md): OpenCV camera, world→camera ``viewmat``; pixel centres at integer + 0.5;
@@ -71,6 +71,10 @@ def _lib() -> ctypes.CDLL:
         lib.gs_forward.restype = i32
         lib.gs_backward.argtypes = [i64, i32, p, p, p, p, p, p, i32, i32, p, p, p, p, p, p, p, p, i32]
         lib.gs_backward.restype = i32
+        lib.gs_project_forward.argtypes = [i64, p, p, p, p, p, p, p, p, p, i32]
+        lib.gs_project_forward.restype = None
+        lib.gs_project_backward.argtypes = [i64, p, p, p, p, p, p, p, p, p, p, i32]
+        lib.gs_project_backward.restype = None
         lib.gs_num_threads.argtypes = []
         lib.gs_num_threads.restype = i32
         _LIB = lib
@@ -150,6 +154,45 @@ def project(means, quats, scales, opacities, viewmat, K, width: int, height: int
         radii = torch.where(visible[:, None], torch.stack([rx, ry], -1), torch.zeros(1, 2, dtype=rx.dtype))
         radii = torch.nan_to_num(radii, nan=0.0, posinf=0.0)
     return {"means2d": means2d, "conics": conics, "depths": z, "radii": radii}
+
+
+def _camera_params(viewmat: torch.Tensor, K: torch.Tensor, width: int, height: int) -> torch.Tensor:
+    """The 22 floats of csrc/raster.c's Camera: R (row-major), t, fx, fy, cx, cy, the four Jacobian
+    clamp limits of :func:`project`, near plane, low-pass."""
+    fx, fy, cx, cy = (float(v) for v in (K[0, 0], K[1, 1], K[0, 2], K[1, 2]))
+    tan_x, tan_y = 0.5 * width / fx, 0.5 * height / fy
+    lims = [cx / fx + 0.3 * tan_x, (width - cx) / fx + 0.3 * tan_x, cy / fy + 0.3 * tan_y, (height - cy) / fy + 0.3 * tan_y]
+    head = torch.cat([viewmat[:3, :3].reshape(9), viewmat[:3, 3]]).detach().float()
+    return torch.cat([head, torch.tensor([fx, fy, cx, cy, *lims, NEAR_PLANE, EPS2D], dtype=torch.float32)]).contiguous()
+
+
+class _ProjectCPU(torch.autograd.Function):
+    """:func:`project` in C (csrc/raster.c); differentiable w.r.t. means, quats, scales."""
+
+    @staticmethod
+    def forward(ctx, means, quats, scales, opacities, cam):
+        lib = _lib()
+        n = means.shape[0]
+        m, q, s, o = (v.detach().float().contiguous() for v in (means, quats, scales, opacities))
+        means2d, conics, depths, radii = torch.empty(n, 2), torch.empty(n, 3), torch.empty(n), torch.empty(n, 2)
+        lib.gs_project_forward(n, cam.data_ptr(), m.data_ptr(), q.data_ptr(), s.data_ptr(), o.data_ptr(),
+                               means2d.data_ptr(), conics.data_ptr(), depths.data_ptr(), radii.data_ptr(), _threads())
+        ctx.save_for_backward(m, q, s, cam)
+        ctx.mark_non_differentiable(radii)
+        return means2d, conics, depths, radii
+
+    @staticmethod
+    def backward(ctx, g_means2d, g_conics, g_depths, _g_radii):
+        lib = _lib()
+        m, q, s, cam = ctx.saved_tensors
+        n = m.shape[0]
+        gm2, gc, gd = (torch.zeros(shape) if g is None else g.float().contiguous()
+                       for g, shape in ((g_means2d, (n, 2)), (g_conics, (n, 3)), (g_depths, (n,))))
+        g_means, g_quats, g_scales = torch.empty(n, 3), torch.empty(n, 4), torch.empty(n, 3)
+        lib.gs_project_backward(n, cam.data_ptr(), m.data_ptr(), q.data_ptr(), s.data_ptr(), gm2.data_ptr(),
+                                gc.data_ptr(), gd.data_ptr(), g_means.data_ptr(), g_quats.data_ptr(),
+                                g_scales.data_ptr(), _threads())
+        return g_means, g_quats, g_scales, None, None
 
 
 def _tile_lists(means2d: torch.Tensor, radii: torch.Tensor, depths: torch.Tensor, width: int, height: int):
@@ -314,7 +357,11 @@ def rasterize(means, quats, scales, opacities, colors, viewmat, K, width: int, h
     if means.is_cuda:
         raise ValueError(f"backend {backend!r} runs on CPU tensors; use backend='gsplat' for CUDA")
 
-    proj = project(means, quats, scales, opacities, viewmat, K, width, height)
+    if backend == "cpu":
+        m2, cn, dp, rr = _ProjectCPU.apply(means, quats, scales, opacities, _camera_params(viewmat, K, width, height))
+        proj = {"means2d": m2, "conics": cn, "depths": dp, "radii": rr}
+    else:
+        proj = project(means, quats, scales, opacities, viewmat, K, width, height)
     color_depth = torch.cat([colors, proj["depths"][:, None]], -1)  # depth rides along as a channel
     if backend == "cpu":
         offsets, ids = _tile_lists(proj["means2d"], proj["radii"], proj["depths"], width, height)

@@ -394,3 +394,168 @@ int gs_backward(int64_t n, int C, const float *means2d, const float *conics, con
     free(slots);
     return 0;
 }
+
+/* ------------------------------------------------------------------------------------------ */
+/* EWA projection of 3D Gaussians (forward and backward), one Gaussian per loop iteration.      */
+/* Same maths as raster.py's `project` (the PyTorch reference the tests compare against).      */
+
+typedef struct {
+    float R[9], t[3], fx, fy, cx, cy, lim_xn, lim_xp, lim_yn, lim_yp, near, eps2d;
+} Camera;
+
+static void quat_rot(const float *q, float *qn, float *Rq) {
+    float n = sqrtf(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+    if (n < 1e-12f) n = 1e-12f;
+    const float w = q[0] / n, x = q[1] / n, y = q[2] / n, z = q[3] / n;
+    qn[0] = w, qn[1] = x, qn[2] = y, qn[3] = z;
+    Rq[0] = 1 - 2 * (y * y + z * z), Rq[1] = 2 * (x * y - w * z), Rq[2] = 2 * (x * z + w * y);
+    Rq[3] = 2 * (x * y + w * z), Rq[4] = 1 - 2 * (x * x + z * z), Rq[5] = 2 * (y * z - w * x);
+    Rq[6] = 2 * (x * z - w * y), Rq[7] = 2 * (y * z + w * x), Rq[8] = 1 - 2 * (x * x + y * y);
+}
+
+/* Shared forward pieces of Gaussian g: camera point p, 1/z, clamped tangents, rows j0, j1 of J W M. */
+typedef struct {
+    float p[3], inv_z, ux, uy, clamp_x, clamp_y, qn[4], Rq[9], WM[9], j0[3], j1[3];
+    int in_front;
+} ProjState;
+
+static void proj_state(const Camera *cam, const float *m, const float *q, const float *s, ProjState *st) {
+    const float *R = cam->R;
+    for (int i = 0; i < 3; ++i) st->p[i] = R[3 * i] * m[0] + R[3 * i + 1] * m[1] + R[3 * i + 2] * m[2] + cam->t[i];
+    st->in_front = st->p[2] > cam->near;
+    st->inv_z = st->in_front ? 1.0f / st->p[2] : 1.0f;
+    const float rx = st->p[0] * st->inv_z, ry = st->p[1] * st->inv_z;
+    st->ux = rx < -cam->lim_xn ? -cam->lim_xn : (rx > cam->lim_xp ? cam->lim_xp : rx);
+    st->uy = ry < -cam->lim_yn ? -cam->lim_yn : (ry > cam->lim_yp ? cam->lim_yp : ry);
+    st->clamp_x = st->ux != rx;
+    st->clamp_y = st->uy != ry;
+    quat_rot(q, st->qn, st->Rq);
+    /* WM[axis, j] = sum_k R[axis, k] Rq[k, j] s_j */
+    for (int a = 0; a < 3; ++a)
+        for (int j = 0; j < 3; ++j)
+            st->WM[3 * a + j] = (R[3 * a] * st->Rq[j] + R[3 * a + 1] * st->Rq[3 + j] + R[3 * a + 2] * st->Rq[6 + j]) * s[j];
+    for (int j = 0; j < 3; ++j) {
+        st->j0[j] = cam->fx * st->inv_z * (st->WM[j] - st->ux * st->WM[6 + j]);
+        st->j1[j] = cam->fy * st->inv_z * (st->WM[3 + j] - st->uy * st->WM[6 + j]);
+    }
+}
+
+/* cam: [R(9), t(3), fx, fy, cx, cy, lim_xn, lim_xp, lim_yn, lim_yp, near, eps2d] (22 floats).
+ * Outputs: means2d [n,2], conics [n,3], depths [n], radii [n,2] (0 where culled). */
+void gs_project_forward(int64_t n, const float *cam_params, const float *means, const float *quats,
+                        const float *scales, const float *opac, float *means2d, float *conics,
+                        float *depths, float *radii, int nthreads) {
+    Camera cam;
+    memcpy(&cam, cam_params, sizeof(Camera));
+    const int nth = region_threads(nthreads);
+#pragma omp parallel for schedule(static) num_threads(nth)
+    for (int64_t g = 0; g < n; ++g) {
+        ProjState st;
+        proj_state(&cam, means + 3 * g, quats + 4 * g, scales + 3 * g, &st);
+        const float a = st.j0[0] * st.j0[0] + st.j0[1] * st.j0[1] + st.j0[2] * st.j0[2] + cam.eps2d;
+        const float b = st.j0[0] * st.j1[0] + st.j0[1] * st.j1[1] + st.j0[2] * st.j1[2];
+        const float c = st.j1[0] * st.j1[0] + st.j1[1] * st.j1[1] + st.j1[2] * st.j1[2] + cam.eps2d;
+        float det = a * c - b * b;
+        if (det < 1e-12f) det = 1e-12f;
+        conics[3 * g] = c / det, conics[3 * g + 1] = -b / det, conics[3 * g + 2] = a / det;
+        means2d[2 * g] = cam.fx * st.p[0] * st.inv_z + cam.cx;
+        means2d[2 * g + 1] = cam.fy * st.p[1] * st.inv_z + cam.cy;
+        depths[g] = st.p[2];
+        const float o = opac[g] > 1e-12f ? opac[g] : 1e-12f;
+        const float level = logf(o / ALPHA_MIN);
+        float rx = 0.0f, ry = 0.0f;
+        if (st.in_front && level > 0.0f) {
+            /* alpha >= 1/255 iff power <= ln(255 o): x half-extent sqrt(2 ln(255 o) Σxx); 0.1 % +
+             * 0.01 px margin so rounding never culls a pixel the reference would blend */
+            rx = sqrtf(2.0f * level * a) * 1.001f + 0.01f;
+            ry = sqrtf(2.0f * level * c) * 1.001f + 0.01f;
+            if (!isfinite(rx) || !isfinite(ry)) rx = ry = 0.0f;
+        }
+        radii[2 * g] = rx, radii[2 * g + 1] = ry;
+    }
+}
+
+/* Gradients w.r.t. means [n,3], quats [n,4], scales [n,3] from those w.r.t. the outputs. */
+void gs_project_backward(int64_t n, const float *cam_params, const float *means, const float *quats,
+                         const float *scales, const float *g_means2d, const float *g_conics,
+                         const float *g_depths, float *g_means, float *g_quats, float *g_scales,
+                         int nthreads) {
+    Camera cam;
+    memcpy(&cam, cam_params, sizeof(Camera));
+    const float *R = cam.R;
+    const int nth = region_threads(nthreads);
+#pragma omp parallel for schedule(static) num_threads(nth)
+    for (int64_t g = 0; g < n; ++g) {
+        ProjState st;
+        const float *s = scales + 3 * g, *q = quats + 4 * g;
+        proj_state(&cam, means + 3 * g, q, s, &st);
+        const float *j0 = st.j0, *j1 = st.j1;
+        const float a = j0[0] * j0[0] + j0[1] * j0[1] + j0[2] * j0[2] + cam.eps2d;
+        const float b = j0[0] * j1[0] + j0[1] * j1[1] + j0[2] * j1[2];
+        const float c = j1[0] * j1[0] + j1[1] * j1[1] + j1[2] * j1[2] + cam.eps2d;
+        const float det_raw = a * c - b * b;
+        const float det = det_raw < 1e-12f ? 1e-12f : det_raw;
+        /* conic = (c, -b, a) / det */
+        const float gA = g_conics[3 * g], gB = g_conics[3 * g + 1], gC = g_conics[3 * g + 2];
+        const float A = c / det, B = -b / det, C = a / det;
+        float ga = gC / det, gb = -gB / det, gc = gA / det;
+        if (det_raw >= 1e-12f) {
+            const float gdet = -(gA * A + gB * B + gC * C) / det;
+            ga += gdet * c, gc += gdet * a, gb += gdet * (-2.0f * b);
+        }
+        /* a = j0.j0, b = j0.j1, c = j1.j1 */
+        float dj0[3], dj1[3];
+        for (int j = 0; j < 3; ++j) {
+            dj0[j] = 2.0f * ga * j0[j] + gb * j1[j];
+            dj1[j] = 2.0f * gc * j1[j] + gb * j0[j];
+        }
+        /* j0 = fx inv_z (WM0 - ux WM2), j1 = fy inv_z (WM1 - uy WM2) */
+        float dWM[9], d_inv_z = 0.0f, dux = 0.0f, duy = 0.0f;
+        for (int j = 0; j < 3; ++j) {
+            const float *WM = st.WM;
+            dWM[j] = cam.fx * st.inv_z * dj0[j];
+            dWM[3 + j] = cam.fy * st.inv_z * dj1[j];
+            dWM[6 + j] = -cam.fx * st.inv_z * st.ux * dj0[j] - cam.fy * st.inv_z * st.uy * dj1[j];
+            d_inv_z += cam.fx * (WM[j] - st.ux * WM[6 + j]) * dj0[j] + cam.fy * (WM[3 + j] - st.uy * WM[6 + j]) * dj1[j];
+            dux += -cam.fx * st.inv_z * WM[6 + j] * dj0[j];
+            duy += -cam.fy * st.inv_z * WM[6 + j] * dj1[j];
+        }
+        /* WM[a, j] = sum_k R[a, k] Rq[k, j] s_j */
+        float dRq[9];
+        for (int k = 0; k < 3; ++k)
+            for (int j = 0; j < 3; ++j) {
+                const float dM = R[k] * dWM[j] + R[3 + k] * dWM[3 + j] + R[6 + k] * dWM[6 + j];
+                dRq[3 * k + j] = dM * s[j];
+            }
+        for (int j = 0; j < 3; ++j) {
+            float acc = 0.0f;
+            for (int k = 0; k < 3; ++k)
+                acc += (R[k] * dWM[j] + R[3 + k] * dWM[3 + j] + R[6 + k] * dWM[6 + j]) * st.Rq[3 * k + j];
+            g_scales[3 * g + j] = acc;
+        }
+        /* rotation of the unit quaternion (w, x, y, z), then the normalisation */
+        const float w = st.qn[0], x = st.qn[1], y = st.qn[2], z = st.qn[3];
+        const float *G = dRq;
+        float dq[4];
+        dq[0] = 2 * (-z * G[1] + y * G[2] + z * G[3] - x * G[5] - y * G[6] + x * G[7]);
+        dq[1] = 2 * (y * G[1] + z * G[2] + y * G[3] - 2 * x * G[4] - w * G[5] + z * G[6] + w * G[7] - 2 * x * G[8]);
+        dq[2] = 2 * (-2 * y * G[0] + x * G[1] + w * G[2] + x * G[3] + z * G[5] - w * G[6] + z * G[7] - 2 * y * G[8]);
+        dq[3] = 2 * (-2 * z * G[0] - w * G[1] + x * G[2] + w * G[3] - 2 * z * G[4] + y * G[5] + x * G[6] + y * G[7]);
+        float qnorm = sqrtf(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+        const int norm_clamped = qnorm < 1e-12f;
+        if (norm_clamped) qnorm = 1e-12f;
+        const float dot = dq[0] * w + dq[1] * x + dq[2] * y + dq[3] * z;
+        for (int i = 0; i < 4; ++i) g_quats[4 * g + i] = (norm_clamped ? dq[i] : dq[i] - st.qn[i] * dot) / qnorm;
+        /* means2d = (fx p.x inv_z + cx, fy p.y inv_z + cy); ux = clamp(p.x inv_z); depth = p.z */
+        float dp[3] = {0.0f, 0.0f, 0.0f};
+        const float gmx = g_means2d[2 * g], gmy = g_means2d[2 * g + 1];
+        dp[0] += cam.fx * st.inv_z * gmx;
+        dp[1] += cam.fy * st.inv_z * gmy;
+        d_inv_z += cam.fx * st.p[0] * gmx + cam.fy * st.p[1] * gmy;
+        if (!st.clamp_x) dp[0] += st.inv_z * dux, d_inv_z += st.p[0] * dux;
+        if (!st.clamp_y) dp[1] += st.inv_z * duy, d_inv_z += st.p[1] * duy;
+        if (st.in_front) dp[2] += -st.inv_z * st.inv_z * d_inv_z;
+        dp[2] += g_depths[g];
+        for (int i = 0; i < 3; ++i) g_means[3 * g + i] = R[i] * dp[0] + R[3 + i] * dp[1] + R[6 + i] * dp[2];
+    }
+}
