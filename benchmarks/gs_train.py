@@ -48,7 +48,7 @@ def main() -> None:
         best = min(best, half / (args.steps - args.steps // 2))
         total = time.perf_counter() - t0
     print(f"{source}: {views.width}x{views.height}, {args.gaussians} Gaussians, appearance {args.appearance}, "
-          f"torch threads 1 / raster threads {torch.get_num_threads()}")
+          f"torch ops on 1 thread, rasterizer on {torch.get_num_threads()}")
     print(f"  {best * 1e3:.1f} ms per iteration (last run {total:.1f} s for {args.steps} steps incl. set-up)")
     print(f"  -> {args.iterations} iterations at this size: {best * args.iterations / 60:.1f} min")
 
