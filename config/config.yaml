@@ -58,7 +58,42 @@ coverage:                     # baseline: Stephenson et al. / bsk_rl RSO inspect
   view_angle_deg: 30.0        # bsk_rl: instrument within 30 deg of the waypoint normal
   sun_angle_deg: 60.0         # paper: Sun within 60 deg of the normal
 
-gs: {}
+gs:                           # Gaussian splatting (3DGS recipe; the paper trains with Nerfstudio splatfacto)
+  iterations: 3000            # paper: 30000 (config/paper.yaml); 3000 fits 5 min on 2 cores
+  appearance: sun             # project choice: Sun-conditioned colour (albedo, normal, Sun visibility,
+                              # specular + view SH residual); "sh" = plain static 3DGS colour
+  sh_degree: 3                # 3DGS: 3
+  sh_degree_interval: 500     # 3DGS: 1000 (shortened with the schedule)
+  sun_vis_degree: 2
+  specular_exponent: 32.0
+  init: depth                 # back-projected training depth maps (the analogue of SfM points)
+  init_points: 5000
+  init_opacity: 0.1           # 3DGS: 0.1
+  lr_means: 0.00016           # 3DGS: 1.6e-4 x scene extent, exponential decay to 1.6e-6
+  lr_means_final: 0.0000016
+  lr_scales: 0.005            # 3DGS: 5e-3
+  lr_quats: 0.001             # 3DGS: 1e-3
+  lr_opacities: 0.05          # 3DGS/gsplat: 5e-2
+  lr_color: 0.0025            # 3DGS: 2.5e-3
+  lr_sh_rest: 0.000125        # 3DGS: 2.5e-3 / 20
+  lr_normals: 0.01
+  lr_sun_vis: 0.025
+  lr_specular: 0.005
+  ssim_lambda: 0.2            # 3DGS: L1 + D-SSIM with lambda 0.2
+  densify_from: 500           # 3DGS: 500
+  densify_until: 2000         # 3DGS: 15000 (shortened with the schedule)
+  densify_interval: 100       # 3DGS: 100
+  densify_grad_threshold: 0.0002  # 3DGS: 2e-4
+  percent_dense: 0.01         # 3DGS: 0.01
+  prune_opacity: 0.005        # 3DGS: 0.005
+  prune_scale: 0.1            # 3DGS: 0.1 x scene extent
+  prune_screen_px: 20.0       # 3DGS: 20 px
+  opacity_reset_interval: 1000  # 3DGS: 3000 (shortened with the schedule)
+  max_gaussians: 20000        # keeps the 2-core schedule bounded (paper.yaml: 200000)
+  backend: auto               # cpu (compiled C) here; gsplat on CUDA when installed
+  threads: 0                  # rasterizer threads; 0 = the job's thread count
+  log_interval: 100
+  eval_interval: 0
 psnr_grid:                    # paper: "PSNR-Derived Reward", eqs. (9)-(10)
   n_views: 200                # paper: 200 full-sphere view directions per Sun context (24 x 200 = 4800 samples)
   psnr_low_db: 20.0           # paper: reward 1 at or below 20 dB

@@ -4,3 +4,9 @@ dataset:
   width: 256                  # the paper does not state its image size; 256 px is a GPU-scale choice
   height: 256
   n_eval_per_context: 16
+gs:                           # the paper: 30,000 iterations (3DGS schedule)
+  iterations: 30000
+  sh_degree_interval: 1000
+  densify_until: 15000
+  opacity_reset_interval: 3000
+  max_gaussians: 200000

@@ -6,6 +6,16 @@ dataset:
   width: 48
   height: 48
   n_eval_per_context: 3
+gs:
+  iterations: 150
+  init_points: 800
+  sh_degree_interval: 50
+  densify_from: 50
+  densify_until: 120
+  densify_interval: 25
+  opacity_reset_interval: 100
+  max_gaussians: 3000
+  log_interval: 25
 psnr_grid:
   n_views: 40
 reward_model:

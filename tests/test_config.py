@@ -52,6 +52,7 @@ def test_overlay_merges_deeply(repo_root):
 
 def _section_classes():
     from splatrl.env import CoverageConfig, EnvConfig
+    from splatrl.gs.config import GSConfig
     from splatrl.orbit import OrbitConfig
     from splatrl.render.dataset import DatasetConfig
     from splatrl.reward.config import PSNRGridConfig, RewardModelConfig
@@ -63,6 +64,7 @@ def _section_classes():
         "dataset": DatasetConfig,
         "env": EnvConfig,
         "coverage": CoverageConfig,
+        "gs": GSConfig,
         "psnr_grid": PSNRGridConfig,
         "reward_model": RewardModelConfig,
     }

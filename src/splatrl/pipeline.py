@@ -71,7 +71,7 @@ STAGES: dict[str, Stage] = {
             "coarse_gs",
             "splatrl.gs.stage:run_coarse_gs",
             reads=("gs", "seed"),
-            inputs=("dataset", "target"),
+            inputs=("dataset",),
             modules=("splatrl.gs", "splatrl.plots.gs"),
             doc="coarse Gaussian-splatting model trained on the withheld-cone dataset",
         ),
@@ -189,7 +189,7 @@ def plan(cfg: dict) -> dict[str, Job]:
     jobs: dict[str, Job] = {}
     jobs["target"] = make_job("target", cfg)
     jobs["dataset"] = make_job("dataset", cfg, target=jobs["target"])
-    jobs["coarse_gs"] = make_job("coarse_gs", cfg, dataset=jobs["dataset"], target=jobs["target"])
+    jobs["coarse_gs"] = make_job("coarse_gs", cfg, dataset=jobs["dataset"])
     jobs["psnr_grid"] = make_job(
         "psnr_grid", cfg, gs=jobs["coarse_gs"], target=jobs["target"], dataset=jobs["dataset"]
     )

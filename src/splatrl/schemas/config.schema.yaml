@@ -92,7 +92,51 @@ properties:
       n_waypoints: {type: integer, minimum: 1}
       view_angle_deg: {type: number, exclusiveMinimum: 0, maximum: 180}
       sun_angle_deg: {type: number, exclusiveMinimum: 0, maximum: 180}
-  gs: {type: object}
+  gs:
+    description: Gaussian-splatting training (splatrl.gs.GSConfig); shared by the coarse model and refinements.
+    type: object
+    additionalProperties: false
+    required: [iterations, appearance, sh_degree, sh_degree_interval, sun_vis_degree, specular_exponent, init,
+               init_points, init_opacity, lr_means, lr_means_final, lr_scales, lr_quats, lr_opacities, lr_color,
+               lr_sh_rest, lr_normals, lr_sun_vis, lr_specular, ssim_lambda, densify_from, densify_until,
+               densify_interval, densify_grad_threshold, percent_dense, prune_opacity, prune_scale,
+               prune_screen_px, opacity_reset_interval, max_gaussians, backend, threads, log_interval,
+               eval_interval]
+    properties:
+      iterations: {type: integer, minimum: 1}
+      appearance: {type: string, enum: [sun, sh]}
+      sh_degree: {type: integer, minimum: 0, maximum: 3}
+      sh_degree_interval: {type: integer, minimum: 1}
+      sun_vis_degree: {type: integer, minimum: 0, maximum: 4}
+      specular_exponent: {type: number, exclusiveMinimum: 0}
+      init: {type: string, enum: [depth, random]}
+      init_points: {type: integer, minimum: 1}
+      init_opacity: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+      lr_means: {type: number, exclusiveMinimum: 0}
+      lr_means_final: {type: number, exclusiveMinimum: 0}
+      lr_scales: {type: number, exclusiveMinimum: 0}
+      lr_quats: {type: number, exclusiveMinimum: 0}
+      lr_opacities: {type: number, exclusiveMinimum: 0}
+      lr_color: {type: number, exclusiveMinimum: 0}
+      lr_sh_rest: {type: number, exclusiveMinimum: 0}
+      lr_normals: {type: number, exclusiveMinimum: 0}
+      lr_sun_vis: {type: number, exclusiveMinimum: 0}
+      lr_specular: {type: number, exclusiveMinimum: 0}
+      ssim_lambda: {type: number, minimum: 0, maximum: 1}
+      densify_from: {type: integer, minimum: 0}
+      densify_until: {type: integer, minimum: 0}
+      densify_interval: {type: integer, minimum: 1}
+      densify_grad_threshold: {type: number, exclusiveMinimum: 0}
+      percent_dense: {type: number, exclusiveMinimum: 0}
+      prune_opacity: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+      prune_scale: {type: number, exclusiveMinimum: 0}
+      prune_screen_px: {type: number}
+      opacity_reset_interval: {type: integer, minimum: 1}
+      max_gaussians: {type: integer, minimum: 1}
+      backend: {type: string, enum: [auto, cpu, torch, gsplat]}
+      threads: {type: integer, minimum: 0}
+      log_interval: {type: integer, minimum: 1}
+      eval_interval: {type: integer, minimum: 0}
   psnr_grid:
     description: PSNR grid of a GS model over Sun contexts x view directions (splatrl.reward.PSNRGridConfig).
     type: object
