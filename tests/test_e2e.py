@@ -18,7 +18,7 @@ def snakemake(workdir: Path, *args: str, check: bool = True) -> subprocess.Compl
     env = dict(os.environ)
     env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
     cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(workdir), *args]
-    p = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=1200)
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=1200, cwd=workdir)
     if check and p.returncode != 0:
         raise AssertionError(f"{' '.join(cmd)} failed:\n{p.stdout[-4000:]}\n{p.stderr[-4000:]}")
     return p
