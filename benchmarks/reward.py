@@ -12,7 +12,7 @@
 * grid: wall seconds of the PSNR grid at the default config (24 Sun contexts × 200 views,
   128×128), a crude GS model of ``--gaussians`` Gaussians on the target's surface against the ray
   tracer; eclipse contexts are not rendered and threads are set as in the stage
-  (``grid_render_threads``). ``--views`` below 200 measures a subset and also prints the time
+  (``splatrl.gs.raster.render_threads``). ``--views`` below 200 measures a subset and also prints the time
   scaled to 200 views (the cost is linear in the view count).
 """
 
@@ -88,7 +88,8 @@ def bench_grid(n_gaussians: int, size: int, n_views: int) -> None:
     from splatrl.render import GroundTruthRenderer
     from splatrl.render.camera import fibonacci_sphere, look_at
     from splatrl.reward.psnr import compute_psnr_grid
-    from splatrl.reward.stage import grid_render_threads, gs_render_fn
+    from splatrl.gs.raster import render_threads
+    from splatrl.reward.stage import gs_render_fn
     from splatrl.target import build_target
 
     target = build_target()
@@ -105,7 +106,7 @@ def bench_grid(n_gaussians: int, size: int, n_views: int) -> None:
 
     views = fibonacci_sphere(200)[:: max(1, 200 // n_views)][:n_views]  # spread subset of the 200
     t0 = time.perf_counter()
-    with grid_render_threads():  # as run_psnr_grid renders
+    with render_threads():  # as run_psnr_grid renders
         table, timing = compute_psnr_grid(gs_render_fn(gs), render_gt, camera, contexts, views, size, size)
     total = time.perf_counter() - t0
     n = timing["n_rendered"]

@@ -158,3 +158,23 @@ def test_gsplat_matches_cpu():
                       backend="gsplat")
     # gsplat bins by a 3-sigma extent instead of the exact 1/255 contour: close, not identical
     assert (out_g["rgb"].cpu() - out_c["rgb"]).abs().mean() < 1e-2
+
+
+def test_render_threads_sets_and_restores_both_counts():
+    from splatrl.gs import raster
+
+    old_torch, old_raster = torch.get_num_threads(), raster.set_num_threads(0)
+    try:
+        torch.set_num_threads(2)
+        with raster.render_threads() as n:
+            assert torch.get_num_threads() == 1 and n == 2  # the rasterizer gets torch's cores
+        with raster.render_threads(1) as n:
+            assert n == 1
+        assert torch.get_num_threads() == 2 and raster.set_num_threads(0) == 0
+        with pytest.raises(RuntimeError):
+            with raster.render_threads():
+                raise RuntimeError("restored even on error")
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(old_torch)
+        raster.set_num_threads(old_raster)

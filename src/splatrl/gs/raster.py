@@ -18,6 +18,7 @@ Gaussian that would take its transmittance below 1e-4.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import glob
 import os
@@ -46,6 +47,25 @@ def set_num_threads(n: int) -> int:
         raise ValueError(f"set_num_threads needs an integer >= 0, got {n!r}")
     old, _THREADS = _THREADS, n
     return old
+
+
+@contextlib.contextmanager
+def render_threads(n: int = 0):
+    """Inside the block torch's own ops run on one thread and the C rasterizer on ``n`` threads
+    (0: an explicit :func:`set_num_threads` setting, else the count torch had); both are restored
+    on exit. Why: per-image tensors are small, so torch's OpenMP regions cost more than they gain,
+    and far more on a shared 2-core machine (80 training iterations at 128 px: 3.3 s with one torch
+    thread, 8.7-29 s with two; a 5000-Gaussian render 14 vs 177 ms), while the rasterizer scales.
+    Used by training and by every stage that renders GS models.
+    """
+    old_torch = torch.get_num_threads()
+    old_raster = set_num_threads(n or _THREADS or old_torch)
+    torch.set_num_threads(1)
+    try:
+        yield _THREADS
+    finally:
+        torch.set_num_threads(old_torch)
+        set_num_threads(old_raster)
 
 
 def _threads() -> int:
@@ -407,4 +427,4 @@ def num_threads() -> int:
     return int(_lib().gs_num_threads())
 
 
-__all__ = ["rasterize", "project", "quat_to_rotmat", "num_threads", "set_num_threads", "BACKENDS"]
+__all__ = ["rasterize", "project", "quat_to_rotmat", "num_threads", "set_num_threads", "render_threads", "BACKENDS"]

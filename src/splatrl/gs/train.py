@@ -288,10 +288,7 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True):
     eval_lit = None
     if eval_views is not None:
         eval_lit = eval_views.subset(~np.asarray(eval_views.eclipse, dtype=bool))
-    old_threads = torch.get_num_threads()
-    old_raster = raster.set_num_threads(cfg.threads or old_threads)
-    torch.set_num_threads(1)  # see GSConfig.threads
-    try:
+    with raster.render_threads(cfg.threads):  # see GSConfig.threads
         rng = np.random.default_rng(int(seed))
         gen = torch.Generator().manual_seed(int(seed))
         model, extent = initial_model(views, cfg, rng)
@@ -348,9 +345,6 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True):
                 acc = {"loss": 0.0, "l1": 0.0, "psnr": 0.0, "k": 0}
                 bar.set_postfix(n=model.num_gaussians, psnr=f"{rows[-1]['psnr_train']:.1f}")
         bar.close()
-    finally:
-        torch.set_num_threads(old_threads)
-        raster.set_num_threads(old_raster)
     return model, pd.DataFrame(rows, columns=list(CURVE_COLUMNS))
 
 

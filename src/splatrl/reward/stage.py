@@ -9,7 +9,6 @@ held-out Sun contexts, and draws the polar heatmaps.
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import json
 import math
@@ -19,13 +18,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from splatrl.gs import raster
 from splatrl.reward.baselines import InterpolatedSH, StaticSH
 from splatrl.reward.config import PSNRGridConfig, RewardModelConfig
 from splatrl.reward.model import (
     SHRewardField,
     eclipse_sun_x,
     fit_sh_reward_model,
-    torch_single_threaded,
     training_samples,
 )
 from splatrl.reward.psnr import GRID_COLUMNS, compute_psnr_grid
@@ -70,24 +69,6 @@ def gs_render_fn(model):
     return render
 
 
-@contextlib.contextmanager
-def grid_render_threads():
-    """Threads while the grid renders: torch on one, the C rasterizer on the cores torch had.
-
-    As the GS trainer runs them. An explicit rasterizer setting (``raster.set_num_threads``) is kept;
-    both settings are restored on exit.
-    """
-    from splatrl.gs import raster
-
-    with torch_single_threaded() as n_threads:
-        old_raster = raster.set_num_threads(0)
-        raster.set_num_threads(old_raster or n_threads)
-        try:
-            yield
-        finally:
-            raster.set_num_threads(old_raster)
-
-
 def run_psnr_grid(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     """Stage ``psnr_grid``: PSNR and reward of ``inputs["gs"]/model.pt`` per Sun context × view direction.
 
@@ -116,7 +97,7 @@ def run_psnr_grid(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     camera = functools.partial(
         look_at, distance=float(meta["camera_distance"]), radius=float(meta["target_radius"]), width=width, height=height
     )
-    with grid_render_threads():
+    with raster.render_threads():
         table, timing = compute_psnr_grid(
             gs_render_fn(model), render_gt, camera, meta["sun_contexts"], fibonacci_sphere(gcfg.n_views),
             width, height, gcfg.psnr_low_db, gcfg.psnr_high_db, progress=True,
