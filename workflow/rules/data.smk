@@ -23,7 +23,12 @@ rule dataset_job:
     input:
         unpack(job_inputs("dataset")),
     output:
-        directory("results/dataset/{key}"),
+        report(
+            directory("results/dataset/{key}"),
+            patterns=["{name,[^/]+}.png"],
+            caption="../report/dataset.rst",
+            category="Dataset",
+        ),
     params:
         job=job_spec("dataset"),
     log:

@@ -5,7 +5,12 @@ rule coarse_gs_job:
     input:
         unpack(job_inputs("coarse_gs")),
     output:
-        directory("results/coarse_gs/{key}"),
+        report(
+            directory("results/coarse_gs/{key}"),
+            patterns=["{name,[^/]+}.png"],
+            caption="../report/coarse_gs.rst",
+            category="Coarse GS",
+        ),
     params:
         job=job_spec("coarse_gs"),
     log:

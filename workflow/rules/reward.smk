@@ -29,7 +29,12 @@ rule reward_model_job:
     input:
         unpack(job_inputs("reward_model")),
     output:
-        directory("results/reward_model/{key}"),
+        report(
+            directory("results/reward_model/{key}"),
+            patterns=["{name,[^/]+}.png"],
+            caption="../report/reward_model.rst",
+            category="Reward model",
+        ),
     params:
         job=job_spec("reward_model"),
     log:
