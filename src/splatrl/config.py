@@ -11,6 +11,7 @@ import copy
 import dataclasses
 import typing
 from pathlib import Path
+from typing import ClassVar
 
 import yaml
 
@@ -107,3 +108,17 @@ def from_dict(cls, d: dict, section: str):
         return cls(**kwargs)
     except (TypeError, ValueError) as e:
         raise ConfigError(f"config section '{section}': {e}") from e
+
+
+class Section:
+    """Base of the typed config sections: ``Cls.from_dict(cfg[Cls.section])`` builds one.
+
+    Missing keys take the dataclass defaults; unknown keys and bad values raise ConfigError
+    naming the key.
+    """
+
+    section: ClassVar[str]
+
+    @classmethod
+    def from_dict(cls, d=None):
+        return from_dict(cls, dict(d or {}), cls.section)

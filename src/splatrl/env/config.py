@@ -8,11 +8,10 @@ section and rejects unknown keys by name, and construction validates every range
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import ClassVar
 
-from splatrl.config import from_dict
+from splatrl.config import Section
 from splatrl.orbit.config import OrbitConfig, _check, _finite
 
 __all__ = ["CoverageConfig", "EnvConfig", "OrbitConfig"]
@@ -21,8 +20,10 @@ INIT_VELOCITY_MODES = ("drift_free", "rest")
 
 
 @dataclass(frozen=True)
-class EnvConfig:
+class EnvConfig(Section):
     """Inspection sMDP parameters (config section ``env``), shared by both environments."""
+
+    section: ClassVar[str] = "env"
 
     r_collision_m: float = 1.0
     """Collision radius r_coll [m], > 0: range ≤ r_coll terminates, captures need range > r_coll. Paper: 1."""
@@ -108,15 +109,12 @@ class EnvConfig:
             v = getattr(self, name)
             _check(isinstance(v, int) and not isinstance(v, bool) and v >= low, name, v, f"an int >= {low}")
 
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any] | None) -> "EnvConfig":
-        """From config section ``env`` (None: defaults); unknown keys raise ConfigError naming them."""
-        return from_dict(cls, dict(d or {}), "env")
-
 
 @dataclass(frozen=True)
-class CoverageConfig:
+class CoverageConfig(Section):
     """Coverage-baseline waypoint rule (config section ``coverage``), after Stephenson et al. / bsk_rl."""
+
+    section: ClassVar[str] = "coverage"
 
     n_waypoints: int = 100
     """Fibonacci waypoints on the unit sphere with outward normals, ≥ 1. Paper/bsk_rl: 100."""
@@ -131,8 +129,3 @@ class CoverageConfig:
         for name in ("view_angle_deg", "sun_angle_deg"):
             v = getattr(self, name)
             _check(_finite(v) and 0 < v <= 180, f"coverage.{name}", v, "in (0, 180]")
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any] | None) -> "CoverageConfig":
-        """From config section ``coverage`` (None: defaults); unknown keys raise ConfigError naming them."""
-        return from_dict(cls, dict(d or {}), "coverage")

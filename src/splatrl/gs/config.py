@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import ClassVar
 
-from splatrl.config import from_dict
+from splatrl.config import Section
 from splatrl.gs.raster import BACKENDS
 
 APPEARANCES = ("sun", "sh")
@@ -20,8 +20,10 @@ INITS = ("depth", "random")
 
 
 @dataclass(frozen=True)
-class GSConfig:
+class GSConfig(Section):
     """Hyperparameters of :func:`splatrl.gs.train.train` (one field per hyperparameter)."""
+
+    section: ClassVar[str] = "gs"
 
     iterations: int = 30000
     """Optimisation steps, one training image per step, >= 1. Paper / 3DGS: 30000."""
@@ -137,11 +139,6 @@ class GSConfig:
         if self.backend not in BACKENDS:
             raise ValueError(f"gs.backend must be one of {BACKENDS}, got {self.backend!r}")
 
-    @classmethod
-    def from_dict(cls, section: Mapping[str, Any] | None) -> "GSConfig":
-        """Build from the ``gs`` YAML section (missing keys take the defaults; unknown keys are an
-        error naming the key)."""
-        return from_dict(cls, dict(section or {}), "gs")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
-from splatrl.config import from_dict
+from splatrl.config import Section
 
 
 # Range checks shared with splatrl.env.config (a candidate for splatrl.config).
@@ -23,8 +22,10 @@ def _finite(x: Any) -> bool:
 
 
 @dataclass(frozen=True)
-class OrbitConfig:
+class OrbitConfig(Section):
     """Target orbit and Sun geometry (config section ``orbit``)."""
+
+    section: ClassVar[str] = "orbit"
 
     altitude_m: float = 400e3
     """Circular-orbit altitude above the equatorial radius [m], > 0. Paper: 400 km."""
@@ -44,10 +45,6 @@ class OrbitConfig:
             "in [-90, 90]",
         )
 
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any] | None) -> "OrbitConfig":
-        """From config section ``orbit`` (None: defaults); unknown keys raise ConfigError naming them."""
-        return from_dict(cls, dict(d or {}), "orbit")
 
     @property
     def sun_longitude(self) -> float:

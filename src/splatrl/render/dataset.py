@@ -24,11 +24,12 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 from PIL import Image
 
-from splatrl.config import from_dict
+from splatrl.config import Section
 from splatrl.orbit import OrbitConfig, in_eclipse, sun_direction_body
 from splatrl.render.camera import fibonacci_sphere, look_at
 from splatrl.render.raytrace import GroundTruthRenderer
@@ -40,8 +41,10 @@ CV_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])
 
 
 @dataclass(frozen=True)
-class DatasetConfig:
+class DatasetConfig(Section):
     """Dataset stage parameters (paper values in the comments of config/config.yaml)."""
+
+    section: ClassVar[str] = "dataset"
 
     n_sun_contexts: int = 24
     """Sun contexts evenly spaced in true anomaly (paper: 24)."""
@@ -229,7 +232,7 @@ def build_frames(cfg: DatasetConfig, orbit: OrbitConfig, radius: float, axis: np
 
 def run_dataset(cfg: dict, inputs: dict, out: Path) -> None:
     """Stage ``dataset``: render training/evaluation images of ``inputs["target"]`` into ``out``."""
-    dcfg = from_dict(DatasetConfig, cfg["dataset"], "dataset")
+    dcfg = DatasetConfig.from_dict(cfg["dataset"])
     ocfg = OrbitConfig.from_dict(cfg["orbit"])
     target = load_target(inputs["target"])
     renderer = GroundTruthRenderer(target, **cfg["render"])

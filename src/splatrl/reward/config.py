@@ -8,9 +8,9 @@ typo in the YAML fails before any rendering or training starts.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import ClassVar
 
-from splatrl.config import from_dict
+from splatrl.config import Section
 
 
 def _check_int(name: str, value, lo: int, hi: int | None = None) -> None:
@@ -25,8 +25,10 @@ def _check_positive(name: str, value) -> None:
 
 
 @dataclass(frozen=True)
-class PSNRGridConfig:
+class PSNRGridConfig(Section):
     """Config of stage ``psnr_grid`` (eqs. 9–10)."""
+
+    section: ClassVar[str] = "psnr_grid"
 
     n_views: int = 200
     """Full-sphere view directions per Sun context (Fibonacci lattice), >= 1. Paper: 200."""
@@ -54,18 +56,12 @@ class PSNRGridConfig:
             if v is not None:
                 _check_int(f"psnr_grid.{name}", v, 8)
 
-    @classmethod
-    def from_dict(cls, section: Mapping[str, Any] | None) -> "PSNRGridConfig":
-        """Build from the ``psnr_grid`` YAML section (missing keys take the defaults).
-
-        Raises :class:`splatrl.config.ConfigError` naming an unknown key or a bad value.
-        """
-        return from_dict(cls, dict(section or {}), "psnr_grid")
-
 
 @dataclass(frozen=True)
-class RewardModelConfig:
+class RewardModelConfig(Section):
     """Config of stage ``reward_model``: the Sun-conditioned SH MLP of eqs. (5)–(6)."""
+
+    section: ClassVar[str] = "reward_model"
 
     degree: int = 4
     """Maximum SH degree L in [0, 8]; (L+1)² coefficients. Paper: 4 (25 coefficients)."""
@@ -108,11 +104,3 @@ class RewardModelConfig:
         object.__setattr__(self, "val_contexts", [int(i) for i in vc])
         if not isinstance(self.eclipse_gate, bool):
             raise ValueError(f"reward_model.eclipse_gate must be true or false, got {self.eclipse_gate!r}")
-
-    @classmethod
-    def from_dict(cls, section: Mapping[str, Any] | None) -> "RewardModelConfig":
-        """Build from the ``reward_model`` YAML section (missing keys take the defaults).
-
-        Raises :class:`splatrl.config.ConfigError` naming an unknown key or a bad value.
-        """
-        return from_dict(cls, dict(section or {}), "reward_model")

@@ -17,11 +17,12 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import trimesh
 
-from splatrl.config import from_dict
+from splatrl.config import Section
 
 AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -38,8 +39,10 @@ LABEL_NAMES = list(MATERIALS)
 
 
 @dataclass(frozen=True)
-class TargetConfig:
+class TargetConfig(Section):
     """Geometry of the procedural spacecraft (metres)."""
+
+    section: ClassVar[str] = "target"
 
     bus_diameter_m: float = 0.79
     """Octagonal bus across-flats diameter (ACRIMSAT: about 0.79 m)."""
@@ -216,7 +219,7 @@ def load_target(target_dir: Path) -> Target:
 
 def run_target(cfg: dict, inputs: dict, out: Path) -> None:
     """Stage ``target``: build the spacecraft from ``cfg["target"]`` and write it to ``out``."""
-    tcfg = from_dict(TargetConfig, cfg["target"], "target")
+    tcfg = TargetConfig.from_dict(cfg["target"])
     target = build_target(tcfg)
     save_target(target, Path(out))
     (Path(out) / "config.json").write_text(json.dumps(dataclasses.asdict(tcfg), indent=2))
