@@ -4,7 +4,7 @@ from pathlib import Path
 import pytest
 
 from splatrl.config import deep_update
-from splatrl.pipeline import STAGES, make_job, ordered, plan, run_spec, source_digest
+from splatrl.pipeline import STAGES, make_job, ordered, plan, run_spec, source_digest, source_files
 
 
 def keys(cfg):
@@ -43,12 +43,40 @@ def test_seed_is_part_of_keys_that_use_it(base_config):
     assert s["dataset"] != base["dataset"]
 
 
-def test_source_digest_tracks_module_files(tmp_path, monkeypatch):
-    d1 = source_digest(("splatrl.target",))
-    assert d1 == source_digest(("splatrl.target",))
-    assert d1 != source_digest(("splatrl.render",))
+def test_source_files_follow_imports_transitively():
+    import splatrl
+
+    root = Path(splatrl.__file__).parent
+    rel = lambda mod: {str(f.relative_to(root)) for f in source_files(mod)}  # noqa: E731
+    gs = rel(STAGES["coarse_gs"].module)
+    # Function-level and indirect imports count, with package __init__ files and the C source.
+    assert {"gs/stage.py", "gs/train.py", "gs/model.py", "reward/sh.py", "render/dataset.py"} <= gs
+    assert {"__init__.py", "gs/__init__.py", "gs/csrc/raster.c", "config.py"} <= gs
+    assert "env/inspection.py" not in gs
+    target = rel(STAGES["target"].module)
+    assert "target/spacecraft.py" in target and not any(f.startswith("gs/") for f in target)
     with pytest.raises(FileNotFoundError):
-        source_digest(("splatrl.no_such_module",))
+        source_files("splatrl.no_such_module")
+
+
+def test_source_digest_changes_with_a_dependency(tmp_path):
+    pkg = tmp_path / "splatrl"
+    (pkg / "sub" / "csrc").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "sub" / "__init__.py").write_text("")
+    (pkg / "sub" / "stage.py").write_text("def run():\n    from splatrl.sub import helper\n")
+    (pkg / "sub" / "helper.py").write_text("X = 1\n")
+    (pkg / "sub" / "csrc" / "k.c").write_text("int k;\n")
+    (pkg / "other.py").write_text("Y = 1\n")
+    d0 = source_digest("splatrl.sub.stage", pkg)
+    (pkg / "other.py").write_text("Y = 2\n")  # not imported: same digest
+    assert source_digest("splatrl.sub.stage", pkg) == d0
+    source_files.cache_clear()
+    (pkg / "sub" / "helper.py").write_text("X = 2\n")
+    d1 = source_digest("splatrl.sub.stage", pkg)
+    assert d1 != d0
+    (pkg / "sub" / "csrc" / "k.c").write_text("int k2;\n")
+    assert source_digest("splatrl.sub.stage", pkg) != d1
 
 
 def test_ordered_lists_upstream_first(base_config):

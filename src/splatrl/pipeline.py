@@ -4,7 +4,10 @@ A stage's output folder is ``results/<stage>/<key>/``. The key is a short SHA-25
 
   (a) the config values the stage reads (``Stage.reads``: top-level sections or dotted keys),
   (b) the keys of its input jobs (by role), and
-  (c) a digest of the source files of the package modules it runs (``Stage.modules``),
+  (c) a digest of the source files of the package modules it runs: the stage function's module
+      and every ``splatrl`` module it imports, transitively (found statically, function-level
+      imports included), with the package ``__init__`` files and non-Python sources (C, schema)
+      of each package involved,
 
 so changing a value reruns exactly the stages that read it and those below, and setting it back
 finds the old folder again. Snakemake (``workflow/rules/common.smk``) and the ``splatrl`` CLI both
@@ -14,6 +17,7 @@ renamed into place only when the stage function returns: a folder at a key's pat
 
 from __future__ import annotations
 
+import ast
 import copy
 import hashlib
 import importlib
@@ -29,7 +33,7 @@ from pathlib import Path
 import splatrl
 
 KEY_LENGTH = 12
-SOURCE_SUFFIXES = (".py", ".c", ".h", ".cpp", ".yaml")
+SOURCE_SUFFIXES = (".py", ".c", ".h", ".cpp")  # the schema only validates, so it is not here
 
 
 @dataclass(frozen=True)
@@ -43,9 +47,11 @@ class Stage:
     """Config sections or dotted keys the stage reads; only these enter its key."""
     inputs: tuple[str, ...]
     """Input roles, each filled by an upstream job (usually named after the upstream stage)."""
-    modules: tuple[str, ...]
-    """Package modules (``splatrl.x``) whose source files enter the key."""
     doc: str = ""
+
+    @property
+    def module(self) -> str:
+        return self.func.split(":")[0]
 
 
 STAGES: dict[str, Stage] = {
@@ -56,7 +62,6 @@ STAGES: dict[str, Stage] = {
             "splatrl.target:run_target",
             reads=("target",),
             inputs=(),
-            modules=("splatrl.target",),
             doc="procedural spacecraft mesh, part labels, materials, characteristic span D",
         ),
         Stage(
@@ -64,7 +69,6 @@ STAGES: dict[str, Stage] = {
             "splatrl.render.dataset:run_dataset",
             reads=("dataset", "orbit", "render", "seed"),
             inputs=("target",),
-            modules=("splatrl.render", "splatrl.orbit", "splatrl.plots.dataset"),
             doc="ground-truth training images (withheld cone) and the fixed evaluation set",
         ),
         Stage(
@@ -72,7 +76,6 @@ STAGES: dict[str, Stage] = {
             "splatrl.gs.stage:run_coarse_gs",
             reads=("gs", "seed"),
             inputs=("dataset",),
-            modules=("splatrl.gs", "splatrl.plots.gs"),
             doc="coarse Gaussian-splatting model trained on the withheld-cone dataset",
         ),
         Stage(
@@ -80,7 +83,6 @@ STAGES: dict[str, Stage] = {
             "splatrl.reward.stage:run_psnr_grid",
             reads=("psnr_grid", "render"),
             inputs=("gs", "target", "dataset"),
-            modules=("splatrl.reward", "splatrl.render", "splatrl.gs"),
             doc="PSNR and reward of a GS model over Sun contexts x view directions",
         ),
         Stage(
@@ -88,7 +90,6 @@ STAGES: dict[str, Stage] = {
             "splatrl.reward.stage:run_reward_model",
             reads=("reward_model", "seed"),
             inputs=("psnr_grid",),
-            modules=("splatrl.reward", "splatrl.plots.reward"),
             doc="Sun-conditioned degree-4 SH reward model, fit report, polar heatmaps",
         ),
     ]
@@ -139,26 +140,79 @@ def config_slice(stage: Stage, cfg: dict) -> dict:
     return out
 
 
+def _module_file(root: Path, mod: str) -> Path | None:
+    """Source file of ``splatrl.<...>`` module ``mod`` (package ``__init__`` or ``.py``), or None."""
+    rel = Path(*mod.split(".")[1:]) if "." in mod else Path()
+    base = root / rel
+    if (base / "__init__.py").exists():
+        return base / "__init__.py"
+    if base.with_suffix(".py").exists():
+        return base.with_suffix(".py")
+    return None
+
+
+def _imports(path: Path) -> set[str]:
+    """``splatrl`` modules named by the import statements of ``path`` (anywhere in the file)."""
+    names: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            names.update(a.name for a in node.names if a.name.split(".")[0] == "splatrl")
+        elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "splatrl":
+            names.add(node.module)
+            # ``from splatrl.x import y`` may name submodule x.y
+            names.update(f"{node.module}.{a.name}" for a in node.names)
+    return names
+
+
+def _in_subpackage(path: Path, pkg_dir: Path) -> bool:
+    """True when ``path`` lies in a sub-package of ``pkg_dir`` (a folder with an ``__init__.py``)."""
+    d = path.parent
+    while d != pkg_dir:
+        if (d / "__init__.py").exists():
+            return True
+        d = d.parent
+    return False
+
+
 @lru_cache(maxsize=None)
-def source_digest(modules: tuple[str, ...]) -> str:
-    """SHA-256 over the source files (path + bytes) of the given package modules."""
-    root = Path(splatrl.__file__).parent
+def source_files(module: str, root: Path | None = None) -> tuple[Path, ...]:
+    """Every source file the stage module ``module`` runs: its transitive ``splatrl`` imports,
+    the ``__init__`` of each package on the way, and the non-Python sources (C) in those
+    packages' folders outside sub-packages. ``root`` is the ``splatrl`` package folder."""
+    root = Path(root or Path(splatrl.__file__).parent)
+    if _module_file(root, module) is None:
+        raise FileNotFoundError(f"module {module} not found under {root}")
+    seen: set[str] = set()
+    files: set[Path] = set()
+    todo = [module]
+    while todo:
+        mod = todo.pop()
+        if mod in seen:
+            continue
+        seen.add(mod)
+        f = _module_file(root, mod)
+        if f is None:  # ``from splatrl.x import name`` where name is not a module
+            continue
+        files.add(f)
+        parts = mod.split(".")
+        todo.extend(".".join(parts[:i]) for i in range(1, len(parts)))  # parent packages run first
+        todo.extend(_imports(f))
+    for pkg_init in [f for f in files if f.name == "__init__.py"]:
+        pkg = pkg_init.parent
+        for extra in pkg.rglob("*"):
+            if extra.suffix in SOURCE_SUFFIXES and extra.suffix != ".py" and not _in_subpackage(extra, pkg):
+                files.add(extra)
+    return tuple(sorted(files))
+
+
+def source_digest(module: str, root: Path | None = None) -> str:
+    """SHA-256 over the relative paths and bytes of :func:`source_files` of ``module``."""
+    root = Path(root or Path(splatrl.__file__).parent)
     h = hashlib.sha256()
-    for mod in sorted(modules):
-        if not mod.startswith("splatrl."):
-            raise ValueError(f"module {mod!r} is not part of the splatrl package")
-        rel = Path(*mod.split(".")[1:])
-        base = root / rel
-        if base.is_dir():
-            files = sorted(p for p in base.rglob("*") if p.suffix in SOURCE_SUFFIXES and "__pycache__" not in p.parts)
-        elif base.with_suffix(".py").exists():
-            files = [base.with_suffix(".py")]
-        else:
-            raise FileNotFoundError(f"module {mod} not found under {root}")
-        for f in files:
-            h.update(str(f.relative_to(root)).encode())
-            h.update(b"\0")
-            h.update(f.read_bytes())
+    for f in source_files(module, root):
+        h.update(str(f.relative_to(root)).encode())
+        h.update(b"\0")
+        h.update(f.read_bytes())
     return h.hexdigest()
 
 
@@ -167,7 +221,7 @@ def job_key(stage: Stage, cfg_slice: dict, inputs: dict[str, Job]) -> str:
         "stage": stage.name,
         "cfg": cfg_slice,
         "inputs": {role: j.key for role, j in sorted(inputs.items())},
-        "source": source_digest(stage.modules),
+        "source": source_digest(stage.module),
     }
     blob = json.dumps(doc, sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:KEY_LENGTH]
@@ -255,7 +309,7 @@ def run_spec(spec: dict) -> Path:
                     "key": spec["key"],
                     "cfg": spec["cfg"],
                     "inputs": spec["inputs"],
-                    "source_digest": source_digest(stage.modules),
+                    "source_digest": source_digest(stage.module),
                     "wall_s": round(time.time() - t0, 3),
                     "python": sys.version.split()[0],
                     "splatrl": splatrl.__version__,
