@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -49,7 +48,6 @@ def _threads(n: int | None) -> None:
         import torch
 
         torch.set_num_threads(n)
-        os.environ.setdefault("OMP_NUM_THREADS", str(n))
 
 
 def _run_stage(args) -> int:

@@ -55,18 +55,24 @@ def camera_center(viewmat) -> np.ndarray:
     return -R.T @ t
 
 
-def pixel_rays(viewmat, K, width: int, height: int):
-    """World-frame ray origins [H*W,3] and unit directions [H*W,3] through pixel centres, plus the
-    camera-z component of each unit direction [H*W] (depth = t * cos)."""
-    viewmat = np.asarray(viewmat, dtype=np.float64)
+def camera_rays(K, width: int, height: int):
+    """Camera-frame unit directions [H*W,3] through pixel centres (row-major) and their z
+    components [H*W] (depth = range * cos)."""
     K = np.asarray(K, dtype=np.float64)
     u, v = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
     d_cam = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1).reshape(-1, 3)
     d_cam /= np.linalg.norm(d_cam, axis=1, keepdims=True)
-    R = viewmat[:3, :3]
-    d_world = d_cam @ R  # R^T d for each row
+    return d_cam, d_cam[:, 2].copy()
+
+
+def pixel_rays(viewmat, K, width: int, height: int):
+    """World-frame ray origins [H*W,3] and unit directions [H*W,3] through pixel centres, plus the
+    camera-z component of each unit direction [H*W] (depth = t * cos)."""
+    viewmat = np.asarray(viewmat, dtype=np.float64)
+    d_cam, cosz = camera_rays(K, width, height)
+    d_world = d_cam @ viewmat[:3, :3]  # R^T d for each row
     origin = np.broadcast_to(camera_center(viewmat), d_world.shape)
-    return origin, d_world, d_cam[:, 2]
+    return origin, d_world, cosz
 
 
 def fibonacci_sphere(n: int) -> np.ndarray:

@@ -284,8 +284,11 @@ def load_views(dataset_dir: Path, split: str) -> Views:
         images[i] = np.asarray(Image.open(dataset_dir / fr["file_path"]), dtype=np.float32) / 255.0
         depths[i] = np.asarray(Image.open(dataset_dir / fr["depth_file_path"]), dtype=np.float32) * doc["depth_scale"]
 
+    if n == 0:
+        raise ValueError(f"{path} has no frames")
+
     def arr(key, dtype):
-        return np.asarray([fr[key] for fr in frames], dtype=dtype).reshape((n,) + np.asarray(frames[0][key]).shape if n else (0,))
+        return np.asarray([fr[key] for fr in frames], dtype=dtype)
 
     return Views(
         images=images,

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import open3d as o3d
 
-from splatrl.render.camera import camera_center, pixel_rays
+from splatrl.render.camera import camera_center, camera_rays
 
 
 class GroundTruthRenderer:
@@ -111,9 +111,7 @@ class GroundTruthRenderer:
         if cached is None:
             if len(self._ray_cache) > 64:
                 self._ray_cache.clear()
-            eye = np.eye(4)
-            _, d_cam, cosz = pixel_rays(eye, K, width, height)
-            # pixel_rays with the identity pose returns camera-frame directions.
+            d_cam, cosz = camera_rays(K, width, height)
             cached = self._ray_cache[key] = (d_cam.astype(np.float32), cosz.astype(np.float32))
         d_cam, cosz = cached
         R = viewmat[:3, :3].astype(np.float32)
