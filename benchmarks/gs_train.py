@@ -11,7 +11,9 @@ be busy) and what that means for --iterations.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import torch
 
@@ -33,7 +35,8 @@ def main() -> None:
         views = load_views(args.dataset, "train")
         source = args.dataset
     else:
-        from splatrl.gs.synthetic import teacher_views
+        sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+        from synthetic_gs import teacher_views  # the test fixture
 
         views = teacher_views(n_views=48, size=128, n_gaussians=2000, seed=0)
         source = "synthetic teacher views"

@@ -37,7 +37,7 @@ def bench_query() -> None:
     import torch
 
     from splatrl.reward.model import SHRewardModel, build_coefficient_mlp, eclipse_sun_x
-    from splatrl.reward.sh import real_sh_basis
+    from splatrl.core.sh import real_sh_basis
 
     torch.manual_seed(0)
     model = SHRewardModel.from_torch(build_coefficient_mlp(4, 64, 3), 4, eclipse_gate=eclipse_sun_x(400e3))
@@ -89,7 +89,7 @@ def bench_grid(n_gaussians: int, size: int, n_views: int) -> None:
     from splatrl.render.camera import fibonacci_sphere, look_at
     from splatrl.reward.psnr import compute_psnr_grid
     from splatrl.gs.raster import render_threads
-    from splatrl.reward.stage import gs_render_fn
+    from splatrl.stages.psnr_grid import gs_render_fn
     from splatrl.target import build_target
 
     target = build_target()

@@ -9,11 +9,12 @@ from splatrl.render.dataset import (
     concat_views,
     cone_half_angle,
     load_views,
-    run_dataset,
     sun_contexts,
 )
 from splatrl.orbit import OrbitConfig
-from splatrl.target import run_target
+from splatrl.stages.dataset import run as run_dataset
+from splatrl.stages.target import run as run_target
+from splatrl.target import load_target
 
 AXIS = np.array([0.0, 0.0, 1.0])
 

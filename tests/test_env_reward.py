@@ -7,7 +7,7 @@ import pytest
 
 import splatrl.env as E
 from splatrl.orbit import sun_direction_body
-from splatrl.reward.sh import real_sh_basis
+from splatrl.core.sh import real_sh_basis
 
 
 def unit(v):

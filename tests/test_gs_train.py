@@ -10,7 +10,7 @@ import torch.nn.functional as F
 
 from splatrl.gs.model import GaussianModel
 from splatrl.gs.train import CURVE_COLUMNS, evaluate, ssim, train
-from splatrl.gs.synthetic import teacher_views
+from synthetic_gs import teacher_views
 from splatrl.render.dataset import Views
 
 def _teacher_views() -> Views:
@@ -98,9 +98,9 @@ def test_ssim_matches_conv2d_definition():
 def test_coarse_gs_stage_writes_its_outputs(tmp_path):
     from plyfile import PlyData
 
-    from splatrl.gs.stage import run_coarse_gs
-    from splatrl.render.dataset import run_dataset
-    from splatrl.target import run_target
+    from splatrl.stages.coarse_gs import run as run_coarse_gs
+    from splatrl.stages.dataset import run as run_dataset
+    from splatrl.stages.target import run as run_target
 
     for d in ("t", "d", "gs"):
         (tmp_path / d).mkdir()

@@ -50,7 +50,7 @@ def test_source_files_follow_imports_transitively():
     rel = lambda mod: {str(f.relative_to(root)) for f in source_files(mod)}  # noqa: E731
     gs = rel(STAGES["coarse_gs"].module)
     # Function-level and indirect imports count, with package __init__ files and the C source.
-    assert {"gs/stage.py", "gs/train.py", "gs/model.py", "reward/sh.py", "render/dataset.py"} <= gs
+    assert {"stages/coarse_gs.py", "gs/train.py", "gs/model.py", "core/sh.py", "render/dataset.py"} <= gs
     assert {"__init__.py", "gs/__init__.py", "gs/csrc/raster.c", "config.py"} <= gs
     assert "env/inspection.py" not in gs
     target = rel(STAGES["target"].module)
@@ -96,13 +96,13 @@ def test_run_spec_is_atomic(tmp_path, base_config, monkeypatch):
     out = run_spec(spec)
     assert (out / "target.json").exists() and json.loads((out / "stage.json").read_text())["key"] == job.key
     # A failing stage leaves neither the key's folder nor its temporary folder.
-    import splatrl.target as tgt
+    import splatrl.stages.target as tgt
 
     def boom(cfg, inputs, out):
         (Path(out) / "partial.txt").write_text("half")
         raise RuntimeError("stage failed")
 
-    monkeypatch.setattr(tgt, "run_target", boom)
+    monkeypatch.setattr(tgt, "run", boom)
     spec2 = plan(deep_update(base_config, {"target": {"span_m": 2.2}}))["target"].spec(tmp_path)
     with pytest.raises(RuntimeError):
         run_spec(spec2)
@@ -117,7 +117,5 @@ def test_missing_input_is_a_clear_error(tmp_path, base_config):
 
 
 def test_every_stage_names_an_importable_function():
-    from splatrl.pipeline import resolve
-
     for s in STAGES.values():
-        assert callable(resolve(s.func)), s.name
+        assert callable(s.func), s.name

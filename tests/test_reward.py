@@ -11,8 +11,8 @@ from splatrl.reward.baselines import InterpolatedSH, StaticSH, fit_sh_coefficien
 from splatrl.reward.config import PSNRGridConfig, RewardModelConfig
 from splatrl.reward.model import SHRewardModel, build_coefficient_mlp, eclipse_sun_x, fit_sh_reward_model
 from splatrl.reward.psnr import GRID_COLUMNS, compute_psnr_grid, psnr, psnr_reward
-from splatrl.reward.sh import real_sh_basis
-from splatrl.reward.stage import regression_scores
+from splatrl.core.sh import real_sh_basis
+from splatrl.reward.evaluate import regression_scores
 
 # ---------------------------------------------------------------- eqs. (9) and (10)
 

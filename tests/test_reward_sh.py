@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from splatrl.reward.sh import n_basis, real_sh_basis, real_sh_basis_recurrence, sh_index
+from splatrl.core.sh import n_basis, real_sh_basis, real_sh_basis_recurrence, sh_index
 
 
 def _gauss_sphere(n_theta: int = 12, n_phi: int = 24):

@@ -10,15 +10,10 @@ from splatrl.orbit import in_eclipse, sun_direction_body
 from splatrl.render.camera import fibonacci_sphere
 from splatrl.reward.model import SHRewardModel, eclipse_sun_x
 from splatrl.reward.psnr import GRID_COLUMNS, psnr_reward
-from splatrl.reward.stage import (
-    GRID_META_FILE,
-    MODEL_FILE,
-    grid_eclipse_gate,
-    load_psnr_grid,
-    run_psnr_grid,
-    run_reward_model,
-    split_grid,
-)
+from splatrl.reward.evaluate import GRID_META_FILE, grid_eclipse_gate, load_psnr_grid, split_grid
+from splatrl.stages.psnr_grid import run as run_psnr_grid
+from splatrl.stages.reward_model import MODEL_FILE
+from splatrl.stages.reward_model import run as run_reward_model
 
 ALTITUDE = 400e3
 

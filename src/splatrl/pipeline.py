@@ -41,8 +41,6 @@ class Stage:
     """One step of the experiment."""
 
     name: str
-    func: str
-    """``module:function`` with signature ``f(cfg: dict, inputs: dict[str, Path], out: Path)``."""
     reads: tuple[str, ...]
     """Config sections or dotted keys the stage reads; only these enter its key."""
     inputs: tuple[str, ...]
@@ -51,7 +49,13 @@ class Stage:
 
     @property
     def module(self) -> str:
-        return self.func.split(":")[0]
+        """The stage's module, ``splatrl.stages.<name>``; its ``run(cfg, inputs, out)`` is the stage."""
+        return f"splatrl.stages.{self.name}"
+
+    @property
+    def func(self):
+        """``run(cfg: dict, inputs: dict[str, Path], out: Path)`` of the stage's module."""
+        return importlib.import_module(self.module).run
 
 
 STAGES: dict[str, Stage] = {
@@ -59,35 +63,30 @@ STAGES: dict[str, Stage] = {
     for s in [
         Stage(
             "target",
-            "splatrl.target:run_target",
             reads=("target",),
             inputs=(),
             doc="procedural spacecraft mesh, part labels, materials, characteristic span D",
         ),
         Stage(
             "dataset",
-            "splatrl.render.dataset:run_dataset",
             reads=("dataset", "orbit", "render", "seed"),
             inputs=("target",),
             doc="ground-truth training images (withheld cone) and the fixed evaluation set",
         ),
         Stage(
             "coarse_gs",
-            "splatrl.gs.stage:run_coarse_gs",
             reads=("gs", "seed"),
             inputs=("dataset",),
             doc="coarse Gaussian-splatting model trained on the withheld-cone dataset",
         ),
         Stage(
             "psnr_grid",
-            "splatrl.reward.stage:run_psnr_grid",
             reads=("psnr_grid", "render"),
             inputs=("gs", "target", "dataset"),
             doc="PSNR and reward of a GS model over Sun contexts x view directions",
         ),
         Stage(
             "reward_model",
-            "splatrl.reward.stage:run_reward_model",
             reads=("reward_model", "seed"),
             inputs=("psnr_grid",),
             doc="Sun-conditioned degree-4 SH reward model, fit report, polar heatmaps",
@@ -276,11 +275,6 @@ def ordered(job: Job) -> list[Job]:
     return list(seen.values())
 
 
-def resolve(func: str):
-    mod, name = func.split(":")
-    return getattr(importlib.import_module(mod), name)
-
-
 def run_spec(spec: dict) -> Path:
     """Run one job from its spec (see :meth:`Job.spec`): fill a temporary folder, rename into place.
 
@@ -301,7 +295,7 @@ def run_spec(spec: dict) -> Path:
     tmp.mkdir()
     t0 = time.time()
     try:
-        resolve(stage.func)(spec["cfg"], {r: Path(p) for r, p in spec["inputs"].items()}, tmp)
+        stage.func(spec["cfg"], {r: Path(p) for r, p in spec["inputs"].items()}, tmp)
         (tmp / "stage.json").write_text(
             json.dumps(
                 {

@@ -12,7 +12,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from splatrl.reward.sh import real_sh_basis
+from splatrl.core.sh import real_sh_basis
 
 SH_DEGREE = 4
 N_COEFFS = (SH_DEGREE + 1) ** 2  # 25

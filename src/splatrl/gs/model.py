@@ -25,8 +25,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from splatrl.core.sh import n_basis, real_sh_basis
 from splatrl.gs.raster import rasterize
-from splatrl.reward.sh import n_basis, real_sh_basis
+
+MODEL_FILE = "model.pt"  # file name of a saved model in a GS stage folder
 
 SH_C0 = 0.28209479177387814  # Y_00; 3DGS stores colour = SH_C0 * f_dc + 0.5
 PARAM_NAMES = {

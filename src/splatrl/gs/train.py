@@ -21,7 +21,7 @@ from splatrl.gs.config import GSConfig
 from splatrl.gs.model import GaussianModel, SH_C0
 from splatrl.gs import raster
 from splatrl.gs.raster import quat_to_rotmat
-from splatrl.reward.psnr import psnr
+from splatrl.core.image import psnr
 
 CURVE_COLUMNS = ("iteration", "loss", "l1", "psnr_train", "psnr_eval", "n_gaussians", "elapsed_s")
 

@@ -33,7 +33,6 @@ from splatrl.config import Section
 from splatrl.orbit import OrbitConfig, in_eclipse, sun_direction_body
 from splatrl.render.camera import fibonacci_sphere, look_at
 from splatrl.render.raytrace import GroundTruthRenderer
-from splatrl.target import load_target
 
 DEPTH_SCALE = 1e-3  # metres per 16-bit depth unit; ranges up to 65 m
 # OpenCV (x right, y down, z forward) -> OpenGL/nerfstudio (x right, y up, z back) camera axes.
@@ -154,7 +153,7 @@ def spread_directions(n: int, rng: np.random.Generator, axis: np.ndarray, half_a
         m *= 2
 
 
-def _write_split(out: Path, split: str, frames: list, renderer: GroundTruthRenderer, cfg: DatasetConfig) -> None:
+def write_split(out: Path, split: str, frames: list, renderer: GroundTruthRenderer, cfg: DatasetConfig) -> None:
     (out / "images" / split).mkdir(parents=True)
     (out / "depth" / split).mkdir(parents=True)
     records = []
@@ -228,42 +227,6 @@ def build_frames(cfg: DatasetConfig, orbit: OrbitConfig, radius: float, axis: np
     erng = np.random.default_rng(cfg.eval_seed)
     evals = [frame(d, ctx) for ctx in lit for d in spread_directions(cfg.n_eval_per_context, erng, axis, 0.0)]
     return contexts, train, evals
-
-
-def run_dataset(cfg: dict, inputs: dict, out: Path) -> None:
-    """Stage ``dataset``: render training/evaluation images of ``inputs["target"]`` into ``out``."""
-    dcfg = DatasetConfig.from_dict(cfg["dataset"])
-    ocfg = OrbitConfig.from_dict(cfg["orbit"])
-    target = load_target(inputs["target"])
-    renderer = GroundTruthRenderer(target, **cfg["render"])
-    axis = target.wing_axis_vector / np.linalg.norm(target.wing_axis_vector)
-    contexts, train, evals = build_frames(dcfg, ocfg, target.radius, axis, int(cfg["seed"]))
-    out = Path(out)
-    _write_split(out, "train", train, renderer, dcfg)
-    _write_split(out, "eval", evals, renderer, dcfg)
-    meta = {
-        "config": dataclasses.asdict(dcfg),
-        "orbit": dataclasses.asdict(ocfg),
-        "seed": int(cfg["seed"]),
-        "cone_axis": axis.tolist(),
-        "cone_half_angle_deg": math.degrees(cone_half_angle(dcfg.withheld_fraction)),
-        "withheld_fraction": dcfg.withheld_fraction,
-        "sun_contexts": contexts,
-        "target_radius": target.radius,
-        "target_span": target.span,
-        "camera_distance": dcfg.camera_distance_m,
-        "width": dcfg.width,
-        "height": dcfg.height,
-        "n_train": len(train),
-        "n_eval": len(evals),
-        "n_eval_in_cone": int(sum(f["in_cone"] for f in evals)),
-        "n_train_in_cone": int(sum(f["in_cone"] for f in train)),
-    }
-    (out / "meta.json").write_text(json.dumps(meta, indent=2))
-    from splatrl.plots.dataset import plot_contact_sheet, plot_orbit_contexts
-
-    plot_orbit_contexts(meta, out / "fig2_orbit_contexts.png")
-    plot_contact_sheet(out, out / "contact_sheet_train.png", split="train")
 
 
 def load_views(dataset_dir: Path, split: str) -> Views:

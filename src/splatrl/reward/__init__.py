@@ -6,6 +6,6 @@ configs), ``stage`` (``run_psnr_grid``, ``run_reward_model``).
 """
 
 from splatrl.reward.model import SHRewardModel, eclipse_sun_x, fit_sh_reward_model
-from splatrl.reward.sh import real_sh_basis
+from splatrl.core.sh import real_sh_basis
 
 __all__ = ["SHRewardModel", "eclipse_sun_x", "fit_sh_reward_model", "real_sh_basis"]

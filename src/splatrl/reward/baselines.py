@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from splatrl.reward.model import SHRewardField, training_samples, unit_directions
-from splatrl.reward.sh import real_sh_basis
+from splatrl.core.sh import real_sh_basis
 
 # Tikhonov weight of the least-squares fits, relative to the mean of diag(YᵀY): keeps a fit with
 # fewer samples than coefficients (or clustered views) well posed without visibly biasing it.

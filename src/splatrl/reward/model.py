@@ -18,7 +18,7 @@ from scipy.special import expit
 
 from splatrl.orbit import R_EARTH, orbit_radius
 from splatrl.reward.config import RewardModelConfig
-from splatrl.reward.sh import n_basis, real_sh_basis
+from splatrl.core.sh import n_basis, real_sh_basis
 
 MODEL_FORMAT = "splatrl.reward.SHRewardModel/1"
 

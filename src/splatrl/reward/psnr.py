@@ -13,9 +13,7 @@ from typing import Callable, Sequence
 import numpy as np
 import pandas as pd
 
-# MSE floor: identical images would give PSNR = +inf, which CSV and the mean per context cannot
-# hold; 1e-10 caps PSNR at 100 dB, far above any reward bound, so the reward is unaffected.
-MSE_FLOOR = 1e-10
+from splatrl.core.image import MSE_FLOOR, psnr
 
 # Columns of the grid table, in order (directions are body-frame unit vectors).
 GRID_COLUMNS = [
@@ -25,22 +23,6 @@ GRID_COLUMNS = [
 
 RenderFn = Callable[..., object]
 """``render(viewmat [4,4], K [3,3], width, height, sun_dir [3]) -> rgb [H,W,3] in [0,1]``."""
-
-
-def psnr(pred, target) -> float:
-    """PSNR [dB] of eq. (9), 10·log10(1 / MSE), for images with values normalised to [0, 1].
-
-    ``pred`` and ``target`` are arrays of equal shape (e.g. [H,W,3]); the MSE runs over all
-    entries, background included. MSE is floored at :data:`MSE_FLOOR` (PSNR ≤ 100 dB).
-    """
-    pred = np.asarray(pred, dtype=np.float64)
-    target = np.asarray(target, dtype=np.float64)
-    if pred.shape != target.shape:
-        raise ValueError(f"psnr: image shapes differ, pred {pred.shape} vs target {target.shape}")
-    mse = float(np.mean((pred - target) ** 2))
-    if not np.isfinite(mse):
-        raise ValueError("psnr: images contain non-finite values")
-    return float(10.0 * np.log10(1.0 / max(mse, MSE_FLOOR)))
 
 
 def psnr_reward(p, low_db: float = 20.0, high_db: float = 35.0):

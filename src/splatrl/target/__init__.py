@@ -4,6 +4,6 @@
 ``save_target`` / ``load_target`` move it through a stage folder.
 """
 
-from splatrl.target.spacecraft import Target, TargetConfig, build_target, load_target, run_target, save_target
+from splatrl.target.spacecraft import Target, TargetConfig, build_target, load_target, save_target
 
-__all__ = ["Target", "TargetConfig", "build_target", "load_target", "save_target", "run_target"]
+__all__ = ["Target", "TargetConfig", "build_target", "load_target", "save_target"]

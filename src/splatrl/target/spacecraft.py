@@ -215,11 +215,3 @@ def load_target(target_dir: Path) -> Target:
         span=float(meta["span"]),
         wing_axis_vector=np.asarray(meta["wing_axis_vector"], dtype=np.float64),
     )
-
-
-def run_target(cfg: dict, inputs: dict, out: Path) -> None:
-    """Stage ``target``: build the spacecraft from ``cfg["target"]`` and write it to ``out``."""
-    tcfg = TargetConfig.from_dict(cfg["target"])
-    target = build_target(tcfg)
-    save_target(target, Path(out))
-    (Path(out) / "config.json").write_text(json.dumps(dataclasses.asdict(tcfg), indent=2))

@@ -1,26 +1,20 @@
-"""Stage ``coarse_gs``: train the coarse Gaussian model on the dataset's training views and
-measure it on the evaluation views (PSNR overall, inside and outside the withheld cone).
-
-Outputs (``out``): model.pt, point_cloud.ply (standard 3DGS), train_curve.csv, metrics.json,
-depth_eval.png (GT vs GS images and depth maps of evaluation views inside and outside the cone).
-:func:`write_model_outputs` is shared with the refinement stages, which train with the same
-function on other views.
-"""
+"""Outputs shared by every stage that trains a GS model (``coarse_gs``, ``refine``): the model,
+its 3DGS PLY, the training curve, PSNR on the evaluation views inside and outside the withheld cone,
+and the depth figure."""
 
 from __future__ import annotations
 
 import json
 import math
-import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from splatrl.gs.config import GSConfig
-from splatrl.gs.train import evaluate, train
+from splatrl.core.image import psnr_from_mse
+from splatrl.gs.model import MODEL_FILE
+from splatrl.gs.train import evaluate
 
-MODEL_FILE = "model.pt"
 PLY_FILE = "point_cloud.ply"
 CURVE_FILE = "train_curve.csv"
 METRICS_FILE = "metrics.json"
@@ -32,7 +26,7 @@ def _mean_or_none(x: np.ndarray):
 
 
 def _pooled_or_none(mse: np.ndarray):
-    return float(10 * np.log10(1 / max(float(np.mean(mse)), 1e-10))) if mse.size else None
+    return float(psnr_from_mse(np.mean(mse))) if mse.size else None
 
 
 def psnr_summary(psnrs: np.ndarray, eval_views) -> dict:
@@ -100,33 +94,3 @@ def write_model_outputs(model, curve, eval_views, out: Path, extra: dict, title:
             raise FloatingPointError(f"metric {k} is {v}")
     (out / METRICS_FILE).write_text(json.dumps(metrics, indent=2))
     return metrics
-
-
-def run_coarse_gs(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
-    """Stage coarse_gs. Reads ``cfg["gs"]`` (:class:`GSConfig`) and ``cfg["seed"]`` (int);
-    ``inputs["dataset"]`` is the dataset folder (``inputs["target"]`` is not needed: the dataset's
-    images carry everything)."""
-    from splatrl.render.dataset import load_views
-
-    t_start = time.perf_counter()
-    gs_cfg = GSConfig.from_dict(cfg.get("gs"))
-    seed = cfg.get("seed")
-    if isinstance(seed, bool) or not isinstance(seed, int):
-        raise ValueError(f"config key 'seed' must be an integer, got {seed!r}")
-    if "dataset" not in inputs:
-        raise KeyError(f"coarse_gs needs inputs['dataset'], got inputs {sorted(inputs)}")
-    dataset = Path(inputs["dataset"])
-    train_views, eval_views = load_views(dataset, "train"), load_views(dataset, "eval")
-    meta = json.loads((dataset / "meta.json").read_text())
-    t0 = time.perf_counter()
-    model, curve = train(train_views, gs_cfg, seed, progress=True)
-    train_s = time.perf_counter() - t0
-    extra = {
-        "iterations": gs_cfg.iterations, "appearance": gs_cfg.appearance, "seed": seed,
-        "n_train_views": len(train_views), "withheld_fraction": meta.get("withheld_fraction"),
-        "train_time_s": train_s, "raster_threads": gs_cfg.threads or torch.get_num_threads(),
-    }
-    metrics = write_model_outputs(model, curve, eval_views, out, extra,
-                                  title=f"coarse GS ({gs_cfg.iterations} it., withheld {meta.get('withheld_fraction', 0):.2f})")
-    metrics["wall_time_s"] = time.perf_counter() - t_start
-    (Path(out) / METRICS_FILE).write_text(json.dumps(metrics, indent=2))

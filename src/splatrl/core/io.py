@@ -1,0 +1,29 @@
+"""Writing stage results: standard JSON (NaN/inf become null)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+
+def json_safe(x):
+    """NaN/inf → None and numpy scalars → Python, recursively, so the JSON is standard."""
+    if isinstance(x, dict):
+        return {k: json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_safe(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        return float(x) if math.isfinite(x) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+def write_json(path: Path, doc: dict) -> None:
+    """Write ``doc`` as indented standard JSON (see :func:`json_safe`)."""
+    path.write_text(json.dumps(json_safe(doc), indent=2, allow_nan=False))

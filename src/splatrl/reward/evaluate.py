@@ -1,0 +1,129 @@
+"""Scoring the Sun-conditioned SH map against its alternatives on a PSNR grid: loading, splits by Sun
+context, the fits of every method, MSE/R² per split and context, and the eclipse gate of a grid."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from splatrl.reward.baselines import InterpolatedSH, StaticSH
+from splatrl.reward.config import RewardModelConfig
+from splatrl.reward.model import SHRewardField, eclipse_sun_x, fit_sh_reward_model, training_samples
+from splatrl.reward.psnr import GRID_COLUMNS
+
+GRID_FILE = "psnr_grid.csv"
+GRID_META_FILE = "grid_meta.json"
+
+
+def load_psnr_grid(path: Path) -> pd.DataFrame:
+    """Read a ``psnr_grid.csv`` (a file, or a ``psnr_grid`` stage folder); checks its columns."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / GRID_FILE
+    table = pd.read_csv(path)
+    missing = [c for c in GRID_COLUMNS if c not in table.columns]
+    if missing:
+        raise ValueError(f"{path}: not a PSNR-grid table, missing column(s) {missing}")
+    table["eclipse"] = table["eclipse"].astype(bool)
+    return table
+
+
+def regression_scores(pred: np.ndarray, target: np.ndarray) -> dict:
+    """MSE and R² = 1 - SSE/SST of ``pred`` against ``target`` ([N] each); R² is NaN if SST = 0."""
+    pred = np.asarray(pred, float)
+    target = np.asarray(target, float)
+    sse = float(np.sum((pred - target) ** 2))
+    sst = float(np.sum((target - target.mean()) ** 2)) if len(target) else 0.0
+    return {
+        "n": int(len(target)),
+        "mse": sse / len(target) if len(target) else float("nan"),
+        "r2": 1.0 - sse / sst if sst > 0 else float("nan"),
+    }
+
+
+def _arrays(table: pd.DataFrame):
+    return (
+        table[["sun_x", "sun_y", "sun_z"]].to_numpy(float),
+        table[["view_x", "view_y", "view_z"]].to_numpy(float),
+        table["reward"].to_numpy(float),
+    )
+
+
+def split_grid(table: pd.DataFrame, val_contexts) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(train, val) rows by Sun-context index; raises if a validation context is absent or none is left to train."""
+    present = set(table["context"].unique().tolist())
+    absent = sorted(set(val_contexts) - present)
+    if absent:
+        raise ValueError(f"reward_model.val_contexts {absent} are not in the PSNR grid (contexts {sorted(present)})")
+    is_val = table["context"].isin(list(val_contexts))
+    if is_val.all():
+        raise ValueError(f"reward_model.val_contexts {sorted(val_contexts)} leave no Sun context to train on")
+    return table[~is_val], table[is_val]
+
+
+def fit_models(
+    train: pd.DataFrame, config: RewardModelConfig, seed: int, eclipse_gate: float | None, val: pd.DataFrame | None = None
+):
+    """Fit the Sun-conditioned MLP and the paper's alternatives on ``train``, with and without the gate.
+
+    Args:
+        train, val: PSNR-grid rows to fit and to track in the MLP's history.
+        config: the MLP's architecture and optimiser.
+        seed: weight-initialisation seed.
+        eclipse_gate: the Sun x-threshold of :func:`splatrl.reward.model.eclipse_sun_x`; the
+            ``+gate`` variants use it, the others fit every sample as in the paper.
+
+    Returns:
+        (fields, infos): ``fields`` maps method → :class:`SHRewardField`: ``sun_mlp`` (the paper's
+        model), ``static_sh``, ``nearest_context_sh``, ``linear_context_sh`` (its alternatives), each
+        also as ``<name>+gate``; ``infos`` maps ``sun_mlp`` / ``sun_mlp+gate`` to the training record
+        of :func:`fit_sh_reward_model`.
+    """
+    s, v, r = _arrays(train)
+    val_arrays = _arrays(val) if val is not None and len(val) else None
+    fields: dict[str, SHRewardField] = {}
+    infos = {}
+    for suffix, gate in (("", None), ("+gate", eclipse_gate)):
+        mlp, infos["sun_mlp" + suffix] = fit_sh_reward_model(
+            s, v, r, config, seed=seed, val=val_arrays, eclipse_gate=gate
+        )
+        fields["sun_mlp" + suffix] = mlp
+        fields["static_sh" + suffix] = StaticSH.fit(s, v, r, config.degree, eclipse_gate=gate)
+        fields["nearest_context_sh" + suffix] = InterpolatedSH.fit(s, v, r, config.degree, "nearest", gate)
+        n_fit = len(np.unique(training_samples(s, v, r, gate)[0], axis=0))
+        if n_fit >= 2:  # linear interpolation needs two contexts to blend
+            fields["linear_context_sh" + suffix] = InterpolatedSH.fit(s, v, r, config.degree, "linear", gate)
+    return fields, infos
+
+
+def score_fields(fields: dict[str, SHRewardField], splits: dict[str, pd.DataFrame]):
+    """(summary, per_context) DataFrames of MSE/R² of the clipped predictions, per method and split."""
+    summary, per_ctx = [], []
+    for name, field in fields.items():
+        for split, part in splits.items():
+            if part.empty:
+                continue
+            s, v, r = _arrays(part)
+            pred = field.reward(s, v)
+            summary.append({"method": name, "split": split, **regression_scores(pred, r)})
+            for ctx, idx in part.groupby("context").indices.items():
+                per_ctx.append({"method": name, "split": split, "context": int(ctx), **regression_scores(pred[idx], r[idx])})
+    return pd.DataFrame(summary), pd.DataFrame(per_ctx)
+
+
+def grid_eclipse_gate(grid_dir: Path, table: pd.DataFrame) -> float:
+    """The eclipse gate of the grid's orbit (from ``grid_meta.json``), checked against its eclipse flags."""
+    meta_path = Path(grid_dir) / GRID_META_FILE
+    if not meta_path.exists():
+        raise FileNotFoundError(f"{meta_path} not found: {grid_dir} is not a finished psnr_grid stage folder")
+    gate = eclipse_sun_x(float(json.loads(meta_path.read_text())["orbit"]["altitude_m"]))
+    ctx = table.groupby("context").first()
+    disagree = ctx.index[(ctx["sun_x"].to_numpy() < gate) != ctx["eclipse"].to_numpy()].tolist()
+    if disagree:
+        raise ValueError(
+            f"{grid_dir}: eclipse flags of context(s) {disagree} disagree with the orbit's shadow test s_x < {gate:.4f}"
+        )
+    return gate

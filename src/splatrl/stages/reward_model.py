@@ -1,0 +1,75 @@
+"""Stage ``reward_model``: fit the Sun-conditioned SH MLP (eqs. 5–6) to a PSNR grid, score it and the
+paper's alternatives (static SH, interpolation between per-context SH fits) on training and held-out
+Sun contexts, and draw the polar heatmaps."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from splatrl.core.io import write_json
+from splatrl.reward.config import RewardModelConfig
+from splatrl.reward.evaluate import fit_models, grid_eclipse_gate, load_psnr_grid, score_fields, split_grid
+
+MODEL_FILE = "reward_model.npz"
+
+
+def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
+    """Stage ``reward_model``: fit eqs. (5)–(6) to ``inputs["psnr_grid"]``, report, plot.
+
+    Reads ``cfg["reward_model"]`` (:class:`RewardModelConfig`) and ``cfg["seed"]``;
+    ``inputs["psnr_grid"]`` holds ``psnr_grid.csv`` and ``grid_meta.json``. Writes
+    ``reward_model.npz`` (load with :meth:`SHRewardModel.load`), ``fit_report.json`` and
+    ``fit_report.csv`` (MSE and R² per method and split), ``fit_report_per_context.csv``,
+    ``metrics.json`` and the polar heatmaps ``reward_polar_heldout.png`` and
+    ``reward_polar_all_contexts.png``.
+    """
+    from splatrl.plots.reward import plot_reward_polar
+
+    t_start = time.perf_counter()
+    mcfg = RewardModelConfig.from_dict(cfg.get("reward_model"))
+    seed = int(cfg.get("seed", 0))
+    table = load_psnr_grid(inputs["psnr_grid"])
+    gate = grid_eclipse_gate(inputs["psnr_grid"], table)
+    train, val = split_grid(table, mcfg.val_contexts)
+    fields, infos = fit_models(train, mcfg, seed, gate, val)
+    chosen = "sun_mlp+gate" if mcfg.eclipse_gate else "sun_mlp"
+    out = Path(out)
+    fields[chosen].save(out / MODEL_FILE)
+    summary, per_ctx = score_fields(fields, {"train": train, "val": val})
+    summary.to_csv(out / "fit_report.csv", index=False, float_format="%.6g")
+    per_ctx.to_csv(out / "fit_report_per_context.csv", index=False, float_format="%.6g")
+    scores = {f"{row.method}/{row.split}": {"mse": row.mse, "r2": row.r2, "n": row.n} for row in summary.itertuples()}
+    fit_s = {k: info["fit_s"] for k, info in infos.items()}
+    write_json(
+        out / "fit_report.json",
+        {
+            "config": vars(mcfg),
+            "seed": seed,
+            "saved_model": chosen,
+            "eclipse_gate_sun_x": gate,
+            "train_contexts": sorted(int(c) for c in train["context"].unique()),
+            "val_contexts": mcfg.val_contexts,
+            "scores": scores,
+            "fit_s": fit_s,
+            "history": {k: info["history"] for k, info in infos.items()},
+            "note": "MSE/R² of clipped predictions r̂ against the measured reward of eq. (10); on the train "
+            "split, nearest/linear_context_sh are the per-context least-squares fits themselves; '+gate' "
+            "variants give eclipse Sun directions zero coefficients and are fit to lit contexts only.",
+        },
+    )
+
+    suffix = "+gate" if mcfg.eclipse_gate else ""
+    other = "sun_mlp" if mcfg.eclipse_gate else "sun_mlp+gate"
+    rows = [chosen, other, "linear_context_sh" + suffix, "static_sh" + suffix]
+    shown = {k: fields[k] for k in rows if k in fields}
+    contexts = sorted(int(c) for c in table["context"].unique())
+    plot_reward_polar(table, mcfg.val_contexts or contexts[:4], shown, out / "reward_polar_heldout.png",
+                      title="Reward on held-out Sun contexts: measured vs SH models")  # fmt: skip
+    plot_reward_polar(table, contexts, {chosen: fields[chosen]}, out / "reward_polar_all_contexts.png",
+                      title=f"Reward per Sun context: measured vs {chosen}")  # fmt: skip
+    write_json(
+        out / "metrics.json",
+        {"fit_s": fit_s, "total_s": time.perf_counter() - t_start, "epochs": mcfg.epochs, "saved_model": chosen,
+         "scores": scores},
+    )  # fmt: skip
