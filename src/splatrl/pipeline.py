@@ -46,6 +46,8 @@ class Stage:
     inputs: tuple[str, ...]
     """Input roles, each filled by an upstream job (usually named after the upstream stage)."""
     doc: str = ""
+    optional: tuple[str, ...] = ()
+    """Input roles a job may leave out (e.g. the previous rollout of a second iteration)."""
 
     @property
     def module(self) -> str:
@@ -226,14 +228,23 @@ def job_key(stage: Stage, cfg_slice: dict, inputs: dict[str, Job]) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:KEY_LENGTH]
 
 
-def make_job(stage_name: str, cfg: dict, **inputs: Job) -> Job:
-    """A job of ``stage_name`` reading ``cfg`` with the given input jobs (by role)."""
+def make_job(stage_name: str, cfg: dict, variant: dict | None = None, **inputs: Job) -> Job:
+    """A job of ``stage_name`` reading ``cfg`` with the given input jobs (by role).
+
+    ``variant`` holds what tells repeated jobs of one stage apart (e.g. ``{"kind": "coverage"}`` of
+    ``train_policy``); it enters the config slice as ``cfg["variant"]`` and so the key.
+    """
     stage = STAGES[stage_name]
     missing = set(stage.inputs) - set(inputs)
-    extra = set(inputs) - set(stage.inputs)
+    extra = set(inputs) - set(stage.inputs) - set(stage.optional)
     if missing or extra:
-        raise ValueError(f"stage {stage_name}: inputs {sorted(inputs)} do not match roles {list(stage.inputs)}")
+        raise ValueError(
+            f"stage {stage_name}: inputs {sorted(inputs)} do not match roles {list(stage.inputs)}"
+            f" (optional {list(stage.optional)})"
+        )
     sl = config_slice(stage, cfg)
+    if variant:
+        sl["variant"] = copy.deepcopy(variant)
     return Job(stage_name, sl, dict(inputs), job_key(stage, sl, inputs))
 
 
