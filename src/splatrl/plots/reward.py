@@ -38,7 +38,7 @@ def polar_raster(n: int = PANEL_PX):
     return dirs, rho <= 1.0
 
 
-def _disk_xy(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def disk_xy(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Disk coordinates (px, py) of unit directions [...,3] in the layout of :func:`polar_raster`."""
     d = np.asarray(d, float)
     rho = np.arccos(np.clip(d[..., 2] / np.linalg.norm(d, axis=-1), -1.0, 1.0)) / np.pi
@@ -57,22 +57,31 @@ def interpolate_on_sphere(sample_dirs: np.ndarray, values: np.ndarray, query_dir
     return rbf(q.reshape(-1, 3)).reshape(q.shape[:-1])
 
 
-def _polar_panel(ax, values, inside, title: str, sun_dir, cmap: str):
-    """One disk: ``values`` [n,n] on the raster of :func:`polar_raster`, rings at θ = 45°, 90°, 135°."""
+def polar_panel(
+    ax, values, inside, title: str, sun_dir, cmap: str, vmin: float = 0.0, vmax: float = 1.0, grid_color: str = "0.75"
+):
+    """One disk: ``values`` [n,n] on the raster of :func:`polar_raster`, rings at θ = 45°, 90°, 135°.
+
+    Colours span [``vmin``, ``vmax``]; ``sun_dir`` [3] is marked with a star (None: no star);
+    ``grid_color``: rings, spokes and ring labels (darker for light colour maps). Returns the
+    image, for a colour bar.
+    """
     img = np.ma.masked_where(~inside, values)
-    im = ax.imshow(img, origin="lower", extent=(-1, 1, -1, 1), vmin=0.0, vmax=1.0, cmap=cmap, interpolation="nearest")
+    im = ax.imshow(img, origin="lower", extent=(-1, 1, -1, 1), vmin=vmin, vmax=vmax, cmap=cmap, interpolation="nearest")
     t = np.linspace(0, 2 * np.pi, 200)
     for k, deg in enumerate((45, 90, 135, 180)):
         rho = deg / 180.0
-        ax.plot(rho * np.cos(t), rho * np.sin(t), color="0.75" if deg < 180 else "k", lw=0.4 if deg < 180 else 0.8)
+        ax.plot(rho * np.cos(t), rho * np.sin(t), color=grid_color if deg < 180 else "k", lw=0.4 if deg < 180 else 0.8)
         if deg < 180:
-            ax.text(rho * np.cos(0.5), rho * np.sin(0.5), f"{deg}°", fontsize=5, color="0.85")
+            label_color = "0.85" if grid_color == "0.75" else grid_color
+            ax.text(rho * np.cos(0.5), rho * np.sin(0.5), f"{deg}°", fontsize=5, color=label_color)
     for a in np.radians([0, 90, 180, 270]):
-        ax.plot([0, np.cos(a)], [0, np.sin(a)], color="0.75", lw=0.3)
+        ax.plot([0, np.cos(a)], [0, np.sin(a)], color=grid_color, lw=0.3)
     for label, (x, y) in {"+x": (1.08, 0), "+y": (0, 1.08), "-x": (-1.08, 0), "-y": (0, -1.08)}.items():
         ax.text(x, y, label, fontsize=6, ha="center", va="center")
-    sx, sy = _disk_xy(np.asarray(sun_dir, float))
-    ax.plot([sx], [sy], marker="*", ms=10, mfc="yellow", mec="k", mew=0.7, ls="none")
+    if sun_dir is not None:
+        sx, sy = disk_xy(np.asarray(sun_dir, float))
+        ax.plot([sx], [sy], marker="*", ms=10, mfc="yellow", mec="k", mew=0.7, ls="none")
     ax.set_xlim(-1.18, 1.18)
     ax.set_ylim(-1.18, 1.18)
     ax.set_aspect("equal")
@@ -133,13 +142,13 @@ def plot_reward_polar(
         measured = np.clip(interpolate_on_sphere(v, sub["reward"].to_numpy(), dirs), 0.0, 1.0)
         ax = axes[row0, col]
         ax.set_visible(True)
-        mesh = _polar_panel(ax, measured, inside, f"measured\n{label}", sun, "magma")
-        ax.scatter(*_disk_xy(v), s=1.0, c="cyan", alpha=0.35, lw=0)  # where the samples are
+        mesh = polar_panel(ax, measured, inside, f"measured\n{label}", sun, "magma")
+        ax.scatter(*disk_xy(v), s=1.0, c="cyan", alpha=0.35, lw=0)  # where the samples are
         for i, name in enumerate(predictions, start=1):
             ax = axes[row0 + i, col]
             ax.set_visible(True)
             pred = predictions[name].reward(sun, dirs)  # one Sun [3] broadcasts: c(s) evaluated once
-            _polar_panel(ax, pred, inside, f"{name}\n{label}", sun, "magma")
+            polar_panel(ax, pred, inside, f"{name}\n{label}", sun, "magma")
     cax = fig.add_axes((0.89, 0.25, 0.02, 0.5))
     fig.colorbar(mesh, cax=cax, label="reward")
     if title:

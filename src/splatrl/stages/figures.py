@@ -1,0 +1,51 @@
+"""Stage ``figures``: the paper's Figures 3–7 equivalents (PNG and PDF) and ``figures.json``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from splatrl.core.io import write_json
+from splatrl.env.config import CoverageConfig, EnvConfig
+
+GRID_ROLES = {
+    "coarse": "psnr_grid_coarse",
+    "coverage_31": "psnr_grid_coverage_31",
+    "splatrl_31": "psnr_grid_splatrl_31",
+    "splatrl_62": "psnr_grid_splatrl_62",
+    "random_31": "psnr_grid_random_31",
+}
+ROLLOUT_ROLES = {"coverage": "rollout_coverage", "splatrl_1": "rollout_splatrl_1", "splatrl_2": "rollout_splatrl_2"}
+OPTIONAL_ROLES = ("psnr_grid_random_31", "control_random")
+"""The random control may be left out; the figures then show the two policies only."""
+
+
+def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
+    """Stage ``figures``: Figs. 3–7 of the two policies (and the random control) from their folders.
+
+    Reads ``cfg["env"]`` (``r_inspect_m``: the sphere drawn in the 3-D trajectories) and
+    ``cfg["coverage"]`` (the waypoint rule, re-applied to the captures as a check). ``inputs``:
+    the PSNR-grid folders of :data:`GRID_ROLES`, the rollout folders of :data:`ROLLOUT_ROLES`,
+    ``control_random`` (a control folder) and ``dataset`` (``meta.json``: withheld cone).
+    Writes fig3_coverage, fig4_splatrl_1, fig5_splatrl_2, fig6_illumination, fig7_psnr_change and
+    fig7_psnr_change_contexts as .png and .pdf, and ``figures.json`` (the numbers behind them).
+    """
+    from splatrl.plots.paper import load_rollout, make_figures
+    from splatrl.reward.evaluate import load_psnr_grid
+
+    required = [*GRID_ROLES.values(), *ROLLOUT_ROLES.values(), "dataset"]
+    missing = [r for r in required if r not in OPTIONAL_ROLES and inputs.get(r) is None]
+    if missing:
+        raise ValueError(f"figures: input role(s) {missing} missing")
+    meta_path = Path(inputs["dataset"]) / "meta.json"
+    if not meta_path.exists():
+        raise FileNotFoundError(f"{meta_path} not found: the dataset folder is incomplete")
+    grids = {k: load_psnr_grid(inputs[r]) for k, r in GRID_ROLES.items() if inputs.get(r) is not None}
+    rollouts = {k: load_rollout(inputs[r], k) for k, r in ROLLOUT_ROLES.items()}
+    if inputs.get("control_random") is not None:
+        rollouts["random"] = load_rollout(inputs["control_random"], "random", dynamics=False)
+    doc = make_figures(
+        grids, rollouts, json.loads(meta_path.read_text()), EnvConfig.from_dict(cfg.get("env")).r_inspect_m,
+        CoverageConfig.from_dict(cfg.get("coverage")), Path(out),
+    )  # fmt: skip
+    write_json(Path(out) / "figures.json", doc)

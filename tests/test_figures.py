@@ -1,0 +1,94 @@
+"""Stage ``figures``: files written, and figures.json's numbers against values computed here from
+the synthetic fixture (numpy on the raw tables, not the plotting module's functions)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from rollout_fixture import N_VIEWS, write_figure_inputs
+from splatrl.stages.figures import run
+
+FIGURES = ("fig3_coverage", "fig4_splatrl_1", "fig5_splatrl_2", "fig6_illumination", "fig7_psnr_change",
+           "fig7_psnr_change_contexts")  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def figures_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("figures")
+    roles = write_figure_inputs(root / "in")
+    out = root / "out"
+    out.mkdir()
+    run({"env": {"r_inspect_m": 250.0}, "coverage": {"view_angle_deg": 30.0, "sun_angle_deg": 60.0}}, roles, out)
+    return roles, out, json.loads((out / "figures.json").read_text())
+
+
+def _psnr_matrix(folder):
+    """Lit PSNR [n_lit_contexts, V] of a fixture grid, rows by context, columns by view."""
+    t = pd.read_csv(folder / "psnr_grid.csv")
+    t = t[~t["eclipse"].astype(bool)].sort_values(["context", "view"])
+    return t["psnr"].to_numpy().reshape(-1, N_VIEWS), t[t["context"] == t["context"].iloc[0]]["view_z"].to_numpy()
+
+
+def test_figure_files_exist(figures_run):
+    _, out, doc = figures_run
+    for stem in FIGURES:
+        for ext in ("png", "pdf"):
+            assert (out / f"{stem}.{ext}").stat().st_size > 1000, f"{stem}.{ext}"
+            assert f"{stem}.{ext}" in doc["files"]
+
+
+def test_psnr_change_numbers(figures_run):
+    roles, _, doc = figures_run
+    coarse, view_z = _psnr_matrix(roles["psnr_grid_coarse"])
+    meta = json.loads((roles["dataset"] / "meta.json").read_text())
+    assert meta["cone_axis"] == [0.0, 0.0, 1.0]
+    cone = view_z >= np.cos(np.radians(meta["cone_half_angle_deg"])) - 1e-12
+    assert doc["n_views"] == N_VIEWS and doc["n_views_in_cone"] == int(cone.sum())
+    assert doc["psnr"]["coarse"]["mean_psnr_db"] == pytest.approx(coarse.mean())
+    assert doc["psnr"]["coarse"]["mean_psnr_db_in_cone"] == pytest.approx(coarse[:, cone].mean())
+    for name in ("coverage_31", "random_31", "splatrl_31", "splatrl_62"):
+        model, _ = _psnr_matrix(roles[f"psnr_grid_{name}"])
+        d = (model - coarse).mean(axis=0)  # per view: mean over lit contexts
+        got = doc["psnr"][name]
+        assert got["mean_psnr_db"] == pytest.approx(model.mean())
+        assert got["mean_delta_psnr_db"] == pytest.approx(d.mean())
+        assert got["mean_delta_psnr_db_in_cone"] == pytest.approx(d[cone].mean())
+        assert got["mean_delta_psnr_db_outside_cone"] == pytest.approx(d[~cone].mean())
+        assert got["fraction_of_views_improved"] == pytest.approx((d > 0).mean())
+    assert len(doc["fig7_contexts"]) == 4 and set(doc["fig7_contexts"]) <= set(doc["lit_contexts"])
+
+
+def test_policy_numbers(figures_run):
+    roles, _, doc = figures_run
+    for key, role in (("coverage", "rollout_coverage"), ("splatrl_1", "rollout_splatrl_1"),
+                      ("splatrl_2", "rollout_splatrl_2"), ("random", "control_random")):  # fmt: skip
+        caps = pd.read_csv(roles[role] / "captures.csv")
+        wp = pd.read_csv(roles[role] / "waypoints.csv")
+        got = doc["policies"][key]
+        assert got["n_captures"] == len(caps)
+        assert got["mean_lit_fraction"] == pytest.approx(caps["lit_fraction"].mean())
+        assert got["mean_brightness"] == pytest.approx(caps["mean_brightness"].mean())
+        assert got["best_capture_index"] == int(caps["index"][caps["lit_fraction"].idxmax()])
+        assert got["waypoints_initial"] == int(wp["initial"].sum())
+        assert got["waypoints_final"] == int(wp["final"].sum())
+        n = wp[["x", "y", "z"]].to_numpy()
+        view_ok = caps[["view_x", "view_y", "view_z"]].to_numpy() @ n.T >= np.cos(np.radians(30.0))
+        sun_ok = caps[["sun_x", "sun_y", "sun_z"]].to_numpy() @ n.T >= np.cos(np.radians(60.0))
+        seen = (view_ok & sun_ok).any(axis=0)
+        assert got["waypoints_final_by_rule"] == int((seen | wp["initial"].astype(bool)).sum())
+    assert "range_min_m" not in doc["policies"]["random"]  # the control has no trajectory
+
+
+def test_missing_column_and_role_are_named(tmp_path):
+    roles = write_figure_inputs(tmp_path / "in")
+    caps = pd.read_csv(roles["rollout_splatrl_1"] / "captures.csv").drop(columns="lit_fraction")
+    caps.to_csv(roles["rollout_splatrl_1"] / "captures.csv", index=False)
+    with pytest.raises(ValueError, match=r"captures.csv: missing column\(s\) \['lit_fraction'\]"):
+        run({}, roles, tmp_path)
+    del roles["rollout_coverage"]
+    with pytest.raises(ValueError, match="rollout_coverage"):
+        run({}, roles, tmp_path)
