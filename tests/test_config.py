@@ -51,34 +51,172 @@ def test_overlay_merges_deeply(repo_root):
 
 
 def _section_classes():
-    from splatrl.env import CoverageConfig, EnvConfig
-    from splatrl.gs.config import GSConfig
-    from splatrl.orbit import OrbitConfig
-    from splatrl.render.dataset import DatasetConfig
-    from splatrl.reward.config import PSNRGridConfig, RewardModelConfig
-    from splatrl.target import TargetConfig
+    """Every typed section of the package: the subclasses of ``Section`` found by importing every
+    ``splatrl`` module (so a section added anywhere is checked without editing this test)."""
+    import importlib
+    import pkgutil
 
-    return {
-        "target": TargetConfig,
-        "orbit": OrbitConfig,
-        "dataset": DatasetConfig,
-        "env": EnvConfig,
-        "coverage": CoverageConfig,
-        "gs": GSConfig,
-        "psnr_grid": PSNRGridConfig,
-        "reward_model": RewardModelConfig,
-    }
+    import splatrl
+    from splatrl.config import Section
+
+    for mod in pkgutil.walk_packages(splatrl.__path__, "splatrl."):
+        if not any(part.startswith("_") for part in mod.name.split(".")):  # compiled extensions are private
+            importlib.import_module(mod.name)
+
+    def subclasses(cls):
+        for sub in cls.__subclasses__():
+            yield sub
+            yield from subclasses(sub)
+
+    found = {}
+    for cls in subclasses(Section):
+        assert cls.section not in found or found[cls.section] is cls, f"two classes for section {cls.section}"
+        found[cls.section] = cls
+    return found
 
 
 def test_schema_and_typed_configs_agree(base_config):
-    """Every schema section names exactly its dataclass's fields, and the default config builds it."""
+    """Every typed section has a schema section naming exactly its fields, the default config
+    builds it, and its dataclass defaults pass the schema and rules too."""
     import dataclasses
 
     from splatrl.config import from_dict, schema
 
     props = schema()["properties"]
-    for section, cls in _section_classes().items():
+    classes = _section_classes()
+    assert {"target", "orbit", "dataset", "env", "coverage", "gs", "psnr_grid", "reward_model"} <= set(classes)
+    for section, cls in classes.items():
         fields = {f.name for f in dataclasses.fields(cls)}
+        assert section in props, f"typed section {cls.__name__} has no schema section {section!r}"
         assert set(props[section]["properties"]) == fields, section
         assert set(props[section]["required"]) == fields, section
         from_dict(cls, base_config[section], section)
+        cls()  # the paper defaults are valid values
+
+
+def test_typed_sections_state_no_checks_of_their_own():
+    """The schema and the rule table are the only validators: no typed section defines its own
+    ``__post_init__`` checks (one that converts values calls the base class first)."""
+    import inspect
+
+    from splatrl.config import Section
+
+    for section, cls in _section_classes().items():
+        post = cls.__dict__.get("__post_init__")
+        if post is not None:
+            src = inspect.getsource(post)
+            assert "super().__post_init__()" in src and "raise" not in src, cls.__name__
+
+
+def test_every_section_and_key_is_required(base_config):
+    """``required`` is derived from ``properties``: dropping any section or key fails by name."""
+    from splatrl.config import schema
+
+    for section, node in schema()["properties"].items():
+        cfg = deep_update(base_config, {})
+        del cfg[section]
+        with pytest.raises(ConfigError, match=rf"'{section}': missing key"):
+            validate(cfg)
+        for key in node.get("properties", {}):
+            cfg = deep_update(base_config, {})
+            del cfg[section][key]
+            with pytest.raises(ConfigError, match=rf"'{section}\.{key}': missing key"):
+                validate(cfg)
+
+
+# One case per kind of invalid config: the dotted key the message must name and words of the rule
+# or the allowed values.
+INVALID = {
+    "densify_from_after_until": ({"gs": {"densify_from": 3000, "densify_until": 2000}}, "gs.densify_from",
+                                 "gs.densify_until"),
+    "cap_below_init_points": ({"gs": {"max_gaussians": 100, "init_points": 500}}, "gs.max_gaussians",
+                              "gs.init_points"),
+    "psnr_band_reversed": ({"psnr_grid": {"psnr_low_db": 35.0, "psnr_high_db": 20.0}}, "psnr_grid.psnr_low_db",
+                           "psnr_high_db"),
+    "psnr_band_empty": ({"psnr_grid": {"psnr_low_db": 30, "psnr_high_db": 30.0}}, "psnr_grid.psnr_low_db",
+                        "psnr_high_db"),
+    "val_context_out_of_range": ({"reward_model": {"val_contexts": [0, 24]}}, "reward_model.val_contexts",
+                                 "0..23"),
+    "val_contexts_leave_none": ({"dataset": {"n_sun_contexts": 2}, "reward_model": {"val_contexts": [0, 1]}},
+                                "reward_model.val_contexts", "none left"),
+    "integral_float_for_integer": ({"dataset": {"n_train": 150.0}}, "dataset.n_train", "integer"),
+    "nan_number": ({"gs": {"lr_means": float("nan")}}, "gs.lr_means", "finite number"),
+    "bool_for_integer": ({"seed": True}, "seed", "integer"),
+    "unknown_key_lists_valid_keys": ({"dataset": {"n_trian": 5}}, "dataset.n_trian", "n_train, withheld_fraction"),
+    "unknown_section_lists_sections": ({"gss": {}}, "gss", "psnr_grid"),
+    "camera_inside_target": ({"dataset": {"camera_distance_m": 2.0}, "target": {"span_m": 5.0}},
+                             "dataset.camera_distance_m", "bounding radius"),
+    "wing_axis_equals_panel_normal": ({"target": {"wing_axis": "x", "panel_normal": "x"}}, "target.panel_normal",
+                                      "wing_axis"),
+    "span_without_wings": ({"target": {"span_m": 0.8}}, "target.span_m", "no room"),
+    "below_minimum": ({"dataset": {"n_train": -5}}, "dataset.n_train", ">= 1"),
+    "above_maximum": ({"dataset": {"withheld_fraction": 1.0}}, "dataset.withheld_fraction", "< 1"),
+    "not_in_enum": ({"target": {"wing_axis": "w"}}, "target.wing_axis", "one of 'x', 'y', 'z'"),
+    "wrong_type": ({"dataset": {"width": "wide"}}, "dataset.width", "integer"),
+    "inspect_inside_collision": ({"env": {"r_inspect_m": 0.5}}, "env.r_inspect_m", "env.r_collision_m"),
+    "keepin_inside_inspect": ({"env": {"r_keepin_m": 100.0}}, "env.r_keepin_m", "env.r_inspect_m"),
+    "init_shell_outside_keepin": ({"env": {"init_r_max_m": 2000.0}}, "env.init_r_max_m", "env.r_keepin_m"),
+    "init_shell_reversed": ({"env": {"init_r_min_m": 300.0}}, "env.init_r_min_m", "env.init_r_max_m"),
+    "coast_range_reversed": ({"env": {"tau_min_s": 400.0}}, "env.tau_max_s", "env.tau_min_s"),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(INVALID))
+def test_invalid_kind_is_named(base_config, kind):
+    override, key, words = INVALID[kind]
+    with pytest.raises(ConfigError) as e:
+        validate(deep_update(base_config, override))
+    msg = str(e.value)
+    assert f"config key '{key}'" in msg and words in msg, msg
+
+
+@pytest.mark.parametrize("section", ["gs", "psnr_grid", "reward_model"])
+def test_missing_section_is_a_config_error_in_plan(tmp_path, repo_root, section, capsys):
+    """A config without a section stops ``splatrl plan`` with the key's name (no traceback)."""
+    import yaml
+
+    from splatrl.cli import main
+
+    cfg = yaml.safe_load((repo_root / "config" / "config.yaml").read_text())
+    del cfg[section]
+    base = tmp_path / "base.yaml"
+    base.write_text(yaml.safe_dump(cfg))
+    assert main(["plan", "--base", str(base), "--results", str(tmp_path / "results")]) == 2
+    err = capsys.readouterr().err
+    assert f"config key '{section}': missing key" in err and "Traceback" not in err
+
+
+def test_typed_section_uses_the_same_checks():
+    """Direct construction runs the schema and the section's own rules (one source of checks)."""
+    from splatrl.gs.config import GSConfig
+    from splatrl.reward.config import PSNRGridConfig
+
+    with pytest.raises(ConfigError, match=r"'gs.iterations': 0 is less than the minimum of 1"):
+        GSConfig(iterations=0)
+    with pytest.raises(ConfigError, match=r"'gs.densify_from'.*gs.densify_until"):
+        GSConfig(densify_from=10, densify_until=5)
+    with pytest.raises(ConfigError, match=r"'psnr_grid.psnr_low_db'"):
+        PSNRGridConfig(psnr_low_db=40.0)
+    with pytest.raises(ConfigError, match=r"'gs.iteration': unknown key for GSConfig; valid keys: iterations"):
+        GSConfig.from_dict({"iteration": 3})
+
+
+def test_gs_enums_match_the_code():
+    """The schema's allowed GS backends are the rasterizer's."""
+    from splatrl.config import schema
+    from splatrl.gs.raster import BACKENDS
+
+    assert tuple(schema()["properties"]["gs"]["properties"]["backend"]["enum"]) == tuple(BACKENDS)
+
+
+def test_equal_numbers_give_equal_keys(base_config):
+    """20 and 20.0 for a number-typed key are one value: same config slice, same key."""
+    from splatrl.config import canonical
+    from splatrl.pipeline import plan
+
+    a = plan(deep_update(base_config, {"psnr_grid": {"psnr_low_db": 20}, "orbit": {"altitude_m": 400000}}))
+    b = plan(deep_update(base_config, {"psnr_grid": {"psnr_low_db": 20.0}, "orbit": {"altitude_m": 400000.0}}))
+    assert {n: j.key for n, j in a.items()} == {n: j.key for n, j in b.items()}
+    c = canonical({"psnr_grid": {"psnr_low_db": 20, "width": 64}, "seed": 3, "reward_model": {"val_contexts": [0]}})
+    assert c == {"psnr_grid": {"psnr_low_db": 20.0, "width": 64}, "seed": 3, "reward_model": {"val_contexts": [0]}}
+    assert type(c["psnr_grid"]["psnr_low_db"]) is float and type(c["psnr_grid"]["width"]) is int

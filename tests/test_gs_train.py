@@ -114,8 +114,11 @@ def test_coarse_gs_stage_writes_its_outputs(tmp_path):
     out = tmp_path / "gs"
     metrics = json.loads((out / "metrics.json").read_text())
     for key in ("psnr_eval_lit", "psnr_in_cone", "psnr_out_cone", "psnr_pooled_eval_lit", "iterations",
-                "train_time_s", "wall_time_s", "n_gaussians"):
+                "n_gaussians"):
         assert key in metrics, key
+    timings = json.loads((out / "timings.json").read_text())  # times live apart from the results
+    assert {"train_time_s", "wall_time_s", "train_curve_elapsed_s"} <= set(timings)
+    assert "elapsed_s" not in pd.read_csv(out / "train_curve.csv").columns
     assert metrics["iterations"] == 30 and metrics["n_in_cone"] > 0 and metrics["n_out_cone"] > 0
     assert 5 < metrics["psnr_pooled_eval_lit"] < 100
     assert GaussianModel.load(out / "model.pt").num_gaussians == metrics["n_gaussians"]

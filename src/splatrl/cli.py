@@ -21,6 +21,8 @@ from pathlib import Path
 import yaml
 
 from splatrl.config import ConfigError, deep_update, load_config
+from splatrl.core.guards import NonFiniteError
+from splatrl.core.stagefiles import StageFileError, stage_state
 from splatrl.pipeline import STAGES, ordered, plan, run_spec
 
 DEFAULT_BASE = Path("config/config.yaml")
@@ -66,6 +68,7 @@ def _run_stage(args) -> int:
     for job in todo:
         path = job.path(args.results)
         if path.exists():
+            run_spec(job.spec(args.results))  # verifies the folder: StageFileError if corrupt
             print(f"[{job.stage}] {path} (complete)")
             continue
         print(f"[{job.stage}] running -> {path}", flush=True)
@@ -75,12 +78,18 @@ def _run_stage(args) -> int:
 
 
 def _plan(args) -> int:
+    """Print every job with its state: complete, missing, or corrupt: <file> (checked against the
+    manifest in the folder's stage.json). Exit status 1 when a folder is corrupt."""
     cfg = load_config([args.base, *args.configfile], _parse_set(args.set))
+    corrupt = 0
     for name, job in plan(cfg).items():
         path = job.path(args.results)
-        state = "complete" if path.exists() else "missing"
+        state = stage_state(path)
+        corrupt += state.startswith("corrupt")
         print(f"{name:16s} {job.key}  {path}  [{state}]")
-    return 0
+    if corrupt:
+        print(f"splatrl: {corrupt} corrupt folder(s): remove them (rm -r <folder>) and rerun", file=sys.stderr)
+    return 1 if corrupt else 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -110,9 +119,12 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ConfigError, FileNotFoundError) as e:
+    except (ConfigError, FileNotFoundError, StageFileError) as e:
         print(f"splatrl: error: {e}", file=sys.stderr)
         return 2
+    except NonFiniteError as e:
+        print(f"splatrl: error: {e}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -11,8 +11,11 @@ A stage's output folder is ``results/<stage>/<key>/``. The key is a short SHA-25
 
 so changing a value reruns exactly the stages that read it and those below, and setting it back
 finds the old folder again. Snakemake (``workflow/rules/common.smk``) and the ``splatrl`` CLI both
-call :func:`plan`, so they always agree on paths. A job runs into a hidden temporary folder that is
-renamed into place only when the stage function returns: a folder at a key's path is complete.
+call :func:`plan`, so they always agree on paths. A job runs into a hidden temporary folder
+(``.tmp-<key>-<host>-<pid>``) that is renamed into place only when the stage function returns and
+its ``stage.json`` records a manifest of every file (:mod:`splatrl.core.stagefiles`): a folder at a
+key's path is complete, and :func:`splatrl.core.stagefiles.verify_stage_folder` tells when it was
+altered since. Timings go to ``timings.json``; every other file is a function of the key.
 """
 
 from __future__ import annotations
@@ -24,13 +27,19 @@ import importlib
 import json
 import os
 import shutil
+import signal
+import socket
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 
 import splatrl
+from splatrl.config import ConfigError, canonical
+from splatrl.core.io import write_timings
+from splatrl.core.stagefiles import STAGE_FILE, manifest, verify_stage_folder
 
 KEY_LENGTH = 12
 SOURCE_SUFFIXES = (".py", ".c", ".h", ".cpp")  # the schema only validates, so it is not here
@@ -124,13 +133,14 @@ def _get(cfg: dict, dotted: str):
     cur = cfg
     for part in dotted.split("."):
         if not isinstance(cur, dict) or part not in cur:
-            raise KeyError(f"config key '{dotted}' is required by a stage but missing")
+            raise ConfigError(f"config key '{dotted}' is required by a stage but missing")
         cur = cur[part]
     return cur
 
 
 def config_slice(stage: Stage, cfg: dict) -> dict:
-    """The part of ``cfg`` a stage reads, nested as in the config (top-level names kept)."""
+    """The part of ``cfg`` a stage reads, nested as in the config (top-level names kept), in
+    :func:`splatrl.config.canonical` form: equal numbers have one spelling, hence one key."""
     out: dict = {}
     for dotted in stage.reads:
         parts = dotted.split(".")
@@ -138,7 +148,7 @@ def config_slice(stage: Stage, cfg: dict) -> dict:
         for p in parts[:-1]:
             cur = cur.setdefault(p, {})
         cur[parts[-1]] = copy.deepcopy(_get(cfg, dotted))
-    return out
+    return canonical(out)
 
 
 def _module_file(root: Path, mod: str) -> Path | None:
@@ -286,46 +296,122 @@ def ordered(job: Job) -> list[Job]:
     return list(seen.values())
 
 
+TMP_PREFIX = ".tmp-"
+
+
+def _tmp_name(key: str) -> str:
+    """This process's temporary folder name for ``key``: ``.tmp-<key>-<host>-<pid>``."""
+    return f"{TMP_PREFIX}{key}-{socket.gethostname()}-{os.getpid()}"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, owned by someone else
+        return True
+    return True
+
+
+def clean_stale_tmp(stage_dir: Path) -> list[Path]:
+    """Remove the temporary folders in ``stage_dir`` (``results/<stage>``) left by dead jobs.
+
+    A folder ``.tmp-<key>-<host>-<pid>`` is stale when ``host`` is this machine and no process
+    ``pid`` is alive (a job killed by SIGKILL, power loss, ...); folders of other hosts (a shared
+    file system) and of running processes are kept. Names of older versions (``.tmp-<key>-<pid>``)
+    count as this host's. Returns the removed folders.
+    """
+    removed = []
+    host = socket.gethostname()
+    for d in Path(stage_dir).glob(f"{TMP_PREFIX}*"):
+        rest = d.name[len(TMP_PREFIX):]
+        key, _, owner = rest.partition("-")
+        owner_host, _, pid = owner.rpartition("-")
+        if not pid.isdigit() or (owner_host and owner_host != host) or int(pid) == os.getpid():
+            continue
+        if not _pid_alive(int(pid)):
+            shutil.rmtree(d, ignore_errors=True)
+            removed.append(d)
+    return removed
+
+
+class _TermAsExit:
+    """While active (main thread only), SIGTERM/SIGHUP raise SystemExit, so ``finally`` blocks
+    run and a terminated job removes its temporary folder like a failing one."""
+
+    SIGNALS = tuple(s for s in (getattr(signal, "SIGTERM", None), getattr(signal, "SIGHUP", None)) if s)
+
+    def __enter__(self):
+        self.old = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in self.SIGNALS:
+                self.old[sig] = signal.signal(sig, self._raise)
+        return self
+
+    @staticmethod
+    def _raise(signum, frame):
+        raise SystemExit(128 + signum)
+
+    def __exit__(self, *exc):
+        for sig, handler in self.old.items():
+            signal.signal(sig, handler)
+        return False
+
+
 def run_spec(spec: dict) -> Path:
     """Run one job from its spec (see :meth:`Job.spec`): fill a temporary folder, rename into place.
 
-    An existing output folder is left untouched (it is complete by construction). A failing stage
-    leaves no folder at the key's path; its partial temporary folder is removed.
+    * An existing output folder is kept when :func:`verify_stage_folder` accepts it; an incomplete
+      or altered one raises :class:`~splatrl.core.stagefiles.StageFileError` naming the file.
+    * Input folders are verified before the stage starts (the error names the file and its stage).
+    * Temporary folders of dead jobs of this stage are removed first (:func:`clean_stale_tmp`).
+    * A failing, interrupted (Ctrl-C) or terminated (SIGTERM) stage leaves no folder at the key's
+      path and removes its temporary folder; after SIGKILL the next run of the stage removes it.
+    * The stage's wall time goes to ``timings.json``; ``stage.json`` records stage, key, config,
+      inputs (as ``<stage>/<key>``), source digest and the manifest, identical across runs.
+    * When another runner finished the same key first, this one's folder is dropped (both are
+      the same job) and the finished folder is returned.
     """
     stage = STAGES[spec["stage"]]
     out = Path(spec["out"])
     if out.exists():
+        verify_stage_folder(out)
         return out
     for role, p in spec["inputs"].items():
         if not Path(p).is_dir():
             raise FileNotFoundError(f"stage {stage.name}: input '{role}' folder {p} does not exist; run that stage first")
+        verify_stage_folder(Path(p))
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".tmp-{out.name}-{os.getpid()}"
+    clean_stale_tmp(out.parent)
+    tmp = out.parent / _tmp_name(out.name)
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir()
-    t0 = time.time()
+    t0 = time.perf_counter()
     try:
-        stage.func(spec["cfg"], {r: Path(p) for r, p in spec["inputs"].items()}, tmp)
-        (tmp / "stage.json").write_text(
-            json.dumps(
-                {
-                    "stage": stage.name,
-                    "key": spec["key"],
-                    "cfg": spec["cfg"],
-                    "inputs": spec["inputs"],
-                    "source_digest": source_digest(stage.module),
-                    "wall_s": round(time.time() - t0, 3),
-                    "python": sys.version.split()[0],
-                    "splatrl": splatrl.__version__,
-                },
-                indent=2,
-            )
-        )
-        if out.exists():  # another runner finished the same key meanwhile; both are identical
-            shutil.rmtree(tmp)
-        else:
-            os.replace(tmp, out)
+        with _TermAsExit():
+            stage.func(spec["cfg"], {r: Path(p) for r, p in spec["inputs"].items()}, tmp)
+            write_timings(tmp, {"stage_wall_s": time.perf_counter() - t0})
+            record = {
+                "stage": stage.name,
+                "key": spec["key"],
+                "cfg": spec["cfg"],
+                "inputs": {r: f"{Path(p).parent.name}/{Path(p).name}" for r, p in sorted(spec["inputs"].items())},
+                "source_digest": source_digest(stage.module),
+                "python": sys.version.split()[0],
+                "splatrl": splatrl.__version__,
+                "manifest": manifest(tmp),
+            }
+            (tmp / STAGE_FILE).write_text(json.dumps(record, indent=2, sort_keys=True))
+            try:
+                os.replace(tmp, out)
+            except OSError:
+                if not out.exists():
+                    raise
+                # Another runner of the same job finished first (rename onto a non-empty folder
+                # fails); its folder holds the same results.
+                shutil.rmtree(tmp, ignore_errors=True)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

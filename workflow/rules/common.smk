@@ -1,5 +1,6 @@
 # Config validation, the content-hashed plan, and input/param functions shared by all rules.
 import json
+import os
 from pathlib import Path
 
 from splatrl.config import validate as validate_config
@@ -9,6 +10,11 @@ from splatrl.pipeline import all_jobs, plan
 validate_config(config)
 
 RESULTS = Path("results")
+
+# Threads of a multi-threaded job: this machine's cores, lowered by Snakemake to --cores (and
+# overridden by --set-threads or a profile). A plain number: `threads: workflow.cores` made
+# `snakemake --unlock` (which defines no cores) fail.
+JOB_THREADS = os.cpu_count() or 1
 JOBS = plan(config)
 ALL_JOBS = all_jobs(JOBS)
 

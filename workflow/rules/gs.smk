@@ -17,7 +17,7 @@ rule coarse_gs_job:
         stage_log("coarse_gs"),
     benchmark:
         stage_benchmark("coarse_gs")
-    threads: workflow.cores
+    threads: JOB_THREADS
     resources:
         mem_mb=8000,
         runtime=120,

@@ -12,7 +12,7 @@ rule psnr_grid_job:
         stage_log("psnr_grid"),
     benchmark:
         stage_benchmark("psnr_grid")
-    threads: workflow.cores
+    threads: JOB_THREADS
     resources:
         mem_mb=4000,
         runtime=60,
@@ -41,7 +41,7 @@ rule reward_model_job:
         stage_log("reward_model"),
     benchmark:
         stage_benchmark("reward_model")
-    threads: workflow.cores
+    threads: JOB_THREADS
     resources:
         mem_mb=2000,
         runtime=30,

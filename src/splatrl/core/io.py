@@ -27,3 +27,21 @@ def json_safe(x):
 def write_json(path: Path, doc: dict) -> None:
     """Write ``doc`` as indented standard JSON (see :func:`json_safe`)."""
     path.write_text(json.dumps(json_safe(doc), indent=2, allow_nan=False))
+
+
+TIMINGS_FILE = "timings.json"
+"""Per stage folder: every measured duration, kept out of the result files so that two runs with
+the same seed give byte-identical results (only this file differs)."""
+
+
+def write_timings(out: Path, timings: dict) -> Path:
+    """Merge ``timings`` (name -> seconds, or nested mappings/lists of them) into ``out/timings.json``.
+
+    Stages call it with their own measurements; :func:`splatrl.pipeline.run_spec` adds the stage's
+    wall time. Keys already in the file are replaced, others kept. Returns the file's path.
+    """
+    path = Path(out) / TIMINGS_FILE
+    doc = json.loads(path.read_text()) if path.exists() else {}
+    doc.update(timings)
+    write_json(path, doc)
+    return path

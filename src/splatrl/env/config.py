@@ -2,8 +2,9 @@
 ``orbit`` is :class:`splatrl.orbit.OrbitConfig`).
 
 Each dataclass carries the paper's values as defaults; ``from_dict`` builds one from a YAML
-section and rejects unknown keys by name, and construction validates every range
-(:class:`splatrl.config.ConfigError`, a ValueError, names the key).
+section and rejects unknown keys by name, and construction validates every value against the
+config schema and the cross rules of :mod:`splatrl.config` (:class:`splatrl.config.ConfigError`,
+a ValueError, names the key).
 """
 
 from __future__ import annotations
@@ -12,11 +13,9 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from splatrl.config import Section
-from splatrl.orbit.config import OrbitConfig, _check, _finite
+from splatrl.orbit.config import OrbitConfig
 
 __all__ = ["CoverageConfig", "EnvConfig", "OrbitConfig"]
-
-INIT_VELOCITY_MODES = ("drift_free", "rest")
 
 
 @dataclass(frozen=True)
@@ -73,43 +72,6 @@ class EnvConfig(Section):
     ≥ 16; the observation uses the nearest sample (0.1° spacing by default). Project choice:
     evaluating the MLP every step would dominate the step time."""
 
-    def __post_init__(self) -> None:
-        for name in ("r_collision_m", "dv_max_mps", "tau_min_s", "max_orbits"):
-            v = getattr(self, name)
-            _check(_finite(v) and v > 0, name, v, "> 0")
-        for name in ("init_velocity_sigma_mps", "collision_penalty", "escape_penalty", "coast_check_dt_s"):
-            v = getattr(self, name)
-            _check(_finite(v) and v >= 0, name, v, ">= 0")
-        _check(
-            _finite(self.r_inspect_m) and self.r_inspect_m > self.r_collision_m,
-            "r_inspect_m", self.r_inspect_m, f"> r_collision_m ({self.r_collision_m})",
-        )
-        _check(
-            _finite(self.r_keepin_m) and self.r_keepin_m > self.r_inspect_m,
-            "r_keepin_m", self.r_keepin_m, f"> r_inspect_m ({self.r_inspect_m})",
-        )
-        _check(
-            _finite(self.init_r_max_m) and self.init_r_max_m <= self.r_keepin_m,
-            "init_r_max_m", self.init_r_max_m, f"<= r_keepin_m ({self.r_keepin_m})",
-        )
-        _check(
-            _finite(self.init_r_min_m) and self.r_collision_m < self.init_r_min_m <= self.init_r_max_m,
-            "init_r_min_m", self.init_r_min_m,
-            f"in (r_collision_m, init_r_max_m] = ({self.r_collision_m}, {self.init_r_max_m}]",
-        )
-        _check(self.init_velocity in INIT_VELOCITY_MODES, "init_velocity", self.init_velocity,
-               f"one of {INIT_VELOCITY_MODES}")
-        _check(_finite(self.tau_max_s) and self.tau_max_s >= self.tau_min_s,
-               "tau_max_s", self.tau_max_s, f">= tau_min_s ({self.tau_min_s})")
-        _check(_finite(self.capture_threshold) and -1 <= self.capture_threshold < 1,
-               "capture_threshold", self.capture_threshold, "in [-1, 1)")
-        _check(_finite(self.novelty_deg) and 0 <= self.novelty_deg <= 180,
-               "novelty_deg", self.novelty_deg, "in [0, 180]")
-        for name, low in (("budget", 1), ("sun_table_size", 16)):
-            v = getattr(self, name)
-            _check(isinstance(v, int) and not isinstance(v, bool) and v >= low, name, v, f"an int >= {low}")
-
-
 @dataclass(frozen=True)
 class CoverageConfig(Section):
     """Coverage-baseline waypoint rule (config section ``coverage``), after Stephenson et al. / bsk_rl."""
@@ -122,10 +84,3 @@ class CoverageConfig(Section):
     """A waypoint is seen when the view direction is within this angle [deg] of its normal, in (0, 180]. bsk_rl: 30."""
     sun_angle_deg: float = 60.0
     """...and the Sun is within this angle [deg] of its normal, in (0, 180]. Paper: 60."""
-
-    def __post_init__(self) -> None:
-        n = self.n_waypoints
-        _check(isinstance(n, int) and not isinstance(n, bool) and n >= 1, "coverage.n_waypoints", n, "an int >= 1")
-        for name in ("view_angle_deg", "sun_angle_deg"):
-            v = getattr(self, name)
-            _check(_finite(v) and 0 < v <= 180, f"coverage.{name}", v, "in (0, 180]")

@@ -13,10 +13,6 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from splatrl.config import Section
-from splatrl.gs.raster import BACKENDS
-
-APPEARANCES = ("sun", "sh")
-INITS = ("depth", "random")
 
 
 @dataclass(frozen=True)
@@ -102,43 +98,6 @@ class GSConfig(Section):
     """Iterations between rows of the training curve, >= 1."""
     eval_interval: int = 0
     """Iterations between evaluations on ``eval_views`` in the curve (0: only at the end)."""
-
-    def __post_init__(self):
-        ints = {
-            "iterations": 1, "sh_degree_interval": 1, "init_points": 1, "densify_from": 0, "densify_until": 0,
-            "densify_interval": 1, "opacity_reset_interval": 1, "max_gaussians": 1, "threads": 0,
-            "log_interval": 1, "eval_interval": 0,
-        }
-        for name, lo in ints.items():
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-                raise ValueError(f"gs.{name} must be an integer >= {lo}, got {v!r}")
-        for name, lo, hi in (("sh_degree", 0, 3), ("sun_vis_degree", 0, 4)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
-                raise ValueError(f"gs.{name} must be an integer in [{lo}, {hi}], got {v!r}")
-        positive = ("specular_exponent", "lr_means", "lr_means_final", "lr_scales", "lr_quats", "lr_opacities",
-                    "lr_color", "lr_sh_rest", "lr_normals", "lr_sun_vis", "lr_specular", "densify_grad_threshold",
-                    "percent_dense", "prune_scale")
-        for name in positive:
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
-                raise ValueError(f"gs.{name} must be a positive number, got {v!r}")
-        for name, lo, hi in (("init_opacity", 0.0, 1.0), ("prune_opacity", 0.0, 1.0)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo < v < hi:
-                raise ValueError(f"gs.{name} must be in ({lo}, {hi}), got {v!r}")
-        if isinstance(self.ssim_lambda, bool) or not isinstance(self.ssim_lambda, (int, float)) or not 0 <= self.ssim_lambda <= 1:
-            raise ValueError(f"gs.ssim_lambda must be in [0, 1], got {self.ssim_lambda!r}")
-        if not isinstance(self.prune_screen_px, (int, float)) or isinstance(self.prune_screen_px, bool):
-            raise ValueError(f"gs.prune_screen_px must be a number, got {self.prune_screen_px!r}")
-        if self.appearance not in APPEARANCES:
-            raise ValueError(f"gs.appearance must be one of {APPEARANCES}, got {self.appearance!r}")
-        if self.init not in INITS:
-            raise ValueError(f"gs.init must be one of {INITS}, got {self.init!r}")
-        if self.backend not in BACKENDS:
-            raise ValueError(f"gs.backend must be one of {BACKENDS}, got {self.backend!r}")
-
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

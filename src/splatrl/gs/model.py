@@ -20,6 +20,7 @@ misses. A zero ``sun_dir`` means eclipse: everything is black, as in the ground 
 
 from __future__ import annotations
 
+import pickle
 from pathlib import Path
 
 import numpy as np
@@ -211,16 +212,23 @@ class GaussianModel(torch.nn.Module):
     @classmethod
     def load(cls, path, backend: str | None = None) -> "GaussianModel":
         """Read a model written by :meth:`save`; ``backend`` overrides the stored backend."""
+        from splatrl.core.stagefiles import stage_file_error
+
         path = Path(path)
-        if not path.exists():
-            raise FileNotFoundError(f"no Gaussian model at {path}")
-        doc = torch.load(path, map_location="cpu", weights_only=True)
+        expected = "a splatrl GaussianModel file (GaussianModel.save)"
+        try:
+            doc = torch.load(path, map_location="cpu", weights_only=True)
+        except (OSError, RuntimeError, EOFError, ValueError, pickle.UnpicklingError) as e:  # truncated: miniz errors
+            raise stage_file_error(path, expected, e) from e
         if not isinstance(doc, dict) or doc.get("format") != "splatrl.gs.GaussianModel/1":
-            raise ValueError(f"{path} is not a splatrl GaussianModel file")
+            raise stage_file_error(path, expected, "no GaussianModel format tag")
         meta = dict(doc["meta"])
         if backend is not None:
             meta["backend"] = backend
-        return cls(doc["params"], **meta)
+        try:
+            return cls(doc["params"], **meta)
+        except (KeyError, TypeError, ValueError) as e:  # mis-shaped parameters
+            raise stage_file_error(path, expected, e) from e
 
     def save_ply(self, path) -> None:
         """Write a standard 3DGS PLY: x,y,z, nx,ny,nz, f_dc_0..2, f_rest_0.., opacity (logit),

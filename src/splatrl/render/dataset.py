@@ -30,6 +30,7 @@ import numpy as np
 from PIL import Image
 
 from splatrl.config import Section
+from splatrl.core.stagefiles import read_stage_json, stage_file_error
 from splatrl.orbit import OrbitConfig, in_eclipse, sun_direction_body
 from splatrl.render.camera import fibonacci_sphere, look_at
 from splatrl.render.raytrace import GroundTruthRenderer
@@ -59,10 +60,6 @@ class DatasetConfig(Section):
     """Evaluation views per lit context, over the full sphere."""
     eval_seed: int = 12345
     """Seed of the evaluation set (fixed so every dataset shares it)."""
-
-    def __post_init__(self):
-        if not 0.0 <= self.withheld_fraction < 1.0:
-            raise ValueError(f"dataset.withheld_fraction must be in [0, 1), got {self.withheld_fraction}")
 
 
 @dataclass
@@ -229,38 +226,56 @@ def build_frames(cfg: DatasetConfig, orbit: OrbitConfig, radius: float, axis: np
     return contexts, train, evals
 
 
+def _read_png(path: Path, shape: tuple[int, ...], what: str) -> np.ndarray:
+    """A dataset PNG as float32 of ``shape``; a missing, truncated or mis-shaped file raises
+    :func:`~splatrl.core.stagefiles.stage_file_error` naming it and the dataset stage."""
+    expected = f"{what} PNG of shape {shape}"
+    try:
+        with Image.open(path) as im:
+            a = np.asarray(im, dtype=np.float32)
+    except (OSError, ValueError, SyntaxError) as e:  # PIL: truncated/corrupt files raise OSError/SyntaxError
+        raise stage_file_error(path, expected, e) from e
+    if a.shape != shape:
+        raise stage_file_error(path, expected, f"its shape is {a.shape}")
+    return a
+
+
 def load_views(dataset_dir: Path, split: str) -> Views:
     """Load split ``"train"`` or ``"eval"`` of a finished dataset folder as :class:`Views`."""
     dataset_dir = Path(dataset_dir)
     if split not in ("train", "eval"):
         raise ValueError(f"split must be 'train' or 'eval', got {split!r}")
     path = dataset_dir / f"transforms_{split}.json"
-    if not path.exists():
-        raise FileNotFoundError(f"{path} not found: {dataset_dir} is not a finished dataset stage folder")
-    doc = json.loads(path.read_text())
+    expected = f"the {split} split's camera record (JSON with w, h, depth_scale, frames)"
+    doc = read_stage_json(path, expected, ("frames", "w", "h", "depth_scale"))
     frames = doc["frames"]
     h, w = int(doc["h"]), int(doc["w"])
     n = len(frames)
+    if n == 0:
+        raise stage_file_error(path, expected, "it has no frames")
     images = np.zeros((n, h, w, 3), dtype=np.float32)
     depths = np.zeros((n, h, w), dtype=np.float32)
     for i, fr in enumerate(frames):
-        images[i] = np.asarray(Image.open(dataset_dir / fr["file_path"]), dtype=np.float32) / 255.0
-        depths[i] = np.asarray(Image.open(dataset_dir / fr["depth_file_path"]), dtype=np.float32) * doc["depth_scale"]
+        images[i] = _read_png(dataset_dir / fr["file_path"], (h, w, 3), "an RGB image") / 255.0
+        depths[i] = _read_png(dataset_dir / fr["depth_file_path"], (h, w), "a 16-bit depth map") * doc["depth_scale"]
 
-    if n == 0:
-        raise ValueError(f"{path} has no frames")
-
-    def arr(key, dtype):
-        return np.asarray([fr[key] for fr in frames], dtype=dtype)
+    def arr(key, dtype, shape=()):
+        try:
+            a = np.asarray([fr[key] for fr in frames], dtype=dtype)
+        except (KeyError, TypeError, ValueError) as e:
+            raise stage_file_error(path, f"{expected}: every frame with {key!r}", e) from e
+        if a.shape[1:] != shape:
+            raise stage_file_error(path, f"{expected}: {key!r} of shape {shape} per frame", f"got {a.shape[1:]}")
+        return a
 
     return Views(
         images=images,
         masks=depths > 0,
         depths=depths,
-        viewmats=arr("viewmat", np.float32),
-        Ks=arr("K", np.float32),
-        sun_dirs=arr("sun_dir", np.float32),
-        view_dirs=arr("view_dir", np.float32),
+        viewmats=arr("viewmat", np.float32, (4, 4)),
+        Ks=arr("K", np.float32, (3, 3)),
+        sun_dirs=arr("sun_dir", np.float32, (3,)),
+        view_dirs=arr("view_dir", np.float32, (3,)),
         true_anomaly=arr("true_anomaly", np.float64),
         eclipse=arr("eclipse", bool),
         in_cone=arr("in_cone", bool),

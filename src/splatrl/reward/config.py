@@ -1,7 +1,8 @@
 """Typed configs of the two reward stages, built from the YAML sections ``psnr_grid`` and ``reward_model``.
 
 Every field carries the paper's value as its default (section "PSNR-Derived Reward" and
-"Spherical-Harmonics"); :meth:`from_dict` rejects unknown keys by name and checks ranges, so a
+"Spherical-Harmonics"); :meth:`from_dict` rejects unknown keys by name and construction checks the values against
+the config schema and the cross rules of :mod:`splatrl.config`, so a
 typo in the YAML fails before any rendering or training starts.
 """
 
@@ -11,17 +12,6 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 from splatrl.config import Section
-
-
-def _check_int(name: str, value, lo: int, hi: int | None = None) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < lo or (hi is not None and value > hi):
-        rng = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
-        raise ValueError(f"{name} must be an integer {rng}, got {value!r}")
-
-
-def _check_positive(name: str, value) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
-        raise ValueError(f"{name} must be a positive number, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -40,22 +30,6 @@ class PSNRGridConfig(Section):
     """Render width [px], >= 8; None uses the dataset's ``meta.json`` width."""
     height: int | None = None
     """Render height [px], >= 8; None uses the dataset's ``meta.json`` height."""
-
-    def __post_init__(self):
-        _check_int("psnr_grid.n_views", self.n_views, 1)
-        for name in ("psnr_low_db", "psnr_high_db"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ValueError(f"psnr_grid.{name} must be a number, got {v!r}")
-        if not self.psnr_high_db > self.psnr_low_db:
-            raise ValueError(
-                f"psnr_grid.psnr_high_db ({self.psnr_high_db}) must exceed psnr_low_db ({self.psnr_low_db})"
-            )
-        for name in ("width", "height"):
-            v = getattr(self, name)
-            if v is not None:
-                _check_int(f"psnr_grid.{name}", v, 8)
-
 
 @dataclass(frozen=True)
 class RewardModelConfig(Section):
@@ -86,21 +60,5 @@ class RewardModelConfig(Section):
     report scores both settings."""
 
     def __post_init__(self):
-        _check_int("reward_model.degree", self.degree, 0, 8)
-        _check_int("reward_model.hidden", self.hidden, 1)
-        _check_int("reward_model.layers", self.layers, 1)
-        _check_int("reward_model.epochs", self.epochs, 1)
-        _check_positive("reward_model.lr", self.lr)
-        wd = self.weight_decay
-        if isinstance(wd, bool) or not isinstance(wd, (int, float)) or wd < 0:
-            raise ValueError(f"reward_model.weight_decay must be a number >= 0, got {wd!r}")
-        vc = self.val_contexts
-        if not isinstance(vc, (list, tuple)):
-            raise ValueError(f"reward_model.val_contexts must be a list of context indices, got {vc!r}")
-        for i in vc:
-            _check_int("reward_model.val_contexts[]", i, 0)
-        if len(set(vc)) != len(vc):
-            raise ValueError(f"reward_model.val_contexts has repeated indices: {list(vc)}")
-        object.__setattr__(self, "val_contexts", [int(i) for i in vc])
-        if not isinstance(self.eclipse_gate, bool):
-            raise ValueError(f"reward_model.eclipse_gate must be true or false, got {self.eclipse_gate!r}")
+        super().__post_init__()
+        object.__setattr__(self, "val_contexts", list(self.val_contexts))  # a tuple from code stays a list

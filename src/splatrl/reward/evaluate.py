@@ -3,12 +3,12 @@ context, the fits of every method, MSE/R² per split and context, and the eclips
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from splatrl.core.stagefiles import read_stage_json, stage_file_error
 from splatrl.reward.baselines import InterpolatedSH, StaticSH
 from splatrl.reward.config import RewardModelConfig
 from splatrl.reward.model import SHRewardField, eclipse_sun_x, fit_sh_reward_model, training_samples
@@ -23,10 +23,16 @@ def load_psnr_grid(path: Path) -> pd.DataFrame:
     path = Path(path)
     if path.is_dir():
         path = path / GRID_FILE
-    table = pd.read_csv(path)
+    expected = f"a PSNR-grid table (CSV with columns {', '.join(GRID_COLUMNS)})"
+    try:
+        table = pd.read_csv(path)
+    except (OSError, ValueError, pd.errors.ParserError) as e:  # EmptyDataError is a ValueError
+        raise stage_file_error(path, expected, e) from e
     missing = [c for c in GRID_COLUMNS if c not in table.columns]
     if missing:
-        raise ValueError(f"{path}: not a PSNR-grid table, missing column(s) {missing}")
+        raise stage_file_error(path, expected, f"missing column(s) {missing}")
+    if table.empty:
+        raise stage_file_error(path, expected, "it has no rows")
     table["eclipse"] = table["eclipse"].astype(bool)
     return table
 
@@ -117,9 +123,8 @@ def score_fields(fields: dict[str, SHRewardField], splits: dict[str, pd.DataFram
 def grid_eclipse_gate(grid_dir: Path, table: pd.DataFrame) -> float:
     """The eclipse gate of the grid's orbit (from ``grid_meta.json``), checked against its eclipse flags."""
     meta_path = Path(grid_dir) / GRID_META_FILE
-    if not meta_path.exists():
-        raise FileNotFoundError(f"{meta_path} not found: {grid_dir} is not a finished psnr_grid stage folder")
-    gate = eclipse_sun_x(float(json.loads(meta_path.read_text())["orbit"]["altitude_m"]))
+    meta = read_stage_json(meta_path, "the PSNR grid's settings (JSON with orbit.altitude_m)", ("orbit",))
+    gate = eclipse_sun_x(float(meta["orbit"]["altitude_m"]))
     ctx = table.groupby("context").first()
     disagree = ctx.index[(ctx["sun_x"].to_numpy() < gate) != ctx["eclipse"].to_numpy()].tolist()
     if disagree:

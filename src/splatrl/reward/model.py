@@ -18,6 +18,7 @@ from scipy.special import expit
 
 from splatrl.orbit import R_EARTH, orbit_radius
 from splatrl.reward.config import RewardModelConfig
+from splatrl.core.guards import check_finite
 from splatrl.core.sh import n_basis, real_sh_basis
 
 MODEL_FORMAT = "splatrl.reward.SHRewardModel/1"
@@ -205,22 +206,35 @@ class SHRewardModel(SHRewardField):
     @classmethod
     def load(cls, path) -> "SHRewardModel":
         """Read a model written by :meth:`save`."""
+        import zipfile
+
+        from splatrl.core.stagefiles import StageFileError, stage_file_error
+
         path = Path(path)
-        z = np.load(path, allow_pickle=False)
+        expected = f"a {MODEL_FORMAT} file (an .npz archive written by SHRewardModel.save)"
+        try:
+            z = np.load(path, allow_pickle=False)
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:  # truncated or damaged archive
+            raise stage_file_error(path, expected, e) from e
         if not isinstance(z, np.lib.npyio.NpzFile):
-            raise ValueError(f"{path}: not a {MODEL_FORMAT} file (not an .npz archive)")
+            raise stage_file_error(path, expected, "not an .npz archive")
         with z:
-            fmt = str(z["format"]) if "format" in z else None
-            if fmt != MODEL_FORMAT:
-                raise ValueError(f"{path}: not a {MODEL_FORMAT} file (format {fmt!r})")
-            n = sum(1 for k in z.files if k.startswith("W"))
-            gate = float(z["eclipse_gate"])
-            return cls(
-                [z[f"W{k}"] for k in range(n)],
-                [z[f"b{k}"] for k in range(n)],
-                int(z["degree"]),
-                None if np.isnan(gate) else gate,
-            )
+            try:
+                fmt = str(z["format"]) if "format" in z else None
+                if fmt != MODEL_FORMAT:
+                    raise stage_file_error(path, expected, f"format {fmt!r}")
+                n = sum(1 for k in z.files if k.startswith("W"))
+                gate = float(z["eclipse_gate"])
+                return cls(
+                    [z[f"W{k}"] for k in range(n)],
+                    [z[f"b{k}"] for k in range(n)],
+                    int(z["degree"]),
+                    None if np.isnan(gate) else gate,
+                )
+            except StageFileError:
+                raise
+            except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as e:
+                raise stage_file_error(path, expected, e) from e
 
 
 def fit_sh_reward_model(
@@ -275,6 +289,8 @@ def fit_sh_reward_model(
         for epoch in range(1, config.epochs + 1):
             opt.zero_grad(set_to_none=True)
             loss = torch.mean((train.predict(mlp) - train.r) ** 2)
+            if not torch.isfinite(loss):
+                check_finite("reward-model fit loss (MSE)", loss, epoch, "fit_sh_reward_model epoch")
             loss.backward()
             opt.step()
             if epoch % record_every == 0 or epoch == config.epochs:

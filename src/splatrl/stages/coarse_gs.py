@@ -2,7 +2,8 @@
 it on the evaluation views (PSNR overall, inside and outside the withheld cone).
 
 Outputs: model.pt, point_cloud.ply (standard 3DGS), train_curve.csv, metrics.json, depth_eval.png
-(GT vs GS images and depth maps of evaluation views inside and outside the cone).
+(GT vs GS images and depth maps of evaluation views inside and outside the cone), timings.json
+(training and stage seconds, the curve's elapsed times).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from pathlib import Path
 
 import torch
 
+from splatrl.core.io import write_timings
 from splatrl.gs.config import GSConfig
 from splatrl.gs.train import train
 from splatrl.render.dataset import load_views
@@ -39,9 +41,9 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     extra = {
         "iterations": gs_cfg.iterations, "appearance": gs_cfg.appearance, "seed": seed,
         "n_train_views": len(train_views), "withheld_fraction": meta.get("withheld_fraction"),
-        "train_time_s": train_s, "raster_threads": gs_cfg.threads or torch.get_num_threads(),
+        "raster_threads": gs_cfg.threads or torch.get_num_threads(),
     }
     metrics = write_model_outputs(model, curve, eval_views, out, extra,
                                   title=f"coarse GS ({gs_cfg.iterations} it., withheld {meta.get('withheld_fraction', 0):.2f})")
-    metrics["wall_time_s"] = time.perf_counter() - t_start
+    write_timings(out, {"train_time_s": train_s, "wall_time_s": time.perf_counter() - t_start})
     (Path(out) / METRICS_FILE).write_text(json.dumps(metrics, indent=2))

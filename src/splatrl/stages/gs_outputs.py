@@ -12,6 +12,7 @@ import numpy as np
 import torch
 
 from splatrl.core.image import psnr_from_mse
+from splatrl.core.io import write_timings
 from splatrl.gs.model import MODEL_FILE
 from splatrl.gs.train import evaluate
 
@@ -19,6 +20,8 @@ PLY_FILE = "point_cloud.ply"
 CURVE_FILE = "train_curve.csv"
 METRICS_FILE = "metrics.json"
 DEPTH_FIGURE = "depth_eval.png"
+TIMING_COLUMNS = ("elapsed_s",)
+"""Columns of the training curve that measure time: written to timings.json, not train_curve.csv."""
 
 
 def _mean_or_none(x: np.ndarray):
@@ -81,11 +84,17 @@ def write_depth_figure(model, eval_views, psnrs: np.ndarray, path: Path, title: 
 
 def write_model_outputs(model, curve, eval_views, out: Path, extra: dict, title: str) -> dict:
     """Write model.pt, point_cloud.ply, train_curve.csv, depth_eval.png and metrics.json (the PSNR
-    summary on ``eval_views`` plus ``extra``) into ``out``; returns the metrics."""
+    summary on ``eval_views`` plus ``extra``) into ``out``; returns the metrics.
+
+    The curve's timing columns (:data:`TIMING_COLUMNS`) go to ``timings.json`` as
+    ``train_curve_<column>`` lists, so the CSV is the same in every run with the same seed."""
     out = Path(out)
     model.save(out / MODEL_FILE)
     model.save_ply(out / PLY_FILE)
-    curve.to_csv(out / CURVE_FILE, index=False)
+    timed = [c for c in TIMING_COLUMNS if c in curve.columns]
+    if timed:
+        write_timings(out, {f"train_curve_{c}": curve[c].tolist() for c in timed})
+    curve.drop(columns=timed).to_csv(out / CURVE_FILE, index=False)
     psnrs = evaluate(model, eval_views)
     metrics = {**psnr_summary(psnrs, eval_views), "n_gaussians": model.num_gaussians, **extra}
     write_depth_figure(model, eval_views, psnrs, out / DEPTH_FIGURE, title)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from splatrl.core.io import write_json
+from splatrl.core.io import write_json, write_timings
 from splatrl.gs import raster
 from splatrl.reward.config import PSNRGridConfig
 from splatrl.reward.evaluate import GRID_FILE, GRID_META_FILE
@@ -40,7 +40,8 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     renderer options); ``inputs``: ``gs`` (folder with ``model.pt``), ``target``, ``dataset``
     (its ``meta.json`` gives the Sun contexts, camera distance, target radius and image size).
     Writes ``psnr_grid.csv`` (:data:`GRID_COLUMNS`), ``grid_meta.json`` (the dataset's orbit, which
-    the reward model's eclipse gate needs, and the grid's settings) and ``metrics.json``.
+    the reward model's eclipse gate needs, and the grid's settings), ``metrics.json`` and
+    ``timings.json`` (render times).
     """
     from splatrl.gs.model import GaussianModel
     from splatrl.render import GroundTruthRenderer
@@ -82,15 +83,20 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     total_s = time.perf_counter() - t_start
     per_ctx = table.groupby("context").agg(psnr=("psnr", "mean"), reward=("reward", "mean"), eclipse=("eclipse", "first"))
     n = max(timing["n_rendered"], 1)
-    write_json(
-        out / "metrics.json",
+    write_timings(
+        out,
         {
             "total_s": total_s,
             "render_pred_s": timing["render_pred_s"],
             "render_gt_s": timing["render_gt_s"],
-            "n_rendered": timing["n_rendered"],
             "ms_per_pred_render": 1e3 * timing["render_pred_s"] / n,
             "ms_per_gt_render": 1e3 * timing["render_gt_s"] / n,
+        },
+    )
+    write_json(
+        out / "metrics.json",
+        {
+            "n_rendered": timing["n_rendered"],
             "n_contexts": int(per_ctx.shape[0]),
             "n_eclipse_contexts": int(per_ctx["eclipse"].sum()),
             "n_views": gcfg.n_views,

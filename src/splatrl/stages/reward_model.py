@@ -7,7 +7,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from splatrl.core.io import write_json
+from splatrl.core.io import write_json, write_timings
 from splatrl.reward.config import RewardModelConfig
 from splatrl.reward.evaluate import fit_models, grid_eclipse_gate, load_psnr_grid, score_fields, split_grid
 
@@ -21,8 +21,8 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     ``inputs["psnr_grid"]`` holds ``psnr_grid.csv`` and ``grid_meta.json``. Writes
     ``reward_model.npz`` (load with :meth:`SHRewardModel.load`), ``fit_report.json`` and
     ``fit_report.csv`` (MSE and R² per method and split), ``fit_report_per_context.csv``,
-    ``metrics.json`` and the polar heatmaps ``reward_polar_heldout.png`` and
-    ``reward_polar_all_contexts.png``.
+    ``metrics.json``, ``timings.json`` (fit seconds per method) and the polar heatmaps
+    ``reward_polar_heldout.png`` and ``reward_polar_all_contexts.png``.
     """
     from splatrl.plots.reward import plot_reward_polar
 
@@ -51,7 +51,6 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
             "train_contexts": sorted(int(c) for c in train["context"].unique()),
             "val_contexts": mcfg.val_contexts,
             "scores": scores,
-            "fit_s": fit_s,
             "history": {k: info["history"] for k, info in infos.items()},
             "note": "MSE/R² of clipped predictions r̂ against the measured reward of eq. (10); on the train "
             "split, nearest/linear_context_sh are the per-context least-squares fits themselves; '+gate' "
@@ -68,8 +67,5 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
                       title="Reward on held-out Sun contexts: measured vs SH models")  # fmt: skip
     plot_reward_polar(table, contexts, {chosen: fields[chosen]}, out / "reward_polar_all_contexts.png",
                       title=f"Reward per Sun context: measured vs {chosen}")  # fmt: skip
-    write_json(
-        out / "metrics.json",
-        {"fit_s": fit_s, "total_s": time.perf_counter() - t_start, "epochs": mcfg.epochs, "saved_model": chosen,
-         "scores": scores},
-    )  # fmt: skip
+    write_timings(out, {"fit_s": fit_s, "total_s": time.perf_counter() - t_start})
+    write_json(out / "metrics.json", {"epochs": mcfg.epochs, "saved_model": chosen, "scores": scores})

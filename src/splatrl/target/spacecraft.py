@@ -23,6 +23,7 @@ import numpy as np
 import trimesh
 
 from splatrl.config import Section
+from splatrl.core.stagefiles import read_stage_json, stage_file_error
 
 AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -59,18 +60,6 @@ class TargetConfig(Section):
     """Body axis along which the wings extend (DESIGN.md: z, the orbit normal)."""
     panel_normal: str = "x"
     """Body axis of the panel normals (DESIGN.md: x, zenith/nadir). Must differ from wing_axis."""
-
-    def __post_init__(self):
-        for key in ("wing_axis", "panel_normal"):
-            if getattr(self, key) not in AXES:
-                raise ValueError(f"target.{key} must be one of x, y, z, got {getattr(self, key)!r}")
-        if self.wing_axis == self.panel_normal:
-            raise ValueError(f"target.wing_axis and target.panel_normal must differ, both are {self.wing_axis!r}")
-        if self.span_m <= self.bus_diameter_m + 2 * self.wing_gap_m:
-            raise ValueError(
-                f"target.span_m={self.span_m} leaves no room for wings outside the bus "
-                f"(bus_diameter_m={self.bus_diameter_m}, wing_gap_m={self.wing_gap_m})"
-            )
 
 
 @dataclass
@@ -196,15 +185,26 @@ def save_target(target: Target, out: Path) -> None:
 
 def load_target(target_dir: Path) -> Target:
     """Load a target written by :func:`save_target` (stage folder ``results/target/<key>``)."""
+    import zipfile
+
     target_dir = Path(target_dir)
-    meta_path = target_dir / "target.json"
-    if not meta_path.exists():
-        raise FileNotFoundError(f"{meta_path} not found: {target_dir} is not a finished target stage folder")
-    meta = json.loads(meta_path.read_text())
-    mesh = trimesh.load(target_dir / "mesh.ply", process=False, force="mesh")
-    faces = np.load(target_dir / "faces.npz")
+    meta = read_stage_json(target_dir / "target.json", "the target record (JSON with label_names, radius, span, "
+                           "wing_axis_vector)", ("label_names", "radius", "span", "wing_axis_vector"))
+    mesh_path, faces_path = target_dir / "mesh.ply", target_dir / "faces.npz"
+    try:
+        mesh = trimesh.load(mesh_path, process=False, force="mesh")
+    except Exception as e:  # trimesh raises many types for a damaged PLY
+        raise stage_file_error(mesh_path, "the target's triangle mesh (PLY)", e) from e
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise stage_file_error(mesh_path, "the target's triangle mesh (PLY)", "no triangles")
+    try:
+        with np.load(faces_path, allow_pickle=False) as z:
+            faces = {k: z[k] for k in ("face_labels", "albedo", "specular")}
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as e:
+        raise stage_file_error(faces_path, "per-face labels, albedo and specular (npz)", e) from e
     if len(faces["face_labels"]) != len(mesh.faces):
-        raise ValueError(f"{target_dir}: faces.npz has {len(faces['face_labels'])} labels for {len(mesh.faces)} faces")
+        raise stage_file_error(faces_path, f"one label per mesh face ({len(mesh.faces)})",
+                               f"it has {len(faces['face_labels'])}")
     return Target(
         mesh=mesh,
         face_labels=faces["face_labels"],
