@@ -112,3 +112,21 @@ reward_model:                 # paper: "Spherical-Harmonics", eqs. (5)-(6)
   eclipse_gate: true          # project choice: eclipsed Sun directions get zero coefficients and the MLP
                               # fits lit contexts only (paper: one MLP over all contexts = false); the fit
                               # report scores both
+
+mesh:                         # TSDF meshes (paper: TSDF fusion of GS depth; it gives no parameters)
+  n_views: 96                 # full-sphere Fibonacci views, the same for every model (48 measured the same floor)
+  width: null                 # null: the dataset's image size (128 px here)
+  height: null
+  depth: median               # median | expected: on the default coarse model median gave the same Chamfer, HD 0.112
+                              # vs 0.164 D, F 0.600 vs 0.561, 5.8 vs 9.8 % of mesh points > 5 cm inside the bus
+                              # (expected depth lands between a semi-transparent front and the surface behind)
+  median_bins: 16             # depth bins of the median over [range - r, range + r]; 32 measured the same at 2x the time
+  alpha_threshold: 0.5        # GS pixels with accumulated opacity below this are not fused
+  voxel_size: 0.005           # x D = 8.9 mm, about half the 128-px pixel footprint at the target
+  truncation: 0.015           # x D, 3 voxels; the ground-truth floor is 0.0022 D Chamfer with these
+  min_views: 2                # voxels seen by fewer views are left out of the surface (drops single-view floaters)
+
+metrics:                      # paper: eqs. (16)-(18), Chamfer / HD95 / HD normalized by the span D
+  n_points: 100000            # points sampled on each surface (seeded by the top-level seed); paper gives none
+  fscore_threshold: 0.01      # x D: F-score and withheld-wing completeness threshold (Tanks and Temples style)
+  withheld_part: wing_pos     # the +wing, on which the withheld cone is centred

@@ -21,3 +21,9 @@ psnr_grid:
 reward_model:
   epochs: 300
   val_contexts: [0, 4]        # the tiny run has 8 Sun contexts
+mesh:
+  n_views: 24
+  voxel_size: 0.01            # 48 px: the pixel footprint at the target is 4.5 cm
+  truncation: 0.03
+metrics:
+  n_points: 20000

@@ -162,3 +162,27 @@ properties:
       epochs: {type: integer, minimum: 1}
       val_contexts: {type: array, items: {type: integer, minimum: 0}, uniqueItems: true}
       eclipse_gate: {type: boolean}
+  mesh:
+    description: TSDF meshes of the GS models and the ground-truth floor (splatrl.recon.MeshConfig).
+    type: object
+    additionalProperties: false
+    required: [n_views, width, height, depth, median_bins, alpha_threshold, voxel_size, truncation, min_views]
+    properties:
+      n_views: {type: integer, minimum: 1, maximum: 100000}
+      width: {type: [integer, "null"], minimum: 8, maximum: 4096}
+      height: {type: [integer, "null"], minimum: 8, maximum: 4096}
+      depth: {type: string, enum: [median, expected]}
+      median_bins: {type: integer, minimum: 2, maximum: 1024}
+      alpha_threshold: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+      voxel_size: {type: number, exclusiveMinimum: 0, maximum: 0.1}
+      truncation: {type: number, exclusiveMinimum: 0, maximum: 0.5}
+      min_views: {type: integer, minimum: 1}
+  metrics:
+    description: Surface metrics of a TSDF mesh against the ground truth (splatrl.recon.MetricsConfig).
+    type: object
+    additionalProperties: false
+    required: [n_points, fscore_threshold, withheld_part]
+    properties:
+      n_points: {type: integer, minimum: 100, maximum: 100000000}
+      fscore_threshold: {type: number, exclusiveMinimum: 0, maximum: 1}
+      withheld_part: {type: string, minLength: 1}

@@ -1,0 +1,73 @@
+"""Typed configs of the geometric-evaluation stages, built from the YAML sections ``mesh`` and ``metrics``.
+
+The paper gives no TSDF or sampling parameters; the defaults are this project's choices, each with
+its reason in the field's docstring and in config/config.yaml. Lengths are relative to the
+target's characteristic span D (``target.json``), so one config fits any target size. Types and
+ranges are the config schema's (``schemas/config.schema.yaml``), which validates every config
+before a job runs; ``mesh.truncation >= mesh.voxel_size`` is checked by the mesh stage.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+from splatrl.config import Section
+
+DEPTH_MODES = ("median", "expected")
+
+
+@dataclass(frozen=True)
+class MeshConfig(Section):
+    """Config of stage ``mesh``: depth rendering at fixed full-sphere views and TSDF fusion."""
+
+    section: ClassVar[str] = "mesh"
+
+    n_views: int = 96
+    """Full-sphere view directions (Fibonacci lattice), the same for every model, >= 1."""
+    width: int | None = None
+    """Depth-map width [px], >= 8; None uses the dataset's ``meta.json`` width."""
+    height: int | None = None
+    """Depth-map height [px], >= 8; None uses the dataset's ``meta.json`` height."""
+    depth: str = "median"
+    """Depth fused from a GS model: ``"median"`` (the depth bin where the accumulated opacity
+    crosses α/2, then the weighted mean depth of that bin; see ``median_bins``) or ``"expected"``
+    (Σ w_i z_i / α, the rasterizer's depth). Measured on the default coarse model: median gives the
+    same Chamfer (0.0123 vs 0.0121 D) but a lower Hausdorff distance (0.112 vs 0.164 D) and a higher
+    F-score (0.600 vs 0.561), and fewer mesh points more than 5 cm inside the bus (5.8 % vs 9.8 %
+    of the samples): the expected depth of pixels mixing a semi-transparent front with a surface
+    behind lands in between. The ground-truth floor fuses the ray tracer's depth."""
+    median_bins: int = 16
+    """Depth bins over [range - r, range + r] (r: the target's bounding radius) for the median
+    depth, >= 2 (each bin costs two composited channels; the rasterizer blends 15 per pass, so 32
+    bins take 3 passes). 16 bins are 13 cm deep at the default target: front and back of the bus
+    (0.79 m) never share one; 32 bins measured the same surface metrics at twice the time."""
+    alpha_threshold: float = 0.5
+    """Pixels of a GS depth map whose accumulated opacity α is below this are left out, in (0, 1)."""
+    voxel_size: float = 0.005
+    """TSDF voxel edge relative to D (0.005 D = 8.9 mm for the 1.78 m target, about half the
+    128-px footprint of 17 mm at the target), in (0, 0.1]."""
+    truncation: float = 0.015
+    """TSDF truncation distance relative to D (3 voxels), in (0, 0.5]; must be >= voxel_size."""
+    min_views: int = 2
+    """Voxels integrated from fewer views than this are left out of the surface, >= 1 (2 drops
+    Gaussian floaters that a single view sees)."""
+
+
+
+@dataclass(frozen=True)
+class MetricsConfig(Section):
+    """Config of stage ``metrics``: surface sampling and the distance thresholds."""
+
+    section: ClassVar[str] = "metrics"
+
+    n_points: int = 100000
+    """Points sampled uniformly by area on the predicted and on the ground-truth surface (the same
+    count on both, seeded by the top-level ``seed``), >= 100."""
+    fscore_threshold: float = 0.01
+    """Distance threshold of the F-score and the withheld-wing completeness, relative to D
+    (0.01 D = 17.8 mm, one 128-px pixel footprint at the target), in (0, 1]."""
+    withheld_part: str = "wing_pos"
+    """Part label (``target.json`` label_names) of the withheld wing: the +wing, on which the
+    withheld cone is centred."""
+

@@ -1,0 +1,114 @@
+"""Table 1: surface metrics of every model beside the paper's published rows.
+
+``PAPER_TABLE1`` holds the three rows of the paper's Table 1 (Chamfer, Hausdorff-95 and Hausdorff
+distance, normalized by the solar-panel span), as published; :func:`build_table1` puts this run's
+metrics (:mod:`splatrl.stages.metrics` outputs) and capture/ΔV counts next to them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pandas as pd
+
+PAPER_SOURCE = "the paper's Table 1 (Chamfer / Hausdorff-95 / Hausdorff abs., normalized by the solar-panel span)"
+PAPER_TABLE1 = {
+    # row key: (paper's row label, Chamfer, HD95, HD), each ÷ the solar-panel span; source: PAPER_SOURCE
+    "coverage_31": ("Heuristic coverage", 0.0704, 0.1696, 0.3008),
+    "splatrl_31": ("Splat-RL one trajectory", 0.0394, 0.0789, 0.2073),
+    "splatrl_62": ("Splat-RL two trajectories", 0.0217, 0.0302, 0.1075),
+}
+
+ROWS = {
+    # row key -> label shown in the table, in table order
+    "coarse": "Coarse GS (no refinement)",
+    "coverage_31": "Heuristic coverage (31)",
+    "random_31": "Random control (31)",
+    "splatrl_31": "Splat-RL one trajectory (31)",
+    "splatrl_62": "Splat-RL two trajectories (62)",
+    "gt_floor": "Ground-truth depth floor",
+}
+
+METRIC_COLUMNS = {
+    # column -> key in the metrics stage's metrics.json
+    "chamfer": "chamfer",
+    "hd95": "hd95",
+    "hd": "hd",
+    "wing_chamfer": "wing_chamfer",
+    "wing_completeness": "wing_completeness",
+    "fscore": "fscore",
+    "psnr_in_cone": "psnr_in_cone",
+    "psnr_out_cone": "psnr_out_cone",
+}
+COLUMNS = ["row", "method", *METRIC_COLUMNS, "captures", "delta_v_mps", "paper_chamfer", "paper_hd95", "paper_hd"]
+ORDER_KEYS = ("chamfer", "hd95", "hd")
+
+
+def build_table1(metrics: dict[str, dict], captures: dict[str, tuple[int, float]]) -> pd.DataFrame:
+    """One row per entry of :data:`ROWS` (all required), columns :data:`COLUMNS`.
+
+    Args:
+        metrics: row key -> metrics.json of its metrics stage (chamfer, hd95, hd ÷ D, ...; the
+            PSNR fields may be absent, as for the ground-truth floor).
+        captures: row key -> (successful captures, ΔV used [m/s]); rows left out get None.
+
+    The ``paper_*`` columns hold :data:`PAPER_TABLE1` where the paper has the row, else None.
+    """
+    missing = [k for k in ROWS if k not in metrics]
+    if missing:
+        raise KeyError(f"table1 needs metrics for rows {missing}")
+    records = []
+    for key, label in ROWS.items():
+        m = metrics[key]
+        for col in ("chamfer", "hd95", "hd"):
+            if col not in m:
+                raise KeyError(f"metrics of row {key!r} lack {col!r}")
+        rec = {"row": key, "method": label}
+        rec.update({col: m.get(src) for col, src in METRIC_COLUMNS.items()})
+        n, dv = captures.get(key, (None, None))
+        rec["captures"], rec["delta_v_mps"] = n, dv
+        paper = PAPER_TABLE1.get(key)
+        rec["paper_chamfer"], rec["paper_hd95"], rec["paper_hd"] = paper[1:] if paper else (None, None, None)
+        records.append(rec)
+    return pd.DataFrame.from_records(records, columns=COLUMNS)
+
+
+def ordering_check(table: pd.DataFrame) -> tuple[bool, str]:
+    """Whether the paper's ordering Splat-RL-62 < Splat-RL-31 < heuristic coverage holds on
+    Chamfer, HD95 and HD in ``table``; returns (holds, a one-line statement naming any failure)."""
+    rows = table.set_index("row")
+    failed = []
+    for k in ORDER_KEYS:
+        a, b, c = (float(rows.loc[r, k]) for r in ("splatrl_62", "splatrl_31", "coverage_31"))
+        if not (a < b < c):
+            failed.append(f"{k} ({a:.4f} / {b:.4f} / {c:.4f})")
+    if not failed:
+        return True, ("The paper's ordering (Splat-RL 62 < Splat-RL 31 < heuristic coverage on Chamfer, HD95 "
+                      "and HD) holds in this run.")  # fmt: skip
+    return False, ("The paper's ordering (Splat-RL 62 < Splat-RL 31 < heuristic coverage) does not hold in this "
+                   "run on " + ", ".join(failed) + " (Splat-RL 62 / Splat-RL 31 / coverage).")  # fmt: skip
+
+
+def _fmt(v, digits: int) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "–"
+    if isinstance(v, (int,)) and not isinstance(v, bool):
+        return str(v)
+    return f"{float(v):.{digits}f}"
+
+
+def table1_markdown(table: pd.DataFrame, note: str) -> str:
+    """Markdown of :func:`build_table1`'s table, the paper's rows as columns beside it, ``note`` below."""
+    head = ["Method", "Chamfer", "HD95", "HD", "Wing Chamfer", "Wing compl.", "F-score", "PSNR in [dB]",
+            "PSNR out [dB]", "Captures", "ΔV [m/s]", "Paper Chamfer", "Paper HD95", "Paper HD"]  # fmt: skip
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in table.itertuples(index=False):
+        cells = [r.method, _fmt(r.chamfer, 4), _fmt(r.hd95, 4), _fmt(r.hd, 4), _fmt(r.wing_chamfer, 4),
+                 _fmt(r.wing_completeness, 3), _fmt(r.fscore, 3), _fmt(r.psnr_in_cone, 2), _fmt(r.psnr_out_cone, 2),
+                 _fmt(r.captures, 0), _fmt(r.delta_v_mps, 3), _fmt(r.paper_chamfer, 4), _fmt(r.paper_hd95, 4),
+                 _fmt(r.paper_hd, 4)]  # fmt: skip
+        lines.append("| " + " | ".join(cells) + " |")
+    legend = ("Distances ÷ the characteristic span D (this run) or the solar-panel span (paper columns, "
+              "from the paper's Table 1); wing = the withheld +wing; F-score and wing completeness at the metrics "
+              "threshold; PSNR on the held-out lit evaluation views inside / outside the withheld cone.")  # fmt: skip
+    return "\n".join(lines) + "\n\n" + legend + "\n\n" + note + "\n"

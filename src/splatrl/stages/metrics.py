@@ -1,0 +1,109 @@
+"""Stage ``metrics``: surface metrics of one TSDF mesh against the ground truth, plus the held-out
+photometric scores of its GS model.
+
+The same number of points is sampled on the predicted and the ground-truth surface (seeded),
+distances are taken in the common body frame with no alignment and divided by the characteristic
+span D: Chamfer, HD95 and HD (the paper's eqs. 16–18), the F-score at ``metrics.fscore_threshold``
+(Tanks and Temples), and the same distances and the completeness restricted to the withheld wing
+(:func:`splatrl.recon.metrics.evaluate_surface`). With ``inputs["gs"]`` the PSNR fields of the GS
+stage's metrics.json (held-out evaluation views, inside and outside the withheld cone) are copied.
+
+Outputs: metrics.json, mesh_distance.png/.pdf (the mesh coloured by distance to the ground
+truth), timings.json.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from splatrl.core.io import write_json
+from splatrl.recon.config import MetricsConfig
+from splatrl.recon.metrics import evaluate_surface, sample_surface
+from splatrl.recon.shade import mesh_distance_image, wing_view_dirs
+from splatrl.render.camera import look_at
+from splatrl.target import load_target
+
+TIMINGS_FILE = "timings.json"
+PHOTOMETRIC_PREFIXES = ("psnr_", "n_eval_lit", "n_in_cone", "n_out_cone")
+FIGURE_VMAX = 5.0  # colour-scale top of the distance figure, in F-score thresholds
+FIGURE_PX = 256
+
+
+def load_mesh(folder: Path) -> trimesh.Trimesh:
+    """``mesh.ply`` of a mesh stage folder (checked non-empty)."""
+    path = Path(folder) / "mesh.ply"
+    if not path.exists():
+        raise FileNotFoundError(f"{path} not found: {folder} is not a finished mesh stage folder")
+    mesh = trimesh.load(path, process=False, force="mesh")
+    if len(mesh.faces) == 0:
+        raise ValueError(f"{path} has no triangles")
+    return mesh
+
+
+def photometric_fields(gs: Path) -> dict:
+    """The PSNR fields (``psnr_*`` and view counts) of a GS stage folder's metrics.json."""
+    path = Path(gs) / "metrics.json"
+    if not path.exists():
+        raise FileNotFoundError(f"{path} not found: {gs} is not a finished GS stage folder")
+    doc = json.loads(path.read_text())
+    fields = {k: v for k, v in doc.items() if k.startswith(PHOTOMETRIC_PREFIXES)}
+    if not any(k.startswith("psnr_") for k in fields):
+        raise KeyError(f"{path} has no psnr_* field")
+    return fields
+
+
+def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
+    """Stage metrics. Reads ``cfg["metrics"]`` (:class:`MetricsConfig`) and ``cfg["seed"]`` (point
+    sampling); ``inputs["mesh"]`` (mesh stage folder), ``inputs["target"]``, ``inputs["dataset"]``
+    (figure framing), optional ``inputs["gs"]`` (PSNR fields)."""
+    from splatrl.plots.recon import plot_mesh_distance
+
+    t_start = time.perf_counter()
+    mcfg = MetricsConfig.from_dict(cfg.get("metrics"))
+    seed = cfg.get("seed")
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise ValueError(f"config key 'seed' must be an integer, got {seed!r}")
+    for role in ("mesh", "target", "dataset"):
+        if role not in inputs:
+            raise KeyError(f"metrics needs inputs[{role!r}], got inputs {sorted(inputs)}")
+    target = load_target(inputs["target"])
+    if mcfg.withheld_part not in target.label_names:
+        raise ValueError(f"metrics.withheld_part {mcfg.withheld_part!r} is not a part of the target "
+                         f"{inputs['target']} (parts: {target.label_names})")  # fmt: skip
+    part_id = target.label_names.index(mcfg.withheld_part)
+    mesh = load_mesh(inputs["mesh"])
+    span = float(target.span)
+    t0 = time.perf_counter()
+    pred_pts, _ = sample_surface(mesh, mcfg.n_points, seed)
+    gt_pts, gt_faces = sample_surface(target.mesh, mcfg.n_points, seed + 1)
+    doc = evaluate_surface(pred_pts, gt_pts, target.face_labels[gt_faces], part_id, mcfg.fscore_threshold * span, span)
+    distance_s = time.perf_counter() - t0
+    doc = {"span_D_m": span, "withheld_part": mcfg.withheld_part, "seed": seed, **doc}
+    mesh_meta = Path(inputs["mesh"]) / "metrics.json"
+    if mesh_meta.exists():
+        m = json.loads(mesh_meta.read_text())
+        doc["mesh"] = {k: m[k] for k in ("source", "depth_mode", "n_vertices", "n_triangles") if k in m}
+    if inputs.get("gs") is not None:
+        doc.update(photometric_fields(inputs["gs"]))
+    out = Path(out)
+    write_json(out / "metrics.json", doc)
+
+    t0 = time.perf_counter()
+    meta = json.loads((Path(inputs["dataset"]) / "meta.json").read_text())
+    dirs = wing_view_dirs(target)
+    images = []
+    for d in dirs:
+        vm, K = look_at(d, float(meta["camera_distance"]), float(meta["target_radius"]), FIGURE_PX, FIGURE_PX)
+        images.append(mesh_distance_image(mesh, target.mesh, vm, K, FIGURE_PX, FIGURE_PX))
+    titles = ["withheld wing, front", "withheld wing, back", "other wing, front", "other wing, back"]
+    src = doc.get("mesh", {}).get("source", "mesh")
+    plot_mesh_distance(images, titles, out / "mesh_distance.png", FIGURE_VMAX * mcfg.fscore_threshold, span,
+                       suptitle=f"TSDF mesh ({src}) coloured by distance to the ground truth: Chamfer "
+                       f"{doc['chamfer']:.4f} D, HD95 {doc['hd95']:.4f} D, F {doc['fscore']:.3f}")  # fmt: skip
+    write_json(out / TIMINGS_FILE, {"distance_s": distance_s, "figure_s": time.perf_counter() - t0,
+                                    "stage_s": time.perf_counter() - t_start})  # fmt: skip

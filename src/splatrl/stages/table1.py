@@ -1,0 +1,100 @@
+"""Stage ``table1``: Table 1 (surface metrics of every model beside the paper's rows) and Fig. 8
+(depth maps of the coarse and refined models and the ground truth around the withheld panel).
+
+Outputs: table1.csv, table1.md (with a line saying whether the paper's ordering holds),
+fig8_depth.png/.pdf, timings.json. Reads no config section.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from splatrl.core.io import write_json
+from splatrl.recon.table import ROWS, build_table1, ordering_check, table1_markdown
+
+TIMINGS_FILE = "timings.json"
+GS_ROWS = {"coarse": "gs_coarse", "coverage_31": "gs_coverage_31", "splatrl_31": "gs_splatrl_31",
+           "splatrl_62": "gs_splatrl_62"}  # fmt: skip
+FIG8_LABELS = {"coarse": "Coarse", "coverage_31": "Coverage (31)", "splatrl_31": "Splat-RL (31)",
+               "splatrl_62": "Splat-RL (62)"}  # fmt: skip
+FIG8_ALPHA = 0.5  # GS depth pixels with accumulated opacity below this are drawn as background
+
+
+def _read_json(folder: Path, role: str) -> dict:
+    path = Path(folder) / "metrics.json"
+    if not path.exists():
+        raise FileNotFoundError(f"{path} not found: inputs[{role!r}] = {folder} is not a finished stage folder")
+    return json.loads(path.read_text())
+
+
+def _rollout(folder: Path, role: str) -> tuple[int, float]:
+    doc = _read_json(folder, role)
+    for key in ("n_captures", "delta_v_used"):
+        if key not in doc:
+            raise KeyError(f"{Path(folder) / 'metrics.json'} (inputs[{role!r}]) lacks {key!r}")
+    n, dv = doc["n_captures"], doc["delta_v_used"]
+    if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+        raise ValueError(f"{Path(folder) / 'metrics.json'}: n_captures must be an integer >= 0, got {n!r}")
+    return n, float(dv)
+
+
+def fig8_views(target, meta: dict):
+    """Cameras of Fig. 8: both faces of the withheld wing (45° between panel normal and wing axis)
+    and a view from beyond its tip; (viewmats, Ks, titles)."""
+    from splatrl.recon.shade import panel_normal, wing_view_dirs
+    from splatrl.render.camera import look_at
+
+    w = np.asarray(target.wing_axis_vector, dtype=np.float64)
+    tip = w / np.linalg.norm(w) + 0.35 * panel_normal(target)
+    dirs = [*wing_view_dirs(target)[:2], tip / np.linalg.norm(tip)]
+    cams = [look_at(d, float(meta["camera_distance"]), float(meta["target_radius"]), int(meta["width"]),
+                    int(meta["height"])) for d in dirs]  # fmt: skip
+    return (np.stack([c[0] for c in cams]), np.stack([c[1] for c in cams]),
+            ["withheld wing, front", "withheld wing, back", "beyond the withheld tip"])  # fmt: skip
+
+
+def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
+    """Stage table1. ``inputs``: ``metrics_<row>`` for every row of :data:`ROWS`, ``gs_<row>`` for
+    coarse, coverage_31, splatrl_31, splatrl_62 (Fig. 8), ``target``, ``dataset``, and the rollout
+    folders ``rollout_coverage``, ``rollout_splatrl_1``, ``rollout_splatrl_2``, ``control_random``
+    (metrics.json with n_captures and delta_v_used [m/s])."""
+    from splatrl.gs.model import MODEL_FILE, GaussianModel
+    from splatrl.plots.recon import plot_fig8
+    from splatrl.recon.tsdf import gs_depth_maps, gt_depth_maps
+    from splatrl.target import load_target
+
+    t_start = time.perf_counter()
+    rollouts = ["rollout_coverage", "rollout_splatrl_1", "rollout_splatrl_2", "control_random"]
+    need = [f"metrics_{k}" for k in ROWS] + list(GS_ROWS.values()) + ["target", "dataset", *rollouts]
+    missing = [r for r in need if r not in inputs]
+    if missing:
+        raise KeyError(f"table1 needs inputs {missing}, got {sorted(inputs)}")
+    metrics = {k: _read_json(inputs[f"metrics_{k}"], f"metrics_{k}") for k in ROWS}
+    cov, rl1, rl2 = (_rollout(inputs[r], r) for r in ("rollout_coverage", "rollout_splatrl_1", "rollout_splatrl_2"))
+    rnd = _rollout(inputs["control_random"], "control_random")
+    captures = {"coarse": (0, 0.0), "coverage_31": cov, "random_31": rnd, "splatrl_31": rl1,
+                "splatrl_62": (rl1[0] + rl2[0], rl1[1] + rl2[1])}  # fmt: skip
+    table = build_table1(metrics, captures)
+    holds, note = ordering_check(table)
+    out = Path(out)
+    table.to_csv(out / "table1.csv", index=False, float_format="%.6g")
+    (out / "table1.md").write_text(table1_markdown(table, note))
+
+    t0 = time.perf_counter()
+    target = load_target(inputs["target"])
+    meta = json.loads((Path(inputs["dataset"]) / "meta.json").read_text())
+    viewmats, Ks, titles = fig8_views(target, meta)
+    w, h = int(meta["width"]), int(meta["height"])
+    rows = {}
+    for key, role in GS_ROWS.items():
+        model = GaussianModel.load(Path(inputs[role]) / MODEL_FILE)
+        rows[FIG8_LABELS[key]], _ = gs_depth_maps(model, viewmats, Ks, w, h, "expected", FIG8_ALPHA)
+    rows["Ground truth"] = gt_depth_maps(target, viewmats, Ks, w, h)
+    plot_fig8(rows, titles, out / "fig8_depth.png",
+              suptitle="Fig. 8: expected depth (α ≥ 0.5) around the withheld panel")  # fmt: skip
+    write_json(out / "ordering.json", {"paper_ordering_holds": holds, "note": note})
+    write_json(out / TIMINGS_FILE, {"fig8_s": time.perf_counter() - t0, "stage_s": time.perf_counter() - t_start})

@@ -1,0 +1,169 @@
+"""Stages mesh, metrics and table1 on small synthetic stage folders."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from PIL import Image
+
+from splatrl.recon.table import COLUMNS, PAPER_TABLE1, ROWS
+
+MESH_CFG = {"n_views": 16, "width": 48, "height": 48, "depth": "median", "median_bins": 16, "alpha_threshold": 0.5,
+            "voxel_size": 0.01, "truncation": 0.03, "min_views": 2}  # fmt: skip
+METRICS_CFG = {"n_points": 5000, "fscore_threshold": 0.02, "withheld_part": "wing_pos"}
+PSNR = {"psnr_in_cone": 21.5, "psnr_out_cone": 30.25, "psnr_pooled_in_cone": 20.0, "n_in_cone": 7}
+
+
+@pytest.fixture(scope="module")
+def folders(tmp_path_factory, target):
+    """target/ (the default spacecraft), dataset/ (meta.json only) and gs/: a Gaussian model made
+    of small opaque Gaussians on the target's surface, with a GS-stage metrics.json."""
+    from splatrl.gs.model import GaussianModel
+    from splatrl.recon.metrics import sample_surface
+    from splatrl.target import save_target
+
+    root = tmp_path_factory.mktemp("recon")
+    (root / "target").mkdir()
+    save_target(target, root / "target")
+    (root / "dataset").mkdir()
+    (root / "dataset" / "meta.json").write_text(json.dumps(
+        {"camera_distance": 20.0, "target_radius": target.radius, "width": 48, "height": 48}))  # fmt: skip
+    pts, _ = sample_surface(target.mesh, 6000, seed=5)
+    model = GaussianModel.from_points(pts, np.full((len(pts), 3), 0.5), scales=np.full(len(pts), 0.012),
+                                      opacity=0.95, sh_degree=0)  # fmt: skip
+    (root / "gs").mkdir()
+    model.save(root / "gs" / "model.pt")
+    (root / "gs" / "metrics.json").write_text(json.dumps({**PSNR, "n_gaussians": len(pts), "train_time_s": 1.0}))
+    return root
+
+
+@pytest.fixture(scope="module")
+def meshed(folders):
+    from splatrl.stages import mesh
+
+    out = {}
+    for name, extra in (("floor", {}), ("gsmesh", {"gs": folders / "gs"})):
+        o = folders / name
+        o.mkdir()
+        mesh.run({"mesh": MESH_CFG}, {"target": folders / "target", "dataset": folders / "dataset", **extra}, o)
+        out[name] = o
+    return out
+
+
+def test_mesh_stage_outputs(meshed):
+    for name, source in (("floor", "ground_truth"), ("gsmesh", "gs")):
+        o = meshed[name]
+        m = json.loads((o / "metrics.json").read_text())
+        assert m["source"] == source and m["n_views"] == 16 and m["n_triangles"] > 1000
+        assert m["voxel_size_m"] == pytest.approx(0.01 * 1.78, rel=1e-3)
+        assert (o / "mesh.ply").exists() and (o / "fused_depth.pdf").exists()
+        assert "fuse_s" in json.loads((o / "timings.json").read_text())
+        assert "fuse_s" not in m
+        assert Image.open(o / "fused_depth.png").size[0] > 400
+    assert json.loads((meshed["gsmesh"] / "metrics.json").read_text())["depth_mode"] == "median"
+
+
+def test_metrics_stage_scores_floor_and_gs_mesh(folders, meshed):
+    from splatrl.stages import metrics
+
+    docs = {}
+    for name, extra in (("floor", {}), ("gsmesh", {"gs": folders / "gs"})):
+        o = folders / f"metrics_{name}"
+        o.mkdir()
+        inputs = {"mesh": meshed[name], "target": folders / "target", "dataset": folders / "dataset", **extra}
+        metrics.run({"metrics": METRICS_CFG, "seed": 0}, inputs, o)
+        docs[name] = json.loads((o / "metrics.json").read_text())
+        assert Image.open(o / "mesh_distance.png").size[0] > 600
+        assert (o / "mesh_distance.pdf").exists()
+        # reruns give byte-identical results
+        o2 = folders / f"metrics_{name}_again"
+        o2.mkdir()
+        metrics.run({"metrics": METRICS_CFG, "seed": 0}, inputs, o2)
+        assert (o / "metrics.json").read_bytes() == (o2 / "metrics.json").read_bytes()
+    floor, gs = docs["floor"], docs["gsmesh"]
+    for k in ("chamfer", "hd95", "hd", "wing_chamfer", "wing_hd95", "wing_completeness", "fscore", "precision",
+              "recall", "threshold", "chamfer_m"):  # fmt: skip
+        assert k in floor and k in gs, k
+    assert floor["chamfer"] < 0.01 and floor["fscore"] > 0.9 and floor["wing_completeness"] > 0.9
+    assert floor["chamfer"] == pytest.approx(floor["chamfer_m"] / 1.78, rel=1e-3)
+    assert floor["threshold"] == pytest.approx(0.02)
+    assert "psnr_in_cone" not in floor
+    # the GS model made of the surface's own points meshes close to it, less close than the floor
+    assert floor["chamfer"] < gs["chamfer"] < 0.03
+    assert gs["psnr_in_cone"] == PSNR["psnr_in_cone"] and gs["psnr_out_cone"] == PSNR["psnr_out_cone"]
+    assert gs["n_in_cone"] == 7 and "train_time_s" not in gs and "n_gaussians" not in gs
+
+
+def test_mesh_stage_rejects_truncation_below_voxel(folders, tmp_path):
+    from splatrl.stages import mesh
+
+    with pytest.raises(ValueError, match="mesh.truncation"):
+        mesh.run({"mesh": {**MESH_CFG, "truncation": 0.005}}, {"target": folders / "target",
+                 "dataset": folders / "dataset"}, tmp_path)  # fmt: skip
+
+
+def _table_inputs(folders, root: Path, chamfers: dict) -> dict:
+    inputs = {"target": folders / "target", "dataset": folders / "dataset"}
+    for key in ROWS:
+        d = root / f"metrics_{key}"
+        d.mkdir()
+        c = chamfers[key]
+        doc = {"chamfer": c, "hd95": 2 * c, "hd": 5 * c, "wing_chamfer": 3 * c, "wing_completeness": 0.5,
+               "fscore": 0.7, **({} if key == "gt_floor" else PSNR)}  # fmt: skip
+        (d / "metrics.json").write_text(json.dumps(doc))
+        inputs[f"metrics_{key}"] = d
+    for role in ("gs_coarse", "gs_coverage_31", "gs_splatrl_31", "gs_splatrl_62"):
+        inputs[role] = folders / "gs"
+    for role, n, dv in (("rollout_coverage", 31, 1.25), ("rollout_splatrl_1", 31, 0.5),
+                        ("rollout_splatrl_2", 30, 0.25), ("control_random", 31, 0.0)):  # fmt: skip
+        d = root / role
+        d.mkdir()
+        (d / "metrics.json").write_text(json.dumps({"n_captures": n, "delta_v_used": dv}))
+        inputs[role] = d
+    return inputs
+
+
+def test_table1_rows_columns_paper_values_and_ordering(folders, tmp_path):
+    from splatrl.stages import table1
+
+    good = {"coarse": 0.05, "coverage_31": 0.04, "random_31": 0.045, "splatrl_31": 0.03, "splatrl_62": 0.02,
+            "gt_floor": 0.002}  # fmt: skip
+    (tmp_path / "in").mkdir()
+    (tmp_path / "out").mkdir()
+    table1.run({}, _table_inputs(folders, tmp_path / "in", good), tmp_path / "out")
+    t = pd.read_csv(tmp_path / "out" / "table1.csv")
+    assert list(t.columns) == COLUMNS
+    assert list(t["row"]) == list(ROWS)
+    rows = t.set_index("row")
+    assert rows.loc["splatrl_62", "captures"] == 61 and rows.loc["splatrl_62", "delta_v_mps"] == pytest.approx(0.75)
+    assert rows.loc["coverage_31", "captures"] == 31 and rows.loc["coarse", "captures"] == 0
+    assert rows.loc["random_31", "delta_v_mps"] == 0.0
+    assert rows.loc["splatrl_31", "hd95"] == pytest.approx(0.06)
+    assert np.isnan(rows.loc["gt_floor", "psnr_in_cone"]) and rows.loc["coarse", "psnr_out_cone"] == 30.25
+    for key, (_, c, h95, h) in PAPER_TABLE1.items():
+        assert (rows.loc[key, "paper_chamfer"], rows.loc[key, "paper_hd95"], rows.loc[key, "paper_hd"]) == (c, h95, h)
+    assert np.isnan(rows.loc["coarse", "paper_chamfer"])
+    md = (tmp_path / "out" / "table1.md").read_text()
+    assert sum(line.startswith("| ") for line in md.splitlines()) == len(ROWS) + 1  # header + one line per row
+    assert "0.0704" in md and "Ground-truth depth floor" in md
+    assert "ordering (Splat-RL 62 < Splat-RL 31 < heuristic coverage on Chamfer, HD95 and HD) holds" in md
+    assert json.loads((tmp_path / "out" / "ordering.json").read_text())["paper_ordering_holds"] is True
+    img = Image.open(tmp_path / "out" / "fig8_depth.png")
+    assert img.size[0] > 500 and img.size[1] > 800  # 5 rows x 3 views
+    assert (tmp_path / "out" / "fig8_depth.pdf").exists()
+
+    bad = {**good, "splatrl_62": 0.035}
+    (tmp_path / "in2").mkdir()
+    (tmp_path / "out2").mkdir()
+    table1.run({}, _table_inputs(folders, tmp_path / "in2", bad), tmp_path / "out2")
+    md = (tmp_path / "out2" / "table1.md").read_text()
+    assert "does not hold in this run on chamfer (0.0350 / 0.0300 / 0.0400)" in md
+
+
+def test_table1_names_missing_inputs(folders, tmp_path):
+    from splatrl.stages import table1
+
+    with pytest.raises(KeyError, match="metrics_gt_floor"):
+        table1.run({}, {"target": folders / "target"}, tmp_path)
