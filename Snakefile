@@ -16,11 +16,11 @@ include: "workflow/rules/common.smk"
 include: "workflow/rules/data.smk"
 include: "workflow/rules/gs.smk"
 include: "workflow/rules/reward.smk"
+include: "workflow/rules/experiment.smk"
+include: "workflow/rules/variants.smk"
 
 
 rule all:
     input:
-        path_of("reward_model"),
-        path_of("coarse_gs"),
-        path_of("dataset"),
+        [path_of(name) for name in JOBS],
     default_target: True

@@ -113,6 +113,32 @@ reward_model:                 # paper: "Spherical-Harmonics", eqs. (5)-(6)
                               # fits lit contexts only (paper: one MLP over all contexts = false); the fit
                               # report scores both
 
+ppo:                          # sMDP PPO (paper: "Proximal Policy Optimization"; it gives no hyperparameters)
+  total_timesteps: 600000     # decisions per policy; ~3.5 min on 2 cores
+  n_envs: 4
+  n_steps: 512                # 4 x 512 = 2048 per rollout (SB3 default)
+  batch_size: 256
+  n_epochs: 10                # SB3 default
+  learning_rate: 0.0003       # SB3 default
+  gae_lambda: 0.95            # SB3 default
+  clip_range: 0.2             # SB3 default (eq. 7's epsilon)
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  beta: 0.0001                # paper: gamma_t = exp(-beta tau), beta = 1e-4 (eq. 8)
+  net_arch: [64, 64]          # actor and critic MLPs (SB3 default)
+  eval_episodes: 50           # evaluation episodes from random starts after training
+  eval_seed: 777
+  warm_start: true            # second Splat-RL iteration starts from the first policy's weights
+  threads: 1
+
+rollout:                      # paper: "Matched-Budget Rollout and Reconstruction Update"
+  extra_orbits: 10.0          # completion rule if a policy has not used its 31 captures by the time limit
+  dense_dt_s: 10.0            # trajectory sampling for figures
+
+refine:                       # paper: matched refinement settings for every refined model
+  iterations: null            # null: gs.iterations (the coarse count)
+
 mesh:                         # TSDF meshes (paper: TSDF fusion of GS depth; it gives no parameters)
   n_views: 96                 # full-sphere Fibonacci views, the same for every model (48 measured the same floor)
   width: null                 # null: the dataset's image size (128 px here)

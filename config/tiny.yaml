@@ -21,6 +21,22 @@ psnr_grid:
 reward_model:
   epochs: 300
   val_contexts: [0, 4]        # the tiny run has 8 Sun contexts
+env:                          # a short, gentle episode: the barely trained tiny policies must finish it
+  budget: 8                   # 8 captures per rollout keep the tiny chain short
+  max_orbits: 1.0             # then the completion rule (forced captures) takes over
+  tau_min_s: 200.0            # long coasts: few decisions per orbit, views change between them
+  dv_max_mps: 0.001           # and a tiny policy cannot fly out of the keep-in sphere
+  init_velocity_sigma_mps: 0.0  # drift-free starts (bounded relative orbits)
+  init_r_max_m: 60.0
+  novelty_deg: 2.0            # a tiny bounded orbit repeats its views: the second rollout needs room
+ppo:
+  total_timesteps: 24576
+  n_steps: 512
+  batch_size: 512
+  n_epochs: 4
+  eval_episodes: 3
+rollout:
+  extra_orbits: 5.0
 mesh:
   n_views: 24
   voxel_size: 0.01            # 48 px: the pixel footprint at the target is 4.5 cm

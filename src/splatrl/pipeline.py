@@ -102,6 +102,33 @@ STAGES: dict[str, Stage] = {
             inputs=("psnr_grid",),
             doc="Sun-conditioned degree-4 SH reward model, fit report, polar heatmaps",
         ),
+        Stage(
+            "train_policy",
+            reads=("env", "orbit", "coverage", "ppo", "seed"),
+            inputs=(),
+            optional=("reward_model", "dataset", "init_policy"),
+            doc="sMDP PPO policy of one kind (splatrl: reward_model; coverage: dataset), curves, evaluation",
+        ),
+        Stage(
+            "rollout",
+            reads=("env", "orbit", "coverage", "rollout", "render", "seed"),
+            inputs=("policy", "gs", "target", "dataset"),
+            optional=("reward_model", "previous"),
+            doc="deterministic 31-capture evaluation episode of a policy, captures rendered in the dataset format",
+        ),
+        Stage(
+            "control",
+            reads=("env", "orbit", "coverage", "render", "seed"),
+            inputs=("gs", "target", "dataset"),
+            doc="random-31: 31 random lit, mutually novel views without dynamics (a control)",
+        ),
+        Stage(
+            "refine",
+            reads=("gs", "refine", "seed"),
+            inputs=("dataset", "captures_1"),
+            optional=("captures_2",),
+            doc="GS model from scratch on the coarse set plus one or two capture sets",
+        ),
     ]
 }
 
@@ -268,7 +295,43 @@ def plan(cfg: dict) -> dict[str, Job]:
         "psnr_grid", cfg, gs=jobs["coarse_gs"], target=jobs["target"], dataset=jobs["dataset"]
     )
     jobs["reward_model"] = make_job("reward_model", cfg, psnr_grid=jobs["psnr_grid"])
+    experiment(cfg, jobs)
     return jobs
+
+
+def experiment(cfg: dict, jobs: dict[str, Job]) -> None:
+    """Add the paper's experiment to ``jobs`` (which holds the coarse chain): both policies, their
+    rollouts and the random control, the refined models, and the second Splat-RL iteration."""
+    common = {"target": jobs["target"], "dataset": jobs["dataset"]}
+    jobs["train_policy_splatrl_1"] = make_job("train_policy", cfg, {"kind": "splatrl", "iteration": 1},
+                                              reward_model=jobs["reward_model"])
+    jobs["train_policy_coverage"] = make_job("train_policy", cfg, {"kind": "coverage", "iteration": 1},
+                                             dataset=jobs["dataset"])
+    jobs["rollout_splatrl_1"] = make_job("rollout", cfg, {"kind": "splatrl", "iteration": 1},
+                                         policy=jobs["train_policy_splatrl_1"], gs=jobs["coarse_gs"],
+                                         reward_model=jobs["reward_model"], **common)
+    jobs["rollout_coverage"] = make_job("rollout", cfg, {"kind": "coverage", "iteration": 1},
+                                        policy=jobs["train_policy_coverage"], gs=jobs["coarse_gs"], **common)
+    jobs["control_random"] = make_job("control", cfg, {"kind": "random"}, gs=jobs["coarse_gs"], **common)
+    for name, caps in (("coverage_31", "rollout_coverage"), ("random_31", "control_random"),
+                       ("splatrl_31", "rollout_splatrl_1")):
+        jobs[f"refine_{name}"] = make_job("refine", cfg, {"name": name.replace("_", "-")},
+                                          dataset=jobs["dataset"], captures_1=jobs[caps])
+    # Second Splat-RL iteration: the error map of splatrl-31, a policy on it, a rollout that goes on.
+    jobs["psnr_grid_splatrl_31"] = make_job("psnr_grid", cfg, gs=jobs["refine_splatrl_31"], **common)
+    jobs["reward_model_splatrl_31"] = make_job("reward_model", cfg, psnr_grid=jobs["psnr_grid_splatrl_31"])
+    warm = {"init_policy": jobs["train_policy_splatrl_1"]} if _get(cfg, "ppo.warm_start") else {}
+    jobs["train_policy_splatrl_2"] = make_job("train_policy", cfg, {"kind": "splatrl", "iteration": 2},
+                                              reward_model=jobs["reward_model_splatrl_31"], **warm)
+    jobs["rollout_splatrl_2"] = make_job("rollout", cfg, {"kind": "splatrl", "iteration": 2},
+                                         policy=jobs["train_policy_splatrl_2"], gs=jobs["refine_splatrl_31"],
+                                         reward_model=jobs["reward_model_splatrl_31"],
+                                         previous=jobs["rollout_splatrl_1"], **common)
+    jobs["refine_splatrl_62"] = make_job("refine", cfg, {"name": "splatrl-62"}, dataset=jobs["dataset"],
+                                         captures_1=jobs["rollout_splatrl_1"], captures_2=jobs["rollout_splatrl_2"])
+    # Per-direction PSNR of every refined model on the same lattice (Fig. 7).
+    for name in ("coverage_31", "random_31", "splatrl_62"):
+        jobs[f"psnr_grid_{name}"] = make_job("psnr_grid", cfg, gs=jobs[f"refine_{name}"], **common)
 
 
 def all_jobs(jobs: dict[str, Job]) -> dict[tuple[str, str], Job]:

@@ -4,7 +4,7 @@ import os
 from pathlib import Path
 
 from splatrl.config import validate as validate_config
-from splatrl.pipeline import all_jobs, plan
+from splatrl.pipeline import STAGES, all_jobs, plan
 
 # Stops the run before any job with a message naming the offending key.
 validate_config(config)
@@ -17,6 +17,7 @@ RESULTS = Path("results")
 JOB_THREADS = os.cpu_count() or 1
 JOBS = plan(config)
 ALL_JOBS = all_jobs(JOBS)
+STAGE_NAMES = set(STAGES)
 
 
 wildcard_constraints:
@@ -49,3 +50,8 @@ def stage_log(stage):
 
 def stage_benchmark(stage):
     return f"results/benchmarks/{stage}/{{key}}.tsv"
+
+
+def paths_of_stage(stage):
+    """Folders of every planned job of ``stage`` (all its variants)."""
+    return sorted(str(j.path(RESULTS)) for j in JOBS.values() if j.stage == stage)

@@ -45,7 +45,9 @@ true_anomaly rad, time_s, valid, novel, success, reward), ``delta_v_used`` [m/s]
 Episode start: position uniform in the volume of the shell init_r_min ≤ ‖x‖ ≤ init_r_max; velocity
 from ``init_velocity`` ("drift_free": [0, −2 n x0, 0], the no-drift HCW condition; "rest": 0) plus
 isotropic Gaussian noise of ``init_velocity_sigma_mps`` per axis; true anomaly uniform in [0, 2π).
-``reset(options={"state": [6], "true_anomaly": ν})`` fixes either (for tests and evaluation).
+``reset(options={"state": [6], "true_anomaly": ν})`` fixes either (for tests and evaluation);
+``options={"prior_views": [P,3]}`` adds earlier view directions (e.g. a previous rollout's
+captures) that count for novelty but not against the budget.
 """
 
 from __future__ import annotations
@@ -132,6 +134,7 @@ class InspectionEnv(gym.Env):
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self._obs_buf = np.zeros(OBS_BASE + self._extra_size, dtype=np.float32)
 
+        self._prior = None  # [P,3] earlier view directions that count for novelty (reset option)
         self._state = [0.0] * 6  # Python floats: cheaper than a 6-array for per-step scalar math
         self._nu0 = 0.0
         self._t = 0.0
@@ -158,6 +161,11 @@ class InspectionEnv(gym.Env):
         return (self._nu0 + self.n * self._t) % TWO_PI
 
     @property
+    def time_s(self) -> float:
+        """Time since the episode started [s]."""
+        return self._t
+
+    @property
     def state(self) -> np.ndarray:
         """Current chaser LVLH state [x, y, z, vx, vy, vz] (m, m/s), a copy."""
         return np.array(self._state)
@@ -173,7 +181,8 @@ class InspectionEnv(gym.Env):
         self._view = np.array((x / r, y / r, z / r) if r > 0.0 else (1.0, 0.0, 0.0))
         k = self._k
         # Python max over ≤ 31 floats beats a numpy reduction call on arrays this small.
-        self._novel = k == 0 or max(self._dirs[:k].dot(self._view).tolist()) <= self._cos_novel
+        self._novel = (k == 0 or max(self._dirs[:k].dot(self._view).tolist()) <= self._cos_novel) and (
+            self._prior is None or float(self._prior.dot(self._view).max()) <= self._cos_novel)
         d = nu - self._sun_lon
         self._sun = (self._sun_cb * math.cos(d), -self._sun_cb * math.sin(d), self._sun_sb)
 
@@ -234,9 +243,16 @@ class InspectionEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         options = dict(options or {})
-        unknown = sorted(set(options) - {"state", "true_anomaly"})
+        unknown = sorted(set(options) - {"state", "true_anomaly", "prior_views"})
         if unknown:
-            raise KeyError(f"unknown reset option(s) {unknown}; valid: ['state', 'true_anomaly']")
+            raise KeyError(f"unknown reset option(s) {unknown}; valid: ['prior_views', 'state', 'true_anomaly']")
+        self._prior = None
+        if options.get("prior_views") is not None:
+            prior = np.asarray(options["prior_views"], dtype=np.float64).reshape(-1, 3)
+            norms = np.linalg.norm(prior, axis=1, keepdims=True)
+            if not np.all(np.isfinite(prior)) or np.any(norms == 0):
+                raise ValueError("reset option 'prior_views' must be finite non-zero [P, 3] directions")
+            self._prior = prior / norms if len(prior) else None
         rng = self.np_random
         cfg = self.cfg
         if "state" in options:

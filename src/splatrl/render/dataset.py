@@ -150,12 +150,19 @@ def spread_directions(n: int, rng: np.random.Generator, axis: np.ndarray, half_a
         m *= 2
 
 
-def write_split(out: Path, split: str, frames: list, renderer: GroundTruthRenderer, cfg: DatasetConfig) -> None:
+def write_split(out: Path, split: str, frames: list, renderer: GroundTruthRenderer, cfg: DatasetConfig,
+                on_render=None) -> None:
+    """Render ``frames`` and write them as images/<split>/, depth/<split>/ and transforms_<split>.json.
+
+    ``on_render(i, frame, output)``, when given, sees each renderer output (e.g. to measure it).
+    """
     (out / "images" / split).mkdir(parents=True)
     (out / "depth" / split).mkdir(parents=True)
     records = []
     for i, fr in enumerate(frames):
         o = renderer.render(fr["viewmat"], fr["K"], cfg.width, cfg.height, fr["sun_dir"], eclipse=fr["eclipse"])
+        if on_render is not None:
+            on_render(i, fr, o)
         name = f"{i:04d}.png"
         Image.fromarray(np.round(o["rgb"] * 255).astype(np.uint8)).save(out / "images" / split / name)
         depth_u16 = np.clip(np.round(o["depth"] / DEPTH_SCALE), 0, 65535).astype(np.uint16)

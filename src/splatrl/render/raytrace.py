@@ -50,7 +50,9 @@ class GroundTruthRenderer:
 
         Returns:
             dict(rgb float32 [H,W,3] in [0,1], depth float32 [H,W] camera-z [m] (0 = background),
-            mask bool [H,W], normals float32 [H,W,3] world-frame unit normals facing the camera).
+            mask bool [H,W], normals float32 [H,W,3] world-frame unit normals facing the camera,
+            face int32 [H,W] index of the target face seen (-1 = background; the target's
+            ``face_labels[face]`` names the part), lit bool [H,W] pixels in direct sunlight).
         """
         s = np.asarray(sun_dir, dtype=np.float64).reshape(3)
         ns = np.linalg.norm(s)
@@ -68,9 +70,12 @@ class GroundTruthRenderer:
         rgb = np.zeros((n_pix, 3), dtype=np.float32)
         normals = np.zeros((n_pix, 3), dtype=np.float32)
         depth = np.zeros(n_pix, dtype=np.float32)
+        face = np.full(n_pix, -1, dtype=np.int32)
+        lit_px = np.zeros(n_pix, dtype=bool)
         idx = np.flatnonzero(mask)
         if idx.size:
             f = hit["primitive_ids"].numpy()[idx]
+            face[idx] = f
             n = self.face_normals[f]
             d = dirs[idx]
             # Thin parts are seen from both sides: shade the side facing the camera.
@@ -89,6 +94,7 @@ class GroundTruthRenderer:
                         o3d.core.Tensor.from_numpy(shadow_rays), nthreads=self.threads
                     ).numpy()
                     lit = lit[~occluded]
+                    lit_px[idx[lit]] = True
                     nl, dl, fl = n[lit], d[lit], f[lit]
                     h = s[None, :] - dl
                     h /= np.sqrt(np.einsum("ij,ij->i", h, h))[:, None]
@@ -99,6 +105,8 @@ class GroundTruthRenderer:
             "depth": depth.reshape(height, width),
             "mask": mask.reshape(height, width),
             "normals": normals.reshape(height, width, 3),
+            "face": face.reshape(height, width),
+            "lit": lit_px.reshape(height, width),
         }
 
     def _rays(self, viewmat, K, width: int, height: int):

@@ -162,6 +162,44 @@ properties:
       epochs: {type: integer, minimum: 1}
       val_contexts: {type: array, items: {type: integer, minimum: 0}, uniqueItems: true}
       eclipse_gate: {type: boolean}
+  ppo:
+    description: sMDP PPO settings shared by every policy (splatrl.rl.config.PPOConfig).
+    type: object
+    additionalProperties: false
+    required: [total_timesteps, n_envs, n_steps, batch_size, n_epochs, learning_rate, gae_lambda, clip_range, ent_coef, vf_coef, max_grad_norm, beta, net_arch, eval_episodes, eval_seed, warm_start, threads]
+    properties:
+      total_timesteps: {type: integer, minimum: 1}
+      n_envs: {type: integer, minimum: 1, maximum: 256}
+      n_steps: {type: integer, minimum: 2}
+      batch_size: {type: integer, minimum: 2}
+      n_epochs: {type: integer, minimum: 1}
+      learning_rate: {type: number, exclusiveMinimum: 0}
+      gae_lambda: {type: number, minimum: 0, maximum: 1}
+      clip_range: {type: number, exclusiveMinimum: 0}
+      ent_coef: {type: number, minimum: 0}
+      vf_coef: {type: number, minimum: 0}
+      max_grad_norm: {type: number, exclusiveMinimum: 0}
+      beta: {type: number, minimum: 0}
+      net_arch: {type: array, items: {type: integer, minimum: 1}, minItems: 1}
+      eval_episodes: {type: integer, minimum: 1}
+      eval_seed: {type: integer, minimum: 0}
+      warm_start: {type: boolean}
+      threads: {type: integer, minimum: 1}
+  rollout:
+    description: The deterministic evaluation episode whose captures refine the GS model (splatrl.rl.config.RolloutConfig).
+    type: object
+    additionalProperties: false
+    required: [extra_orbits, dense_dt_s]
+    properties:
+      extra_orbits: {type: number, minimum: 0}
+      dense_dt_s: {type: number, exclusiveMinimum: 0}
+  refine:
+    description: GS refinement on the coarse set plus policy captures; every other setting is the gs section's.
+    type: object
+    additionalProperties: false
+    required: [iterations]
+    properties:
+      iterations: {type: [integer, "null"], minimum: 1}
   mesh:
     description: TSDF meshes of the GS models and the ground-truth floor (splatrl.recon.MeshConfig).
     type: object

@@ -1,0 +1,156 @@
+"""Capture sets: the images a rollout (or a control) takes, rendered and written in the dataset's
+own format, with what each image shows.
+
+A capture set folder holds ``images/train/*.png``, ``depth/train/*.png`` and
+``transforms_train.json`` exactly as a dataset split (so :func:`splatrl.render.dataset.load_views`
+reads it and a GS stage trains on it as on the coarse set), plus
+
+* ``captures.csv`` (:data:`CAPTURE_COLUMNS`), one row per successful capture in order, and
+* ``waypoints.csv``: the coverage waypoints (x, y, z unit normals), ``initial`` (inspected by the
+  coarse training views) and ``final`` (inspected once this set's captures are added), under the
+  coverage rule, for every kind of capture set, so all are compared on the same waypoints.
+
+Images are ray traced at the dataset's resolution and zoom framing under the Sun direction of the
+capture (range only decides validity, not the image).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+
+from splatrl.core.image import psnr
+from splatrl.env.config import CoverageConfig
+from splatrl.env.coverage import fibonacci_waypoints, initial_coverage, initial_coverage_from_views
+from splatrl.render.camera import look_at
+from splatrl.render.dataset import DatasetConfig, write_split
+from splatrl.render.raytrace import GroundTruthRenderer
+
+CAPTURES_FILE = "captures.csv"
+WAYPOINTS_FILE = "waypoints.csv"
+BUDGET_SPLIT = "train"  # the split name the capture images are written under (dataset format)
+
+CAPTURE_COLUMNS = [
+    "index", "step", "time_s", "true_anomaly", "x", "y", "z", "range_m", "view_x", "view_y", "view_z",
+    "sun_x", "sun_y", "sun_z", "reward_seen", "delta_v_used", "forced", "psnr_pre", "lit_fraction",
+    "mean_brightness", "wing_fraction", "wing_lit_fraction", "waypoints_new", "image",
+]  # fmt: skip
+"""Per capture: decision ``step``, ``time_s`` [s] since the first rollout began, ``true_anomaly``
+[rad], LVLH position x, y, z [m] and ``range_m``, body-frame unit ``view_*`` (target → chaser) and
+``sun_*``, ``reward_seen`` (the image reward the policy received), ``delta_v_used`` [m/s] so far,
+``forced`` (1 if taken under the rollout's completion rule), ``psnr_pre`` [dB] of the GS model the
+policy planned with at that view against the ground truth, ``lit_fraction`` (target pixels in
+direct sunlight / target pixels), ``mean_brightness`` (mean RGB of target pixels, 0..1),
+``wing_fraction`` (target pixels showing the withheld wing / target pixels), ``wing_lit_fraction``
+(lit wing pixels / wing pixels; 0 when no wing is seen), ``waypoints_new`` (coverage waypoints the
+capture newly inspects under the coverage rule, counted along the set, after the initial coverage),
+``image`` (path of its PNG)."""
+
+WITHHELD_PART = "wing_pos"  # the target part the withheld cone is centred on
+
+
+def dataset_config(dataset_dir: Path) -> DatasetConfig:
+    """The :class:`DatasetConfig` a dataset folder was made with (its ``meta.json``)."""
+    meta = json.loads((Path(dataset_dir) / "meta.json").read_text())
+    return DatasetConfig.from_dict(meta["config"])
+
+
+def capture_frames(view_dirs: np.ndarray, sun_dirs: np.ndarray, true_anomaly: np.ndarray, dataset_dir: Path) -> list[dict]:
+    """Frames (camera, Sun, labels) of captures [K] in the dataset's framing; ``in_cone`` uses the
+    dataset's withheld cone; ``context`` is -1 (not one of the dataset's Sun contexts)."""
+    meta = json.loads((Path(dataset_dir) / "meta.json").read_text())
+    axis, half = np.asarray(meta["cone_axis"], float), np.radians(meta["cone_half_angle_deg"])
+    frames = []
+    for v, s, nu in zip(np.asarray(view_dirs, float), np.asarray(sun_dirs, float), np.asarray(true_anomaly, float)):
+        vm, K = look_at(v, float(meta["camera_distance"]), float(meta["target_radius"]), int(meta["width"]), int(meta["height"]))
+        frames.append({"viewmat": vm, "K": K, "view_dir": v, "sun_dir": s.tolist(), "true_anomaly": float(nu),
+                       "eclipse": False, "context": -1,
+                       "in_cone": bool(meta["withheld_fraction"] > 0 and np.arccos(np.clip(v @ axis, -1, 1)) < half)})
+    return frames
+
+
+def image_measures(output: dict, wing_faces: np.ndarray) -> dict:
+    """What one ground-truth render shows: lit fraction and mean brightness of the target pixels,
+    the share of target pixels on the withheld wing and how much of that is lit."""
+    mask, lit, face = output["mask"], output["lit"], output["face"]
+    n = max(int(mask.sum()), 1)
+    wing = mask & wing_faces[np.maximum(face, 0)]
+    n_wing = int(wing.sum())
+    return {
+        "lit_fraction": float((lit & mask).sum() / n),
+        "mean_brightness": float(output["rgb"][mask].mean()) if mask.any() else 0.0,
+        "wing_fraction": n_wing / n,
+        "wing_lit_fraction": float((wing & lit).sum() / n_wing) if n_wing else 0.0,
+    }
+
+
+def write_capture_set(out: Path, captures: pd.DataFrame, target, render_cfg: dict, dataset_dir: Path, gs_model,
+                      coverage_cfg: CoverageConfig) -> pd.DataFrame:
+    """Render ``captures`` (rows with view_*, sun_*, true_anomaly; other :data:`CAPTURE_COLUMNS`
+    where known) into ``out`` in the dataset format, measure each image (:func:`image_measures`
+    and the pre-capture PSNR of ``gs_model``), write ``captures.csv`` and ``waypoints.csv``; returns
+    the completed capture table."""
+    from splatrl.render.dataset import load_views
+
+    out = Path(out)
+    dcfg = dataset_config(dataset_dir)
+    views = captures[["view_x", "view_y", "view_z"]].to_numpy(float)
+    suns = captures[["sun_x", "sun_y", "sun_z"]].to_numpy(float)
+    frames = capture_frames(views, suns, captures["true_anomaly"].to_numpy(float), dataset_dir)
+    renderer = GroundTruthRenderer(target, **render_cfg)
+    wing_faces = np.asarray(target.face_labels) == target.label_names.index(WITHHELD_PART)
+    measures: list[dict] = []
+
+    def measure(i, frame, output):
+        with torch.no_grad():
+            pred = gs_model.render(frame["viewmat"], frame["K"], dcfg.width, dcfg.height, frame["sun_dir"])["rgb"]
+        measures.append({**image_measures(output, wing_faces), "psnr_pre": psnr(pred.clamp(0, 1).cpu().numpy(), output["rgb"]),
+                         "image": f"images/{BUDGET_SPLIT}/{i:04d}.png"})  # fmt: skip
+
+    write_split(out, BUDGET_SPLIT, frames, renderer, dcfg, on_render=measure)
+    table = captures.reset_index(drop=True).copy()
+    for col, values in pd.DataFrame(measures).items():
+        table[col] = values.to_numpy()
+    table["index"] = np.arange(len(table))
+    train = load_views(dataset_dir, "train")
+    initial = initial_coverage_from_views(train, coverage_cfg)
+    normals = fibonacci_waypoints(coverage_cfg.n_waypoints)
+    inspected, new = initial.copy(), []
+    for v, s in zip(views, suns):  # along the set, as the coverage env counts them
+        hit = initial_coverage(v[None], s[None], np.zeros(1, bool), coverage_cfg) & ~inspected
+        new.append(int(hit.sum()))
+        inspected |= hit
+    table["waypoints_new"] = new
+    for col in CAPTURE_COLUMNS:
+        if col not in table:
+            table[col] = np.nan if col not in ("forced",) else 0
+    table = table[CAPTURE_COLUMNS]
+    table.to_csv(out / CAPTURES_FILE, index=False, float_format="%.9g")
+    pd.DataFrame({"x": normals[:, 0], "y": normals[:, 1], "z": normals[:, 2], "initial": initial.astype(int),
+                  "final": inspected.astype(int)}).to_csv(out / WAYPOINTS_FILE, index=False, float_format="%.9g")
+    return table
+
+
+def capture_set_summary(table: pd.DataFrame, waypoints: pd.DataFrame | None = None) -> dict:
+    """Means a reader compares capture sets by (brightness, lit and wing fractions, PSNR before
+    capture, in-cone share is in the views) and the final coverage of the waypoints."""
+    doc = {f"mean_{c}": float(table[c].mean()) for c in ("psnr_pre", "lit_fraction", "mean_brightness",
+                                                          "wing_fraction", "wing_lit_fraction")}  # fmt: skip
+    doc["n_captures"] = int(len(table))
+    doc["n_forced"] = int(table["forced"].sum())
+    if waypoints is not None:
+        doc["waypoints_initial"] = float(waypoints["initial"].mean())
+        doc["waypoints_final"] = float(waypoints["final"].mean())
+    return doc
+
+
+def angular_overlap(a: np.ndarray, b: np.ndarray, deg: float = 15.0) -> float:
+    """Fraction of directions in ``a`` [K,3] within ``deg`` degrees of some direction in ``b`` [M,3]."""
+    a, b = np.asarray(a, float).reshape(-1, 3), np.asarray(b, float).reshape(-1, 3)
+    if len(a) == 0 or len(b) == 0:
+        return 0.0
+    return float(((a @ b.T).max(axis=1) >= np.cos(np.radians(deg))).mean())

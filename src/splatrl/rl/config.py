@@ -1,0 +1,60 @@
+"""Typed configuration of policy training and evaluation rollouts (config sections ``ppo`` and
+``rollout``). The paper gives no PPO hyperparameters; the defaults are Stable-Baselines3's PPO
+defaults where they fit an event-based sMDP of ~100 decisions per episode, and each choice is
+explained on its field."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+from splatrl.config import Section
+
+
+@dataclass(frozen=True)
+class PPOConfig(Section):
+    """sMDP PPO settings shared by every policy (``train_policy`` reads them all)."""
+
+    section: ClassVar[str] = "ppo"
+
+    total_timesteps: int = 600_000
+    """Environment decisions per training run (all envs together)."""
+    n_envs: int = 4
+    """Copies of the env stepped together (DummyVecEnv, one process: the env is cheaper than IPC)."""
+    n_steps: int = 512
+    """Decisions per env per rollout; n_envs · n_steps = 2048, SB3's default rollout size."""
+    batch_size: int = 256
+    n_epochs: int = 10
+    learning_rate: float = 0.0003
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    beta: float = 0.0001
+    """sMDP discount rate β [1/s] of γ_t = exp(−β τ_t) (paper eq. 8: 1e-4)."""
+    net_arch: tuple[int, ...] = (64, 64)
+    """Hidden layers of the actor and of the critic (separate networks, tanh, SB3's MlpPolicy)."""
+    eval_episodes: int = 50
+    """Evaluation episodes from random initial states after training (policy and random policy)."""
+    eval_seed: int = 777
+    """Seed of the evaluation episodes' initial states (the same for every policy)."""
+    warm_start: bool = True
+    """Second Splat-RL iteration: start from the first policy's weights (True) or from scratch."""
+    threads: int = 1
+    """torch threads for the PPO update (small MLPs: one thread is fastest on a busy 2-core machine)."""
+
+
+@dataclass(frozen=True)
+class RolloutConfig(Section):
+    """The deterministic evaluation episode whose captures refine the GS model."""
+
+    section: ClassVar[str] = "rollout"
+
+    extra_orbits: float = 10.0
+    """Evaluation rule when a policy has not used its budget by the env's time limit (the same
+    for every policy): the episode goes on for up to this many more orbits with the policy's own
+    manoeuvres and coasts, and its capture command forced on at each decision, so a valid, novel
+    view is taken whenever one comes; such captures are counted as ``forced`` in the outputs."""
+    dense_dt_s: float = 10.0
+    """Sampling interval [s] of the written trajectory (trajectory.csv)."""

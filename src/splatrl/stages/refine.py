@@ -1,0 +1,52 @@
+"""Stage ``refine``: a GS model trained from scratch on the coarse training set plus one or two
+capture sets (``captures_1``, optional ``captures_2``), with the coarse settings (optimiser,
+learning rates, densification schedule, seed, renderer); only the iteration count has its own key,
+``refine.iterations`` (null: ``gs.iterations``), the same for every refined model.
+``variant["name"]`` labels the model (coverage-31, random-31, splatrl-31, splatrl-62).
+Outputs: as ``coarse_gs`` (model.pt, point_cloud.ply, train_curve.csv, metrics.json with PSNR
+inside/outside the withheld cone, depth_eval.png) and ``timings.json``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+from splatrl.core.io import write_json
+from splatrl.gs.config import GSConfig
+from splatrl.gs.train import train
+from splatrl.render.dataset import concat_views, load_views
+from splatrl.stages.gs_outputs import write_model_outputs
+
+CAPTURE_ROLES = ("captures_1", "captures_2")
+
+
+def refine_config(cfg: dict) -> GSConfig:
+    """The coarse GS settings with the refinement's iteration count."""
+    gs = GSConfig.from_dict(cfg.get("gs"))
+    iterations = (cfg.get("refine") or {}).get("iterations")
+    return gs if iterations is None else dataclasses.replace(gs, iterations=int(iterations))
+
+
+def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
+    name = cfg["variant"]["name"]
+    gs_cfg = refine_config(cfg)
+    seed = int(cfg["seed"])
+    dataset = Path(inputs["dataset"])
+    coarse = load_views(dataset, "train")
+    sets = [load_views(inputs[r], "train") for r in CAPTURE_ROLES if r in inputs]
+    if not sets:
+        raise KeyError(f"refine[{name}] needs input 'captures_1', got {sorted(inputs)}")
+    views = concat_views(coarse, *sets)
+    meta = json.loads((dataset / "meta.json").read_text())
+    t0 = time.perf_counter()
+    model, curve = train(views, gs_cfg, seed, progress=True)
+    train_s = time.perf_counter() - t0
+    extra = {"model": name, "iterations": gs_cfg.iterations, "appearance": gs_cfg.appearance, "seed": seed,
+             "n_train_views": len(views), "n_captures": int(sum(len(s) for s in sets)),
+             "withheld_fraction": meta.get("withheld_fraction")}  # fmt: skip
+    write_model_outputs(model, curve, load_views(dataset, "eval"), Path(out), extra,
+                        title=f"{name} ({gs_cfg.iterations} it., {len(views)} views)")
+    write_json(Path(out) / "timings.json", {"train_s": train_s})

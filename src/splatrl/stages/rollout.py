@@ -1,0 +1,120 @@
+"""Stage ``rollout``: one deterministic evaluation episode of a trained policy, its 31 real captures
+rendered and measured (variant ``kind`` "splatrl" | "coverage", ``iteration`` 1 | 2).
+
+Start: iteration 1 starts both policies from the same initial state and true anomaly, the env's
+random start drawn with reset seed = the config's ``seed`` (recorded in ``metrics.json``).
+Iteration 2 (input ``previous``, the first rollout) continues from where the first ended (state,
+true anomaly, time) with the first rollout's view directions in its novelty buffer.
+
+Completion rule (:class:`splatrl.rl.config.RolloutConfig`, the same for every policy): when the
+budget is not used by the env's time limit, the episode goes on for ``extra_orbits`` more orbits
+with the capture command forced on; such captures have ``forced = 1``. If 31 successful captures
+still do not come, the stage fails and says why; it never pads the set.
+
+Inputs: ``policy``, ``gs`` (the GS model the policy planned with: pre-capture PSNR), ``target``,
+``dataset``, ``reward_model`` (Splat-RL), optional ``previous``.
+Outputs: the capture set (see :mod:`splatrl.rl.captures`), ``decisions.csv``, ``trajectory.csv``,
+``attempts.csv`` (every capture request), ``metrics.json``.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from splatrl.core.io import write_json
+from splatrl.env.config import CoverageConfig, EnvConfig
+from splatrl.rl.captures import CAPTURES_FILE, WAYPOINTS_FILE, capture_set_summary, write_capture_set
+from splatrl.rl.config import RolloutConfig
+
+VEL = ("vx", "vy", "vz")
+
+
+def _policy_with_completion_rule(model, env, time_limit_s: float):
+    """Deterministic policy actions; after ``time_limit_s`` the capture command is forced on."""
+
+    def act(obs):
+        action, _ = model.predict(obs, deterministic=True)
+        action = np.array(action, dtype=np.float64)
+        if env.time_s >= time_limit_s:
+            action[4] = 1.0
+        return action
+
+    return act
+
+
+def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
+    from stable_baselines3 import PPO
+
+    from splatrl.env.rollout import run_episode
+    from splatrl.gs.model import MODEL_FILE, GaussianModel
+    from splatrl.stages.train_policy import POLICY_FILE, policy_env_factory
+    from splatrl.target import load_target
+
+    kind, iteration = cfg["variant"]["kind"], int(cfg["variant"].get("iteration", 1))
+    rcfg = RolloutConfig.from_dict(cfg.get("rollout"))
+    ecfg = EnvConfig.from_dict(cfg.get("env"))
+    seed = int(cfg["seed"])
+    long_cfg = copy.deepcopy(cfg)
+    long_cfg.setdefault("env", {})["max_orbits"] = ecfg.max_orbits + rcfg.extra_orbits
+    env = policy_env_factory(long_cfg, kind, inputs)()
+    limit_s = ecfg.max_orbits * env.period_s
+    model = PPO.load(Path(inputs["policy"]) / POLICY_FILE, device="cpu")
+    t_offset, dv_offset, options, reset_seed = 0.0, 0.0, None, seed
+    if iteration > 1:
+        if "previous" not in inputs:
+            raise KeyError(f"rollout iteration {iteration} needs input 'previous' (the earlier rollout)")
+        prev = json.loads((Path(inputs["previous"]) / "metrics.json").read_text())
+        prev_caps = pd.read_csv(Path(inputs["previous"]) / CAPTURES_FILE)
+        options = {"state": prev["final_state"], "true_anomaly": prev["final_true_anomaly"],
+                   "prior_views": prev_caps[["view_x", "view_y", "view_z"]].to_numpy()}  # fmt: skip
+        t_offset, dv_offset, reset_seed = prev["end_time_s"], prev["delta_v_total"], None
+    res = run_episode(env, _policy_with_completion_rule(model, env, limit_s), seed=reset_seed, options=options,
+                      deterministic=True, dense_dt_s=rcfg.dense_dt_s)  # fmt: skip
+    dec = res.decisions
+    attempts = res.captures
+    ok = attempts[attempts["success"].astype(bool)] if len(attempts) else attempts
+    if len(ok) < ecfg.budget:
+        raise RuntimeError(
+            f"rollout[{kind}, iteration {iteration}]: the policy made {len(ok)} of {ecfg.budget} successful captures "
+            f"before the episode ended by '{res.event}' at {res.decisions['time_s'].iloc[-1] / env.period_s:.2f} orbits "
+            f"(time limit {ecfg.max_orbits} orbits + {rcfg.extra_orbits} with forced captures); no capture set is written")
+    dv_steps = np.linalg.norm(dec[["dv_x", "dv_y", "dv_z"]].to_numpy(), axis=1)
+    dv_before = np.concatenate([[0.0], np.cumsum(dv_steps)])[ok["step"].to_numpy()]  # the capture precedes the burn
+    pos = ok[["x", "y", "z"]].to_numpy()
+    captures = pd.DataFrame({
+        "step": ok["step"].to_numpy(), "time_s": ok["time_s"].to_numpy() + t_offset,
+        "true_anomaly": ok["true_anomaly"].to_numpy(), "x": pos[:, 0], "y": pos[:, 1], "z": pos[:, 2],
+        "range_m": np.linalg.norm(pos, axis=1),
+        **{c: ok[c].to_numpy() for c in ("view_x", "view_y", "view_z", "sun_x", "sun_y", "sun_z")},
+        "reward_seen": ok["reward"].to_numpy(), "delta_v_used": dv_before + dv_offset,
+        "forced": (ok["time_s"].to_numpy() >= limit_s).astype(int),
+    })  # fmt: skip
+    out = Path(out)
+    gs = GaussianModel.load(Path(inputs["gs"]) / MODEL_FILE)
+    table = write_capture_set(out, captures, load_target(inputs["target"]), cfg.get("render") or {}, Path(inputs["dataset"]),
+                              gs, CoverageConfig.from_dict(cfg.get("coverage")))  # fmt: skip
+    dec = dec.assign(time_s=dec["time_s"] + t_offset)
+    dec.to_csv(out / "decisions.csv", index=False, float_format="%.9g")
+    traj = pd.DataFrame(res.dense, columns=["time_s", "x", "y", "z", *VEL])
+    traj.assign(time_s=traj["time_s"] + t_offset).to_csv(out / "trajectory.csv", index=False, float_format="%.9g")
+    attempts.assign(time_s=attempts["time_s"] + t_offset).to_csv(out / "attempts.csv", index=False, float_format="%.9g")
+    end_s = float(dec["time_s"].iloc[-1] + dec["tau"].iloc[-1])
+    first = dec.iloc[0]
+    write_json(out / "metrics.json", {
+        "kind": kind, "iteration": iteration, "seed": seed, "event": res.event,
+        "n_captures": int(len(table)), "n_requests": int(len(attempts)), "n_decisions": int(len(dec)),
+        "delta_v_used": res.delta_v_used, "delta_v_total": res.delta_v_used + dv_offset,
+        "start_time_s": t_offset, "end_time_s": end_s, "duration_s": end_s - t_offset,
+        "duration_orbits": (end_s - t_offset) / env.period_s,
+        "initial_state": first[["x", "y", "z", *VEL]].to_numpy(float).tolist(),
+        "initial_true_anomaly": float(first["true_anomaly"]),
+        "final_state": res.final_state.tolist(), "final_true_anomaly": float(env.true_anomaly),
+        "total_reward": res.total_reward, "completion_rule": {"time_limit_orbits": ecfg.max_orbits,
+                                                              "extra_orbits": rcfg.extra_orbits},
+        **capture_set_summary(table, pd.read_csv(out / WAYPOINTS_FILE)),
+    })  # fmt: skip

@@ -1,0 +1,72 @@
+"""Stage ``train_policy``: sMDP PPO for one policy kind (``variant["kind"]``: "splatrl" or
+"coverage"), the same dynamics, initial-state domain, budget, PPO settings, network, timesteps and
+seed for both; only the objective differs.
+
+Inputs: ``reward_model`` (Splat-RL: the Sun-conditioned SH map it observes and is rewarded by) or
+``dataset`` (coverage: the waypoints its coarse training views already inspect); optional
+``init_policy`` (a ``train_policy`` folder to warm-start from, the second Splat-RL iteration).
+Outputs: ``policy.zip`` (SB3), ``train_curve.csv`` (:data:`splatrl.rl.train.CURVE_COLUMNS` per
+rollout), ``tensorboard/``, ``train_curve.png``, ``metrics.json`` (evaluation of the policy and of
+the random policy over the same episodes; coverage: final inspected fraction against the largest
+reachable one), ``timings.json``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from splatrl.core.io import write_json
+from splatrl.env.config import CoverageConfig
+from splatrl.env.coverage import initial_coverage_from_views
+from splatrl.rl.config import PPOConfig
+from splatrl.rl.train import evaluate, make_env_factory, random_policy, reachable_waypoints, train_policy
+
+POLICY_FILE = "policy.zip"
+KINDS = ("splatrl", "coverage")
+
+
+def policy_env_factory(cfg: dict, kind: str, inputs: dict[str, Path]):
+    """The env constructor of ``kind`` with its objective's input (reward model or coverage)."""
+    if kind == "splatrl":
+        from splatrl.reward.model import SHRewardModel
+        from splatrl.stages.reward_model import MODEL_FILE
+
+        return make_env_factory(cfg, kind, reward_model=SHRewardModel.load(Path(inputs["reward_model"]) / MODEL_FILE))
+    from splatrl.render.dataset import load_views
+
+    init = initial_coverage_from_views(load_views(inputs["dataset"], "train"), CoverageConfig.from_dict(cfg.get("coverage")))
+    return make_env_factory(cfg, kind, initial_inspected=init)
+
+
+def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
+    from splatrl.plots.rl import plot_training_curve
+
+    kind = cfg["variant"]["kind"]
+    if kind not in KINDS:
+        raise ValueError(f"train_policy: variant kind must be one of {KINDS}, got {kind!r}")
+    need = "reward_model" if kind == "splatrl" else "dataset"
+    if need not in inputs:
+        raise KeyError(f"train_policy[{kind}] needs input '{need}', got {sorted(inputs)}")
+    pcfg = PPOConfig.from_dict(cfg.get("ppo"))
+    seed = int(cfg["seed"])
+    make_env = policy_env_factory(cfg, kind, inputs)
+    init = Path(inputs["init_policy"]) / POLICY_FILE if "init_policy" in inputs else None
+    out = Path(out)
+    model, curve, wall = train_policy(make_env, pcfg, seed, tensorboard_dir=out / "tensorboard", init_from=init)
+    model.save(out / POLICY_FILE)
+    curve.drop(columns=["wall_s"]).to_csv(out / "train_curve.csv", index=False, float_format="%.6g")
+    env = make_env()
+    doc = {
+        "kind": kind, "iteration": cfg["variant"].get("iteration", 1), "seed": seed,
+        "total_timesteps": pcfg.total_timesteps, "warm_start": init is not None,
+        "policy": evaluate(env, model, pcfg.eval_episodes, pcfg.eval_seed),
+        "random": evaluate(env, random_policy(pcfg.eval_seed), pcfg.eval_episodes, pcfg.eval_seed, deterministic=False),
+    }  # fmt: skip
+    if kind == "coverage":
+        doc["waypoints_initial"] = float(np.mean(env.initial_inspected))
+        doc["waypoints_reachable"] = float(np.mean(reachable_waypoints(cfg) | env.initial_inspected))
+    write_json(out / "metrics.json", doc)
+    write_json(out / "timings.json", {"train_s": wall, "env_steps_per_s": pcfg.total_timesteps / wall})
+    plot_training_curve(curve, out / "train_curve.png", title=f"{kind} policy (iteration {doc['iteration']})")
