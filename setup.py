@@ -1,4 +1,4 @@
-"""Build of the C rasterizer (src/splatrl/gs/csrc/raster.c).
+"""Build of the C kernels of splatrl.gs (src/splatrl/gs/csrc: rasterizer, appearance, loss).
 
 It is compiled as a plain shared library (no Python C API) that ``splatrl.gs.raster`` loads with
 ctypes, so the build needs only setuptools and a C compiler: no torch or numpy headers. Flags are
@@ -25,7 +25,7 @@ setup(
     ext_modules=[
         Extension(
             "splatrl.gs._raster_c",
-            sources=["src/splatrl/gs/csrc/raster.c"],
+            sources=["src/splatrl/gs/csrc/raster.c", "src/splatrl/gs/csrc/appearance.c", "src/splatrl/gs/csrc/loss.c"],
             extra_compile_args=_CFLAGS,
             extra_link_args=["-fopenmp"],
         )

@@ -1,9 +1,15 @@
-"""Training speed of ``splatrl.gs.train.train``: ms per iteration and the projected stage time.
+"""Training speed of ``splatrl.gs.train.train``: ms per iteration, its per-part breakdown, and the
+projected stage time.
 
-Runs a short training (no densification, so the Gaussian count stays at --gaussians) on either a
+Runs a short training (densification off, so the Gaussian count stays at --gaussians) on either a
 dataset folder (``--dataset``, e.g. the dataset stage's output) or synthetic teacher views at
 128x128, and prints the steady-state ms per iteration (best of --repeats runs: the other core may
 be busy) and what that means for --iterations.
+
+Then the same iteration is run part by part (appearance, rasterize, loss, optimiser, densification
+statistics and hook), each forward and backward timed on its own: the backward is cut at the
+part boundaries (the next part's input is a detached leaf whose gradient is fed back by hand), so
+the parts add up to a little more than the training loop (extra autograd-engine calls).
 
     .venv/bin/python benchmarks/gs_train.py [--dataset DIR] [--gaussians 5000] [--steps 100]
 """
@@ -15,9 +21,64 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
-from splatrl.gs.train import train
+from splatrl.gs import raster
+from splatrl.gs.config import GSConfig
+from splatrl.gs.train import Densifier, initial_model, make_optimizer, photometric_loss, train
+
+PARTS = ("appearance fwd", "appearance bwd", "rasterize fwd", "rasterize bwd", "loss fwd+bwd", "optimiser",
+         "densification")
+
+
+def breakdown(views, cfg: GSConfig, steps: int, seed: int = 0) -> dict:
+    """Seconds per iteration of each of :data:`PARTS` (sum over the second half of ``steps``
+    iterations of the training step, one random lit view each, at the full SH degree)."""
+    with raster.render_threads(cfg.threads):
+        rng = np.random.default_rng(seed)
+        model, extent = initial_model(views, cfg, rng)
+        model.active_sh_degree = model.sh_degree
+        opt = make_optimizer(model, cfg, extent)
+        densifier = Densifier(cfg, extent, model.num_gaussians)
+        gen = torch.Generator().manual_seed(seed)
+        images = torch.as_tensor(views.images)
+        lit = np.nonzero(~np.asarray(views.eclipse, dtype=bool))[0]
+        W, H = views.width, views.height
+        total = dict.fromkeys(PARTS, 0.0)
+        for it in range(1, steps + 1):
+            i = int(rng.choice(lit))
+            vm, K = torch.as_tensor(views.viewmats[i]), torch.as_tensor(views.Ks[i])
+            sun = torch.as_tensor(views.sun_dirs[i])
+            cam_center = -vm[:3, :3].T @ vm[:3, 3]
+            t = [time.perf_counter()]
+            colors = model.colors(cam_center, sun)
+            t.append(time.perf_counter())
+            leaf_colors = colors.detach().requires_grad_()
+            out = raster.rasterize(model.means, model.quats, model.scales, model.opacities, leaf_colors, vm, K, W, H,
+                                   backend=model.backend)
+            out["means2d"].retain_grad()
+            t.append(time.perf_counter())
+            rgb = out["rgb"].detach().requires_grad_()
+            loss, _ = photometric_loss(rgb, images[i], cfg.ssim_lambda)
+            loss.backward()
+            t.append(time.perf_counter())
+            out["rgb"].backward(rgb.grad)
+            t.append(time.perf_counter())
+            colors.backward(leaf_colors.grad)
+            t.append(time.perf_counter())
+            opt.step()
+            opt.zero_grad(set_to_none=True)
+            t.append(time.perf_counter())
+            densifier.observe(out, W, H)
+            densifier.step(model, opt, it, gen)
+            t.append(time.perf_counter())
+            if it > steps // 2:
+                dt = np.diff(t)
+                for name, k in zip(PARTS, (0, 4, 1, 3, 2, 5, 6)):
+                    total[name] += dt[k]
+    n = steps - steps // 2
+    return {name: v / n for name, v in total.items()}
 
 
 def main() -> None:
@@ -27,6 +88,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--appearance", default="sun", choices=["sun", "sh"])
+    ap.add_argument("--backend", default="auto", choices=list(raster.BACKENDS))
     ap.add_argument("--iterations", type=int, default=5000, help="iterations to project the time for")
     args = ap.parse_args()
     if args.dataset:
@@ -40,8 +102,8 @@ def main() -> None:
 
         views = teacher_views(n_views=48, size=128, n_gaussians=2000, seed=0)
         source = "synthetic teacher views"
-    cfg = dict(iterations=args.steps, init_points=args.gaussians, densify_from=10**9, appearance=args.appearance,
-               sh_degree_interval=1, log_interval=args.steps // 2)
+    cfg = dict(iterations=args.steps, init_points=args.gaussians, densify_from=0, densify_until=0, appearance=args.appearance,
+               sh_degree_interval=1, log_interval=args.steps // 2, backend=args.backend)
     best = float("inf")
     for _ in range(args.repeats):
         t0 = time.perf_counter()
@@ -54,6 +116,12 @@ def main() -> None:
           f"torch ops on 1 thread, rasterizer on {torch.get_num_threads()}")
     print(f"  {best * 1e3:.1f} ms per iteration (last run {total:.1f} s for {args.steps} steps incl. set-up)")
     print(f"  -> {args.iterations} iterations at this size: {best * args.iterations / 60:.1f} min")
+    parts = min((breakdown(views, GSConfig.from_dict(cfg), args.steps) for _ in range(args.repeats)),
+                key=lambda p: sum(p.values()))
+    print(f"  breakdown (ms per iteration, run with the smallest sum of {args.repeats}):")
+    for name, v in parts.items():
+        print(f"    {name:<16} {v * 1e3:6.2f}")
+    print(f"    {'sum':<16} {sum(parts.values()) * 1e3:6.2f}")
 
 
 if __name__ == "__main__":

@@ -127,3 +127,25 @@ def test_coarse_gs_stage_writes_its_outputs(tmp_path):
     assert (out / "depth_eval.png").stat().st_size > 5000
     with pytest.raises(ValueError, match="seed"):
         run_coarse_gs({"gs": gs, "seed": "zero"}, {"dataset": tmp_path / "d"}, tmp_path / "gs")
+
+
+def test_densifier_schedule_boundaries_match_3dgs(monkeypatch):
+    """3DGS densifies at from < it < until (every interval) and resets opacity at it < until (every
+    reset interval): nothing happens at ``densify_until`` itself."""
+    from splatrl.gs.config import GSConfig
+    from splatrl.gs.train import Densifier, make_optimizer
+
+    cfg = GSConfig.from_dict(dict(densify_from=2, densify_until=12, densify_interval=2, opacity_reset_interval=6))
+    model = GaussianModel.from_points(np.random.default_rng(0).normal(size=(20, 3)), np.full((20, 3), 0.5),
+                                      opacity=0.5)
+    opt = make_optimizer(model, cfg, 1.0)
+    dens = Densifier(cfg, 1.0, model.num_gaussians)
+    densified, reset = [], []
+    monkeypatch.setattr(Densifier, "_densify_and_prune", lambda self, m, o, it, g: densified.append(it))
+    for it in range(1, 25):
+        with torch.no_grad():
+            model.opacity_logits.fill_(0.0)
+        dens.step(model, opt, it, torch.Generator().manual_seed(0))
+        if model.opacities.max() < 0.5:
+            reset.append(it)
+    assert densified == [4, 6, 8, 10] and reset == [6]

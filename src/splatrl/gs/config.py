@@ -68,7 +68,7 @@ class GSConfig(Section):
     densify_from: int = 500
     """First iteration of densification, >= 0. 3DGS: 500."""
     densify_until: int = 15000
-    """Last iteration of densification. 3DGS: 15000."""
+    """Densification, pruning and opacity resets happen at iterations < densify_until. 3DGS: 15000."""
     densify_interval: int = 100
     """Iterations between densification steps, >= 1. 3DGS: 100."""
     densify_grad_threshold: float = 2e-4

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from splatrl.core.sh import n_basis, real_sh_basis
-from splatrl.gs.raster import rasterize
+from splatrl.gs.raster import _lib as _raster_lib, _threads as _raster_threads, rasterize
 
 MODEL_FILE = "model.pt"  # file name of a saved model in a GS stage folder
 
@@ -57,6 +57,47 @@ def _as_float_tensor(v, shape: tuple, name: str) -> torch.Tensor:
     if not bool(torch.isfinite(t).all()):
         raise ValueError(f"{name} contains non-finite values: {t.tolist()}")
     return t
+
+
+class _SunColorsCPU(torch.autograd.Function):
+    """The "sun" colours [N,3] of :meth:`GaussianModel.colors_reference` by the C library
+    (csrc/appearance.c), differentiable w.r.t. means, normals, albedo_logits, specular_logits,
+    sun_vis and sh_rest. ``vis_basis`` [(Lv+1)²] is the real SH basis at the unit Sun direction,
+    ``deg`` the active view-SH degree (0..3)."""
+
+    @staticmethod
+    def forward(ctx, means, normals, albedo_logits, specular_logits, sun_vis, sh_rest, cam_center, sun_dir,
+                vis_basis, deg, exponent):
+        if not 0 <= deg <= 3 or (deg + 1) ** 2 - 1 > sh_rest.shape[1]:
+            raise ValueError(f"active SH degree {deg} needs 0..3 and {(deg + 1) ** 2 - 1} sh_rest rows")
+        lib = _raster_lib()
+        m, nrm, alb, spec, vis, vb, rest, cam, sun = (
+            t.detach().float().contiguous()
+            for t in (means, normals, albedo_logits, specular_logits, sun_vis, vis_basis, sh_rest, cam_center, sun_dir))
+        n = m.shape[0]
+        colors = torch.empty(n, 3)
+        state = torch.empty(n, lib.gs_sun_state_floats())  # per-Gaussian values the backward reuses
+        lib.gs_sun_colors_forward(n, m.data_ptr(), nrm.data_ptr(), alb.data_ptr(), spec.data_ptr(), vis.data_ptr(),
+                                  vis.shape[1], vb.data_ptr(), rest.data_ptr(), rest.shape[1], int(deg),
+                                  cam.data_ptr(), sun.data_ptr(), float(exponent), colors.data_ptr(),
+                                  state.data_ptr(), _raster_threads())
+        ctx.save_for_backward(vb, rest, sun, state)
+        ctx.deg, ctx.exponent, ctx.n_vis = int(deg), float(exponent), vis.shape[1]
+        return colors
+
+    @staticmethod
+    def backward(ctx, g_colors):
+        vb, rest, sun, state = ctx.saved_tensors
+        n = rest.shape[0]
+        grads = [torch.empty(n, 3), torch.empty(n, 3), torch.empty(n, 3), torch.empty(n), torch.empty(n, ctx.n_vis),
+                 torch.empty_like(rest)]
+        gc = g_colors.float().contiguous()
+        _raster_lib().gs_sun_colors_backward(n, ctx.n_vis, vb.data_ptr(), rest.data_ptr(), rest.shape[1], ctx.deg,
+                                             sun.data_ptr(), ctx.exponent, state.data_ptr(), gc.data_ptr(),
+                                             *(g.data_ptr() for g in grads), _raster_threads())
+        # At degree 0 the reference never touches sh_rest: no gradient at all (not zeros), so that
+        # Adam skips it as it does there instead of decaying its moments.
+        return (*grads[:5], grads[5] if ctx.deg > 0 else None, None, None, None, None, None)
 
 
 class GaussianModel(torch.nn.Module):
@@ -154,8 +195,24 @@ class GaussianModel(torch.nn.Module):
         return torch.sigmoid(self.opacity_logits)
 
     def colors(self, cam_center: torch.Tensor, sun_dir: torch.Tensor) -> torch.Tensor:
-        """Per-Gaussian RGB [N,3] for a camera at ``cam_center`` [3] and body-frame ``sun_dir`` [3]
-        (unit; zero = eclipse)."""
+        """Per-Gaussian RGB [N,3] for a camera at ``cam_center`` [3] (m) and body-frame ``sun_dir`` [3]
+        (unit; zero = eclipse).
+
+        "sun" colours of CPU tensors come from one fused C kernel, forward and backward
+        (csrc/appearance.c: the autograd graph of the ~40 small torch ops cost more than the
+        rasterizer), unless ``backend`` is "torch"; :meth:`colors_reference` is the PyTorch version
+        it is tested against, and what "sh" mode and CUDA use."""
+        if self.appearance == "sun" and self.backend in ("auto", "cpu") and not self.means.is_cuda:
+            if float(sun_dir.norm()) == 0.0:  # eclipse: no light at all
+                return torch.zeros_like(self.means)
+            vis_basis = real_sh_basis(sun_dir[None, :].detach().float(), self.sun_vis_degree)[0]
+            return _SunColorsCPU.apply(self.means, self.normals, self.albedo_logits, self.specular_logits,
+                                       self.sun_vis, self.sh_rest, cam_center, sun_dir, vis_basis,
+                                       self.active_sh_degree, self.specular_exponent)
+        return self.colors_reference(cam_center, sun_dir)
+
+    def colors_reference(self, cam_center: torch.Tensor, sun_dir: torch.Tensor) -> torch.Tensor:
+        """:meth:`colors` by PyTorch ops and autograd (the obviously-correct form)."""
         view = cam_center[None, :] - self.means
         view = view / view.norm(dim=1, keepdim=True).clamp_min(1e-9)
         deg = self.active_sh_degree

@@ -95,6 +95,17 @@ def _lib() -> ctypes.CDLL:
         lib.gs_project_forward.restype = None
         lib.gs_project_backward.argtypes = [i64, p, p, p, p, p, p, p, p, p, p, i32]
         lib.gs_project_backward.restype = None
+        lib.gs_depth_order.argtypes = [i64, p, p, p]
+        lib.gs_depth_order.restype = i64
+        f32 = ctypes.c_float
+        lib.gs_sun_state_floats.argtypes = []
+        lib.gs_sun_state_floats.restype = i32
+        lib.gs_sun_colors_forward.argtypes = [i64, p, p, p, p, p, i32, p, p, i32, i32, p, p, f32, p, p, i32]
+        lib.gs_sun_colors_forward.restype = None
+        lib.gs_sun_colors_backward.argtypes = [i64, i32, p, p, i32, i32, p, f32, p, p, p, p, p, p, p, p, i32]
+        lib.gs_sun_colors_backward.restype = None
+        lib.gs_photometric_loss.argtypes = [i32, i32, p, p, p, i32, f32, p, p, p, i32]
+        lib.gs_photometric_loss.restype = i32
         lib.gs_num_threads.argtypes = []
         lib.gs_num_threads.restype = i32
         _LIB = lib
@@ -215,12 +226,22 @@ class _ProjectCPU(torch.autograd.Function):
         return g_means, g_quats, g_scales, None, None
 
 
+def depth_order(radii: torch.Tensor, depths: torch.Tensor) -> torch.Tensor:
+    """Indices [M] int64 of the rendered Gaussians (radii [N,2] > 0), front to back by depths [N]
+    (ties by index): the stable argsort the torch backend uses, by a radix sort in C."""
+    rr = radii.detach().float().contiguous()
+    dp = depths.detach().float().contiguous()
+    order = torch.empty(rr.shape[0], dtype=torch.int64)
+    m = _lib().gs_depth_order(rr.shape[0], dp.data_ptr(), rr.data_ptr(), order.data_ptr())
+    if m < 0:
+        raise MemoryError("gs_depth_order: out of memory")
+    return order[:m]
+
+
 def _tile_lists(means2d: torch.Tensor, radii: torch.Tensor, depths: torch.Tensor, width: int, height: int):
     """C binning: CSR tile offsets [n_tiles+1] int32 and Gaussian ids [pairs] int32, front to back."""
     lib = _lib()
-    visible = (radii > 0).all(-1)
-    idx = torch.nonzero(visible).squeeze(1)
-    order = idx[torch.argsort(depths.detach()[idx], stable=True)].to(torch.int64).contiguous()
+    order = depth_order(radii, depths)
     m2 = means2d.detach().float().contiguous()
     rr = radii.float().contiguous()
     n_tiles = ((width + TILE - 1) // TILE) * ((height + TILE - 1) // TILE)

@@ -27,13 +27,19 @@ CURVE_COLUMNS = ("iteration", "loss", "l1", "psnr_train", "psnr_eval", "n_gaussi
 
 
 # ---------------------------------------------------------------------------------------- loss
+@functools.lru_cache(maxsize=4)
+def _window(size: int = 11, sigma: float = 1.5) -> torch.Tensor:
+    """The normalised 1D Gaussian window [size] of :func:`_blur_matrix`'s bands."""
+    x = torch.arange(size, dtype=torch.float32) - (size - 1) / 2
+    g = torch.exp(-(x**2) / (2 * sigma**2))
+    return g / g.sum()
+
+
 @functools.lru_cache(maxsize=8)
 def _blur_matrix(n: int, size: int = 11, sigma: float = 1.5) -> torch.Tensor:
     """[n,n] banded matrix of the 1D Gaussian window (zero padding at the borders): B @ img @ Bᵀ is
     the 11x11 Gaussian blur of 3DGS's SSIM, as two GEMMs (much faster than conv2d on CPU)."""
-    x = torch.arange(size, dtype=torch.float32) - (size - 1) / 2
-    g = torch.exp(-(x**2) / (2 * sigma**2))
-    g = g / g.sum()
+    g = _window(size, sigma)
     i = torch.arange(n)
     d = i[None, :] - i[:, None] + (size - 1) // 2
     return torch.where((d >= 0) & (d < size), g[d.clamp(0, size - 1)], torch.zeros(()))
@@ -51,10 +57,47 @@ def ssim(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return s.mean()
 
 
-def photometric_loss(pred: torch.Tensor, target: torch.Tensor, ssim_lambda: float):
-    """(1-λ)·L1 + λ·(1-SSIM) of images [H,W,3]; returns (loss, l1)."""
+class _PhotometricLossCPU(torch.autograd.Function):
+    """:func:`photometric_loss_reference` by the C library (csrc/loss.c: separable SSIM blur, the
+    gradient computed with the loss); returns (loss, l1), differentiable w.r.t. pred."""
+
+    @staticmethod
+    def forward(ctx, pred, target, ssim_lambda):
+        H, W, _ = pred.shape
+        p, t = pred.detach().float().contiguous(), target.detach().float().contiguous()
+        out = torch.empty(3, dtype=torch.float64)
+        want = ctx.needs_input_grad[0]
+        g_loss, g_l1 = (torch.empty_like(p), torch.empty_like(p)) if want else (None, None)
+        win = _window()
+        rc = raster._lib().gs_photometric_loss(
+            H, W, p.data_ptr(), t.data_ptr(), win.data_ptr(), win.numel() // 2, float(ssim_lambda), out.data_ptr(),
+            g_loss.data_ptr() if want else None, g_l1.data_ptr() if want else None, raster._threads())
+        if rc != 0:
+            raise MemoryError("gs_photometric_loss: out of memory")
+        ctx.save_for_backward(g_loss, g_l1)
+        return out[0].float(), out[1].float()
+
+    @staticmethod
+    def backward(ctx, gl, gl1):
+        g_loss, g_l1 = ctx.saved_tensors
+        return g_loss * gl + g_l1 * gl1, None, None
+
+
+def photometric_loss_reference(pred: torch.Tensor, target: torch.Tensor, ssim_lambda: float):
+    """(1-λ)·L1 + λ·(1-SSIM) of images [H,W,3] by torch ops; returns (loss, l1)."""
     l1 = (pred - target).abs().mean()
     return (1 - ssim_lambda) * l1 + ssim_lambda * (1 - ssim(pred, target)), l1
+
+
+def photometric_loss(pred: torch.Tensor, target: torch.Tensor, ssim_lambda: float):
+    """(1-λ)·L1 + λ·(1-SSIM) of images [H,W,3] in [0,1]; returns (loss, l1), 0-d tensors.
+
+    On CPU with 3 channels this is the C kernel (one call for loss and gradient instead of ~30
+    autograd nodes around two banded GEMMs); :func:`photometric_loss_reference` is the torch form
+    it is tested against, and what CUDA uses."""
+    if pred.is_cuda or pred.dim() != 3 or pred.shape[-1] != 3 or tuple(target.shape) != tuple(pred.shape):
+        return photometric_loss_reference(pred, target, ssim_lambda)
+    return _PhotometricLossCPU.apply(pred, target, ssim_lambda)
 
 
 # ---------------------------------------------------------------------------------------- init
@@ -176,9 +219,11 @@ class Densifier:
         self.max_radius = torch.maximum(self.max_radius, radii.max(-1).values)
 
     def step(self, model: GaussianModel, opt, it: int, gen: torch.Generator) -> None:
-        """Hook after the optimizer step of iteration ``it`` (1-based)."""
+        """Hook after the optimizer step of iteration ``it`` (1-based). As in 3DGS, densification,
+        pruning and opacity resets all happen only while ``it < densify_until``: a reset at
+        ``densify_until`` itself would leave the Gaussians it dims unpruned for the rest of training."""
         cfg = self.cfg
-        if it > cfg.densify_until:
+        if it >= cfg.densify_until:
             return
         if it > cfg.densify_from and it % cfg.densify_interval == 0:
             self._densify_and_prune(model, opt, it, gen)
@@ -322,7 +367,8 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True):
                     f"gs training diverged: loss is {float(loss.detach())} at iteration {it} (view {i}, "
                     f"{model.num_gaussians} Gaussians); lower the learning rates")
             loss.backward()
-            densifier.observe(out, W, H)
+            if it < cfg.densify_until:  # the statistics feed densification steps only
+                densifier.observe(out, W, H)
             opt.step()
             opt.zero_grad(set_to_none=True)
             densifier.step(model, opt, it, gen)
@@ -348,5 +394,5 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True):
     return model, pd.DataFrame(rows, columns=list(CURVE_COLUMNS))
 
 
-__all__ = ["train", "evaluate", "ssim", "photometric_loss", "backproject_depths", "initial_model", "Densifier",
+__all__ = ["train", "evaluate", "ssim", "photometric_loss", "photometric_loss_reference", "backproject_depths", "initial_model", "Densifier",
            "make_optimizer", "means_lr", "CURVE_COLUMNS", "SH_C0"]

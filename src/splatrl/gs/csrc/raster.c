@@ -120,6 +120,57 @@ static int tile_range(float mx, float my, float rx, float ry, int width, int hei
     return 1;
 }
 
+/* Unsigned key with the order of the float: flip all bits of negatives, the sign bit of the rest. */
+static inline uint32_t float_key(float f) {
+    uint32_t u;
+    memcpy(&u, &f, sizeof u);
+    return (u & 0x80000000u) ? ~u : (u | 0x80000000u);
+}
+
+/*
+ * Front-to-back order of the rendered Gaussians (radii > 0 on both axes) into order [n]: their
+ * indices sorted by depth, ties by index, i.e. a stable sort (the result of raster.py's reference
+ * `torch.argsort(depths[visible], stable=True)`). LSD radix sort on the depth bits, four 8-bit
+ * passes, each skipped when all keys share that byte: linear time, no comparison sort.
+ * Returns the number of rendered Gaussians (entries written), or -1 when out of memory.
+ */
+int64_t gs_depth_order(int64_t n, const float *depths, const float *radii, int64_t *order) {
+    int64_t m = 0;
+    uint32_t *keys = (uint32_t *)malloc(sizeof(uint32_t) * 2 * (size_t)(n > 0 ? n : 1));
+    int64_t *buf = (int64_t *)malloc(sizeof(int64_t) * (size_t)(n > 0 ? n : 1));
+    if (!keys || !buf) {
+        free(keys);
+        free(buf);
+        return -1;
+    }
+    for (int64_t g = 0; g < n; ++g)
+        if (radii[2 * g] > 0.0f && radii[2 * g + 1] > 0.0f) {
+            keys[m] = float_key(depths[g]);
+            order[m++] = g;
+        }
+    uint32_t *k_in = keys, *k_out = keys + m;
+    int64_t *o_in = order, *o_out = buf;
+    for (int shift = 0; shift < 32; shift += 8) {
+        int64_t count[257] = {0};
+        for (int64_t i = 0; i < m; ++i) count[((k_in[i] >> shift) & 0xFF) + 1] += 1;
+        if (m == 0 || count[((k_in[0] >> shift) & 0xFF) + 1] == m) continue; /* one bucket: already in order */
+        for (int b = 0; b < 256; ++b) count[b + 1] += count[b];
+        for (int64_t i = 0; i < m; ++i) {
+            const int64_t dst = count[(k_in[i] >> shift) & 0xFF]++;
+            k_out[dst] = k_in[i];
+            o_out[dst] = o_in[i];
+        }
+        uint32_t *kt = k_in;
+        k_in = k_out, k_out = kt;
+        int64_t *ot = o_in;
+        o_in = o_out, o_out = ot;
+    }
+    if (o_in != order) memcpy(order, o_in, sizeof(int64_t) * (size_t)m);
+    free(keys);
+    free(buf);
+    return m;
+}
+
 /*
  * Bin Gaussians into tiles. `order` [n] lists Gaussian indices front to back; a Gaussian with a
  * zero radius is culled.
