@@ -17,10 +17,12 @@ include: "workflow/rules/data.smk"
 include: "workflow/rules/gs.smk"
 include: "workflow/rules/reward.smk"
 include: "workflow/rules/experiment.smk"
+include: "workflow/rules/evaluation.smk"
 include: "workflow/rules/variants.smk"
 
 
 rule all:
     input:
         [path_of(name) for name in JOBS],
+        "results/paper",
     default_target: True

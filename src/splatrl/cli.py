@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -92,6 +93,36 @@ def _plan(args) -> int:
     return 1 if corrupt else 0
 
 
+PUBLISHED_SUFFIXES = (".png", ".pdf", ".csv", ".md", ".json")
+
+
+def _publish(args) -> int:
+    """Copy the tables, figures and their numbers of finished stage folders into one plain folder
+    (``results/paper``), written aside and renamed into place; ``sources.json`` says which
+    stage folder each file came from. Names must not clash."""
+    import shutil
+
+    out = Path(args.to)
+    tmp = out.parent / f".tmp-{out.name}-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    sources: dict[str, str] = {}
+    for folder in map(Path, args.folders):
+        if not (folder / "stage.json").is_file():
+            raise FileNotFoundError(f"publish: {folder} is not a finished stage folder (no stage.json)")
+        for f in sorted(folder.iterdir()):
+            if f.is_file() and f.suffix in PUBLISHED_SUFFIXES and f.name not in ("stage.json", "timings.json"):
+                if f.name in sources:
+                    raise ValueError(f"publish: {f.name} comes from both {sources[f.name]} and {folder}")
+                shutil.copyfile(f, tmp / f.name)
+                sources[f.name] = str(folder)
+    (tmp / "sources.json").write_text(json.dumps(sources, indent=2, sort_keys=True))
+    shutil.rmtree(out, ignore_errors=True)
+    os.replace(tmp, out)
+    print(out)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="splatrl", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True, metavar="<stage>|plan")
@@ -112,6 +143,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("plan", help="print every job's content key and folder")
     common(sp)
     sp.set_defaults(func=_plan)
+    sp = sub.add_parser("publish", help="copy tables and figures of stage folders into one folder (results/paper)")
+    sp.add_argument("folders", nargs="+", help="finished stage folders")
+    sp.add_argument("--to", required=True, help="destination folder (replaced)")
+    sp.set_defaults(func=_publish)
     return p
 
 

@@ -69,6 +69,9 @@ class Stage:
         return importlib.import_module(self.module).run
 
 
+MODELS = ("coarse", "coverage_31", "random_31", "splatrl_31", "splatrl_62")
+"""The GS models the experiment compares (job-name suffixes; refine variants are these with '-')."""
+
 STAGES: dict[str, Stage] = {
     s.name: s
     for s in [
@@ -128,6 +131,35 @@ STAGES: dict[str, Stage] = {
             inputs=("dataset", "captures_1"),
             optional=("captures_2",),
             doc="GS model from scratch on the coarse set plus one or two capture sets",
+        ),
+        Stage(
+            "mesh",
+            reads=("mesh",),
+            inputs=("target", "dataset"),
+            optional=("gs",),
+            doc="TSDF mesh of a GS model's depth at fixed full-sphere views (without gs: the ground-truth floor)",
+        ),
+        Stage(
+            "metrics",
+            reads=("metrics", "seed"),
+            inputs=("mesh", "target", "dataset"),
+            optional=("gs",),
+            doc="Chamfer, HD95, HD (/ D), withheld-wing distances and completeness, F-score, held-out PSNR",
+        ),
+        Stage(
+            "table1",
+            reads=(),
+            inputs=(*(f"metrics_{m}" for m in MODELS + ("gt_floor",)), *(f"gs_{m}" for m in MODELS if m != "random_31"),
+                    "target", "dataset", "rollout_coverage", "rollout_splatrl_1", "rollout_splatrl_2", "control_random"),
+            doc="the paper's Table 1 as measured, beside the published rows; Fig. 8 depth maps",
+        ),
+        Stage(
+            "figures",
+            reads=("env", "coverage"),
+            inputs=(*(f"psnr_grid_{m}" for m in MODELS if m != "random_31"), "rollout_coverage", "rollout_splatrl_1",
+                    "rollout_splatrl_2", "dataset"),
+            optional=("psnr_grid_random_31", "control_random"),
+            doc="the paper's Figures 3-7 (trajectories, captures, illumination, held-out PSNR change)",
         ),
     ]
 }
@@ -332,6 +364,28 @@ def experiment(cfg: dict, jobs: dict[str, Job]) -> None:
     # Per-direction PSNR of every refined model on the same lattice (Fig. 7).
     for name in ("coverage_31", "random_31", "splatrl_62"):
         jobs[f"psnr_grid_{name}"] = make_job("psnr_grid", cfg, gs=jobs[f"refine_{name}"], **common)
+    evaluation(cfg, jobs)
+
+
+def evaluation(cfg: dict, jobs: dict[str, Job]) -> None:
+    """Add the evaluation to ``jobs``: a TSDF mesh and metrics per model and for the ground-truth
+    floor, Table 1 and the figures."""
+    common = {"target": jobs["target"], "dataset": jobs["dataset"]}
+    gs = {m: jobs["coarse_gs" if m == "coarse" else f"refine_{m}"] for m in MODELS}
+    grids = {m: jobs["psnr_grid" if m == "coarse" else f"psnr_grid_{m}"] for m in MODELS}
+    jobs["mesh_gt_floor"] = make_job("mesh", cfg, **common)
+    jobs["metrics_gt_floor"] = make_job("metrics", cfg, mesh=jobs["mesh_gt_floor"], **common)
+    for m in MODELS:
+        jobs[f"mesh_{m}"] = make_job("mesh", cfg, gs=gs[m], **common)
+        jobs[f"metrics_{m}"] = make_job("metrics", cfg, mesh=jobs[f"mesh_{m}"], gs=gs[m], **common)
+    rollouts = {r: jobs[r] for r in ("rollout_coverage", "rollout_splatrl_1", "rollout_splatrl_2", "control_random")}
+    jobs["table1"] = make_job(
+        "table1", cfg, **common, **rollouts,
+        **{f"metrics_{m}": jobs[f"metrics_{m}"] for m in MODELS + ("gt_floor",)},
+        **{f"gs_{m}": gs[m] for m in MODELS if m != "random_31"},
+    )  # fmt: skip
+    jobs["figures"] = make_job("figures", cfg, dataset=jobs["dataset"], **rollouts,
+                               **{f"psnr_grid_{m}": grids[m] for m in MODELS})
 
 
 def all_jobs(jobs: dict[str, Job]) -> dict[tuple[str, str], Job]:
