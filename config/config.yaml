@@ -146,7 +146,8 @@ mesh:                         # TSDF meshes (paper: TSDF fusion of GS depth; it 
   depth: median               # median | expected: on the default coarse model median gave the same Chamfer, HD 0.112
                               # vs 0.164 D, F 0.600 vs 0.561, 5.8 vs 9.8 % of mesh points > 5 cm inside the bus
                               # (expected depth lands between a semi-transparent front and the surface behind)
-  median_bins: 16             # depth bins of the median over [range - r, range + r]; 32 measured the same at 2x the time
+  median_bins: 16             # depth bins of the median over [range - r, range + r] (2 raster passes; 8 bins: 1 pass,
+                              # F-score 0.595 vs 0.600 on the default coarse model; 32 bins: the same at 2.4x the time)
   alpha_threshold: 0.5        # GS pixels with accumulated opacity below this are not fused
   voxel_size: 0.005           # x D = 8.9 mm, about half the 128-px pixel footprint at the target
   truncation: 0.015           # x D, 3 voxels; the ground-truth floor is 0.0022 D Chamfer with these

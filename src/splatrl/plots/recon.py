@@ -44,7 +44,8 @@ def plot_depth_sheet(depths, titles, path: Path, suptitle: str | None = None, co
     rows = int(np.ceil(V / cols))
     lo, hi = _depth_range(list(depths))
     cmap = plt.get_cmap("viridis").with_extremes(bad="black")
-    fig, axes = plt.subplots(rows, cols, figsize=(1.6 * cols + 0.8, 1.6 * rows + 0.5), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(1.6 * cols + 0.8, 1.6 * rows + 0.5), squeeze=False,
+                             layout="constrained")  # fmt: skip
     im = None
     for k, ax in enumerate(axes.flat):
         ax.set_xticks([])
@@ -80,7 +81,8 @@ def plot_mesh_distance(images: list[dict], titles: list[str], path: Path, vmax: 
     if not (vmax > 0 and span > 0):
         raise ValueError(f"vmax and span must be positive, got vmax={vmax}, span={span}")
     cmap = plt.get_cmap("magma_r")
-    fig, axes = plt.subplots(1, len(images), figsize=(2.6 * len(images) + 0.9, 3.0), squeeze=False)
+    fig, axes = plt.subplots(1, len(images), figsize=(2.6 * len(images) + 0.9, 3.0), squeeze=False,
+                             layout="constrained")  # fmt: skip
     for ax, img, title in zip(axes[0], images, titles):
         d = np.nan_to_num(img["distance"] / span, nan=0.0)
         rgb = cmap(np.clip(d / vmax, 0, 1))[..., :3] * (0.3 + 0.7 * img["shade"][..., None])
@@ -114,7 +116,8 @@ def plot_fig8(rows: dict[str, np.ndarray], col_titles: list[str], path: Path, su
         if np.asarray(rows[n]).ndim != 3 or len(rows[n]) != V:
             raise ValueError(f"plot_fig8: row {n!r} has shape {np.shape(rows[n])}, expected {V} depth maps")
     cmap = plt.get_cmap("viridis").with_extremes(bad="black")
-    fig, axes = plt.subplots(len(names), V, figsize=(2.1 * V + 1.3, 2.0 * len(names) + 0.5), squeeze=False)
+    fig, axes = plt.subplots(len(names), V, figsize=(2.1 * V + 1.3, 2.0 * len(names) + 0.5), squeeze=False,
+                             layout="constrained")  # fmt: skip
     for c in range(V):
         lo, hi = _depth_range([np.asarray(rows[n][c]) for n in names])
         for r, n in enumerate(names):

@@ -39,9 +39,10 @@ class MeshConfig(Section):
     behind lands in between. The ground-truth floor fuses the ray tracer's depth."""
     median_bins: int = 16
     """Depth bins over [range - r, range + r] (r: the target's bounding radius) for the median
-    depth, >= 2 (each bin costs two composited channels; the rasterizer blends 15 per pass, so 32
-    bins take 3 passes). 16 bins are 13 cm deep at the default target: front and back of the bus
-    (0.79 m) never share one; 32 bins measured the same surface metrics at twice the time."""
+    depth, >= 2 (B bins cost 2B - 2 composited channels; the rasterizer blends 15 per pass, so 16
+    bins take 2 passes, 8 bins 1). 16 bins are 13 cm deep at the default target: front and back of
+    the bus (0.79 m) never share one. On the default coarse model (96 views, 128 px, 2 cores):
+    16 bins 8.4 s, F-score 0.600; 8 bins 4.2 s, 0.595; 32 bins 20 s, 0.600."""
     alpha_threshold: float = 0.5
     """Pixels of a GS depth map whose accumulated opacity α is below this are left out, in (0, 1)."""
     voxel_size: float = 0.005

@@ -42,13 +42,15 @@ def gt_depth_maps(target, viewmats, Ks, width: int, height: int) -> np.ndarray:
 
 
 def _bin_channels(z: "torch.Tensor", edges: np.ndarray) -> "torch.Tensor":
-    """Per-Gaussian channels [N, 2B] for camera depths ``z`` [N]: (indicator, z·indicator) of the
-    depth bin each Gaussian falls in (``edges`` [B+1]; depths outside go to the end bins)."""
+    """Per-Gaussian channels [N, 2B-2] for camera depths ``z`` [N]: the indicator and z·indicator
+    of the depth bin each Gaussian falls in (``edges`` [B+1]; depths outside go to the end bins),
+    for bins 0..B-2. The last bin's composite follows from the rasterizer's accumulated opacity
+    and expected depth, so it needs no channels."""
     import torch
 
     B = len(edges) - 1
     idx = torch.bucketize(z, torch.as_tensor(edges[1:-1], dtype=z.dtype), right=True)  # 0..B-1
-    ind = torch.nn.functional.one_hot(idx, B).to(z.dtype)
+    ind = torch.nn.functional.one_hot(idx, B).to(z.dtype)[:, : B - 1]
     return torch.cat([ind, ind * z[:, None]], 1)
 
 
@@ -57,7 +59,9 @@ def median_depth(model, viewmat, K, width: int, height: int, z_lo: float, z_hi: 
 
     The composited weights w_i = T_i α_i of each pixel form its depth distribution (they sum to the
     accumulated opacity α). The Gaussians are put into ``bins`` depth bins over [z_lo, z_hi] [m];
-    the rasterizer composites each bin's weight and weighted depth as colour channels (15 per pass).
+    the rasterizer composites each bin's weight and weighted depth as colour channels (15 per pass;
+    the last bin's are the totals α and α·expected depth minus the other bins', so 16 bins take
+    two passes).
     The median bin is the first whose cumulative weight reaches α/2; the depth returned is that
     bin's weighted mean depth. Unlike the expected depth Σ w_i z_i / α, this does not land between
     a semi-transparent front surface and the surface behind it.
@@ -75,21 +79,23 @@ def median_depth(model, viewmat, K, width: int, height: int, z_lo: float, z_hi: 
         edges = np.linspace(z_lo, z_hi, bins + 1)
         chans = _bin_channels(z, edges)
         args = (model.quats.detach(), model.scales.detach(), model.opacities.detach())
-        parts, alpha = [], None
+        parts = []
         for c0 in range(0, chans.shape[1], MAX_CHANNELS):
             out = rasterize(means, *args, chans[:, c0 : c0 + MAX_CHANNELS].contiguous(), vm, np.asarray(K),
                             width, height, backend=model.backend)  # fmt: skip
             parts.append(out["rgb"])
-            alpha = out["alpha"][..., 0]
-        img = torch.cat(parts, -1).numpy()  # [H,W,2B]
-    alpha = alpha.numpy().astype(np.float32)
-    w, m = img[..., :bins], img[..., bins:]
+        img = torch.cat(parts, -1).numpy().astype(np.float64)  # [H,W,2B-2]
+        alpha = out["alpha"][..., 0].numpy().astype(np.float64)
+        total_m = alpha * out["depth"][..., 0].numpy()  # Σ w_i z_i over all bins
+    w, m = img[..., : bins - 1], img[..., bins - 1 :]
+    w = np.concatenate([w, np.maximum(alpha - w.sum(-1), 0.0)[..., None]], -1)
+    m = np.concatenate([m, np.maximum(total_m - m.sum(-1), 0.0)[..., None]], -1)
     cum = np.cumsum(w, axis=-1)
     b = np.argmax(cum >= 0.5 * alpha[..., None], axis=-1)
     wb = np.take_along_axis(w, b[..., None], -1)[..., 0]
     mb = np.take_along_axis(m, b[..., None], -1)[..., 0]
-    depth = np.where((alpha > 0) & (wb > 0), mb / np.maximum(wb, 1e-12), 0.0).astype(np.float32)
-    return depth, alpha
+    depth = np.where((alpha > 0) & (wb > 1e-6), mb / np.maximum(wb, 1e-12), 0.0).astype(np.float32)
+    return depth, alpha.astype(np.float32)
 
 
 def gs_depth_maps(model, viewmats, Ks, width: int, height: int, mode: str, alpha_threshold: float,
