@@ -136,6 +136,29 @@ def test_snakemake_dry_run_stops_on_a_cross_field_rule(tmp_path):
     assert not (tmp_path / "results").exists()
 
 
+def test_snakemake_sigkill_then_documented_recovery(tmp_path):
+    """SIGKILL of Snakemake and its job mid-stage: the rerun stops on Snakemake's lock; the README's
+    recovery (``snakemake --unlock && snakemake ...``) finishes the stage and removes the partial folder."""
+    shutil.copytree(ROOT / "config", tmp_path / "config")
+    env = dict(os.environ, PATH=str(Path(sys.executable).parent) + os.pathsep + os.environ.get("PATH", ""))
+    sm = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(tmp_path)]
+    (tmp_path / "slow.yaml").write_text("dataset: {n_train: 400, width: 64, height: 64}\n")  # caught mid-stage
+    run = [*sm, "--cores", "2", "dataset", "--configfile", "config/tiny.yaml", "slow.yaml"]
+    proc = subprocess.Popen(run, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+    tmp = _wait_for_rendering(tmp_path / "results", proc, timeout=300)
+    os.killpg(proc.pid, signal.SIGKILL)  # Snakemake and the job it runs
+    proc.wait(timeout=30)
+    locked = subprocess.run(run, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert locked.returncode != 0 and "--unlock" in locked.stdout + locked.stderr
+    unlock = subprocess.run([*sm, "--unlock"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert unlock.returncode == 0, unlock.stdout + unlock.stderr
+    again = subprocess.run(run, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
+    (folder,) = list((tmp_path / "results" / "dataset").iterdir())
+    assert not tmp.exists() and verify_stage_folder(folder)["stage"] == "dataset"
+
+
 def test_second_runner_of_a_job_returns_the_first_ones_folder(tmp_path, base_config, monkeypatch):
     """Two runners of one job: the one that finishes second drops its folder instead of failing
     on the rename (Directory not empty)."""
@@ -257,7 +280,7 @@ def test_two_runs_are_byte_identical_except_timings(tiny_runs):
     a, b = tiny_runs
     for stage in ("target", "dataset", "coarse_gs", "psnr_grid", "reward_model"):
         fa, fb = _folder(a, stage), _folder(b, stage)
-        assert fa.name == fb.name, stage
+        assert fa.name == fb.name, f"{stage}: keys differ (was the package's source edited between the runs?)"
         names = sorted(p.relative_to(fa).as_posix() for p in fa.rglob("*") if p.is_file())
         assert names == sorted(p.relative_to(fb).as_posix() for p in fb.rglob("*") if p.is_file()), stage
         assert "timings.json" in names and "stage.json" in names

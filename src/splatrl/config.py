@@ -349,6 +349,28 @@ def _coast_range(tau_max, tau_min):
     return f"must be >= env.tau_min_s ({tau_min})" if tau_max < tau_min else None
 
 
+@cross_rule("ppo.batch_size", "ppo.n_envs", "ppo.n_steps")
+def _minibatch_in_rollout(batch, n_envs, n_steps):
+    """ppo.batch_size <= ppo.n_envs * ppo.n_steps (a minibatch is part of one rollout)"""
+    if batch > n_envs * n_steps:
+        return f"exceeds the rollout of ppo.n_envs * ppo.n_steps = {n_envs * n_steps} decisions"
+    return None
+
+
+@cross_rule("mesh.truncation", "mesh.voxel_size")
+def _truncation_covers_voxel(truncation, voxel):
+    """mesh.truncation >= mesh.voxel_size (the TSDF band spans at least one voxel)"""
+    return f"must be >= mesh.voxel_size ({voxel})" if truncation < voxel else None
+
+
+@cross_rule("metrics.withheld_part")
+def _withheld_part_is_a_part(part):
+    """metrics.withheld_part is a part label of the target (splatrl.target.spacecraft.LABEL_NAMES)"""
+    from splatrl.target.spacecraft import LABEL_NAMES  # the part names live with the geometry
+
+    return f"is not a part of the target; parts: {', '.join(LABEL_NAMES)}" if part not in LABEL_NAMES else None
+
+
 # --------------------------------------------------------------------------------------------------
 # One spelling per number (job keys)
 
