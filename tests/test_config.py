@@ -94,6 +94,18 @@ def test_schema_and_typed_configs_agree(base_config):
         cls()  # the paper defaults are valid values
 
 
+def test_typed_defaults_are_the_paper_scale_config(repo_root):
+    """The dataclass defaults (for library calls such as ``GSConfig()``) are the values of
+    config/config.yaml + config/paper.yaml: one set of paper-scale values, checked here."""
+    import dataclasses
+
+    cfg = load_config([repo_root / "config" / "config.yaml", repo_root / "config" / "paper.yaml"])
+    for section, cls in _section_classes().items():
+        defaults = {f.name: getattr(cls(), f.name) for f in dataclasses.fields(cls)}
+        defaults = {k: list(v) if isinstance(v, tuple) else v for k, v in defaults.items()}
+        assert defaults == cfg[section], section
+
+
 def test_typed_sections_state_no_checks_of_their_own():
     """The schema and the rule table are the only validators: no typed section defines its own
     ``__post_init__`` checks (one that converts values calls the base class first)."""

@@ -10,8 +10,9 @@ Each configuration fact has one home:
   ``reward_model.val_contexts``, ...): the table :data:`CROSS_RULES` below, one function per rule,
   registered with :func:`cross_rule`.
 * **Values**: the config files (``config/config.yaml`` and its overlays). The schema requires every
-  key, so no default hides in code; the typed sections' dataclass defaults are the paper's values
-  for library calls (``GSConfig()``) and are checked by the same schema and rules.
+  key, so no default hides in code for a run. The typed sections' dataclass defaults (for library
+  calls such as ``GSConfig()``) are the paper-scale values, ``config.yaml`` + ``paper.yaml``; a
+  test keeps them equal, and the same schema and rules check them.
 
 The typed sections (:class:`Section` subclasses such as ``GSConfig``) carry no checks of their
 own: constructing one validates its values against its schema section and the section's own

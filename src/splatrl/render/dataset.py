@@ -52,12 +52,13 @@ class DatasetConfig(Section):
     """Training images over the lit contexts (paper: 720)."""
     withheld_fraction: float = 5.0 / 6.0
     """Fraction of the view sphere withheld around the +wing (paper: 5/6). 0 withholds nothing."""
-    width: int = 128
-    height: int = 128
+    width: int = 256
+    """Image width [px]; the paper states none (256: config/paper.yaml; config.yaml: 128 for 2 cores)."""
+    height: int = 256
     camera_distance_m: float = 20.0
     """Camera range for dataset images; with zoom framing it only sets perspective strength."""
-    n_eval_per_context: int = 8
-    """Evaluation views per lit context, over the full sphere."""
+    n_eval_per_context: int = 16
+    """Evaluation views per lit context, over the full sphere (config/paper.yaml: 16)."""
     eval_seed: int = 12345
     """Seed of the evaluation set (fixed so every dataset shares it)."""
 
