@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import pytest
 
 from splatrl.config import ConfigError, deep_update, load_config, validate
@@ -151,6 +153,9 @@ INVALID = {
                                  "0..23"),
     "val_contexts_leave_none": ({"dataset": {"n_sun_contexts": 2}, "reward_model": {"val_contexts": [0, 1]}},
                                 "reward_model.val_contexts", "none left"),
+    "val_contexts_hold_out_every_lit_one": ({"dataset": {"n_sun_contexts": 8},
+                                             "reward_model": {"val_contexts": [0, 1, 2, 6, 7]}},
+                                            "reward_model.val_contexts", "eclipse only"),
     "integral_float_for_integer": ({"dataset": {"n_train": 150.0}}, "dataset.n_train", "integer"),
     "nan_number": ({"gs": {"lr_means": float("nan")}}, "gs.lr_means", "finite number"),
     "bool_for_integer": ({"seed": True}, "seed", "integer"),
@@ -218,6 +223,17 @@ def test_typed_section_uses_the_same_checks():
         PSNRGridConfig(psnr_low_db=40.0)
     with pytest.raises(ConfigError, match=r"'gs.iteration': unknown key for GSConfig; valid keys: iterations"):
         GSConfig.from_dict({"iteration": 3})
+    # Facts that used to sit in only one of schema and dataclass now hold in both uses.
+    from splatrl.env import EnvConfig
+    from splatrl.render.dataset import DatasetConfig
+
+    with pytest.raises(ConfigError, match=r"'dataset.n_sun_contexts': 1 is less than the minimum of 2"):
+        DatasetConfig(n_sun_contexts=1)
+    with pytest.raises(ConfigError, match=r"'env.r_inspect_m'.*env.r_collision_m"):
+        validate(deep_update(load_config([Path(__file__).parents[1] / "config" / "config.yaml"]),
+                             {"env": {"r_inspect_m": 0.5}}))
+    with pytest.raises(ConfigError, match=r"'env.r_inspect_m'"):
+        EnvConfig(r_inspect_m=0.5)
 
 
 def test_gs_enums_match_the_code():

@@ -318,6 +318,22 @@ def _val_contexts_in_range(val, n):
     return None
 
 
+@cross_rule("reward_model.val_contexts", "dataset.n_sun_contexts", "orbit")
+def _lit_context_left_to_fit(val, n, orbit):
+    """at least one lit Sun context (orbit geometry) is not in reward_model.val_contexts"""
+    from splatrl.orbit import OrbitConfig  # eclipse geometry lives with the orbit and the dataset
+    from splatrl.render.dataset import sun_contexts
+
+    try:
+        contexts = sun_contexts(n, OrbitConfig.from_dict(orbit))
+    except ConfigError:
+        return None  # the orbit section's own error is reported by the schema
+    lit = [c["index"] for c in contexts if not c["eclipse"]]
+    if lit and set(lit) <= set(val):
+        return f"holds out every lit Sun context {lit}: the reward model would be fit to eclipse only"
+    return None
+
+
 @cross_rule("env.r_inspect_m", "env.r_collision_m")
 def _inspect_beyond_collision(r_insp, r_coll):
     """env.r_inspect_m > env.r_collision_m"""
