@@ -136,9 +136,12 @@ def test_snakemake_dry_run_stops_on_a_cross_field_rule(tmp_path):
     assert not (tmp_path / "results").exists()
 
 
-def test_snakemake_sigkill_then_documented_recovery(tmp_path):
-    """SIGKILL of Snakemake and its job mid-stage: the rerun stops on Snakemake's lock; the README's
-    recovery (``snakemake --unlock && snakemake ...``) finishes the stage and removes the partial folder."""
+@pytest.mark.parametrize("sig", ["SIGKILL", "SIGTERM"])
+def test_snakemake_killed_mid_stage_then_documented_recovery(tmp_path, sig):
+    """Snakemake and its job killed mid-stage. SIGKILL: the rerun stops on Snakemake's lock and the
+    README's recovery (``snakemake --unlock && snakemake ...``) finishes the stage, removing the
+    partial folder. SIGTERM: Snakemake unlocks itself and the job removes its folder; a plain
+    rerun finishes."""
     shutil.copytree(ROOT / "config", tmp_path / "config")
     env = dict(os.environ, PATH=str(Path(sys.executable).parent) + os.pathsep + os.environ.get("PATH", ""))
     sm = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(tmp_path)]
@@ -147,12 +150,19 @@ def test_snakemake_sigkill_then_documented_recovery(tmp_path):
     proc = subprocess.Popen(run, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             start_new_session=True)
     tmp = _wait_for_rendering(tmp_path / "results", proc, timeout=300)
-    os.killpg(proc.pid, signal.SIGKILL)  # Snakemake and the job it runs
-    proc.wait(timeout=30)
-    locked = subprocess.run(run, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
-    assert locked.returncode != 0 and "--unlock" in locked.stdout + locked.stderr
-    unlock = subprocess.run([*sm, "--unlock"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
-    assert unlock.returncode == 0, unlock.stdout + unlock.stderr
+    os.killpg(proc.pid, getattr(signal, sig))  # Snakemake and the job it runs
+    proc.wait(timeout=60)
+    if sig == "SIGKILL":
+        locked = subprocess.run(run, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+        assert locked.returncode != 0 and "--unlock" in locked.stdout + locked.stderr
+        unlock = subprocess.run([*sm, "--unlock"], cwd=tmp_path, env=env, capture_output=True, text=True,
+                                timeout=300)
+        assert unlock.returncode == 0, unlock.stdout + unlock.stderr
+    else:
+        t0 = time.time()
+        while tmp.exists() and time.time() - t0 < 60:  # the job's SIGTERM cleanup
+            time.sleep(0.1)
+        assert not tmp.exists()
     again = subprocess.run(run, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
     (folder,) = list((tmp_path / "results" / "dataset").iterdir())
