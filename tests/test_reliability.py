@@ -350,9 +350,9 @@ def test_truncated_gaussian_model_names_file_and_stage(tiny_runs, tmp_path):
         GaussianModel.load(gs / "model.pt")
 
 
-@pytest.mark.parametrize("damage", ["truncate", "garbage", "empty", "wrong_arrays"])
+@pytest.mark.parametrize("damage", ["truncate", "garbage", "empty", "wrong_arrays", "nan_weights"])
 def test_damaged_reward_model_names_file_and_stage(tiny_runs, tmp_path, damage):
-    from splatrl.reward.model import SHRewardModel
+    from splatrl.reward.model import MODEL_FORMAT, SHRewardModel
 
     rm = _copy_stage(tiny_runs, tmp_path, "reward_model")
     path = rm / "reward_model.npz"
@@ -362,9 +362,13 @@ def test_damaged_reward_model_names_file_and_stage(tiny_runs, tmp_path, damage):
         path.write_bytes(b"\x93NUMPY" + os.urandom(200))
     elif damage == "empty":
         path.write_bytes(b"")
-    else:
+    elif damage == "wrong_arrays":
         with open(path, "wb") as f:
-            np.savez(f, format=np.array("splatrl.SHRewardModel/1"), degree=np.array(2))
+            np.savez(f, format=np.array(MODEL_FORMAT), degree=np.array(2))  # no weights
+    else:
+        model = SHRewardModel.load(path)
+        model.weights[0][0, 0] = np.nan
+        model.save(path)
     with pytest.raises(StageFileError) as e:
         SHRewardModel.load(path)
     assert str(path) in str(e.value) and "stage 'reward_model'" in str(e.value)
@@ -375,6 +379,13 @@ def test_damaged_psnr_grid_and_target_name_file_and_stage(tiny_runs, tmp_path):
     from splatrl.target import load_target
 
     grid = _copy_stage(tiny_runs, tmp_path, "psnr_grid")
+    import pandas as pd
+
+    table = pd.read_csv(grid / "psnr_grid.csv")
+    table.loc[(~table["eclipse"].astype(bool)).to_numpy().nonzero()[0][0], "reward"] = np.inf
+    table.to_csv(grid / "psnr_grid.csv", index=False)
+    with pytest.raises(StageFileError, match=r"non-finite reward.*stage 'psnr_grid'"):
+        load_psnr_grid(grid)
     (grid / "psnr_grid.csv").write_text("context,psnr\n1,2\n")
     with pytest.raises(StageFileError, match=r"psnr_grid\.csv is not a PSNR-grid table.*missing column"):
         load_psnr_grid(grid)

@@ -34,6 +34,11 @@ def load_psnr_grid(path: Path) -> pd.DataFrame:
     if table.empty:
         raise stage_file_error(path, expected, "it has no rows")
     table["eclipse"] = table["eclipse"].astype(bool)
+    lit = ~table["eclipse"].to_numpy()
+    bad = lit & ~np.isfinite(table["reward"].to_numpy(dtype=float))  # eclipse rows have NaN PSNR by design
+    if bad.any():
+        raise stage_file_error(path, expected + " with a finite reward in every lit row",
+                               f"{int(bad.sum())} lit row(s) with a non-finite reward, first at row {int(np.argmax(bad))}")
     return table
 
 

@@ -225,6 +225,9 @@ class SHRewardModel(SHRewardField):
                     raise stage_file_error(path, expected, f"format {fmt!r}")
                 n = sum(1 for k in z.files if k.startswith("W"))
                 gate = float(z["eclipse_gate"])
+                bad = [k for k in z.files if k[0] in "Wb" and not np.isfinite(z[k]).all()]
+                if bad:
+                    raise stage_file_error(path, expected, f"non-finite weights in {bad}")
                 return cls(
                     [z[f"W{k}"] for k in range(n)],
                     [z[f"b{k}"] for k in range(n)],
@@ -233,7 +236,7 @@ class SHRewardModel(SHRewardField):
                 )
             except StageFileError:
                 raise
-            except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as e:
+            except (OSError, KeyError, IndexError, ValueError, EOFError, zipfile.BadZipFile) as e:
                 raise stage_file_error(path, expected, e) from e
 
 
