@@ -119,3 +119,32 @@ def test_missing_input_is_a_clear_error(tmp_path, base_config):
 def test_every_stage_names_an_importable_function():
     for s in STAGES.values():
         assert callable(s.func), s.name
+
+
+def test_plan_of_a_config_without_a_read_key_is_a_config_error(base_config):
+    """A stage reading a key the config lacks fails with ConfigError naming it (not a KeyError)."""
+    from splatrl.config import ConfigError
+
+    cfg = deep_update(base_config, {})
+    del cfg["reward_model"]
+    with pytest.raises(ConfigError, match=r"config key 'reward_model' is required by a stage"):
+        plan(cfg)
+
+
+def test_config_slice_is_canonical(base_config):
+    """The slice a job runs with (and hashes) spells every number-typed value as a float."""
+    job = plan(deep_update(base_config, {"psnr_grid": {"psnr_low_db": 20, "psnr_high_db": 35}}))["psnr_grid"]
+    assert job.cfg["psnr_grid"]["psnr_low_db"] == 20.0 and type(job.cfg["psnr_grid"]["psnr_low_db"]) is float
+    assert type(job.cfg["psnr_grid"]["n_views"]) is int
+
+
+def test_stage_json_is_the_same_for_any_results_root(tmp_path, base_config):
+    """stage.json names inputs as <stage>/<key>, so two results roots give identical records."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    jobs = plan(base_config)
+    for root in (a, b):
+        run_spec(jobs["target"].spec(root))
+    ra = (jobs["target"].path(a) / "stage.json").read_bytes()
+    assert ra == (jobs["target"].path(b) / "stage.json").read_bytes()
+    spec = jobs["dataset"].spec(a)
+    assert spec["inputs"]["target"].endswith(f"target/{jobs['target'].key}")
