@@ -84,7 +84,7 @@ def test_initial_coverage_matches_reference_and_ignores_eclipse():
 
 
 def test_high_latitude_waypoints_need_an_out_of_plane_sun():
-    # DESIGN.md: with the Sun in the orbital plane, waypoints above 60° latitude never pass the 60° test.
+    # docs/conventions.md: with the Sun in the orbital plane, waypoints above 60° latitude never pass the 60° test.
     nu = np.linspace(0, 2 * np.pi, 360, endpoint=False)
     views = E.fibonacci_waypoints(100)
     v = np.repeat(views, len(nu), axis=0)  # every waypoint seen head-on under every Sun

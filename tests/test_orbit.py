@@ -91,7 +91,7 @@ def test_sun_direction_body_rotates_with_true_anomaly():
 
 def test_eclipse_fraction_and_entry_exit():
     frac = eclipse_fraction(400e3)
-    assert 0.37 < frac < 0.40  # DESIGN.md: ≈ 0.39 at 400 km, Sun in plane
+    assert 0.37 < frac < 0.40  # docs/conventions.md: ≈ 0.39 at 400 km, Sun in plane
     entry, exit_ = eclipse_intervals(400e3)
     assert entry < math.pi < exit_  # centred on the anti-Sun point
     assert exit_ - entry == pytest.approx(2 * math.pi * frac)

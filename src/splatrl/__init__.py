@@ -1,9 +1,13 @@
 """splatrl: reconstruction-driven reinforcement learning for satellite inspection.
 
-Subpackages follow the paper's concepts: ``orbit`` (HCW dynamics, Sun, eclipse), ``target``
-(procedural spacecraft), ``render`` (ground-truth ray tracer and cameras), ``gs`` (Gaussian
-splatting), ``reward`` (PSNR grid and Sun-conditioned SH model), ``env`` (Gymnasium inspection
-environments), ``rl`` (sMDP PPO), ``recon`` (TSDF meshing and metrics), ``plots``, ``stats``.
+Layers, lowest first (a package imports only lower layers; ``tests/test_architecture.py``):
+``core`` (SH basis, image PSNR, JSON, guards, stage files) · ``config`` (YAML, schema, typed
+sections) · ``orbit`` (HCW dynamics, Sun, eclipse), ``target`` (procedural spacecraft) ·
+``render`` (ground-truth ray tracer, cameras, datasets) · ``gs`` (Gaussian splatting) · ``reward``
+(PSNR grid, Sun-conditioned SH maps) · ``env`` (Gymnasium inspection sMDPs) · ``rl`` (sMDP PPO,
+rollouts, capture sets), ``recon`` (TSDF meshes, surface metrics) · ``plots`` · ``stages`` (one
+module per pipeline stage) · ``pipeline`` (registry, content keys) · ``cli``.
+Conventions (frames, cameras, Gaussians, SH order, target geometry, keys): ``docs/conventions.md``.
 """
 
 __version__ = "0.1.0"

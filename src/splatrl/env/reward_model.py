@@ -28,7 +28,7 @@ class RewardModel(Protocol):
         ...
 
     def coefficients(self, sun_dirs: np.ndarray) -> np.ndarray:
-        """Degree-4 real-SH coefficients ĉ(s), shape [N, 25] (DESIGN.md order), for ``sun_dirs`` [N, 3]."""
+        """Degree-4 real-SH coefficients ĉ(s), shape [N, 25] (docs/conventions.md order), for ``sun_dirs`` [N, 3]."""
         ...
 
 
@@ -52,7 +52,7 @@ def _sh_gains(legendre: np.ndarray) -> np.ndarray:
 class SyntheticRewardModel:
     """Analytic Sun-dependent reconstruction-error field, band-limited to degree 4 real SH.
 
-    The field mimics what the coarse GS model gets wrong (DESIGN.md target geometry):
+    The field mimics what the coarse GS model gets wrong (docs/conventions.md, target geometry):
 
         f(s, v) = a_w exp(κ (v·w − 1)) + a_s ((1 − v·s) / 2)²,
 

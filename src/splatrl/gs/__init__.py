@@ -1,3 +1,4 @@
-"""Gaussian splatting: rasterizer backends (``raster``), the Sun-conditioned Gaussian model
-(``model``), its trainer (``train``, configured by ``config.GSConfig``) and the coarse_gs stage
-(``stage``)."""
+"""Gaussian splatting: rasterizer backends (``raster``: compiled C, the PyTorch reference, gsplat
+on CUDA), the Sun-conditioned Gaussian model (``model``) and its 3DGS trainer (``train``,
+configured by ``config.GSConfig``). The stages that train models are ``splatrl.stages.coarse_gs``
+and ``splatrl.stages.refine``."""

@@ -12,10 +12,7 @@ from splatrl.core.stagefiles import read_stage_json, stage_file_error
 from splatrl.reward.baselines import InterpolatedSH, StaticSH
 from splatrl.reward.config import RewardModelConfig
 from splatrl.reward.model import SHRewardField, eclipse_sun_x, fit_sh_reward_model, training_samples
-from splatrl.reward.psnr import GRID_COLUMNS
-
-GRID_FILE = "psnr_grid.csv"
-GRID_META_FILE = "grid_meta.json"
+from splatrl.reward.psnr import GRID_COLUMNS, GRID_FILE, GRID_META_FILE
 
 
 def load_psnr_grid(path: Path) -> pd.DataFrame:

@@ -15,6 +15,9 @@ import pandas as pd
 
 from splatrl.core.image import MSE_FLOOR, psnr
 
+GRID_FILE = "psnr_grid.csv"  # the table in a psnr_grid stage folder
+GRID_META_FILE = "grid_meta.json"  # the dataset orbit and grid settings beside it
+
 # Columns of the grid table, in order (directions are body-frame unit vectors).
 GRID_COLUMNS = [
     "context", "true_anomaly", "eclipse", "sun_x", "sun_y", "sun_z",

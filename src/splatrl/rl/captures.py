@@ -138,8 +138,8 @@ def write_capture_set(out: Path, captures: pd.DataFrame, target, render_cfg: dic
 def capture_set_summary(table: pd.DataFrame, waypoints: pd.DataFrame | None = None) -> dict:
     """Means a reader compares capture sets by (brightness, lit and wing fractions, PSNR before
     capture, in-cone share is in the views) and the final coverage of the waypoints."""
-    doc = {f"mean_{c}": float(table[c].mean()) for c in ("psnr_pre", "lit_fraction", "mean_brightness",
-                                                          "wing_fraction", "wing_lit_fraction")}  # fmt: skip
+    doc = {c if c.startswith("mean_") else f"mean_{c}": float(table[c].mean())
+           for c in ("psnr_pre", "lit_fraction", "mean_brightness", "wing_fraction", "wing_lit_fraction")}
     doc["n_captures"] = int(len(table))
     doc["n_forced"] = int(table["forced"].sum())
     if waypoints is not None:
@@ -154,3 +154,21 @@ def angular_overlap(a: np.ndarray, b: np.ndarray, deg: float = 15.0) -> float:
     if len(a) == 0 or len(b) == 0:
         return 0.0
     return float(((a @ b.T).max(axis=1) >= np.cos(np.radians(deg))).mean())
+
+
+def compare_capture_sets(folders: dict[str, Path], cone_axis, cone_half_angle_deg: float, deg: float = 15.0):
+    """Whether capture sets looked at different things: per set (label → capture-set folder), the
+    means of :func:`capture_set_summary`, the share of captures inside the withheld cone and the
+    final waypoint coverage; and the matrix ``overlap[a][b]`` = share of a's captures within
+    ``deg`` degrees of one of b's. Returns (summary DataFrame, overlap DataFrame)."""
+    axis = np.asarray(cone_axis, float)
+    dirs, rows = {}, []
+    for label, folder in folders.items():
+        table = pd.read_csv(Path(folder) / CAPTURES_FILE)
+        dirs[label] = table[["view_x", "view_y", "view_z"]].to_numpy(float)
+        in_cone = np.degrees(np.arccos(np.clip(dirs[label] @ axis, -1, 1))) < cone_half_angle_deg
+        rows.append({"set": label, **capture_set_summary(table, pd.read_csv(Path(folder) / WAYPOINTS_FILE)),
+                     "in_cone_fraction": float(in_cone.mean()) if len(in_cone) else 0.0})  # fmt: skip
+    overlap = pd.DataFrame({b: {a: angular_overlap(dirs[a], dirs[b], deg) for a in dirs} for b in dirs})
+    overlap.index.name = f"share of row set within {deg:g} deg of column set"
+    return pd.DataFrame(rows), overlap

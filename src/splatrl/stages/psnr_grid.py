@@ -13,8 +13,7 @@ import numpy as np
 from splatrl.core.io import write_json, write_timings
 from splatrl.gs import raster
 from splatrl.reward.config import PSNRGridConfig
-from splatrl.reward.evaluate import GRID_FILE, GRID_META_FILE
-from splatrl.reward.psnr import GRID_COLUMNS, compute_psnr_grid
+from splatrl.reward.psnr import GRID_FILE, GRID_META_FILE, compute_psnr_grid
 
 
 def gs_render_fn(model):

@@ -57,6 +57,31 @@ def fig8_views(target, meta: dict):
             ["withheld wing, front", "withheld wing, back", "beyond the withheld tip"])  # fmt: skip
 
 
+CAPTURE_SETS = {"coverage": "rollout_coverage", "splatrl-1": "rollout_splatrl_1", "splatrl-2": "rollout_splatrl_2",
+                "random (control)": "control_random"}  # fmt: skip
+
+
+def write_capture_comparison(inputs: dict[str, Path], meta: dict, out: Path) -> None:
+    """capture_sets.csv / capture_overlap.csv / capture_sets.md: did the policies look at
+    different things (brightness, lit and wing fractions, in-cone share, pairwise 15° overlap)?"""
+    from splatrl.rl.captures import compare_capture_sets
+
+    summary, overlap = compare_capture_sets({k: inputs[r] for k, r in CAPTURE_SETS.items()}, meta["cone_axis"],
+                                            float(meta["cone_half_angle_deg"]))  # fmt: skip
+    summary.to_csv(out / "capture_sets.csv", index=False, float_format="%.6g")
+    overlap.to_csv(out / "capture_overlap.csv", float_format="%.4g")
+    cols = ["set", "n_captures", "n_forced", "in_cone_fraction", "mean_lit_fraction", "mean_brightness",
+            "mean_wing_fraction", "mean_wing_lit_fraction", "mean_psnr_pre", "waypoints_final"]  # fmt: skip
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for row in summary[cols].itertuples(index=False):
+        lines.append("| " + " | ".join(f"{v:.3f}" if isinstance(v, float) else str(v) for v in row) + " |")
+    lines += ["", f"Share of the row set's captures within 15° of a capture of the column set:", "",
+              "| | " + " | ".join(overlap.columns) + " |", "|" + "---|" * (len(overlap.columns) + 1)]
+    for name, row in overlap.iterrows():
+        lines.append(f"| {name} | " + " | ".join(f"{v:.2f}" for v in row) + " |")
+    (out / "capture_sets.md").write_text("\n".join(lines) + "\n")
+
+
 def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     """Stage table1. ``inputs``: ``metrics_<row>`` for every row of :data:`ROWS`, ``gs_<row>`` for
     coarse, coverage_31, splatrl_31, splatrl_62 (Fig. 8), ``target``, ``dataset``, and the rollout
@@ -97,4 +122,5 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     plot_fig8(rows, titles, out / "fig8_depth.png",
               suptitle="Fig. 8: expected depth (α ≥ 0.5) around the withheld panel")  # fmt: skip
     write_json(out / "ordering.json", {"paper_ordering_holds": holds, "note": note})
+    write_capture_comparison(inputs, meta, out)
     write_json(out / TIMINGS_FILE, {"fig8_s": time.perf_counter() - t0, "stage_s": time.perf_counter() - t_start})

@@ -4,7 +4,7 @@ The NASA ACRIMSAT model is not downloadable here, so the target is built from it
 dimensions: an octagonal bus about 0.79 m across and 0.69 m tall, and two deployed solar-array
 wings giving a tip-to-tip span of about 1.78 m. An ACRIM-like instrument tube and an antenna dish
 on a mast sit on the bus so that parts cast shadows on one another (the paper's failure mode is
-about shadowing). By default the wings extend along ±z with panel normals along ±x (DESIGN.md);
+about shadowing). By default the wings extend along ±z with panel normals along ±x (docs/conventions.md);
 ``wing_axis``/``panel_normal`` select other orientations.
 
 Per-face part labels and materials (Lambertian albedo RGB and a specular weight) travel with the
@@ -57,9 +57,9 @@ class TargetConfig(Section):
     """Gap between bus wall and wing root, bridged by a yoke."""
     panel_thickness_m: float = 0.025
     wing_axis: str = "z"
-    """Body axis along which the wings extend (DESIGN.md: z, the orbit normal)."""
+    """Body axis along which the wings extend (docs/conventions.md: z, the orbit normal)."""
     panel_normal: str = "x"
-    """Body axis of the panel normals (DESIGN.md: x, zenith/nadir). Must differ from wing_axis."""
+    """Body axis of the panel normals (docs/conventions.md: x, zenith/nadir). Must differ from wing_axis."""
 
 
 @dataclass
