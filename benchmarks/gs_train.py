@@ -89,6 +89,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--appearance", default="sun", choices=["sun", "sh"])
     ap.add_argument("--backend", default="auto", choices=list(raster.BACKENDS))
+    ap.add_argument("--threads", type=int, default=0, help="gs.threads: C kernel threads (0: torch's count)")
     ap.add_argument("--iterations", type=int, default=5000, help="iterations to project the time for")
     args = ap.parse_args()
     if args.dataset:
@@ -103,7 +104,7 @@ def main() -> None:
         views = teacher_views(n_views=48, size=128, n_gaussians=2000, seed=0)
         source = "synthetic teacher views"
     cfg = dict(iterations=args.steps, init_points=args.gaussians, densify_from=0, densify_until=0, appearance=args.appearance,
-               sh_degree_interval=1, log_interval=args.steps // 2, backend=args.backend)
+               sh_degree_interval=1, log_interval=args.steps // 2, backend=args.backend, threads=args.threads)
     best = float("inf")
     for _ in range(args.repeats):
         t0 = time.perf_counter()
@@ -113,7 +114,7 @@ def main() -> None:
         best = min(best, half / (args.steps - args.steps // 2))
         total = time.perf_counter() - t0
     print(f"{source}: {views.width}x{views.height}, {args.gaussians} Gaussians, appearance {args.appearance}, "
-          f"torch ops on 1 thread, rasterizer on {torch.get_num_threads()}")
+          f"torch ops on 1 thread, C kernels on {args.threads or torch.get_num_threads()}")
     print(f"  {best * 1e3:.1f} ms per iteration (last run {total:.1f} s for {args.steps} steps incl. set-up)")
     print(f"  -> {args.iterations} iterations at this size: {best * args.iterations / 60:.1f} min")
     parts = min((breakdown(views, GSConfig.from_dict(cfg), args.steps) for _ in range(args.repeats)),

@@ -10,7 +10,7 @@ compositing of the depth-sorted ellipses have three interchangeable backends:
   which the tests compare ``cpu`` against.
 - ``"gsplat"``: gsplat's CUDA rasterizer, used when gsplat is installed and tensors are on CUDA.
 
-Conventions (DESIGN.md): OpenCV camera, world→camera ``viewmat``; pixel centres at integer + 0.5;
+Conventions (docs/conventions.md): OpenCV camera, world→camera ``viewmat``; pixel centres at integer + 0.5;
 quats (w, x, y, z); linear scales; EWA projection with a 0.3 px² low-pass; alpha =
 min(0.999, o·exp(-power)); contributions with alpha < 1/255 skipped; a pixel stops before the
 Gaussian that would take its transmittance below 1e-4.
@@ -87,9 +87,9 @@ def _lib() -> ctypes.CDLL:
         p, i64, i32 = ctypes.c_void_p, ctypes.c_int64, ctypes.c_int
         lib.gs_bin.argtypes = [i64, p, p, p, i32, i32, p, p]
         lib.gs_bin.restype = i64
-        lib.gs_forward.argtypes = [i64, i32, p, p, p, p, p, p, i32, i32, p, p, p, i32]
+        lib.gs_forward.argtypes = [i64, i32, p, p, p, p, p, p, p, i32, i32, p, p, p, i32]
         lib.gs_forward.restype = i32
-        lib.gs_backward.argtypes = [i64, i32, p, p, p, p, p, p, i32, i32, p, p, p, p, p, p, p, p, i32]
+        lib.gs_backward.argtypes = [i64, i32, p, p, p, p, p, p, p, i32, i32, p, p, p, p, p, p, p, p, i32]
         lib.gs_backward.restype = i32
         lib.gs_project_forward.argtypes = [i64, p, p, p, p, p, p, p, p, p, i32]
         lib.gs_project_forward.restype = None
@@ -104,7 +104,7 @@ def _lib() -> ctypes.CDLL:
         lib.gs_sun_colors_forward.restype = None
         lib.gs_sun_colors_backward.argtypes = [i64, i32, p, p, i32, i32, p, f32, p, p, p, p, p, p, p, p, i32]
         lib.gs_sun_colors_backward.restype = None
-        lib.gs_photometric_loss.argtypes = [i32, i32, p, p, p, i32, f32, p, p, p, i32]
+        lib.gs_photometric_loss.argtypes = [i32, i32, p, p, p, i32, f32, p, p, p]
         lib.gs_photometric_loss.restype = i32
         lib.gs_num_threads.argtypes = []
         lib.gs_num_threads.restype = i32
@@ -257,18 +257,19 @@ class _CompositeCPU(torch.autograd.Function):
     """Alpha compositing by the C library; returns (image [H,W,C], alpha [H,W,1])."""
 
     @staticmethod
-    def forward(ctx, means2d, conics, opacities, colors, offsets, ids, width, height):
+    def forward(ctx, means2d, conics, opacities, colors, radii, offsets, ids, width, height):
         lib = _lib()
         n, C = colors.shape
-        m2, cn, op, col = (v.detach().float().contiguous() for v in (means2d, conics, opacities, colors))
+        m2, cn, op, col, rr = (v.detach().float().contiguous() for v in (means2d, conics, opacities, colors, radii))
         img = torch.empty(height, width, C, dtype=torch.float32)
         T = torch.empty(height, width, dtype=torch.float32)
         last = torch.empty(height, width, dtype=torch.int32)
-        rc = lib.gs_forward(n, C, m2.data_ptr(), cn.data_ptr(), op.data_ptr(), col.data_ptr(), offsets.data_ptr(),
-                            ids.data_ptr(), width, height, img.data_ptr(), T.data_ptr(), last.data_ptr(), _threads())
+        rc = lib.gs_forward(n, C, m2.data_ptr(), rr.data_ptr(), cn.data_ptr(), op.data_ptr(), col.data_ptr(),
+                            offsets.data_ptr(), ids.data_ptr(), width, height, img.data_ptr(), T.data_ptr(),
+                            last.data_ptr(), _threads())
         if rc != 0:
             raise MemoryError("gs_forward failed (out of memory)")
-        ctx.save_for_backward(m2, cn, op, col, offsets, ids, T, last)
+        ctx.save_for_backward(m2, rr, cn, op, col, offsets, ids, T, last)
         ctx.size = (width, height)
         ctx.mark_non_differentiable(T)
         return img, (1.0 - T).unsqueeze(-1)
@@ -276,19 +277,19 @@ class _CompositeCPU(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad_img, grad_alpha):
         lib = _lib()
-        m2, cn, op, col, offsets, ids, T, last = ctx.saved_tensors
+        m2, rr, cn, op, col, offsets, ids, T, last = ctx.saved_tensors
         width, height = ctx.size
         n, C = col.shape
         gi = grad_img.float().contiguous()
         ga = grad_alpha.float().reshape(height, width).contiguous()
         g_m2, g_cn = torch.empty(n, 2), torch.empty(n, 3)
         g_op, g_col = torch.empty(n), torch.empty(n, C)
-        rc = lib.gs_backward(n, C, m2.data_ptr(), cn.data_ptr(), op.data_ptr(), col.data_ptr(), offsets.data_ptr(),
-                             ids.data_ptr(), width, height, T.data_ptr(), last.data_ptr(), gi.data_ptr(), ga.data_ptr(),
+        rc = lib.gs_backward(n, C, m2.data_ptr(), rr.data_ptr(), cn.data_ptr(), op.data_ptr(), col.data_ptr(),
+                             offsets.data_ptr(), ids.data_ptr(), width, height, T.data_ptr(), last.data_ptr(), gi.data_ptr(), ga.data_ptr(),
                              g_m2.data_ptr(), g_cn.data_ptr(), g_op.data_ptr(), g_col.data_ptr(), _threads())
         if rc != 0:
             raise MemoryError("gs_backward failed (out of memory)")
-        return g_m2, g_cn, g_op, g_col, None, None, None, None
+        return g_m2, g_cn, g_op, g_col, None, None, None, None, None
 
 
 def _composite_torch(means2d, conics, opacities, colors, radii, depths, width: int, height: int):
@@ -406,7 +407,8 @@ def rasterize(means, quats, scales, opacities, colors, viewmat, K, width: int, h
     color_depth = torch.cat([colors, proj["depths"][:, None]], -1)  # depth rides along as a channel
     if backend == "cpu":
         offsets, ids = _tile_lists(proj["means2d"], proj["radii"], proj["depths"], width, height)
-        img, alpha = _CompositeCPU.apply(proj["means2d"], proj["conics"], opacities, color_depth, offsets, ids, width, height)
+        img, alpha = _CompositeCPU.apply(proj["means2d"], proj["conics"], opacities, color_depth, proj["radii"], offsets,
+                                         ids, width, height)
     else:
         img, alpha = _composite_torch(proj["means2d"], proj["conics"], opacities, color_depth, proj["radii"],
                                       proj["depths"], width, height)

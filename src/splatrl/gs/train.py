@@ -71,7 +71,7 @@ class _PhotometricLossCPU(torch.autograd.Function):
         win = _window()
         rc = raster._lib().gs_photometric_loss(
             H, W, p.data_ptr(), t.data_ptr(), win.data_ptr(), win.numel() // 2, float(ssim_lambda), out.data_ptr(),
-            g_loss.data_ptr() if want else None, g_l1.data_ptr() if want else None, raster._threads())
+            g_loss.data_ptr() if want else None, g_l1.data_ptr() if want else None)
         if rc != 0:
             raise MemoryError("gs_photometric_loss: out of memory")
         ctx.save_for_backward(g_loss, g_l1)

@@ -9,24 +9,15 @@
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
-#ifdef _OPENMP
-#include <omp.h>
-#endif
 
 #define SSIM_C1 (0.01f * 0.01f)
 #define SSIM_C2 (0.03f * 0.03f)
 
 /* In-place separable blur of `planes` planes [H, W] with window win [2r+1], zero padding.
- * tmp: scratch of (H + 2r) * (W + 2r) floats per thread, at tmp + thread * that. */
-static void blur_planes(float *data, int planes, int H, int W, const float *win, int r, float *tmp, int nth) {
+ * pad: scratch of (H + 2r) * (W + 2r) floats. */
+static void blur_planes(float *data, int planes, int H, int W, const float *win, int r, float *pad) {
     const size_t scratch = (size_t)(H + 2 * r) * (W + 2 * r);
-#pragma omp parallel for schedule(static) num_threads(nth)
     for (int p = 0; p < planes; ++p) {
-#ifdef _OPENMP
-        float *pad = tmp + (size_t)omp_get_thread_num() * scratch;
-#else
-        float *pad = tmp;
-#endif
         float *img = data + (size_t)p * H * W;
         const int PW = W + 2 * r;
         /* horizontal: rows of the zero-padded copy; result into rows r..r+H-1 of pad, columns 0..W-1 */
@@ -60,14 +51,15 @@ static void blur_planes(float *data, int planes, int H, int W, const float *win,
  * pred, target [H, W, 3] (HWC, as rendered); win [2r+1]; lambda in [0, 1].
  * Writes out[0] = loss, out[1] = L1, out[2] = SSIM. If grad_loss / grad_l1 are non-NULL they get
  * d loss / d pred and d L1 / d pred [H, W, 3]. Returns 0, or -1 when out of memory.
+ * Single-threaded: about a millisecond at 128x128, and a parallel region costs more than it
+ * saves once the cores are shared with other work.
  */
 int gs_photometric_loss(int H, int W, const float *pred, const float *target, const float *win, int r,
-                        float lambda, double *out, float *grad_loss, float *grad_l1, int nthreads) {
-    const int nth = nthreads > 0 ? nthreads : 1;
+                        float lambda, double *out, float *grad_loss, float *grad_l1) {
     const size_t HW = (size_t)H * W, N = 3 * HW;
     /* 15 planes: x, y, x^2, y^2, xy per channel; blurred in place to mu_x, mu_y, E[.] */
     float *st = (float *)malloc(sizeof(float) * 15 * HW);
-    float *tmp = (float *)malloc(sizeof(float) * (size_t)nth * (H + 2 * r) * (W + 2 * r));
+    float *tmp = (float *)malloc(sizeof(float) * (size_t)(H + 2 * r) * (W + 2 * r));
     if (!st || !tmp) {
         free(st);
         free(tmp);
@@ -91,7 +83,7 @@ int gs_photometric_loss(int H, int W, const float *pred, const float *target, co
             l1 += row_l1;
         }
     }
-    blur_planes(st, 15, H, W, win, r, tmp, nth);
+    blur_planes(st, 15, H, W, win, r, tmp);
     double ssim = 0.0;
     const int want_grad = grad_loss != NULL;
     /* dS/d mu_x, dS/d E[x^2], dS/d E[xy] overwrite the planes of mu_x, E[x^2], E[xy] */
@@ -123,9 +115,9 @@ int gs_photometric_loss(int H, int W, const float *pred, const float *target, co
         float *pl[9];
         for (int c = 0; c < 3; ++c) pl[c] = st + (0 * 3 + c) * HW, pl[3 + c] = st + (2 * 3 + c) * HW, pl[6 + c] = st + (4 * 3 + c) * HW;
         /* the three derivative groups are planes 0-2, 6-8, 12-14: blur each contiguous group */
-        blur_planes(pl[0], 3, H, W, win, r, tmp, nth);
-        blur_planes(pl[3], 3, H, W, win, r, tmp, nth);
-        blur_planes(pl[6], 3, H, W, win, r, tmp, nth);
+        blur_planes(pl[0], 3, H, W, win, r, tmp);
+        blur_planes(pl[3], 3, H, W, win, r, tmp);
+        blur_planes(pl[6], 3, H, W, win, r, tmp);
         const float inv_n = 1.0f / (float)N, l1_w = (1.0f - lambda) * inv_n, ssim_w = -lambda * inv_n;
         for (int c = 0; c < 3; ++c)
 #pragma omp simd

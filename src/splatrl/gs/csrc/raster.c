@@ -3,7 +3,7 @@
  * parallel over 16x16 tiles with OpenMP. Loaded through ctypes by splatrl/gs/raster.py; all
  * arrays are contiguous float32 / int32 buffers owned by the caller (torch tensors).
  *
- * Conventions (the 3DGS / gsplat ones, see DESIGN.md):
+ * Conventions (the 3DGS / gsplat ones, see docs/conventions.md):
  *   pixel (x, y) has its centre at (x + 0.5, y + 0.5);
  *   d = mean2d - pixel, power = 0.5 * (a dx^2 + c dy^2) + b dx dy with conic (a, b, c) = Sigma2d^-1;
  *   alpha = min(0.999, opacity * exp(-power)); contributions with alpha < 1/255 are skipped;
@@ -39,6 +39,11 @@ static inline v8i vsplati(int32_t i) { return (v8i){i, i, i, i, i, i, i, i}; }
 /* lane-wise m ? a : b for a mask m of all-ones / all-zeros lanes (comparison results) */
 static inline v8f vsel(v8i m, v8f a, v8f b) { return (v8f)(((v8i)a & m) | ((v8i)b & ~m)); }
 static inline v8i vseli(v8i m, v8i a, v8i b) { return (a & m) | (b & ~m); }
+#ifdef __AVX__
+/* one movemask instead of a chain of lane extracts (the masks are hit once per entry and pixel group) */
+static inline int vany(v8i m) { return __builtin_ia32_movmskps256((v8f)m) != 0; }
+static inline int vall(v8i m) { return __builtin_ia32_movmskps256((v8f)m) == 0xFF; }
+#else
 static inline int vany(v8i m) {
     int r = 0;
     for (int l = 0; l < LANES; ++l) r |= m[l];
@@ -49,6 +54,7 @@ static inline int vall(v8i m) {
     for (int l = 0; l < LANES; ++l) r &= m[l];
     return r != 0;
 }
+#endif
 static inline float vhsum(v8f v) {
     float s = 0.0f;
     for (int l = 0; l < LANES; ++l) s += v[l];
@@ -213,18 +219,42 @@ int64_t gs_bin(int64_t n, const float *means2d, const float *radii, const int64_
     return total;
 }
 
-/* Per-tile copy of the Gaussians it lists, structure-of-arrays for the inner pixel loop. */
+/* Per-tile copy of the Gaussians it lists, structure-of-arrays for the inner pixel loop, with
+ * each one's pixel bounding box (the pixels whose centre lies within mean ± radii, as in
+ * tile_range): a row or lane group outside it has no contribution from that Gaussian. */
 typedef struct {
     float *mx, *my, *a, *b, *c, *op, *cut, *col; /* col: [count, C] */
+    int32_t *x0, *x1, *y0, *y1;
+    /* the entries (ascending: front to back) whose box covers pixel row y0 + r of the tile are
+     * row_ids[row_start[r] .. row_start[r + 1]) */
+    int32_t row_start[TILE + 1], *row_ids;
 } TileCache;
 
 /* alpha >= 1/255 needs power <= ln(255 o); the margin keeps this pre-test (which only saves the
  * expf) from ever rejecting a contribution that the exact test below would accept. */
 #define CUT_MARGIN 1e-3f
 
+/* Per-thread scratch kept across calls (OpenMP keeps its threads, so it is reused): allocating a
+ * few MB afresh per call costs page faults that, measured, took longer than the arithmetic. */
+enum { SCRATCH_CACHE, SCRATCH_ACC, N_SCRATCH };
+static _Thread_local struct {
+    void *p;
+    size_t size;
+} scratch_buf[N_SCRATCH];
+
+static void *scratch(int slot, size_t bytes) {
+    if (scratch_buf[slot].size < bytes) {
+        free(scratch_buf[slot].p);
+        bytes = (bytes + 63) / 64 * 64;
+        scratch_buf[slot].p = aligned_alloc(64, bytes);
+        scratch_buf[slot].size = scratch_buf[slot].p ? bytes : 0;
+    }
+    return scratch_buf[slot].p;
+}
+
 static int cache_alloc(TileCache *tc, int count, int C) {
     size_t n = (size_t)(count > 0 ? count : 1);
-    float *buf = (float *)malloc(sizeof(float) * n * (7 + (size_t)C));
+    float *buf = (float *)scratch(SCRATCH_CACHE, sizeof(float) * n * (11 + TILE + (size_t)C));
     if (!buf) return 0;
     tc->mx = buf;
     tc->my = buf + n;
@@ -234,15 +264,22 @@ static int cache_alloc(TileCache *tc, int count, int C) {
     tc->op = buf + 5 * n;
     tc->cut = buf + 6 * n;
     tc->col = buf + 7 * n;
+    int32_t *ib = (int32_t *)(buf + (7 + (size_t)C) * n);
+    tc->x0 = ib, tc->x1 = ib + n, tc->y0 = ib + 2 * n, tc->y1 = ib + 3 * n, tc->row_ids = ib + 4 * n;
     return 1;
 }
 
 static void cache_fill(TileCache *tc, const int32_t *ids, int count, int C, const float *means2d,
-                       const float *conics, const float *opac, const float *colors) {
+                       const float *radii, const float *conics, const float *opac, const float *colors) {
+    const float lim = 1e7f; /* as tile_range: listed Gaussians have |mean| < lim */
     for (int k = 0; k < count; ++k) {
         int g = ids[k];
-        tc->mx[k] = means2d[2 * g];
-        tc->my[k] = means2d[2 * g + 1];
+        const float mx = means2d[2 * g], my = means2d[2 * g + 1];
+        const float rx = radii[2 * g] < lim ? radii[2 * g] : lim, ry = radii[2 * g + 1] < lim ? radii[2 * g + 1] : lim;
+        tc->mx[k] = mx;
+        tc->my[k] = my;
+        tc->x0[k] = (int32_t)ceilf(mx - rx - 0.5f), tc->x1[k] = (int32_t)floorf(mx + rx - 0.5f);
+        tc->y0[k] = (int32_t)ceilf(my - ry - 0.5f), tc->y1[k] = (int32_t)floorf(my + ry - 0.5f);
         tc->a[k] = conics[3 * g];
         tc->b[k] = conics[3 * g + 1];
         tc->c[k] = conics[3 * g + 2];
@@ -250,6 +287,29 @@ static void cache_fill(TileCache *tc, const int32_t *ids, int count, int C, cons
         tc->cut[k] = opac[g] > ALPHA_MIN ? logf(opac[g] / ALPHA_MIN) + CUT_MARGIN : -1.0f;
         for (int ch = 0; ch < C; ++ch) tc->col[k * C + ch] = colors[(size_t)g * C + ch];
     }
+}
+
+/* Fill the per-row entry lists of a tile whose first pixel row is ty (a counting sort by row:
+ * cheaper than scanning the whole tile list once per row). */
+static void row_lists(TileCache *tc, int count, int ty) {
+    int32_t *start = tc->row_start;
+    memset(start, 0, sizeof(tc->row_start));
+    for (int k = 0; k < count; ++k) {
+        const int r0 = tc->y0[k] > ty ? tc->y0[k] - ty : 0, r1 = tc->y1[k] < ty + TILE - 1 ? tc->y1[k] - ty : TILE - 1;
+        for (int r = r0; r <= r1; ++r) start[r + 1] += 1;
+    }
+    for (int r = 0; r < TILE; ++r) start[r + 1] += start[r];
+    int32_t cursor[TILE];
+    memcpy(cursor, start, sizeof(cursor));
+    for (int k = 0; k < count; ++k) {
+        const int r0 = tc->y0[k] > ty ? tc->y0[k] - ty : 0, r1 = tc->y1[k] < ty + TILE - 1 ? tc->y1[k] - ty : TILE - 1;
+        for (int r = r0; r <= r1; ++r) tc->row_ids[cursor[r]++] = k;
+    }
+}
+
+/* Whether entry k's box misses the lane group of pixels x0 .. x0 + LANES - 1. */
+static inline int misses_lanes(const TileCache *tc, int k, int x0) {
+    return tc->x1[k] < x0 || tc->x0[k] > x0 + LANES - 1;
 }
 
 /*
@@ -275,19 +335,54 @@ static inline int gauss_alpha(const TileCache *tc, int k, v8f px, float py, v8i 
 
 static inline v8f lane_offsets(void) { return (v8f){0.5f, 1.5f, 2.5f, 3.5f, 4.5f, 5.5f, 6.5f, 7.5f}; }
 
+/* Composite the LANES pixels xg.. of row y from the tile entries `row` [nr] covering that row. */
+static inline __attribute__((always_inline)) void forward_group(const TileCache *tc, const int32_t *row, int nr,
+                                                               int count, int C, int xg, int y, int width,
+                                                               float *out_img, float *out_T, int32_t *out_last) {
+    const v8i lane_id = {0, 1, 2, 3, 4, 5, 6, 7};
+    const float py = (float)y + 0.5f;
+    const v8f px = (float)xg + lane_offsets();
+    const v8i inside = lane_id < vsplati(width - xg);
+    v8f T = vsplat(1.0f), acc[MAX_CHANNELS];
+    for (int ch = 0; ch < C; ++ch) acc[ch] = vsplat(0.0f);
+    v8i last = vsplati(count), done = ~inside;
+    for (int j = 0; j < nr; ++j) {
+        const int k = row[j];
+        if (misses_lanes(tc, k, xg)) continue;
+        v8f alpha, G, dx;
+        v8i m, clamped;
+        float dy;
+        if (!gauss_alpha(tc, k, px, py, ~done, &alpha, &G, &m, &clamped, &dx, &dy)) continue;
+        const v8f next_T = T * (1.0f - alpha);
+        const v8i stop = m & (next_T < T_MIN); /* these lanes stop before blending k */
+        last = vseli(stop, vsplati(k), last);
+        done |= stop;
+        m &= ~stop;
+        const v8f w = vsel(m, alpha * T, vsplat(0.0f));
+        for (int ch = 0; ch < C; ++ch) acc[ch] += w * tc->col[k * C + ch];
+        T = vsel(m, next_T, T);
+        if (vall(done)) break;
+    }
+    for (int l = 0; l < LANES && xg + l < width; ++l) {
+        const size_t p = (size_t)y * width + xg + l;
+        for (int ch = 0; ch < C; ++ch) out_img[p * C + ch] = acc[ch][l];
+        out_T[p] = T[l];
+        out_last[p] = last[l];
+    }
+}
+
 /*
- * Forward. colors [n, C]; out_img [H, W, C] (no background), out_T [H, W] final transmittance,
+ * Forward. radii [n, 2] as given to gs_bin; colors [n, C]; out_img [H, W, C] (no background), out_T [H, W] final transmittance,
  * out_last [H, W] (tile-list position just past the last Gaussian blended, i.e. the one at which
  * the pixel stopped, or the list length). Returns 0, or -1 if C is out of range / out of memory.
  */
-int gs_forward(int64_t n, int C, const float *means2d, const float *conics, const float *opac,
-               const float *colors, const int32_t *tile_offsets, const int32_t *ids, int width,
-               int height, float *out_img, float *out_T, int32_t *out_last, int nthreads) {
+int gs_forward(int64_t n, int C, const float *means2d, const float *radii, const float *conics,
+               const float *opac, const float *colors, const int32_t *tile_offsets, const int32_t *ids,
+               int width, int height, float *out_img, float *out_T, int32_t *out_last, int nthreads) {
     (void)n;
     if (C < 1 || C > MAX_CHANNELS) return -1;
     const int tiles_x = (width + TILE - 1) / TILE, tiles_y = (height + TILE - 1) / TILE;
     const int n_tiles = tiles_x * tiles_y;
-    const v8i lane_id = {0, 1, 2, 3, 4, 5, 6, 7};
     int failed = 0;
     const int nth = region_threads(nthreads);
 #pragma omp parallel for schedule(dynamic, 1) reduction(| : failed) num_threads(nth)
@@ -299,41 +394,74 @@ int gs_forward(int64_t n, int C, const float *means2d, const float *conics, cons
             failed = 1;
             continue;
         }
-        cache_fill(&tc, ids + start, count, C, means2d, conics, opac, colors);
+        cache_fill(&tc, ids + start, count, C, means2d, radii, conics, opac, colors);
+        row_lists(&tc, count, y0);
         for (int y = y0; y < y0 + TILE && y < height; ++y) {
-            const float py = (float)y + 0.5f;
+            const int32_t *row = tc.row_ids + tc.row_start[y - y0], nr = tc.row_start[y - y0 + 1] - tc.row_start[y - y0];
             for (int xg = x0; xg < x0 + TILE && xg < width; xg += LANES) {
-                const v8f px = (float)xg + lane_offsets();
-                const v8i inside = lane_id < vsplati(width - xg);
-                v8f T = vsplat(1.0f), acc[MAX_CHANNELS];
-                for (int ch = 0; ch < C; ++ch) acc[ch] = vsplat(0.0f);
-                v8i last = vsplati(count), done = ~inside;
-                for (int k = 0; k < count; ++k) {
-                    v8f alpha, G, dx;
-                    v8i m, clamped;
-                    float dy;
-                    if (!gauss_alpha(&tc, k, px, py, ~done, &alpha, &G, &m, &clamped, &dx, &dy)) continue;
-                    const v8f next_T = T * (1.0f - alpha);
-                    const v8i stop = m & (next_T < T_MIN); /* these lanes stop before blending k */
-                    last = vseli(stop, vsplati(k), last);
-                    done |= stop;
-                    m &= ~stop;
-                    const v8f w = vsel(m, alpha * T, vsplat(0.0f));
-                    for (int ch = 0; ch < C; ++ch) acc[ch] += w * tc.col[k * C + ch];
-                    T = vsel(m, next_T, T);
-                    if (vall(done)) break;
-                }
-                for (int l = 0; l < LANES && xg + l < width; ++l) {
-                    const size_t p = (size_t)y * width + xg + l;
-                    for (int ch = 0; ch < C; ++ch) out_img[p * C + ch] = acc[ch][l];
-                    out_T[p] = T[l];
-                    out_last[p] = last[l];
-                }
+                /* C = 4 (colour + depth, as in training) as a constant: accumulators in registers */
+                if (C == 4)
+                    forward_group(&tc, row, nr, count, 4, xg, y, width, out_img, out_T, out_last);
+                else
+                    forward_group(&tc, row, nr, count, C, xg, y, width, out_img, out_T, out_last);
             }
         }
-        free(tc.mx);
     }
     return failed ? -1 : 0;
+}
+
+/* Gradient contributions of the LANES pixels xg.. of row y into the per-entry lane accumulators
+ * acc [count, 6 + C] (see gs_backward), walking the entries `row` [nr] back to front. */
+static inline __attribute__((always_inline)) void backward_group(const TileCache *tc, const int32_t *row, int nr,
+                                                                int C, v8f *acc, int xg, int y, int width,
+                                                                const float *out_T, const int32_t *out_last,
+                                                                const float *grad_img, const float *grad_alpha) {
+    const int K = 6 + C;
+    const float py = (float)y + 0.5f;
+    const v8f px = (float)xg + lane_offsets();
+    v8f T_final = vsplat(1.0f), ga = vsplat(0.0f), gi[MAX_CHANNELS], behind[MAX_CHANNELS];
+    v8i last = vsplati(0);
+    int kmax = 0;
+    for (int ch = 0; ch < C; ++ch) gi[ch] = behind[ch] = vsplat(0.0f);
+    for (int l = 0; l < LANES && xg + l < width; ++l) {
+        const size_t p = (size_t)y * width + xg + l;
+        T_final[l] = out_T[p];
+        ga[l] = grad_alpha[p];
+        last[l] = out_last[p];
+        if (last[l] > kmax) kmax = last[l];
+        for (int ch = 0; ch < C; ++ch) gi[ch][l] = grad_img[p * C + ch];
+    }
+    /* Walk back to front, recovering the transmittance in front of each entry by dividing its
+     * alpha out of T. */
+    v8f T = T_final;
+    for (int j = nr - 1; j >= 0; --j) {
+        const int k = row[j];
+        if (k >= kmax || misses_lanes(tc, k, xg)) continue;
+        v8f alpha, G, dx;
+        v8i m, clamped;
+        float dy;
+        if (!gauss_alpha(tc, k, px, py, vsplati(k) < last, &alpha, &G, &m, &clamped, &dx, &dy)) continue;
+        const v8f one_minus = 1.0f - alpha;
+        T = vsel(m, T / one_minus, T);
+        const v8f w = vsel(m, alpha * T, vsplat(0.0f));
+        v8f *s = acc + (size_t)k * K;
+        v8f dalpha = ga * T_final / one_minus;
+        for (int ch = 0; ch < C; ++ch) {
+            const float col = tc->col[k * C + ch];
+            s[6 + ch] += w * gi[ch];
+            dalpha += gi[ch] * (col * T - behind[ch] / one_minus);
+            behind[ch] += w * col;
+        }
+        /* saturated alpha passes no gradient to opacity or shape */
+        dalpha = vsel(m & ~clamped, dalpha, vsplat(0.0f));
+        s[5] += dalpha * G;
+        const v8f dpower = -dalpha * alpha;
+        s[0] += dpower * (tc->a[k] * dx + tc->b[k] * dy);
+        s[1] += dpower * (tc->b[k] * dx + tc->c[k] * dy);
+        s[2] += dpower * 0.5f * dx * dx;
+        s[3] += dpower * dx * dy;
+        s[4] += dpower * 0.5f * dy * dy;
+    }
 }
 
 /*
@@ -342,8 +470,8 @@ int gs_forward(int64_t n, int C, const float *means2d, const float *conics, cons
  * Each (tile, Gaussian) pair accumulates into its own slot, and the slots are summed per Gaussian
  * in list order afterwards, so the result does not depend on the number of threads or the schedule.
  */
-int gs_backward(int64_t n, int C, const float *means2d, const float *conics, const float *opac,
-                const float *colors, const int32_t *tile_offsets, const int32_t *ids, int width,
+int gs_backward(int64_t n, int C, const float *means2d, const float *radii, const float *conics,
+                const float *opac, const float *colors, const int32_t *tile_offsets, const int32_t *ids, int width,
                 int height, const float *out_T, const int32_t *out_last, const float *grad_img,
                 const float *grad_alpha, float *g_means2d, float *g_conics, float *g_opac,
                 float *g_colors, int nthreads) {
@@ -352,7 +480,7 @@ int gs_backward(int64_t n, int C, const float *means2d, const float *conics, con
     const int n_tiles = tiles_x * tiles_y;
     const int64_t pairs = tile_offsets[n_tiles];
     const int K = 6 + C; /* per pair: d/d mx, my, conic a, b, c, opacity, then colours */
-    float *slots = (float *)calloc((size_t)(pairs > 0 ? pairs : 1) * K, sizeof(float));
+    float *slots = (float *)malloc(sizeof(float) * (size_t)(pairs > 0 ? pairs : 1) * K); /* all written below */
     if (!slots) return -1;
     int failed = 0;
     const int nth = region_threads(nthreads);
@@ -363,65 +491,25 @@ int gs_backward(int64_t n, int C, const float *means2d, const float *conics, con
         const int x0 = (t % tiles_x) * TILE, y0 = (t / tiles_x) * TILE;
         TileCache tc;
         /* lane-wise accumulators per entry, reduced across lanes once per tile */
-        v8f *acc = (v8f *)aligned_alloc(32, sizeof(v8f) * (size_t)count * K);
+        v8f *acc = (v8f *)scratch(SCRATCH_ACC, sizeof(v8f) * (size_t)count * K);
         if (!acc || !cache_alloc(&tc, count, C)) {
-            free(acc);
             failed = 1;
             continue;
         }
         memset(acc, 0, sizeof(v8f) * (size_t)count * K);
-        cache_fill(&tc, ids + start, count, C, means2d, conics, opac, colors);
+        cache_fill(&tc, ids + start, count, C, means2d, radii, conics, opac, colors);
+        row_lists(&tc, count, y0);
         for (int y = y0; y < y0 + TILE && y < height; ++y) {
-            const float py = (float)y + 0.5f;
+            const int32_t *row = tc.row_ids + tc.row_start[y - y0], nr = tc.row_start[y - y0 + 1] - tc.row_start[y - y0];
             for (int xg = x0; xg < x0 + TILE && xg < width; xg += LANES) {
-                const v8f px = (float)xg + lane_offsets();
-                v8f T_final = vsplat(1.0f), ga = vsplat(0.0f), gi[MAX_CHANNELS], behind[MAX_CHANNELS];
-                v8i last = vsplati(0);
-                int kmax = 0;
-                for (int ch = 0; ch < C; ++ch) gi[ch] = behind[ch] = vsplat(0.0f);
-                for (int l = 0; l < LANES && xg + l < width; ++l) {
-                    const size_t p = (size_t)y * width + xg + l;
-                    T_final[l] = out_T[p];
-                    ga[l] = grad_alpha[p];
-                    last[l] = out_last[p];
-                    if (last[l] > kmax) kmax = last[l];
-                    for (int ch = 0; ch < C; ++ch) gi[ch][l] = grad_img[p * C + ch];
-                }
-                /* Walk back to front, recovering the transmittance in front of each entry by
-                 * dividing its alpha out of T. */
-                v8f T = T_final;
-                for (int k = kmax - 1; k >= 0; --k) {
-                    v8f alpha, G, dx;
-                    v8i m, clamped;
-                    float dy;
-                    if (!gauss_alpha(&tc, k, px, py, vsplati(k) < last, &alpha, &G, &m, &clamped, &dx, &dy)) continue;
-                    const v8f one_minus = 1.0f - alpha;
-                    T = vsel(m, T / one_minus, T);
-                    const v8f w = vsel(m, alpha * T, vsplat(0.0f));
-                    v8f *s = acc + (size_t)k * K;
-                    v8f dalpha = ga * T_final / one_minus;
-                    for (int ch = 0; ch < C; ++ch) {
-                        const float col = tc.col[k * C + ch];
-                        s[6 + ch] += w * gi[ch];
-                        dalpha += gi[ch] * (col * T - behind[ch] / one_minus);
-                        behind[ch] += w * col;
-                    }
-                    /* saturated alpha passes no gradient to opacity or shape */
-                    dalpha = vsel(m & ~clamped, dalpha, vsplat(0.0f));
-                    s[5] += dalpha * G;
-                    const v8f dpower = -dalpha * alpha;
-                    s[0] += dpower * (tc.a[k] * dx + tc.b[k] * dy);
-                    s[1] += dpower * (tc.b[k] * dx + tc.c[k] * dy);
-                    s[2] += dpower * 0.5f * dx * dx;
-                    s[3] += dpower * dx * dy;
-                    s[4] += dpower * 0.5f * dy * dy;
-                }
+                if (C == 4) /* as in forward_group */
+                    backward_group(&tc, row, nr, 4, acc, xg, y, width, out_T, out_last, grad_img, grad_alpha);
+                else
+                    backward_group(&tc, row, nr, C, acc, xg, y, width, out_T, out_last, grad_img, grad_alpha);
             }
         }
         float *tile_slots = slots + (size_t)start * K;
         for (size_t e = 0; e < (size_t)count * K; ++e) tile_slots[e] = vhsum(acc[e]);
-        free(acc);
-        free(tc.mx);
     }
     if (failed) {
         free(slots);
