@@ -169,6 +169,18 @@ def test_snakemake_killed_mid_stage_then_documented_recovery(tmp_path, sig):
     assert not tmp.exists() and verify_stage_folder(folder)["stage"] == "dataset"
 
 
+def test_snakemake_stops_on_an_empty_folder_at_a_key(tmp_path, base_config):
+    """An empty folder at a planned key does not count as done: the dry run names it."""
+    shutil.copytree(ROOT / "config", tmp_path / "config")
+    folder = plan(base_config)["dataset"].path(tmp_path / "results")
+    folder.mkdir(parents=True)
+    env = dict(os.environ, PATH=str(Path(sys.executable).parent) + os.pathsep + os.environ.get("PATH", ""))
+    p = subprocess.run([sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(tmp_path),
+                        "-n", "all"], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
+    assert p.returncode != 0
+    assert f"rm -r results/dataset/{folder.name}    # corrupt: stage.json" in p.stdout + p.stderr
+
+
 def test_second_runner_of_a_job_returns_the_first_ones_folder(tmp_path, base_config, monkeypatch):
     """Two runners of one job: the one that finishes second drops its folder instead of failing
     on the rename (Directory not empty)."""

@@ -413,6 +413,22 @@ def ordered(job: Job) -> list[Job]:
     return list(seen.values())
 
 
+def damaged_folders(jobs, results: Path, deep: bool = False) -> list[tuple[Path, str]]:
+    """(folder, state) of every job in ``jobs`` whose folder exists but is not a complete stage
+    folder (:func:`splatrl.core.stagefiles.stage_state`; ``deep=False`` compares sizes only, fast
+    enough for every Snakemake start)."""
+    from splatrl.core.stagefiles import stage_state
+
+    out = []
+    for job in jobs:
+        path = job.path(results)
+        if path.exists():
+            state = stage_state(path, deep)
+            if state != "complete":
+                out.append((path, state))
+    return out
+
+
 TMP_PREFIX = ".tmp-"
 
 

@@ -4,7 +4,7 @@ import os
 from pathlib import Path
 
 from splatrl.config import validate as validate_config
-from splatrl.pipeline import STAGES, all_jobs, plan
+from splatrl.pipeline import STAGES, all_jobs, damaged_folders, plan
 
 # Stops the run before any job with a message naming the offending key.
 validate_config(config)
@@ -17,6 +17,15 @@ RESULTS = Path("results")
 JOB_THREADS = os.cpu_count() or 1
 JOBS = plan(config)
 ALL_JOBS = all_jobs(JOBS)
+
+# A folder at a job's key that is not a complete stage folder (empty, files missing or resized)
+# would count as done for Snakemake: stop before any job and name it.
+_DAMAGED = damaged_folders(ALL_JOBS.values(), RESULTS)
+if _DAMAGED:
+    raise ValueError(
+        "incomplete or altered stage folder(s); remove them and rerun:\n"
+        + "\n".join(f"  rm -r {p}    # {state}" for p, state in _DAMAGED)
+    )
 STAGE_NAMES = set(STAGES)
 
 
