@@ -29,7 +29,8 @@ def folders(tmp_path_factory, target):
     save_target(target, root / "target")
     (root / "dataset").mkdir()
     (root / "dataset" / "meta.json").write_text(json.dumps(
-        {"camera_distance": 20.0, "target_radius": target.radius, "width": 48, "height": 48}))  # fmt: skip
+        {"camera_distance": 20.0, "target_radius": target.radius, "width": 48, "height": 48,
+         "cone_axis": [0.0, 0.0, 1.0], "cone_half_angle_deg": 90.0}))  # fmt: skip
     pts, _ = sample_surface(target.mesh, 6000, seed=5)
     model = GaussianModel.from_points(pts, np.full((len(pts), 3), 0.5), scales=np.full(len(pts), 0.012),
                                       opacity=0.95, sh_degree=0)  # fmt: skip
@@ -121,6 +122,16 @@ def _table_inputs(folders, root: Path, chamfers: dict) -> dict:
         d = root / role
         d.mkdir()
         (d / "metrics.json").write_text(json.dumps({"n_captures": n, "delta_v_used": dv}))
+        # Capture sets: the two Splat-RL sets look at the north cap (z > 0, inside the 90° cone),
+        # coverage and the control at the south; brightness 0.1 · set number.
+        z = 1.0 if "splatrl" in role else -1.0
+        k = np.arange(n)
+        view = np.stack([0.3 * np.cos(k), 0.3 * np.sin(k), np.full(n, z)], 1)
+        view /= np.linalg.norm(view, axis=1, keepdims=True)
+        pd.DataFrame({"view_x": view[:, 0], "view_y": view[:, 1], "view_z": view[:, 2], "psnr_pre": 25.0,
+                      "lit_fraction": 0.5, "mean_brightness": 0.1 * (len(inputs) % 7), "wing_fraction": 0.2,
+                      "wing_lit_fraction": 0.4, "forced": 0}).to_csv(d / "captures.csv", index=False)  # fmt: skip
+        pd.DataFrame({"initial": [1, 0, 0, 0], "final": [1, 1, 0, 0]}).to_csv(d / "waypoints.csv", index=False)
         inputs[role] = d
     return inputs
 
@@ -150,6 +161,12 @@ def test_table1_rows_columns_paper_values_and_ordering(folders, tmp_path):
     assert "0.0704" in md and "Ground-truth depth floor" in md
     assert "ordering (Splat-RL 62 < Splat-RL 31 < heuristic coverage on Chamfer, HD95 and HD) holds" in md
     assert json.loads((tmp_path / "out" / "ordering.json").read_text())["paper_ordering_holds"] is True
+    sets = pd.read_csv(tmp_path / "out" / "capture_sets.csv").set_index("set")
+    assert list(sets.index) == ["coverage", "splatrl-1", "splatrl-2", "random (control)"]
+    assert sets.loc["splatrl-1", "in_cone_fraction"] == 1.0 and sets.loc["coverage", "in_cone_fraction"] == 0.0
+    assert sets.loc["splatrl-2", "n_captures"] == 30 and sets.loc["coverage", "waypoints_final"] == 0.5
+    overlap = pd.read_csv(tmp_path / "out" / "capture_overlap.csv", index_col=0)
+    assert overlap.loc["splatrl-1", "splatrl-2"] == 1.0 and overlap.loc["splatrl-1", "coverage"] == 0.0
     img = Image.open(tmp_path / "out" / "fig8_depth.png")
     assert img.size[0] > 500 and img.size[1] > 800  # 5 rows x 3 views
     assert (tmp_path / "out" / "fig8_depth.pdf").exists()
