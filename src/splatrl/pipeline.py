@@ -56,7 +56,13 @@ class Stage:
     """Input roles, each filled by an upstream job (usually named after the upstream stage)."""
     doc: str = ""
     optional: tuple[str, ...] = ()
-    """Input roles a job may leave out (e.g. the previous rollout of a second iteration)."""
+    """Input roles a job may leave out (e.g. the previous rollout of a second iteration); a role
+    ending in ``*`` stands for any number of roles with that prefix (e.g. ``table1_seed*``)."""
+
+    def allows(self, role: str) -> bool:
+        """Whether ``role`` is one of this stage's input roles."""
+        return role in self.inputs or any(
+            role == o or (o.endswith("*") and role.startswith(o[:-1])) for o in self.optional)
 
     @property
     def module(self) -> str:
@@ -305,7 +311,7 @@ def make_job(stage_name: str, cfg: dict, variant: dict | None = None, **inputs: 
     """
     stage = STAGES[stage_name]
     missing = set(stage.inputs) - set(inputs)
-    extra = set(inputs) - set(stage.inputs) - set(stage.optional)
+    extra = {r for r in inputs if not stage.allows(r)}
     if missing or extra:
         raise ValueError(
             f"stage {stage_name}: inputs {sorted(inputs)} do not match roles {list(stage.inputs)}"
@@ -318,7 +324,22 @@ def make_job(stage_name: str, cfg: dict, variant: dict | None = None, **inputs: 
 
 
 def plan(cfg: dict) -> dict[str, Job]:
-    """The experiment's jobs by name (a name is a stage, or stage + variant for repeated stages)."""
+    """Every job by name (a name is a stage, or stage + variant for repeated stages): the
+    experiment at ``cfg["seed"]``, and, when ``sweep.seeds`` lists seeds, the experiment at each of
+    them (``table1_seed<s>``) and their statistics (``sweep_summary``)."""
+    jobs = experiment_jobs(cfg)
+    seeds = (cfg.get("sweep") or {}).get("seeds") or []
+    if seeds:
+        per_seed = {s: experiment_jobs({**cfg, "seed": int(s)}) for s in seeds}
+        for s, sub in per_seed.items():
+            jobs[f"table1_seed{s}"] = sub["table1"]
+        jobs["sweep_summary"] = make_job(
+            "sweep_summary", cfg, **{f"table1_seed{s}": sub["table1"] for s, sub in per_seed.items()})
+    return jobs
+
+
+def experiment_jobs(cfg: dict) -> dict[str, Job]:
+    """The coarse chain, the experiment and its evaluation at ``cfg["seed"]``."""
     jobs: dict[str, Job] = {}
     jobs["target"] = make_job("target", cfg)
     jobs["dataset"] = make_job("dataset", cfg, target=jobs["target"])
