@@ -22,7 +22,6 @@ from pathlib import Path
 import yaml
 
 from splatrl.config import ConfigError, deep_update, load_config
-from splatrl.core.guards import NonFiniteError
 from splatrl.core.stagefiles import StageFileError, stage_state
 from splatrl.pipeline import STAGES, ordered, plan, run_spec
 
@@ -157,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, FileNotFoundError, StageFileError) as e:
         print(f"splatrl: error: {e}", file=sys.stderr)
         return 2
-    except NonFiniteError as e:
+    except FloatingPointError as e:  # NonFiniteError and the GS loss guard: a diverged stage, named
         print(f"splatrl: error: {e}", file=sys.stderr)
         return 1
 
