@@ -8,8 +8,9 @@
  *   d = mean2d - pixel, power = 0.5 * (a dx^2 + c dy^2) + b dx dy with conic (a, b, c) = Sigma2d^-1;
  *   alpha = min(0.999, opacity * exp(-power)); contributions with alpha < 1/255 are skipped;
  *   a pixel stops at the first Gaussian whose inclusion would take its transmittance below 1e-4.
- * Each tile row is processed LANES pixels at a time; forward and backward share gauss_alpha, so
- * both make bit-identical decisions about which contributions exist.
+ * Each tile row is processed LANES pixels at a time, over the tile-list entries whose pixel box
+ * (from the radii) covers that row and lane group; forward and backward build the same lists and
+ * share gauss_alpha, so both make bit-identical decisions about which contributions exist.
  * Gaussians arrive already sorted front to back (`order`), so every tile list is depth sorted.
  * The per-Gaussian half-extents `radii` [n, 2] (x, y) [px] must bound the region where
  * alpha >= 1/255; then the
@@ -55,10 +56,12 @@ static inline int vall(v8i m) {
     return r != 0;
 }
 #endif
+/* lane sum as a pairwise tree of shuffles (a fixed order: results do not depend on threads) */
 static inline float vhsum(v8f v) {
-    float s = 0.0f;
-    for (int l = 0; l < LANES; ++l) s += v[l];
-    return s;
+    typedef float v4f __attribute__((vector_size(16)));
+    v4f q = __builtin_shufflevector(v, v, 0, 1, 2, 3) + __builtin_shufflevector(v, v, 4, 5, 6, 7);
+    q = q + __builtin_shufflevector(q, q, 2, 3, 0, 1);
+    return q[0] + q[1];
 }
 
 /* exp(x) for x <= 0 (Cephes expf: range reduction by ln 2, degree-6 polynomial, ~1 ulp). */
@@ -441,15 +444,15 @@ static inline __attribute__((always_inline)) void backward_group(const TileCache
         v8i m, clamped;
         float dy;
         if (!gauss_alpha(tc, k, px, py, vsplati(k) < last, &alpha, &G, &m, &clamped, &dx, &dy)) continue;
-        const v8f one_minus = 1.0f - alpha;
-        T = vsel(m, T / one_minus, T);
+        const v8f inv_one_minus = 1.0f / (1.0f - alpha); /* one division for the C + 2 below */
+        T = vsel(m, T * inv_one_minus, T);
         const v8f w = vsel(m, alpha * T, vsplat(0.0f));
         v8f *s = acc + (size_t)k * K;
-        v8f dalpha = ga * T_final / one_minus;
+        v8f dalpha = ga * T_final * inv_one_minus;
         for (int ch = 0; ch < C; ++ch) {
             const float col = tc->col[k * C + ch];
             s[6 + ch] += w * gi[ch];
-            dalpha += gi[ch] * (col * T - behind[ch] / one_minus);
+            dalpha += gi[ch] * (col * T - behind[ch] * inv_one_minus);
             behind[ch] += w * col;
         }
         /* saturated alpha passes no gradient to opacity or shape */
