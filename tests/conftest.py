@@ -15,7 +15,7 @@ def repo_root() -> Path:
 
 @pytest.fixture(scope="session")
 def base_config():
-    from splatrl.config import load_config
+    from splatrl.pipeline import load_config
 
     return load_config([ROOT / "config" / "config.yaml"])
 

@@ -2,7 +2,8 @@ from pathlib import Path
 
 import pytest
 
-from splatrl.config import ConfigError, deep_update, load_config, validate
+from splatrl.config import ConfigError, deep_update
+from splatrl.pipeline import load_config, validate  # every cross rule registered
 
 
 def test_default_tiny_paper_configs_validate(repo_root):

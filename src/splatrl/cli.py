@@ -21,9 +21,9 @@ from pathlib import Path
 
 import yaml
 
-from splatrl.config import ConfigError, deep_update, load_config
+from splatrl.config import ConfigError, deep_update
 from splatrl.core.stagefiles import StageFileError, stage_state
-from splatrl.pipeline import STAGES, ordered, plan, run_spec
+from splatrl.pipeline import STAGES, load_config, ordered, plan, run_spec
 
 DEFAULT_BASE = Path("config/config.yaml")
 

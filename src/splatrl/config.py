@@ -273,22 +273,6 @@ def _span_holds_wings(span, bus, gap):
     return None
 
 
-def _target_radius(target: dict) -> float:
-    from splatrl.target.spacecraft import TargetConfig, build_target  # the geometry is the target's
-
-    return build_target(TargetConfig.from_dict(target)).radius
-
-
-@cross_rule("dataset.camera_distance_m", "target")
-def _camera_outside_target(distance, target):
-    """dataset.camera_distance_m > the target's bounding radius (built from the target section)"""
-    try:
-        radius = _target_radius(target)
-    except ConfigError:
-        return None  # the target section's own error is reported by its rules
-    return f"must exceed the target's bounding radius {radius:.3f} m" if not distance > radius else None
-
-
 @cross_rule("gs.densify_from", "gs.densify_until")
 def _densify_window(start, until):
     """gs.densify_from <= gs.densify_until (equal values switch densification off)"""
@@ -315,22 +299,6 @@ def _val_contexts_in_range(val, n):
         return f"holds {bad}, outside the Sun contexts 0..{n - 1} (dataset.n_sun_contexts={n})"
     if len(set(val)) >= n:
         return f"holds out all {n} Sun contexts (dataset.n_sun_contexts): none left to fit"
-    return None
-
-
-@cross_rule("reward_model.val_contexts", "dataset.n_sun_contexts", "orbit")
-def _lit_context_left_to_fit(val, n, orbit):
-    """at least one lit Sun context (orbit geometry) is not in reward_model.val_contexts"""
-    from splatrl.orbit import OrbitConfig  # eclipse geometry lives with the orbit and the dataset
-    from splatrl.render.dataset import sun_contexts
-
-    try:
-        contexts = sun_contexts(n, OrbitConfig.from_dict(orbit))
-    except ConfigError:
-        return None  # the orbit section's own error is reported by the schema
-    lit = [c["index"] for c in contexts if not c["eclipse"]]
-    if lit and set(lit) <= set(val):
-        return f"holds out every lit Sun context {lit}: the reward model would be fit to eclipse only"
     return None
 
 
@@ -378,14 +346,6 @@ def _minibatch_in_rollout(batch, n_envs, n_steps):
 def _truncation_covers_voxel(truncation, voxel):
     """mesh.truncation >= mesh.voxel_size (the TSDF band spans at least one voxel)"""
     return f"must be >= mesh.voxel_size ({voxel})" if truncation < voxel else None
-
-
-@cross_rule("metrics.withheld_part")
-def _withheld_part_is_a_part(part):
-    """metrics.withheld_part is a part label of the target (splatrl.target.spacecraft.LABEL_NAMES)"""
-    from splatrl.target.spacecraft import LABEL_NAMES  # the part names live with the geometry
-
-    return f"is not a part of the target; parts: {', '.join(LABEL_NAMES)}" if part not in LABEL_NAMES else None
 
 
 # --------------------------------------------------------------------------------------------------
@@ -467,3 +427,9 @@ class Section:
     def from_dict(cls, d=None):
         """Build the section from its config mapping (``None``: all defaults)."""
         return from_dict(cls, dict(d or {}), cls.section)
+
+
+@cross_rule("sweep.seeds")
+def _sweep_has_two_seeds(seeds):
+    """sweep.seeds is empty (no sweep) or lists at least 2 seeds (statistics over seeds need two)"""
+    return "lists one seed: a sweep needs at least 2 (or [] for none)" if len(seeds) == 1 else None

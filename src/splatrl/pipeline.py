@@ -37,6 +37,7 @@ from functools import lru_cache
 from pathlib import Path
 
 import splatrl
+from splatrl import config
 from splatrl.config import ConfigError, canonical
 from splatrl.core.io import write_timings
 from splatrl.core.stagefiles import STAGE_FILE, manifest, verify_stage_folder
@@ -129,7 +130,9 @@ STAGES: dict[str, Stage] = {
             "control",
             reads=("env", "orbit", "coverage", "render", "seed"),
             inputs=("gs", "target", "dataset"),
-            doc="random-31: 31 random lit, mutually novel views without dynamics (a control)",
+            optional=("psnr_grid",),
+            doc="random-31 / oracle-31: 31 lit, mutually novel views without dynamics (random: a control; oracle: "
+                "greedy by the coarse model's PSNR-grid reward, an upper reference)",
         ),
         Stage(
             "refine",
@@ -167,6 +170,7 @@ STAGES: dict[str, Stage] = {
             optional=("psnr_grid_random_31", "control_random"),
             doc="the paper's Figures 3-7 (trajectories, captures, illumination, held-out PSNR change)",
         ),
+        Stage("sweep_summary", reads=("sweep",), inputs=(), optional=("table1_seed*",), doc="statistics over seeds: IQM and bootstrap CIs per metric and model, paired differences"),
     ]
 }
 
@@ -323,6 +327,26 @@ def make_job(stage_name: str, cfg: dict, variant: dict | None = None, **inputs: 
     return Job(stage_name, sl, dict(inputs), job_key(stage, sl, inputs))
 
 
+def _import_rule_modules() -> None:
+    """Import the modules that declare cross rules of their config sections (see
+    :func:`splatrl.config.cross_rule`), so validation sees every rule."""
+    import splatrl.recon.config  # noqa: F401  (metrics.withheld_part is a part of the target)
+    import splatrl.render.dataset  # noqa: F401  (camera outside the target)
+    import splatrl.reward.config  # noqa: F401  (a lit Sun context left to fit)
+
+
+def validate(cfg: dict) -> None:
+    """Validate a whole config: schema and every cross rule (:func:`splatrl.config.validate`)."""
+    _import_rule_modules()
+    config.validate(cfg)
+
+
+def load_config(paths, overrides: dict | None = None) -> dict:
+    """:func:`splatrl.config.load_config` with every cross rule registered."""
+    _import_rule_modules()
+    return config.load_config(paths, overrides)
+
+
 def plan(cfg: dict) -> dict[str, Job]:
     """Every job by name (a name is a stage, or stage + variant for repeated stages): the
     experiment at ``cfg["seed"]``, and, when ``sweep.seeds`` lists seeds, the experiment at each of
@@ -366,8 +390,11 @@ def experiment(cfg: dict, jobs: dict[str, Job]) -> None:
     jobs["rollout_coverage"] = make_job("rollout", cfg, {"kind": "coverage", "iteration": 1},
                                         policy=jobs["train_policy_coverage"], gs=jobs["coarse_gs"], **common)
     jobs["control_random"] = make_job("control", cfg, {"kind": "random"}, gs=jobs["coarse_gs"], **common)
+    # Upper reference: the 31 best lit, mutually novel views by the coarse model's measured reward.
+    jobs["control_oracle"] = make_job("control", cfg, {"kind": "oracle"}, gs=jobs["coarse_gs"],
+                                      psnr_grid=jobs["psnr_grid"], **common)
     for name, caps in (("coverage_31", "rollout_coverage"), ("random_31", "control_random"),
-                       ("splatrl_31", "rollout_splatrl_1")):
+                       ("splatrl_31", "rollout_splatrl_1"), ("oracle_31", "control_oracle")):
         jobs[f"refine_{name}"] = make_job("refine", cfg, {"name": name.replace("_", "-")},
                                           dataset=jobs["dataset"], captures_1=jobs[caps])
     # Second Splat-RL iteration: the error map of splatrl-31, a policy on it, a rollout that goes on.
@@ -399,6 +426,10 @@ def evaluation(cfg: dict, jobs: dict[str, Job]) -> None:
     for m in MODELS:
         jobs[f"mesh_{m}"] = make_job("mesh", cfg, gs=gs[m], **common)
         jobs[f"metrics_{m}"] = make_job("metrics", cfg, mesh=jobs[f"mesh_{m}"], gs=gs[m], **common)
+    # The oracle-31 upper reference is measured like every model but is not a row of Table 1.
+    jobs["mesh_oracle_31"] = make_job("mesh", cfg, gs=jobs["refine_oracle_31"], **common)
+    jobs["metrics_oracle_31"] = make_job("metrics", cfg, mesh=jobs["mesh_oracle_31"], gs=jobs["refine_oracle_31"],
+                                         **common)
     rollouts = {r: jobs[r] for r in ("rollout_coverage", "rollout_splatrl_1", "rollout_splatrl_2", "control_random")}
     jobs["table1"] = make_job(
         "table1", cfg, **common, **rollouts,

@@ -3,7 +3,7 @@ import json
 import os
 from pathlib import Path
 
-from splatrl.config import validate as validate_config
+from splatrl.pipeline import validate as validate_config
 from splatrl.pipeline import STAGES, all_jobs, damaged_folders, plan
 
 # Stops the run before any job with a message naming the offending key.

@@ -12,7 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-from splatrl.config import Section
+from splatrl.config import Section, cross_rule
+from splatrl.target.spacecraft import LABEL_NAMES
 
 DEPTH_MODES = ("median", "expected")
 
@@ -72,3 +73,12 @@ class MetricsConfig(Section):
     """Part label (``target.json`` label_names) of the withheld wing: the +wing, on which the
     withheld cone is centred."""
 
+
+# Rules between config values that need this module's knowledge; registered in splatrl.config's
+# table on import (splatrl.pipeline.validate imports every module that declares some).
+
+
+@cross_rule("metrics.withheld_part")
+def _withheld_part_is_a_part(part):
+    """metrics.withheld_part is a part label of the target (splatrl.target.spacecraft.LABEL_NAMES)"""
+    return f"is not a part of the target; parts: {', '.join(LABEL_NAMES)}" if part not in LABEL_NAMES else None

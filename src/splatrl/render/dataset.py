@@ -29,11 +29,12 @@ from typing import ClassVar
 import numpy as np
 from PIL import Image
 
-from splatrl.config import Section
+from splatrl.config import ConfigError, Section, cross_rule
 from splatrl.core.stagefiles import read_stage_json, stage_file_error
 from splatrl.orbit import OrbitConfig, in_eclipse, sun_direction_body
 from splatrl.render.camera import fibonacci_sphere, look_at
 from splatrl.render.raytrace import GroundTruthRenderer
+from splatrl.target.spacecraft import TargetConfig, build_target
 
 DEPTH_SCALE = 1e-3  # metres per 16-bit depth unit; ranges up to 65 m
 # OpenCV (x right, y down, z forward) -> OpenGL/nerfstudio (x right, y up, z back) camera axes.
@@ -291,3 +292,21 @@ def load_views(dataset_dir: Path, split: str) -> Views:
         width=w,
         height=h,
     )
+
+
+# Rules between config values that need this module's knowledge; registered in splatrl.config's
+# table on import (splatrl.pipeline.validate imports every module that declares some).
+
+
+def _target_radius(target: dict) -> float:
+    return build_target(TargetConfig.from_dict(target)).radius
+
+
+@cross_rule("dataset.camera_distance_m", "target")
+def _camera_outside_target(distance, target):
+    """dataset.camera_distance_m > the target's bounding radius (built from the target section)"""
+    try:
+        radius = _target_radius(target)
+    except ConfigError:
+        return None  # the target section's own error is reported by its rules
+    return f"must exceed the target's bounding radius {radius:.3f} m" if not distance > radius else None

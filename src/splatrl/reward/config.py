@@ -11,7 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import ClassVar
 
-from splatrl.config import Section
+from splatrl.config import ConfigError, Section, cross_rule
+from splatrl.orbit import OrbitConfig
+from splatrl.render.dataset import sun_contexts
 
 
 @dataclass(frozen=True)
@@ -62,3 +64,20 @@ class RewardModelConfig(Section):
     def __post_init__(self):
         super().__post_init__()
         object.__setattr__(self, "val_contexts", list(self.val_contexts))  # a tuple from code stays a list
+
+
+# Rules between config values that need this module's knowledge; registered in splatrl.config's
+# table on import (splatrl.pipeline.validate imports every module that declares some).
+
+
+@cross_rule("reward_model.val_contexts", "dataset.n_sun_contexts", "orbit")
+def _lit_context_left_to_fit(val, n, orbit):
+    """at least one lit Sun context (orbit geometry) is not in reward_model.val_contexts"""
+    try:
+        contexts = sun_contexts(n, OrbitConfig.from_dict(orbit))
+    except ConfigError:
+        return None  # the orbit section's own error is reported by the schema
+    lit = [c["index"] for c in contexts if not c["eclipse"]]
+    if lit and set(lit) <= set(val):
+        return f"holds out every lit Sun context {lit}: the reward model would be fit to eclipse only"
+    return None

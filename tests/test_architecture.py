@@ -1,0 +1,128 @@
+"""The package graph: layers, lowest first; a package imports only packages of lower layers."""
+
+import ast
+from collections import defaultdict
+from pathlib import Path
+
+import pytest
+
+import splatrl
+from splatrl.pipeline import STAGES, source_files
+
+ROOT = Path(splatrl.__file__).parent
+LAYERS = [
+    ("core",),  # shared math: SH basis, image PSNR, JSON, guards, stage files
+    ("config",),  # YAML, schema validation, typed sections
+    ("orbit", "target"),  # HCW, Sun, eclipse; the spacecraft mesh
+    ("render",),  # ground-truth ray tracer, cameras, datasets
+    ("gs",),  # Gaussian model, rasterizer, trainer
+    ("reward",),  # PSNR grid, Sun-conditioned SH maps
+    ("env",),  # Gymnasium inspection sMDPs
+    ("rl", "recon"),  # sMDP PPO, rollouts, capture sets; TSDF meshes and surface metrics
+    ("plots",),  # figures
+    ("stages",),  # one module per pipeline stage
+    ("pipeline",),  # registry, content keys, atomic runs
+    ("cli",),  # the splatrl command
+]
+LAYER = {pkg: i for i, names in enumerate(LAYERS) for pkg in names}
+
+
+def package_of(path: Path) -> str:
+    rel = path.relative_to(ROOT).parts
+    return rel[0].removesuffix(".py")
+
+
+def import_graph() -> dict[tuple[str, str], list[str]]:
+    """(importer, imported) package pairs of src/splatrl -> files where the import is written
+    (function-level imports included)."""
+    edges: dict[tuple[str, str], list[str]] = defaultdict(list)
+    for f in ROOT.rglob("*.py"):
+        if f.name == "__init__.py" and f.parent == ROOT:
+            continue
+        src = package_of(f)
+        for node in ast.walk(ast.parse(f.read_text(), str(f))):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else (
+                [node.module] if isinstance(node, ast.ImportFrom) and node.module else [])
+            for name in names:
+                parts = name.split(".")
+                if parts[0] == "splatrl" and len(parts) > 1 and parts[1] != src:
+                    edges[(src, parts[1])].append(str(f.relative_to(ROOT)))
+    return edges
+
+
+def test_every_package_has_a_layer():
+    found = {package_of(f) for f in ROOT.rglob("*.py") if not (f.name == "__init__.py" and f.parent == ROOT)}
+    assert found == set(LAYER), f"packages without a layer: {found - set(LAYER)}; layers without a package: {set(LAYER) - found}"
+
+
+def test_packages_import_only_lower_layers():
+    bad = [f"{a} (layer {LAYER[a]}) imports {b} (layer {LAYER[b]}) in {sorted(set(files))}"
+           for (a, b), files in import_graph().items() if LAYER[b] >= LAYER[a]]
+    assert not bad, "\n".join(bad)
+
+
+def test_the_package_graph_has_no_cycle():
+    graph = defaultdict(set)
+    for a, b in import_graph():
+        graph[a].add(b)
+    state: dict[str, int] = {}
+
+    def visit(node, path):
+        state[node] = 1
+        for nxt in graph[node]:
+            if state.get(nxt) == 1:
+                pytest.fail(f"import cycle: {' -> '.join(path + [node, nxt])}")
+            if nxt not in state:
+                visit(nxt, path + [node])
+        state[node] = 2
+
+    for node in list(graph):
+        if node not in state:
+            visit(node, [])
+
+
+def test_every_stage_lives_in_its_own_module():
+    for name, stage in STAGES.items():
+        assert stage.module == f"splatrl.stages.{name}"
+        assert (ROOT / "stages" / f"{name}.py").is_file(), name
+        assert callable(stage.func)
+
+
+def rel_sources(stage: str) -> set[str]:
+    return {str(f.relative_to(ROOT)) for f in source_files(STAGES[stage].module)}
+
+
+@pytest.mark.parametrize(
+    "stage, not_read",
+    [
+        ("coarse_gs", "reward/model.py"),  # the reward-MLP fit cannot rerun GS training
+        ("coarse_gs", "plots/reward.py"),
+        ("coarse_gs", "env/inspection.py"),
+        ("psnr_grid", "plots/reward.py"),  # restyling a reward heatmap cannot rerun the PSNR grid
+        ("psnr_grid", "stages/reward_model.py"),
+        ("target", "gs/model.py"),
+        ("refine", "rl/train.py"),  # refinement reads capture sets, not the policy code
+        ("train_policy", "gs/train.py"),
+    ],
+)
+def test_a_stage_key_ignores_modules_it_does_not_import(stage, not_read):
+    assert not_read not in rel_sources(stage)
+
+
+def test_editing_an_unimported_module_leaves_the_key(tmp_path, monkeypatch):
+    """Edit reward/model.py in a copy of the package: coarse_gs's source digest stays, reward_model's changes."""
+    import shutil
+
+    from splatrl import pipeline
+
+    copy = tmp_path / "splatrl"
+    shutil.copytree(ROOT, copy, ignore=shutil.ignore_patterns("*.so", "__pycache__"))
+    before = {s: pipeline.source_digest(STAGES[s].module, copy) for s in ("coarse_gs", "reward_model", "psnr_grid")}
+    pipeline.source_files.cache_clear()
+    (copy / "reward" / "model.py").write_text((copy / "reward" / "model.py").read_text() + "\n# edited\n")
+    (copy / "plots" / "reward.py").write_text((copy / "plots" / "reward.py").read_text() + "\n# edited\n")
+    after = {s: pipeline.source_digest(STAGES[s].module, copy) for s in before}
+    pipeline.source_files.cache_clear()
+    assert after["coarse_gs"] == before["coarse_gs"]
+    assert after["psnr_grid"] == before["psnr_grid"]
+    assert after["reward_model"] != before["reward_model"]
