@@ -18,6 +18,7 @@ import torch
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from splatrl.core.guards import check_step
 from splatrl.env.coverage import fibonacci_waypoints
 from splatrl.env.inspection import EVENTS, InspectionEnv, make_inspection_env
 from splatrl.env.rollout import run_episode
@@ -44,6 +45,7 @@ class EpisodeLog(BaseCallback):
 
     def _on_step(self) -> bool:
         rewards, dones, infos = self.locals["rewards"], self.locals["dones"], self.locals["infos"]
+        check_step(self.locals["new_obs"], rewards, self.num_timesteps, "train_policy")  # NaN/Inf stop training
         if self._returns is None:
             self._returns = np.zeros(len(rewards))
         self._returns += rewards

@@ -18,13 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-from splatrl.core.io import write_json
+from splatrl.core.io import write_json, write_timings
 from splatrl.recon.config import MeshConfig
 from splatrl.recon.tsdf import fuse_tsdf, gs_depth_maps, gt_depth_maps, mesh_views
 from splatrl.target import load_target
 
 MESH_FILE = "mesh.ply"
-TIMINGS_FILE = "timings.json"  # wall seconds, kept out of metrics.json (results stay byte-identical)
 SHEET_VIEWS = 12
 
 
@@ -47,10 +46,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     from splatrl.plots.recon import plot_depth_sheet
 
     t_start = time.perf_counter()
-    mcfg = MeshConfig.from_dict(cfg.get("mesh"))
-    if mcfg.truncation < mcfg.voxel_size:
-        raise ValueError(f"config key 'mesh.truncation': {mcfg.truncation} must be >= mesh.voxel_size "
-                         f"({mcfg.voxel_size})")  # fmt: skip
+    mcfg = MeshConfig.from_dict(cfg.get("mesh"))  # checks mesh.truncation >= mesh.voxel_size too
     for role in ("target", "dataset"):
         if role not in inputs:
             raise KeyError(f"mesh needs inputs[{role!r}], got inputs {sorted(inputs)}")
@@ -89,4 +85,4 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
         "surface_area_m2": float(mesh.area),
         "valid_depth_fraction": float(np.mean(depths > 0)),
     })  # fmt: skip
-    write_json(out / TIMINGS_FILE, {"render_s": render_s, "fuse_s": fuse_s, "stage_s": time.perf_counter() - t_start})
+    write_timings(out, {"render_s": render_s, "fuse_s": fuse_s, "stage_s": time.perf_counter() - t_start})

@@ -14,7 +14,7 @@ import json
 import time
 from pathlib import Path
 
-from splatrl.core.io import write_json
+from splatrl.core.io import write_timings
 from splatrl.gs.config import GSConfig
 from splatrl.gs.train import train
 from splatrl.render.dataset import concat_views, load_views
@@ -49,4 +49,4 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
              "withheld_fraction": meta.get("withheld_fraction")}  # fmt: skip
     write_model_outputs(model, curve, load_views(dataset, "eval"), Path(out), extra,
                         title=f"{name} ({gs_cfg.iterations} it., {len(views)} views)")
-    write_json(Path(out) / "timings.json", {"train_s": train_s})
+    write_timings(out, {"train_s": train_s})

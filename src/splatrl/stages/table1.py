@@ -13,10 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from splatrl.core.io import write_json
+from splatrl.core.io import write_json, write_timings
 from splatrl.recon.table import ROWS, build_table1, ordering_check, table1_markdown
 
-TIMINGS_FILE = "timings.json"
 GS_ROWS = {"coarse": "gs_coarse", "coverage_31": "gs_coverage_31", "splatrl_31": "gs_splatrl_31",
            "splatrl_62": "gs_splatrl_62"}  # fmt: skip
 FIG8_LABELS = {"coarse": "Coarse", "coverage_31": "Coverage (31)", "splatrl_31": "Splat-RL (31)",
@@ -123,4 +122,4 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
               suptitle="Fig. 8: expected depth (α ≥ 0.5) around the withheld panel")  # fmt: skip
     write_json(out / "ordering.json", {"paper_ordering_holds": holds, "note": note})
     write_capture_comparison(inputs, meta, out)
-    write_json(out / TIMINGS_FILE, {"fig8_s": time.perf_counter() - t0, "stage_s": time.perf_counter() - t_start})
+    write_timings(out, {"fig8_s": time.perf_counter() - t0, "stage_s": time.perf_counter() - t_start})

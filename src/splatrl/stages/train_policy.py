@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from splatrl.core.io import write_json
+from splatrl.core.io import write_json, write_timings
 from splatrl.env.config import CoverageConfig
 from splatrl.env.coverage import initial_coverage_from_views
 from splatrl.rl.config import PPOConfig
@@ -68,5 +68,5 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
         doc["waypoints_initial"] = float(np.mean(env.initial_inspected))
         doc["waypoints_reachable"] = float(np.mean(reachable_waypoints(cfg) | env.initial_inspected))
     write_json(out / "metrics.json", doc)
-    write_json(out / "timings.json", {"train_s": wall, "env_steps_per_s": pcfg.total_timesteps / wall})
+    write_timings(out, {"train_s": wall, "env_steps_per_s": pcfg.total_timesteps / wall})
     plot_training_curve(curve, out / "train_curve.png", title=f"{kind} policy (iteration {doc['iteration']})")

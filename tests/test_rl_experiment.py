@@ -1,0 +1,110 @@
+"""Pieces of the experiment stages: random control views, image measures, overlaps, the coverage
+reach, the rollout completion rule, the NaN guard of training, and a short real training run."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from splatrl.core.guards import NonFiniteError
+from splatrl.env.coverage import fibonacci_waypoints
+from splatrl.orbit.config import OrbitConfig
+from splatrl.orbit.sun import in_eclipse
+from splatrl.rl.captures import angular_overlap, image_measures
+from splatrl.rl.config import PPOConfig
+from splatrl.rl.train import evaluate, make_env_factory, random_policy, reachable_waypoints, train_policy
+from splatrl.stages.control import random_views
+from splatrl.stages.rollout import _policy_with_completion_rule
+
+
+def test_random_views_are_lit_mutually_novel_and_seeded():
+    orbit = OrbitConfig.from_dict({})
+    a = random_views(31, 10.0, orbit, seed=3)
+    v = a[["view_x", "view_y", "view_z"]].to_numpy()
+    assert len(a) == 31 and np.allclose(np.linalg.norm(v, axis=1), 1.0)
+    cos = v @ v.T - 2 * np.eye(31)
+    assert cos.max() <= math.cos(math.radians(10.0)) + 1e-12
+    assert not in_eclipse(a["true_anomaly"].to_numpy(), orbit.altitude_m, orbit.sun_longitude, orbit.sun_elevation).any()
+    assert a.equals(random_views(31, 10.0, orbit, seed=3)) and not a.equals(random_views(31, 10.0, orbit, seed=4))
+    with pytest.raises(RuntimeError, match="mutually novel"):
+        random_views(31, 80.0, orbit, seed=0, max_draws=500)  # 31 views 80° apart do not fit on a sphere
+
+
+def test_image_measures_count_lit_and_wing_pixels():
+    mask = np.zeros((4, 4), bool)
+    mask[:2] = True  # 8 target pixels
+    face = np.where(mask, 0, -1)
+    face[0, :2] = 1  # 2 of them on face 1, the wing
+    lit = np.zeros((4, 4), bool)
+    lit[0, :3] = True  # 3 lit pixels, 2 of them on the wing
+    rgb = np.zeros((4, 4, 3))
+    rgb[lit] = 0.8
+    m = image_measures({"mask": mask, "lit": lit, "face": face, "rgb": rgb}, wing_faces=np.array([False, True]))
+    assert m["lit_fraction"] == pytest.approx(3 / 8) and m["mean_brightness"] == pytest.approx(0.8 * 3 / 8)
+    assert m["wing_fraction"] == pytest.approx(2 / 8) and m["wing_lit_fraction"] == pytest.approx(1.0)
+
+
+def test_angular_overlap():
+    a = np.array([[1.0, 0, 0], [0, 1.0, 0]])
+    b = np.array([[math.cos(math.radians(10)), math.sin(math.radians(10)), 0.0]])
+    assert angular_overlap(a, b, 15.0) == 0.5 and angular_overlap(a, b, 5.0) == 0.0 and angular_overlap(a, b[:0]) == 0.0
+
+
+def test_reachable_waypoints_follow_the_sun_rule():
+    reach = reachable_waypoints({})
+    z = fibonacci_waypoints(100)[:, 2]
+    # Sun in the orbital plane: n·s >= cos 60° needs a horizontal component >= 0.5, |z| <= 0.866.
+    assert not reach[np.abs(z) > math.sin(math.radians(60)) + 1e-9].any()
+    assert reach[np.abs(z) < 0.5].mean() > 0.9
+    looser = reachable_waypoints({"coverage": {"sun_angle_deg": 89.0, "view_angle_deg": 30.0, "n_waypoints": 100}})
+    assert looser.sum() > reach.sum()
+
+
+class _Clock:
+    time_s = 0.0
+
+
+class _FixedModel:
+    def predict(self, obs, deterministic=True):
+        return np.array([0.1, 0.2, 0.3, 0.0, -1.0], np.float32), None
+
+
+def test_completion_rule_forces_the_capture_command_after_the_time_limit():
+    env = _Clock()
+    act = _policy_with_completion_rule(_FixedModel(), env, time_limit_s=100.0)
+    assert act(None)[4] == -1.0  # the policy's own command before the limit
+    env.time_s = 100.0
+    a = act(None)
+    assert a[4] == 1.0 and np.allclose(a[:4], [0.1, 0.2, 0.3, 0.0], atol=1e-7)  # manoeuvre unchanged
+
+
+class _NaNEnv(gym.Env):
+    observation_space = gym.spaces.Box(-1, 1, (2,), np.float32)
+    action_space = gym.spaces.Box(-1, 1, (5,), np.float32)
+    period_s = 100.0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(2, np.float32), {}
+
+    def step(self, action):
+        return np.zeros(2, np.float32), float("nan"), False, False, {"tau": 10.0}
+
+
+def test_training_stops_on_a_non_finite_reward():
+    cfg = PPOConfig.from_dict({"total_timesteps": 64, "n_envs": 1, "n_steps": 32, "batch_size": 32, "n_epochs": 1})
+    with pytest.raises(NonFiniteError, match="reward"):
+        train_policy(_NaNEnv, cfg, seed=0, progress_bar=False)
+
+
+def test_a_short_training_beats_random_on_the_splatrl_env():
+    make_env = make_env_factory({}, "splatrl")  # the built-in synthetic reward map
+    cfg = PPOConfig.from_dict({"total_timesteps": 16384, "eval_episodes": 4})
+    model, curve, _ = train_policy(make_env, cfg, seed=0, progress_bar=False)
+    assert list(curve["timesteps"]) == sorted(curve["timesteps"]) and len(curve) >= 4
+    env = make_env()
+    trained = evaluate(env, model, 4, seed=777)
+    rand = evaluate(env, random_policy(777), 4, seed=777, deterministic=False)
+    assert trained["mean_captures"] > rand["mean_captures"] + 3
+    assert sum(trained["events"].values()) == 4
