@@ -19,6 +19,7 @@ include: "workflow/rules/reward.smk"
 include: "workflow/rules/experiment.smk"
 include: "workflow/rules/evaluation.smk"
 include: "workflow/rules/variants.smk"
+include: "workflow/rules/sweep.smk"
 
 
 rule all:

@@ -157,3 +157,11 @@ metrics:                      # paper: eqs. (16)-(18), Chamfer / HD95 / HD norma
   n_points: 100000            # points sampled on each surface (seeded by the top-level seed); paper gives none
   fscore_threshold: 0.01      # x D: F-score and withheld-wing completeness threshold (Tanks and Temples style)
   withheld_part: wing_pos     # the +wing, on which the withheld cone is centred
+
+sweep:                        # seed sweep + statistics (`snakemake --cores 2 sweep --configfile config/sweep.yaml`)
+  seeds: []                   # empty: `all` is the one experiment at `seed`; config/sweep.yaml lists [0, 1, 2, 3, 4]
+                              # (a non-empty list adds the whole experiment once per seed to every target, `all` too)
+  bootstrap_reps: 2000        # bootstrap resamples per interval (rliable's examples use 2000+)
+  confidence: 0.95            # confidence level of the bootstrap intervals
+  bootstrap_seed: 0           # seed of the bootstrap resampling (the intervals are reproducible)
+  significance: 0.05          # level the summary's sentences test the Wilcoxon p-values against

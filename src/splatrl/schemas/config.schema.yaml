@@ -224,3 +224,19 @@ properties:
       n_points: {type: integer, minimum: 100, maximum: 100000000}
       fscore_threshold: {type: number, exclusiveMinimum: 0, maximum: 1}
       withheld_part: {type: string, minLength: 1}
+  sweep:
+    description: >
+      Seed sweep and its statistics (splatrl.stats.SweepConfig): the experiment once per seed, then
+      IQM, bootstrap CIs, paired Wilcoxon tests and probabilities of improvement over the seeds.
+      Empty seeds: no sweep (the plan is the one experiment at `seed`).
+    type: object
+    additionalProperties: false
+    properties:
+      seeds:
+        type: array
+        items: {type: integer, minimum: 0}
+        uniqueItems: true
+      bootstrap_reps: {type: integer, minimum: 100, maximum: 1000000}
+      confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+      bootstrap_seed: {type: integer, minimum: 0}
+      significance: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}

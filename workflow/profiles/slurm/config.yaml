@@ -1,8 +1,15 @@
 # Snakemake profile for a SLURM cluster (snakemake-executor-plugin-slurm, in environment.lock).
 #   snakemake --profile workflow/profiles/slurm --configfile config/paper.yaml all
-# Set slurm_account/slurm_partition for your site (or pass --default-resources on the command line).
-# The GS training and PSNR-grid rules ask for one GPU; the GS backend picks gsplat/CUDA when the
-# job sees a GPU and gsplat is installed (pip install gsplat==1.5.3 with a CUDA build of torch).
+#   snakemake --profile workflow/profiles/slurm sweep --configfile config/sweep.yaml   (seed sweep)
+# Set slurm_account/slurm_partition for your site here, or on the command line:
+#   --default-resources slurm_account=<acct> slurm_partition=<part>     (docs/cluster.md)
+# Every rule that runs a job is listed below with runtime [min], mem_mb [MB] and cpus_per_task,
+# sized for the paper's scale (config/paper.yaml: 30,000 GS iterations, 256 px, up to 200k
+# Gaussians); the smaller configs fit in them. GS training (coarse_gs_job, refine_job), the PSNR
+# grids (psnr_grid_job) and the TSDF meshes (mesh_job, which renders GS depth) ask for one GPU; the
+# GS backend picks gsplat/CUDA when the job sees a GPU and gsplat is installed (pip install
+# gsplat==1.5.3 with a CUDA build of torch). Threads follow cpus_per_task (set-threads).
+# `sweep`, `paper` (copying results) and the target rules run on the submitting host.
 executor: slurm
 jobs: 50
 latency-wait: 60
@@ -15,15 +22,83 @@ default-resources:
   mem_mb: 8000
   cpus_per_task: 2
 set-resources:
-  coarse_gs_job:
+  target_job:                 # the procedural mesh: seconds
+    runtime: 10
+    mem_mb: 2000
+    cpus_per_task: 1
+  dataset_job:                # 720 + eval ray-traced images at 256 px, one thread
+    runtime: 60
+    mem_mb: 8000
+    cpus_per_task: 1
+  coarse_gs_job:              # 30,000 iterations, up to 200k Gaussians
     runtime: 240
     mem_mb: 32000
     cpus_per_task: 8
     slurm_extra: "'--gres=gpu:1'"
-  psnr_grid_job:
-    runtime: 60
+  refine_job:                 # the same training on the coarse set plus 31 or 62 captures
+    runtime: 240
+    mem_mb: 32000
     cpus_per_task: 8
     slurm_extra: "'--gres=gpu:1'"
+  psnr_grid_job:              # 24 contexts x 200 views: GS on the GPU, ground truth ray traced on the CPUs
+    runtime: 60
+    mem_mb: 16000
+    cpus_per_task: 8
+    slurm_extra: "'--gres=gpu:1'"
+  reward_model_job:           # SH-MLP fit, 5000 epochs on 4800 samples
+    runtime: 30
+    mem_mb: 4000
+    cpus_per_task: 2
+  train_policy_job:           # PPO on small MLPs: one thread is fastest
+    runtime: 120
+    mem_mb: 4000
+    cpus_per_task: 1
+  rollout_job:                # one episode, 31 captures ray traced
+    runtime: 30
+    mem_mb: 4000
+    cpus_per_task: 1
+  control_job:                # 31 captures ray traced (random or oracle)
+    runtime: 20
+    mem_mb: 4000
+    cpus_per_task: 1
+  mesh_job:                   # GS depth at 96 views + TSDF fusion
+    runtime: 60
+    mem_mb: 16000
+    cpus_per_task: 4
+    slurm_extra: "'--gres=gpu:1'"
+  metrics_job:                # point sampling and nearest-neighbour distances
+    runtime: 30
+    mem_mb: 8000
+    cpus_per_task: 1
+  table1_job:                 # Table 1, Fig. 8 depth maps
+    runtime: 20
+    mem_mb: 8000
+    cpus_per_task: 1
+  figures_job:
+    runtime: 20
+    mem_mb: 4000
+    cpus_per_task: 1
+  sweep_summary_job:          # bootstrap statistics over the seeds: seconds
+    runtime: 15
+    mem_mb: 2000
+    cpus_per_task: 1
+  paper:                      # copies files (a local rule would need the Snakefile; it is quick)
+    runtime: 5
+    mem_mb: 1000
+    cpus_per_task: 1
 set-threads:
+  target_job: 1
+  dataset_job: 1
   coarse_gs_job: 8
+  refine_job: 8
   psnr_grid_job: 8
+  reward_model_job: 2
+  train_policy_job: 1
+  rollout_job: 1
+  control_job: 1
+  mesh_job: 4
+  metrics_job: 1
+  table1_job: 1
+  figures_job: 1
+  sweep_summary_job: 1
+  paper: 1

@@ -1,0 +1,98 @@
+"""Pipeline timings: wall time and peak memory per stage of the last run, from Snakemake's benchmarks.
+
+    python benchmarks/pipeline.py [--configfile OVERLAY ...] [--results results] [--jobs]
+    python benchmarks/pipeline.py --configfile config/sweep.yaml        # the seed sweep's jobs
+
+Every rule writes ``results/benchmarks/<stage>/<key>.tsv`` (Snakemake's benchmark format: columns
+``s`` [wall seconds], ``h:m:s``, ``max_rss`` [MB], ``max_vms``, ``max_uss``, ``max_pss``,
+``io_in``, ``io_out``, ``mean_load``, ``cpu_time``; one row per repeat, rewritten when the job
+runs again). This script takes the jobs of the current plan (:func:`splatrl.pipeline.plan` of
+``config/config.yaml`` plus the overlays, so the same keys Snakemake uses), reads each job's file
+and prints per stage: jobs planned, jobs with a benchmark, summed and largest wall time [s], summed
+CPU time [s] and peak ``max_rss`` [MB]; then the totals. "span" is the elapsed time from the first
+job's start to the last job's end, from the files' modification times (end) minus their wall
+time (start): with parallel jobs it is below the summed wall time. Jobs without a file (not run
+yet, or run by the CLI without Snakemake) are counted as missing. ``--jobs`` lists every job.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def read_benchmark(path: Path) -> dict | None:
+    """The last row of one benchmark file as {wall_s, cpu_s, max_rss_mb, end}; None if absent.
+    ``end`` is the file's modification time [s since the epoch]."""
+    if not path.is_file():
+        return None
+    table = pd.read_csv(path, sep="\t")
+    missing = [c for c in ("s", "max_rss") if c not in table.columns]
+    if missing or table.empty:
+        raise ValueError(f"{path} is not a Snakemake benchmark file (columns s, max_rss, ...): missing {missing or 'rows'}")
+    row = table.iloc[-1]
+    num = lambda c: float(pd.to_numeric(row.get(c), errors="coerce"))  # noqa: E731  ('-' where not measured)
+    return {"wall_s": num("s"), "cpu_s": num("cpu_time"), "max_rss_mb": num("max_rss"), "end": path.stat().st_mtime}
+
+
+def collect(cfg: dict, results: Path) -> pd.DataFrame:
+    """One row per job of the plan of ``cfg``: stage, key, wall_s, cpu_s, max_rss_mb, end (NaN
+    where the job has no benchmark file)."""
+    from splatrl.pipeline import all_jobs, plan
+
+    rows = []
+    for (stage, key), _job in sorted(all_jobs(plan(cfg)).items()):
+        b = read_benchmark(results / "benchmarks" / stage / f"{key}.tsv")
+        rows.append({"stage": stage, "key": key, **(b or {"wall_s": float("nan"), "cpu_s": float("nan"),
+                                                           "max_rss_mb": float("nan"), "end": float("nan")})})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def stage_table(jobs: pd.DataFrame) -> pd.DataFrame:
+    """Per stage: jobs, measured, wall_sum_s, wall_max_s, cpu_sum_s, peak_rss_mb (stages in the
+    order of their first job's end, i.e. roughly pipeline order)."""
+    g = jobs.groupby("stage")
+    out = pd.DataFrame({
+        "jobs": g.size(), "measured": g["wall_s"].count(), "wall_sum_s": g["wall_s"].sum(),
+        "wall_max_s": g["wall_s"].max(), "cpu_sum_s": g["cpu_s"].sum(), "peak_rss_mb": g["max_rss_mb"].max(),
+        "first_end": g["end"].min(),
+    })  # fmt: skip
+    return out.sort_values("first_end").drop(columns="first_end")
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--base", type=Path, default=ROOT / "config" / "config.yaml", help="base config")
+    p.add_argument("--configfile", type=Path, action="append", default=[], help="overlay (repeatable)")
+    p.add_argument("--results", type=Path, default=Path("results"), help="results root (default: results)")
+    p.add_argument("--jobs", action="store_true", help="also list every job")
+    args = p.parse_args(argv)
+    from splatrl.config import load_config
+
+    cfg = load_config([args.base, *args.configfile])
+    jobs = collect(cfg, args.results)
+    if jobs["wall_s"].notna().sum() == 0:
+        print(f"no benchmark files of this plan's {len(jobs)} jobs under {args.results / 'benchmarks'}", file=sys.stderr)
+        return 1
+    table = stage_table(jobs)
+    pd.set_option("display.width", 160)
+    print(table.to_string(float_format=lambda v: f"{v:.1f}"))
+    measured = jobs.dropna(subset=["wall_s"])
+    span = float((measured["end"]).max() - (measured["end"] - measured["wall_s"]).min())
+    print(f"\ntotal: {len(jobs)} jobs, {len(measured)} with a benchmark ({len(jobs) - len(measured)} missing); "
+          f"summed wall {measured['wall_s'].sum():.1f} s ({measured['wall_s'].sum() / 60:.1f} min), "
+          f"summed CPU {measured['cpu_s'].sum():.1f} s, span {span:.1f} s ({span / 60:.1f} min), "
+          f"peak RSS {measured['max_rss_mb'].max():.0f} MB")  # fmt: skip
+    if args.jobs:
+        print()
+        print(jobs.drop(columns="end").to_string(index=False, float_format=lambda v: f"{v:.1f}"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

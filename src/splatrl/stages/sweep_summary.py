@@ -1,0 +1,167 @@
+"""Stage ``sweep_summary``: statistics of Table 1 over the seeds of a sweep.
+
+Inputs: ``table1_seed<s>`` for every seed ``s`` of ``sweep.seeds`` (at least 2), each a finished
+``table1`` stage folder with ``table1.csv``. Reads ``cfg["sweep"]``
+(:class:`splatrl.stats.config.SweepConfig`). Writes
+
+* ``summary.csv``: per metric and model, mean, std, median, IQM and bootstrap intervals of the IQM
+  and the mean over seeds (:func:`splatrl.stats.seeds.model_statistics`);
+* ``comparisons.csv``: per paired comparison (A − B) and metric, the mean difference and its
+  interval, wins/losses/ties, win rate, Wilcoxon p, probability of improvement, and a sentence;
+* ``paired_differences.csv``: the per-seed values and differences behind each comparison;
+* ``seed_values.csv``: every seed's value of every (model, metric), long format;
+* ``summary.md``: the tables a reader can quote and one sentence per comparison;
+* ``sweep_summary.png`` / ``.pdf``: per-seed points with IQM and interval, per metric and model.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from splatrl.core.io import write_json
+from splatrl.stats.config import SweepConfig
+from splatrl.stats.seeds import METRIC_LABELS, METRICS, read_seed_tables, smallest_wilcoxon_p, summarise
+
+ROLE_RE = re.compile(r"^table1_seed(\d+)$")
+
+
+def seed_inputs(inputs: dict[str, Path]) -> tuple[dict[int, Path], dict[int, str]]:
+    """(seed -> folder, seed -> role) of the ``table1_seed<s>`` inputs; ValueError naming a role
+    that is not of that form, or when fewer than 2 seeds are given."""
+    folders, roles = {}, {}
+    for role, folder in inputs.items():
+        m = ROLE_RE.match(role)
+        if not m:
+            raise ValueError(f"sweep_summary: input role {role!r} is not table1_seed<integer>")
+        folders[int(m.group(1))], roles[int(m.group(1))] = Path(folder), role
+    if len(folders) < 2:
+        raise ValueError(f"sweep_summary needs inputs table1_seed<s> for at least 2 seeds, got {sorted(inputs)}")
+    return folders, roles
+
+
+def _f(v, digits: int = 4) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "–"
+    return f"{v:.{digits}g}"
+
+
+def summary_markdown(models: pd.DataFrame, comps: pd.DataFrame, seeds: list[int], cfg: SweepConfig) -> str:
+    """``summary.md``: the per-model table of each metric, the comparison tables and the sentences."""
+    n = len(seeds)
+    pct = f"{100 * cfg.confidence:g}%"
+    lines = [f"# Seed sweep: {n} seeds ({', '.join(map(str, seeds))})", "",
+             f"Each seed is one whole experiment (dataset, coarse model, policies, refinements, meshes). IQM = "
+             f"interquartile mean (rliable; the 25% trimmed mean, with {n} seeds the mean of the middle "
+             f"{n - 2 * int(0.25 * n)}); intervals are {pct} percentile-bootstrap intervals over seeds "
+             f"({cfg.bootstrap_reps} resamples, scipy.stats.bootstrap), wide with few seeds. Distances are "
+             f"divided by the span D; lower is better for distances and ΔV, higher for F-score, "
+             f"completeness and PSNR.", ""]  # fmt: skip
+    lo_p = smallest_wilcoxon_p(n)
+    if lo_p >= cfg.significance:
+        lines += [f"**With {n} seeds the smallest two-sided exact Wilcoxon signed-rank p is {lo_p:.4g}** "
+                  f"(every seed agreeing), so no paired comparison can be significant at {cfg.significance:g}; "
+                  f"a consistent sign in every seed (win rate 1) is the strongest result {n} seeds can give.", ""]  # fmt: skip
+    lines += ["## Per model", ""]
+    for metric in METRICS:
+        sub = models[models["metric"] == metric]
+        if sub.empty:
+            continue
+        lower = bool(sub["lower_is_better"].iloc[0])
+        lines += [f"### {METRIC_LABELS[metric]} ({'lower' if lower else 'higher'} is better)", "",
+                  f"| Model | seeds | mean ± std | IQM | {pct} CI of IQM | {pct} CI of mean | min | max |",
+                  "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+        for r in sub.itertuples(index=False):
+            lines.append(f"| {r.method} | {r.n_seeds} | {_f(r.mean)} ± {_f(r.std, 2)} | {_f(r.iqm)} | "
+                         f"[{_f(r.iqm_ci_low)}, {_f(r.iqm_ci_high)}] | [{_f(r.mean_ci_low)}, {_f(r.mean_ci_high)}] | "
+                         f"{_f(r.min)} | {_f(r.max)} |")  # fmt: skip
+        lines.append("")
+    lines += ["## Paired comparisons (A − B, seed by seed)", "",
+              "Win rate: share of seeds where the difference favours A. P(A better): rliable's probability of "
+              "improvement over all pairs of seeds (0.5 = no tendency). p: two-sided Wilcoxon signed-rank "
+              "(scipy, exact for small samples).", ""]  # fmt: skip
+    for comp, sub in comps.groupby("comparison", sort=False):
+        a, b = sub["a"].iloc[0], sub["b"].iloc[0]
+        la = models.loc[models["row"] == a, "method"].iloc[0]
+        lb = models.loc[models["row"] == b, "method"].iloc[0]
+        lines += [f"### {la} − {lb}", "", f"| Metric | mean A − B | {pct} CI | win rate (A) | W / L / T | p | P(A better) | {pct} CI |",
+                  "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+        for r in sub.itertuples(index=False):
+            lines.append(f"| {METRIC_LABELS[r.metric]} | {_f(r.mean_diff)} | [{_f(r.diff_ci_low)}, {_f(r.diff_ci_high)}] | "
+                         f"{r.win_rate:.2f} | {r.wins} / {r.losses} / {r.ties} | {r.wilcoxon_p:.3g} | {r.poi:.2f} | "
+                         f"[{_f(r.poi_ci_low, 2)}, {_f(r.poi_ci_high, 2)}] |")  # fmt: skip
+        lines += [""] + [f"- {v}" for v in sub["verdict"]] + [""]
+    return "\n".join(lines)
+
+
+def plot_sweep(long: pd.DataFrame, models: pd.DataFrame, path: Path, confidence: float) -> None:
+    """``sweep_summary.png`` and ``.pdf``: one panel per metric; per model the seeds' values as
+    points (one colour per seed, the same in every panel) and the IQM with its bootstrap interval."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    metrics = [m for m in METRICS if m in set(models["metric"])]
+    rows = list(dict.fromkeys(long["row"]))
+    seeds = sorted(long["seed"].unique())
+    colours = plt.get_cmap("tab10")
+    ncol = 3
+    nrow = math.ceil(len(metrics) / ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.6 * ncol, 3.3 * nrow), squeeze=False)
+    offsets = np.linspace(-0.18, 0.18, len(seeds)) if len(seeds) > 1 else np.zeros(1)
+    for ax, metric in zip(axes.flat, metrics):
+        sub = models[models["metric"] == metric].set_index("row")
+        shown = [r for r in rows if r in sub.index]
+        vals = long[long["metric"] == metric]
+        for i, row in enumerate(shown):
+            for j, s in enumerate(seeds):
+                v = vals[(vals["row"] == row) & (vals["seed"] == s)]["value"]
+                if len(v) and np.isfinite(v.iloc[0]):
+                    ax.plot(i + offsets[j], v.iloc[0], "o", ms=4, color=colours(j % 10), alpha=0.8,
+                            label=f"seed {s}" if i == 0 else None)  # fmt: skip
+            r = sub.loc[row]
+            if np.isfinite(r["iqm_ci_low"]):
+                ax.errorbar(i + 0.32, r["iqm"], yerr=[[r["iqm"] - r["iqm_ci_low"]], [r["iqm_ci_high"] - r["iqm"]]],
+                            fmt="D", color="black", ms=5, capsize=3, label="IQM, CI" if i == 0 else None)  # fmt: skip
+            else:
+                ax.plot(i + 0.32, r["iqm"], "D", color="black", ms=5)
+        lower = bool(sub["lower_is_better"].iloc[0])
+        ax.set_title(f"{METRIC_LABELS[metric]} ({'lower' if lower else 'higher'} is better)", fontsize=10)
+        ax.set_xticks(range(len(shown)))
+        ax.set_xticklabels([r.replace("_", "-") for r in shown], rotation=30, ha="right", fontsize=8)
+        ax.grid(axis="y", alpha=0.3)
+    for ax in list(axes.flat)[len(metrics):]:
+        ax.axis("off")
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
+    fig.suptitle(f"Table 1 over {len(seeds)} seeds: per-seed values (dots), IQM with {100 * confidence:g}% "
+                 "bootstrap interval (diamond)", fontsize=11)  # fmt: skip
+    fig.tight_layout(rect=(0, 0.05, 1, 0.96))
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    fig.savefig(path.with_suffix(".pdf"), metadata={"CreationDate": None})  # no timestamp: reruns give the same bytes
+    plt.close(fig)
+
+
+def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
+    """Stage ``sweep_summary`` (see the module docstring)."""
+    scfg = SweepConfig.from_dict(cfg.get("sweep"))
+    folders, roles = seed_inputs(inputs)
+    long = read_seed_tables(folders, roles)
+    models, comps, paired = summarise(long, scfg.bootstrap_reps, scfg.confidence, scfg.bootstrap_seed,
+                                      scfg.significance)  # fmt: skip
+    out = Path(out)
+    long.to_csv(out / "seed_values.csv", index=False, float_format="%.9g")
+    models.to_csv(out / "summary.csv", index=False, float_format="%.6g")
+    comps.to_csv(out / "comparisons.csv", index=False, float_format="%.6g")
+    paired.to_csv(out / "paired_differences.csv", index=False, float_format="%.9g")
+    seeds = sorted(folders)
+    (out / "summary.md").write_text(summary_markdown(models, comps, seeds, scfg))
+    plot_sweep(long, models, out / "sweep_summary.png", scfg.confidence)
+    write_json(out / "metrics.json", {"seeds": seeds, "n_seeds": len(seeds), "n_comparisons": int(len(comps)),
+                                      "smallest_wilcoxon_p": smallest_wilcoxon_p(len(seeds))})  # fmt: skip

@@ -1,0 +1,56 @@
+"""The SLURM profile: every rule that runs a job has resources, and a dry run of the seed sweep
+through the profile resolves without a cluster (no sbatch is called in a dry run)."""
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+PROFILE = ROOT / "workflow" / "profiles" / "slurm"
+GPU_RULES = ("coarse_gs_job", "refine_job", "psnr_grid_job", "mesh_job")
+
+
+def job_rules() -> set[str]:
+    """Rules of workflow/rules/*.smk that run a command (shell), by name."""
+    names = set()
+    for f in (ROOT / "workflow" / "rules").glob("*.smk"):
+        for block in re.split(r"^rule ", f.read_text(), flags=re.M)[1:]:
+            name, body = block.split(":", 1)
+            body = re.split(r"^\S", body, flags=re.M)[0]  # up to the next top-level statement
+            if re.search(r"^\s+shell:", body, flags=re.M):
+                names.add(name.strip())
+    return names
+
+
+def test_every_job_rule_has_resources_and_gpu_rules_ask_for_one():
+    prof = yaml.safe_load((PROFILE / "config.yaml").read_text())
+    res = prof["set-resources"]
+    rules = job_rules()
+    assert {"coarse_gs_job", "sweep_summary_job", "paper"} <= rules
+    local = {"sweep"}  # localrules in workflow/rules/sweep.smk
+    missing = sorted(r for r in rules - local if r not in res)
+    assert not missing, f"rules without resources in the SLURM profile: {missing}"
+    for r in rules - local:
+        assert {"runtime", "mem_mb", "cpus_per_task"} <= set(res[r]), r
+        assert ("gres=gpu" in str(res[r].get("slurm_extra", ""))) == (r in GPU_RULES), r
+        assert prof["set-threads"][r] == res[r]["cpus_per_task"], r
+
+
+def test_sweep_dry_run_through_the_profile(tmp_path):
+    shutil.copytree(ROOT / "config", tmp_path / "config")
+    env = dict(os.environ)
+    env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
+    cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(tmp_path), "-n",
+           "--profile", str(PROFILE), "sweep", "--configfile", "config/sweep.yaml"]  # fmt: skip
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600, cwd=tmp_path)
+    out = p.stdout + p.stderr
+    assert p.returncode == 0, out[-4000:]
+    assert re.search(r"^sweep_summary_job\s+1$", out, flags=re.M), out[-3000:]
+    assert re.search(r"^table1_job\s+5$", out, flags=re.M), out[-3000:]
+    assert "slurm_extra=--gres=gpu:1" in out and "runtime=240" in out
+    assert not (tmp_path / "results").exists()  # a dry run writes nothing

@@ -1,0 +1,243 @@
+"""Seed-sweep statistics (splatrl.stats, stage sweep_summary) on synthetic table1 folders, and the
+oracle-31 capture choice of the control stage. Expected numbers are computed here with numpy."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from splatrl.config import ConfigError, load_config
+from splatrl.recon.table import COLUMNS, METRIC_COLUMNS, ROWS
+from splatrl.stages import sweep_summary
+from splatrl.stats.seeds import LOWER_IS_BETTER, read_seed_tables
+
+SWEEP = {"seeds": [0, 1, 2, 3, 4], "bootstrap_reps": 300, "confidence": 0.95, "bootstrap_seed": 0, "significance": 0.05}
+
+
+def base_values(seed: int) -> dict:
+    """Plausible values of every metric for one seed, slightly different per seed."""
+    s = 0.001 * seed
+    return {"chamfer": 0.05 + s, "hd95": 0.12 + s, "hd": 0.3 + s, "wing_chamfer": 0.09 + s,
+            "wing_completeness": 0.4 + s, "fscore": 0.5 + s, "psnr_in_cone": 25.0 + 10 * s,
+            "psnr_out_cone": 33.0 + 10 * s, "delta_v_mps": 0.5 + s}  # fmt: skip
+
+
+def write_table(folder, seed: int, splatrl_31: dict | None = None):
+    """table1.csv with every row of Table 1 at :func:`base_values`; ``splatrl_31`` replaces that
+    row's values (coverage_31 and the others keep the base values)."""
+    folder.mkdir(parents=True)
+    records = []
+    for i, (row, label) in enumerate(ROWS.items()):
+        vals = base_values(seed)
+        if row == "splatrl_31" and splatrl_31:
+            vals.update(splatrl_31)
+        if row == "gt_floor":
+            vals.update(psnr_in_cone=None, psnr_out_cone=None, delta_v_mps=None)
+        records.append({"row": row, "method": label, **vals, "captures": 31})
+    pd.DataFrame.from_records(records).reindex(columns=COLUMNS).to_csv(folder / "table1.csv", index=False)
+    return folder
+
+
+def better_splatrl(seed: int) -> dict:
+    """Splat-RL (31) better than coverage (31) on every metric in every seed, by a margin larger
+    than the spread over seeds (so it is also better than coverage of every other seed)."""
+    b = base_values(seed)
+    return {k: (v * 0.6 if LOWER_IS_BETTER[k] else v * 1.3) for k, v in b.items()}
+
+
+def run_stage(tmp_path, seeds, splatrl_of=lambda s: None, sweep=SWEEP):
+    inputs = {f"table1_seed{s}": write_table(tmp_path / f"t{s}", s, splatrl_of(s)) for s in seeds}
+    out = tmp_path / "out"
+    out.mkdir()
+    sweep_summary.run({"sweep": {**sweep, "seeds": list(seeds)}}, inputs, out)
+    return out
+
+
+def test_every_table1_metric_has_a_direction():
+    assert set(LOWER_IS_BETTER) == set(METRIC_COLUMNS) | {"delta_v_mps"}
+    assert not LOWER_IS_BETTER["fscore"] and not LOWER_IS_BETTER["psnr_in_cone"] and LOWER_IS_BETTER["hd95"]
+
+
+def test_better_in_every_seed_gives_win_rate_1_and_the_smallest_p(tmp_path):
+    out = run_stage(tmp_path, range(5), better_splatrl)
+    comps = pd.read_csv(out / "comparisons.csv")
+    main = comps[comps["comparison"] == "splatrl_31 - coverage_31"].set_index("metric")
+    assert set(main.index) == set(LOWER_IS_BETTER)
+    assert (main["win_rate"] == 1.0).all()
+    assert np.allclose(main["wilcoxon_p"], 2 / 2**5)  # 0.0625: the exact two-sided p when all 5 agree
+    assert np.allclose(main["poi"], 1.0)
+    # the mean difference is the numpy mean of the per-seed differences
+    diff = np.mean([better_splatrl(s)["chamfer"] - base_values(s)["chamfer"] for s in range(5)])
+    assert main.loc["chamfer", "mean_diff"] == pytest.approx(diff, rel=1e-5)
+    assert main.loc["chamfer", "diff_ci_high"] < 0  # every resample of the seeds keeps the sign
+    md = (out / "summary.md").read_text()
+    assert "0.0625" in md and "not significant at 0.05" in md and "every seed agrees" in md
+    # splatrl_62 equals coverage here (both at the base values): it is worse than splatrl_31 everywhere
+    second = comps[comps["comparison"] == "splatrl_62 - splatrl_31"]
+    assert (second["win_rate"] == 0.0).all() and np.allclose(second["poi"], 0.0)
+
+
+def test_per_model_mean_and_iqm_match_numpy(tmp_path):
+    out = run_stage(tmp_path, range(5), better_splatrl)
+    summary = pd.read_csv(out / "summary.csv").set_index(["metric", "row"])
+    for metric in ("chamfer", "psnr_in_cone"):
+        x = np.array([better_splatrl(s)[metric] for s in range(5)])
+        r = summary.loc[(metric, "splatrl_31")]
+        assert r["mean"] == pytest.approx(x.mean(), rel=1e-5)
+        assert r["std"] == pytest.approx(x.std(ddof=1), rel=1e-4)
+        assert r["iqm"] == pytest.approx(np.sort(x)[1:4].mean(), rel=1e-5)  # 5 seeds: mean of the middle 3
+        assert x.min() - 1e-9 <= r["iqm_ci_low"] <= r["iqm"] <= r["iqm_ci_high"] <= x.max() + 1e-9
+    assert ("psnr_in_cone", "gt_floor") not in summary.index  # the floor has no PSNR
+    assert summary.loc[("chamfer", "gt_floor"), "n_seeds"] == 5
+    paired = pd.read_csv(out / "paired_differences.csv")
+    p = paired[(paired["comparison"] == "splatrl_31 - coverage_31") & (paired["metric"] == "fscore")].sort_values("seed")
+    expect = [better_splatrl(s)["fscore"] - base_values(s)["fscore"] for s in range(5)]
+    assert np.allclose(p["difference"], expect, rtol=1e-6) and (p["favours"] == "a").all()
+
+
+def test_no_difference(tmp_path):
+    out = run_stage(tmp_path, range(5))  # every model at the same values in every seed
+    comps = pd.read_csv(out / "comparisons.csv")
+    assert (comps["win_rate"] == 0).all() and (comps["ties"] == 5).all()
+    assert np.allclose(comps["wilcoxon_p"], 1.0) and np.allclose(comps["poi"], 0.5)
+    assert comps["verdict"].str.contains("no difference in any of the 5 seeds").all()
+
+
+def test_six_consistent_seeds_can_be_significant(tmp_path):
+    out = run_stage(tmp_path, range(6), better_splatrl)
+    main = pd.read_csv(out / "comparisons.csv").query("comparison == 'splatrl_31 - coverage_31'")
+    assert np.allclose(main["wilcoxon_p"], 2 / 2**6)
+    assert main["verdict"].str.contains("significant at 0.05 \\(two-sided").all()
+    assert "smallest two-sided exact Wilcoxon signed-rank p" not in (out / "summary.md").read_text()
+
+
+def test_mixed_signs_are_not_a_win(tmp_path):
+    """Splat-RL better in 3 of 5 seeds only: win rate 0.6, p from the exact test."""
+    from scipy import stats
+
+    def mixed(s):
+        return {"chamfer": base_values(s)["chamfer"] + (-0.01 if s < 3 else 0.002 * (s - 1))}
+
+    out = run_stage(tmp_path, range(5), mixed)
+    r = pd.read_csv(out / "comparisons.csv").query("comparison == 'splatrl_31 - coverage_31' and metric == 'chamfer'")
+    d = np.array([mixed(s)["chamfer"] - base_values(s)["chamfer"] for s in range(5)])
+    assert r["win_rate"].item() == pytest.approx(np.mean(d < 0))
+    assert r["wilcoxon_p"].item() == pytest.approx(stats.wilcoxon(d).pvalue)
+    assert "not significant" in r["verdict"].item()
+
+
+def test_figure_and_outputs(tmp_path):
+    out = run_stage(tmp_path, range(5), better_splatrl)
+    assert (out / "sweep_summary.png").stat().st_size > 20_000 and (out / "sweep_summary.pdf").is_file()
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["seeds"] == [0, 1, 2, 3, 4] and doc["smallest_wilcoxon_p"] == pytest.approx(0.0625)
+
+
+def test_errors_name_the_role_and_column(tmp_path):
+    good = {f"table1_seed{s}": write_table(tmp_path / f"g{s}", s) for s in range(2)}
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    pd.read_csv(good["table1_seed0"] / "table1.csv").drop(columns=["hd95"]).to_csv(bad / "table1.csv", index=False)
+    with pytest.raises(KeyError, match=r"table1_seed7.*hd95"):
+        sweep_summary.run({"sweep": SWEEP}, {**good, "table1_seed7": bad}, tmp_path)
+    with pytest.raises(FileNotFoundError, match="table1_seed9"):
+        sweep_summary.run({"sweep": SWEEP}, {**good, "table1_seed9": tmp_path / "nowhere"}, tmp_path)
+    with pytest.raises(ValueError, match="at least 2 seeds"):
+        sweep_summary.run({"sweep": SWEEP}, {"table1_seed0": good["table1_seed0"]}, tmp_path)
+    with pytest.raises(ValueError, match="table1_seedx"):
+        sweep_summary.run({"sweep": SWEEP}, {**good, "table1_seedx": bad}, tmp_path)
+    short = tmp_path / "short"
+    short.mkdir()
+    t = pd.read_csv(good["table1_seed1"] / "table1.csv")
+    t[t["row"] != "random_31"].to_csv(short / "table1.csv", index=False)
+    with pytest.raises(KeyError, match="same models"):
+        read_seed_tables({0: good["table1_seed0"], 1: short})
+
+
+def test_sweep_config_and_plan(repo_root):
+    from splatrl.pipeline import plan
+
+    cfg = load_config([repo_root / "config" / "config.yaml", repo_root / "config" / "sweep.yaml"])
+    assert len(cfg["sweep"]["seeds"]) >= 5
+    jobs = plan(cfg)
+    roles = set(jobs["sweep_summary"].inputs)
+    assert roles == {f"table1_seed{s}" for s in cfg["sweep"]["seeds"]}
+    assert len({j.key for j in jobs["sweep_summary"].inputs.values()}) == len(roles)  # one experiment per seed
+    default = load_config([repo_root / "config" / "config.yaml"])
+    assert default["sweep"]["seeds"] == [] and "sweep_summary" not in plan(default)
+    with pytest.raises(ConfigError, match="sweep.seeds"):
+        load_config([repo_root / "config" / "config.yaml"], {"sweep": {"seeds": [3]}})
+    with pytest.raises(ConfigError, match="sweep.confidence"):
+        load_config([repo_root / "config" / "config.yaml"], {"sweep": {"confidence": 1.5}})
+
+
+# -- oracle-31 -------------------------------------------------------------------------------------
+
+
+def synthetic_grid(n_views: int = 60, contexts=(0, 1, 2), eclipse=(2,), seed: int = 0) -> pd.DataFrame:
+    """A PSNR grid: Fibonacci views × contexts with random rewards; eclipse contexts get reward 1
+    (higher than any lit reward) to show they are never chosen."""
+    from splatrl.render.camera import fibonacci_sphere
+
+    rng = np.random.default_rng(seed)
+    views = fibonacci_sphere(n_views)
+    rows = []
+    for c in contexts:
+        ecl = c in eclipse
+        for i, v in enumerate(views):
+            rows.append({"context": c, "true_anomaly": 0.5 * c, "eclipse": ecl, "sun_x": np.cos(c), "sun_y": np.sin(c),
+                         "sun_z": 0.0, "view": i, "view_x": v[0], "view_y": v[1], "view_z": v[2],
+                         "mse": np.nan, "psnr": np.nan, "reward": 1.5 if ecl else rng.uniform(0, 1)})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def test_oracle_is_greedy_by_reward_novel_and_lit():
+    from splatrl.stages.control import oracle_views
+
+    grid = synthetic_grid()
+    chosen = oracle_views(grid, 10, novelty_deg=25.0)
+    assert len(chosen) == 10
+    lit = grid[~grid["eclipse"]]
+    assert chosen["reward_seen"].iloc[0] == pytest.approx(lit["reward"].max())  # the best pair comes first
+    assert (np.diff(chosen["reward_seen"]) <= 0).all()  # taken in order of reward
+    v = chosen[["view_x", "view_y", "view_z"]].to_numpy()
+    cos = v @ v.T
+    assert (cos[~np.eye(10, dtype=bool)] <= np.cos(np.radians(25.0)) + 1e-12).all()  # mutually novel
+    # the Sun and true anomaly are those of the chosen pair's context
+    ctx = {0: 0.0, 1: 0.5}
+    for r in chosen.itertuples():
+        assert r.true_anomaly in ctx.values()
+        c = [k for k, t in ctx.items() if t == r.true_anomaly][0]
+        assert (r.sun_x, r.sun_y) == pytest.approx((np.cos(c), np.sin(c)))
+    # greedy check against a direct loop over the sorted lit rows (numpy only)
+    order = lit.sort_values(["reward", "context", "view"], ascending=[False, True, True])
+    taken = []
+    for _, row in order.iterrows():
+        u = row[["view_x", "view_y", "view_z"]].to_numpy(float)
+        if all(np.degrees(np.arccos(np.clip(u @ w, -1, 1))) >= 25.0 for w in taken):
+            taken.append(u)
+        if len(taken) == 10:
+            break
+    assert np.allclose(np.array(taken), v)
+
+
+def test_oracle_names_a_shortfall():
+    from splatrl.stages.control import oracle_views
+
+    with pytest.raises(RuntimeError, match="only .* of 40 mutually novel lit views"):
+        oracle_views(synthetic_grid(n_views=30), 40, novelty_deg=10.0)
+
+
+def test_batch_statistics_equal_rliables():
+    """The bootstrap's batched IQM and probability of improvement are rliable's statistics."""
+    from rliable import metrics
+
+    from splatrl.stats.seeds import iqm_along, poi_along
+
+    rng = np.random.default_rng(3)
+    x, y = rng.normal(size=(7, 5)), rng.normal(size=(7, 5)).round(0)  # rounded: ties too
+    for i in range(7):
+        assert iqm_along(x)[i] == pytest.approx(metrics.aggregate_iqm(x[i][:, None]))
+        assert poi_along(x, y)[i] == pytest.approx(metrics.probability_of_improvement(x[i][:, None], y[i][:, None]))
+    assert poi_along(y, y)[0] == pytest.approx(0.5)
