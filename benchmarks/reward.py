@@ -2,7 +2,7 @@
 
     python benchmarks/reward.py [--part query|fit|grid|all] [--gaussians 5000] [--size 128] [--views 200]
 
-* query: µs per call of ``SHRewardModel.reward`` / ``coefficients`` and ``real_sh_basis`` for one
+* query: µs per call of ``SunSHRewardMap.reward`` / ``coefficients`` and ``real_sh_basis`` for one
   query (what the RL env does every step) and per sample for a batch of 1000 (best of 5 runs).
   Batch figures depend on BLAS threading: on a busy 2-core machine multi-threaded OpenBLAS
   spins on these small matrices (run with OPENBLAS_NUM_THREADS=1 for the single-thread figure).
@@ -36,11 +36,11 @@ def _best(fn, repeat: int = 5, number: int = 200) -> float:
 def bench_query() -> None:
     import torch
 
-    from splatrl.reward.model import SHRewardModel, build_coefficient_mlp, eclipse_sun_x
+    from splatrl.reward.model import SunSHRewardMap, build_coefficient_mlp, eclipse_sun_x
     from splatrl.core.sh import real_sh_basis
 
     torch.manual_seed(0)
-    model = SHRewardModel.from_torch(build_coefficient_mlp(4, 64, 3), 4, eclipse_gate=eclipse_sun_x(400e3))
+    model = SunSHRewardMap.from_torch(build_coefficient_mlp(4, 64, 3), 4, eclipse_gate=eclipse_sun_x(400e3))
     rng = np.random.default_rng(0)
     s1, v1 = np.array([[0.6, -0.8, 0.0]]), np.array([[0.2, 0.3, 0.93]])
     sb, vb = rng.normal(size=(1000, 3)), rng.normal(size=(1000, 3))
@@ -61,7 +61,7 @@ def bench_fit() -> None:
     from splatrl.orbit import sun_direction_body
     from splatrl.render.camera import fibonacci_sphere
     from splatrl.reward.config import RewardModelConfig
-    from splatrl.reward.model import fit_sh_reward_model
+    from splatrl.reward.model import fit_sun_sh_reward_map
 
     nu = 2 * np.pi * np.arange(24) / 24
     keep = ~np.isin(np.arange(24), [0, 6, 12, 18])
@@ -70,7 +70,7 @@ def bench_fit() -> None:
     r = np.clip(0.5 - 0.4 * np.sum(s * v, -1) + 0.3 * v[:, 2] ** 2, 0, 1)
     cfg = RewardModelConfig()
     t0 = time.perf_counter()
-    _, info = fit_sh_reward_model(s, v, r, cfg, seed=0)
+    _, info = fit_sun_sh_reward_map(s, v, r, cfg, seed=0)
     total = time.perf_counter() - t0
     print(
         f"fit    {len(r)} samples x {cfg.epochs} epochs (MLP 3-{cfg.hidden}x{cfg.layers}-25): "

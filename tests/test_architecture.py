@@ -18,7 +18,7 @@ LAYERS = [
     ("gs",),  # Gaussian model, rasterizer, trainer
     ("reward",),  # PSNR grid, Sun-conditioned SH maps
     ("env",),  # Gymnasium inspection sMDPs
-    ("rl", "recon"),  # sMDP PPO, rollouts, capture sets; TSDF meshes and surface metrics
+    ("rl", "recon", "stats"),  # sMDP PPO, rollouts, capture sets; TSDF meshes and surface metrics; seed statistics
     ("plots",),  # figures
     ("stages",),  # one module per pipeline stage
     ("pipeline",),  # registry, content keys, atomic runs

@@ -61,7 +61,7 @@ def test_observation_layout_and_scaling():
     np.testing.assert_allclose(obs[7:9], [math.sin(1.0), math.cos(1.0)], rtol=1e-6)
     np.testing.assert_allclose(obs[9:12], sun_direction_body(1.0), atol=1e-6)
     assert obs[12] == 1.0 and obs[13] == 1.0  # 115 m, lit, nothing captured yet
-    want = env.reward_model.coefficients(sun_direction_body(1.0)[None])[0] / math.sqrt(4 * math.pi)
+    want = env.reward_map.coefficients(sun_direction_body(1.0)[None])[0] / math.sqrt(4 * math.pi)
     np.testing.assert_allclose(obs[14:39], want, atol=2e-4)  # nearest 0.1° table entry
     assert info["tau"] == 0.0 and info["capture"] is None and info["n_captures"] == 0
 
@@ -107,7 +107,7 @@ def test_capture_is_evaluated_before_the_manoeuvre():
     np.testing.assert_allclose(cap["view_dir"], [0.0, 1.0, 0.0])
     np.testing.assert_allclose(cap["sun_dir"], sun_direction_body(0.0))
     assert cap["valid"] and cap["novel"] and cap["success"] and cap["time_s"] == 0.0
-    want = env.reward_model.reward(sun_direction_body(0.0)[None], np.array([[0.0, 1.0, 0.0]]))[0]
+    want = env.reward_map.reward(sun_direction_body(0.0)[None], np.array([[0.0, 1.0, 0.0]]))[0]
     assert reward == pytest.approx(want) and cap["reward"] == pytest.approx(want) and reward > 0
     assert info["n_captures"] == 1
 
@@ -250,8 +250,8 @@ def test_bad_config_and_options_are_named():
         env.reset(options={"velocity": 1})
     with pytest.raises(ValueError, match="range 0.5"):
         env.reset(options={"state": [0.5, 0, 0, 0, 0, 0]})
-    with pytest.raises(TypeError, match="reward_model"):
-        E.SplatRLInspectionEnv(reward_model=object())
+    with pytest.raises(TypeError, match="reward_map"):
+        E.SplatRLInspectionEnv(reward_map=object())
 
 
 def test_run_episode_records_captures_and_trajectory():
@@ -289,7 +289,7 @@ def test_make_inspection_env_from_project_config():
     cov = E.make_inspection_env(cfg, "coverage", initial_inspected=np.zeros(20, bool))
     assert isinstance(cov, E.CoverageInspectionEnv) and cov.observation_space.shape == (34,)
     assert cov.cfg.budget == 5 and cov.orbit_cfg.altitude_m == 500e3
-    srl = E.make_inspection_env({}, "splatrl", reward_model=E.SyntheticRewardModel(lobe_weight=0.0))
+    srl = E.make_inspection_env({}, "splatrl", reward_map=E.SyntheticRewardMap(lobe_weight=0.0))
     assert isinstance(srl, E.SplatRLInspectionEnv) and srl.cfg == E.EnvConfig()
     with pytest.raises(ValueError, match="kind"):
         E.make_inspection_env(cfg, "ppo")

@@ -1,4 +1,4 @@
-"""Splat-RL reward: the RewardModel interface, the built-in synthetic SH field, eq. (14) in the env."""
+"""Splat-RL reward: the RewardMap interface, the built-in synthetic SH field, eq. (14) in the env."""
 
 import math
 
@@ -27,7 +27,7 @@ def sphere_quadrature(n_theta=40, n_phi=80):
 
 
 class ConstantField:
-    """A RewardModel whose field is a constant ``value`` on the sphere (only the l = 0 coefficient)."""
+    """A RewardMap whose field is a constant ``value`` on the sphere (only the l = 0 coefficient)."""
 
     def __init__(self, value):
         self.value = value
@@ -44,8 +44,8 @@ class ConstantField:
 
 
 def test_synthetic_model_satisfies_interface():
-    m = E.SyntheticRewardModel()
-    assert isinstance(m, E.RewardModel) and isinstance(ConstantField(0.3), E.RewardModel)
+    m = E.SyntheticRewardMap()
+    assert isinstance(m, E.RewardMap) and isinstance(ConstantField(0.3), E.RewardMap)
     rng = np.random.default_rng(0)
     s, v = unit(rng.normal(size=(500, 3))), unit(rng.normal(size=(500, 3)))
     r = m.reward(s, v)
@@ -60,7 +60,7 @@ def test_synthetic_model_satisfies_interface():
 
 
 def test_synthetic_coefficients_are_the_sh_projection_of_the_documented_field():
-    m = E.SyntheticRewardModel(withheld_dir=(0.3, -0.2, 1.0), lobe_weight=0.7, lobe_sharpness=4.0, backlit_weight=0.5)
+    m = E.SyntheticRewardMap(withheld_dir=(0.3, -0.2, 1.0), lobe_weight=0.7, lobe_sharpness=4.0, backlit_weight=0.5)
     dirs, w = sphere_quadrature()
     y = real_sh_basis(dirs, 4)
     wd = unit([0.3, -0.2, 1.0])
@@ -72,7 +72,7 @@ def test_synthetic_coefficients_are_the_sh_projection_of_the_documented_field():
 
 
 def test_synthetic_field_depends_on_the_sun_and_peaks_where_documented():
-    m = E.SyntheticRewardModel()
+    m = E.SyntheticRewardMap()
     v = np.array([[1.0, 0.0, 0.0]])
     lit = m.reward(np.array([[1.0, 0.0, 0.0]]), v)[0]  # Sun behind the camera
     back = m.reward(np.array([[-1.0, 0.0, 0.0]]), v)[0]  # chaser on the anti-Sun side
@@ -80,9 +80,9 @@ def test_synthetic_field_depends_on_the_sun_and_peaks_where_documented():
     wing = m.reward(np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 0.0, 1.0]]))[0]
     assert wing > lit + 0.3  # the withheld +z lobe
     with pytest.raises(ValueError, match="withheld_dir"):
-        E.SyntheticRewardModel(withheld_dir=(0, 0, 0))
+        E.SyntheticRewardMap(withheld_dir=(0, 0, 0))
     with pytest.raises(ValueError, match="lobe_sharpness"):
-        E.SyntheticRewardModel(lobe_sharpness=-1.0)
+        E.SyntheticRewardMap(lobe_sharpness=-1.0)
 
 
 def test_image_reward_eq14_queries_the_model_only_for_successful_captures():
@@ -97,9 +97,9 @@ def test_image_reward_eq14_queries_the_model_only_for_successful_captures():
     assert not E.image_reward(m, np.zeros(5, bool), valid, novel, dirs, dirs).any() and m.calls == 1
 
 
-def test_env_uses_a_passed_reward_model():
+def test_env_uses_a_passed_reward_map():
     m = ConstantField(0.3)
-    env = E.SplatRLInspectionEnv(reward_model=m)
+    env = E.SplatRLInspectionEnv(reward_map=m)
     obs, _ = env.reset(options={"state": [0.0, 50.0, 0.0, 0.0, 0.0, 0.0], "true_anomaly": 0.2})
     assert obs[14] == pytest.approx(0.3, rel=1e-6) and not obs[15:].any()
     _, reward, _, _, info = env.step(np.array([0, 0, 0, -1, 1], np.float32))
@@ -108,7 +108,7 @@ def test_env_uses_a_passed_reward_model():
     assert reward == 0.0 and m.calls == 1
 
 
-def test_env_rejects_bad_reward_models():
+def test_env_rejects_bad_reward_maps():
     class WrongShape(ConstantField):
         def coefficients(self, sun_dirs):
             return np.zeros((len(sun_dirs), 16))
@@ -118,8 +118,8 @@ def test_env_rejects_bad_reward_models():
             return np.array([1.5])
 
     with pytest.raises(ValueError, match="25"):
-        E.SplatRLInspectionEnv(reward_model=WrongShape(0.1))
-    env = E.SplatRLInspectionEnv(reward_model=OutOfRange(0.1))
+        E.SplatRLInspectionEnv(reward_map=WrongShape(0.1))
+    env = E.SplatRLInspectionEnv(reward_map=OutOfRange(0.1))
     env.reset(options={"state": [0.0, 50.0, 0.0, 0.0, 0.0, 0.0], "true_anomaly": 0.2})
     with pytest.raises(ValueError, match="outside"):
         env.step(np.array([0, 0, 0, -1, 1], np.float32))

@@ -364,7 +364,7 @@ def test_truncated_gaussian_model_names_file_and_stage(tiny_runs, tmp_path):
 
 @pytest.mark.parametrize("damage", ["truncate", "garbage", "empty", "wrong_arrays", "nan_weights"])
 def test_damaged_reward_model_names_file_and_stage(tiny_runs, tmp_path, damage):
-    from splatrl.reward.model import MODEL_FORMAT, SHRewardModel
+    from splatrl.reward.model import MODEL_FORMAT, SunSHRewardMap
 
     rm = _copy_stage(tiny_runs, tmp_path, "reward_model")
     path = rm / "reward_model.npz"
@@ -378,11 +378,11 @@ def test_damaged_reward_model_names_file_and_stage(tiny_runs, tmp_path, damage):
         with open(path, "wb") as f:
             np.savez(f, format=np.array(MODEL_FORMAT), degree=np.array(2))  # no weights
     else:
-        model = SHRewardModel.load(path)
+        model = SunSHRewardMap.load(path)
         model.weights[0][0, 0] = np.nan
         model.save(path)
     with pytest.raises(StageFileError) as e:
-        SHRewardModel.load(path)
+        SunSHRewardMap.load(path)
     assert str(path) in str(e.value) and "stage 'reward_model'" in str(e.value)
 
 
@@ -437,7 +437,7 @@ def test_check_finite_names_quantity_and_step():
 
 def test_reward_model_fit_stops_on_a_non_finite_loss():
     from splatrl.reward.config import RewardModelConfig
-    from splatrl.reward.model import fit_sh_reward_model
+    from splatrl.reward.model import fit_sun_sh_reward_map
 
     rng = np.random.default_rng(0)
     s = np.repeat(np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]), 20, axis=0)
@@ -445,7 +445,7 @@ def test_reward_model_fit_stops_on_a_non_finite_loss():
     v /= np.linalg.norm(v, axis=1, keepdims=True)
     r = rng.random(40)
     with pytest.raises(NonFiniteError, match=r"reward-model fit loss \(MSE\) is not finite at step \d+"):
-        fit_sh_reward_model(s, v, r, RewardModelConfig(epochs=200, lr=1e12, weight_decay=0.0))
+        fit_sun_sh_reward_map(s, v, r, RewardModelConfig(epochs=200, lr=1e12, weight_decay=0.0))
 
 
 def test_non_finite_stage_leaves_nothing_complete(tmp_path, base_config, monkeypatch):

@@ -9,7 +9,7 @@ from splatrl.orbit import in_eclipse, sun_direction_body
 from splatrl.render.camera import fibonacci_sphere
 from splatrl.reward.baselines import InterpolatedSH, StaticSH, fit_sh_coefficients
 from splatrl.reward.config import PSNRGridConfig, RewardModelConfig
-from splatrl.reward.model import SHRewardModel, build_coefficient_mlp, eclipse_sun_x, fit_sh_reward_model
+from splatrl.reward.model import SunSHRewardMap, build_coefficient_mlp, eclipse_sun_x, fit_sun_sh_reward_map
 from splatrl.reward.psnr import GRID_COLUMNS, compute_psnr_grid, psnr, psnr_reward
 from splatrl.core.sh import real_sh_basis
 from splatrl.reward.evaluate import regression_scores
@@ -117,7 +117,7 @@ def test_model_reproduces_sun_dependent_field():
     s, v, r, ctx = _synthetic_grid()
     val = np.isin(ctx, [0, 6, 12, 18])
     cfg = RewardModelConfig(epochs=1500)
-    model, info = fit_sh_reward_model(s[~val], v[~val], r[~val], cfg, seed=3, val=(s[val], v[val], r[val]))
+    model, info = fit_sun_sh_reward_map(s[~val], v[~val], r[~val], cfg, seed=3, val=(s[val], v[val], r[val]))
     train_score = regression_scores(model.reward(s[~val], v[~val]), r[~val])
     val_score = regression_scores(model.reward(s[val], v[val]), r[val])
     assert train_score["r2"] > 0.995, train_score
@@ -133,7 +133,7 @@ def test_numpy_forward_matches_torch_and_save_load(tmp_path):
     with torch.random.fork_rng():
         torch.manual_seed(0)
         mlp = build_coefficient_mlp(4, 16, 2).double()
-    model = SHRewardModel.from_torch(mlp, 4, eclipse_gate=eclipse_sun_x(400e3))
+    model = SunSHRewardMap.from_torch(mlp, 4, eclipse_gate=eclipse_sun_x(400e3))
     rng = np.random.default_rng(0)
     s = rng.normal(size=(9, 3))
     s[:, 0] = np.abs(s[:, 0])  # all lit
@@ -144,12 +144,12 @@ def test_numpy_forward_matches_torch_and_save_load(tmp_path):
     assert r.shape == (9,) and np.all((r >= 0) & (r <= 1))
     assert model.reward(s[0], v[0]).shape == ()  # single query
     model.save(tmp_path / "m.npz")
-    loaded = SHRewardModel.load(tmp_path / "m.npz")
+    loaded = SunSHRewardMap.load(tmp_path / "m.npz")
     np.testing.assert_array_equal(loaded.reward(s, v), r)
     assert loaded.eclipse_gate == model.eclipse_gate
     np.save(tmp_path / "other.npy", np.zeros(3))
     with pytest.raises(ValueError):
-        SHRewardModel.load(tmp_path / "other.npy")
+        SunSHRewardMap.load(tmp_path / "other.npy")
 
 
 def test_eclipse_gate_matches_orbit_shadow_and_zeroes_reward():
@@ -160,21 +160,21 @@ def test_eclipse_gate_matches_orbit_shadow_and_zeroes_reward():
     s, v, r, ctx = _synthetic_grid(12, 40)
     dark = in_eclipse(np.repeat(2 * np.pi * np.arange(12) / 12, 40))
     r = np.where(dark, 0.0, r)
-    model, _ = fit_sh_reward_model(s, v, r, RewardModelConfig(epochs=50), eclipse_gate=eclipse_sun_x(400e3))
+    model, _ = fit_sun_sh_reward_map(s, v, r, RewardModelConfig(epochs=50), eclipse_gate=eclipse_sun_x(400e3))
     assert np.all(model.coefficients(s[dark]) == 0) and np.all(model.reward(s[dark], v[dark]) == 0)
     assert np.any(model.coefficients(s[~dark]) != 0)
     with pytest.raises(ValueError, match="eclipse"):
-        fit_sh_reward_model(s[dark], v[dark], r[dark], RewardModelConfig(epochs=5), eclipse_gate=eclipse_sun_x(400e3))
+        fit_sun_sh_reward_map(s[dark], v[dark], r[dark], RewardModelConfig(epochs=5), eclipse_gate=eclipse_sun_x(400e3))
 
 
 def test_fit_rejects_bad_samples():
     s, v, r, _ = _synthetic_grid(4, 10)
     with pytest.raises(ValueError, match="counts differ"):
-        fit_sh_reward_model(s, v[:-1], r, RewardModelConfig(epochs=1))
+        fit_sun_sh_reward_map(s, v[:-1], r, RewardModelConfig(epochs=1))
     with pytest.raises(ValueError, match="non-finite"):
-        fit_sh_reward_model(s, v, np.full_like(r, np.nan), RewardModelConfig(epochs=1))
+        fit_sun_sh_reward_map(s, v, np.full_like(r, np.nan), RewardModelConfig(epochs=1))
     with pytest.raises(ValueError, match="zero-length"):
-        fit_sh_reward_model(np.zeros_like(s), v, r, RewardModelConfig(epochs=1))
+        fit_sun_sh_reward_map(np.zeros_like(s), v, r, RewardModelConfig(epochs=1))
 
 
 # ---------------------------------------------------------------- baselines

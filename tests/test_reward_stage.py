@@ -8,11 +8,11 @@ import pytest
 
 from splatrl.orbit import in_eclipse, sun_direction_body
 from splatrl.render.camera import fibonacci_sphere
-from splatrl.reward.model import SHRewardModel, eclipse_sun_x
+from splatrl.reward.model import SunSHRewardMap, eclipse_sun_x
 from splatrl.reward.psnr import GRID_COLUMNS, psnr_reward
 from splatrl.reward.evaluate import GRID_META_FILE, grid_eclipse_gate, load_psnr_grid, split_grid
 from splatrl.stages.psnr_grid import run as run_psnr_grid
-from splatrl.stages.reward_model import MODEL_FILE
+from splatrl.reward.model import REWARD_MAP_FILE as MODEL_FILE
 from splatrl.stages.reward_model import run as run_reward_model
 
 ALTITUDE = 400e3
@@ -56,7 +56,7 @@ def test_run_reward_model_writes_model_report_and_figures(tmp_path):
     assert set(table["method"]) == methods | {m + "+gate" for m in methods}
     assert set(table["split"]) == {"train", "val"}
     assert set(table.loc[table.split == "train", "n"]) == {9 * 60} and set(table.loc[table.split == "val", "n"]) == {3 * 60}
-    model = SHRewardModel.load(out / MODEL_FILE)
+    model = SunSHRewardMap.load(out / MODEL_FILE)
     grid_table = load_psnr_grid(grid)
     _, val = split_grid(grid_table, [0, 3, 6])
     s = val[["sun_x", "sun_y", "sun_z"]].to_numpy()

@@ -5,7 +5,7 @@ Layers, lowest first (a package imports only lower layers; ``tests/test_architec
 sections) · ``orbit`` (HCW dynamics, Sun, eclipse), ``target`` (procedural spacecraft) ·
 ``render`` (ground-truth ray tracer, cameras, datasets) · ``gs`` (Gaussian splatting) · ``reward``
 (PSNR grid, Sun-conditioned SH maps) · ``env`` (Gymnasium inspection sMDPs) · ``rl`` (sMDP PPO,
-rollouts, capture sets), ``recon`` (TSDF meshes, surface metrics) · ``plots`` · ``stages`` (one
+rollouts, capture sets), ``recon`` (TSDF meshes, surface metrics), ``stats`` (statistics over seeds) · ``plots`` · ``stages`` (one
 module per pipeline stage) · ``pipeline`` (registry, content keys) · ``cli``.
 Conventions (frames, cameras, Gaussians, SH order, target geometry, keys): ``docs/conventions.md``.
 """

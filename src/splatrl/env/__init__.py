@@ -11,7 +11,7 @@ import gymnasium as gym
 from splatrl.env.config import CoverageConfig, EnvConfig, OrbitConfig
 from splatrl.env.coverage import fibonacci_waypoints, initial_coverage, initial_coverage_from_views, inspected_by
 from splatrl.env.inspection import CoverageInspectionEnv, InspectionEnv, SplatRLInspectionEnv, make_inspection_env
-from splatrl.env.reward_model import RewardModel, SyntheticRewardModel, image_reward
+from splatrl.env.reward_map import RewardMap, SyntheticRewardMap, image_reward
 from splatrl.env.rollout import EpisodeResult, run_episode
 
 SPLATRL_ENV_ID = "splatrl/SplatRLInspection-v0"
@@ -33,9 +33,9 @@ __all__ = [
     "EpisodeResult",
     "InspectionEnv",
     "OrbitConfig",
-    "RewardModel",
+    "RewardMap",
     "SplatRLInspectionEnv",
-    "SyntheticRewardModel",
+    "SyntheticRewardMap",
     "fibonacci_waypoints",
     "image_reward",
     "initial_coverage",

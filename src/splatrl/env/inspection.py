@@ -62,7 +62,7 @@ from gymnasium import spaces
 
 from splatrl.env.config import CoverageConfig, EnvConfig, OrbitConfig
 from splatrl.env.coverage import fibonacci_waypoints, inspected_by
-from splatrl.env.reward_model import N_COEFFS, RewardModel, SyntheticRewardModel, image_reward
+from splatrl.env.reward_map import N_COEFFS, RewardMap, SyntheticRewardMap, image_reward
 from splatrl.orbit.hcw import mean_motion, stm_basis, stm_modes
 from splatrl.orbit.sun import eclipse_half_angle, sun_direction_body
 
@@ -364,12 +364,12 @@ class SplatRLInspectionEnv(InspectionEnv):
     Args:
         config: :class:`EnvConfig`, a mapping (config section ``env``) or None for the paper's values.
         orbit: :class:`OrbitConfig`, a mapping (section ``orbit``) or None.
-        reward_model: any :class:`RewardModel`; None builds :class:`SyntheticRewardModel`.
+        reward_map: any :class:`RewardMap`; None builds :class:`SyntheticRewardMap`.
 
     Observation entries [14:39] hold ĉ(s(ν)) / √(4π), tabulated once over ν (``sun_table_size``
     points; the observation takes the nearest, ≤ 0.05° of true anomaly away by default) because the
     Sun, and so ĉ, depends on the true anomaly only.
-    The capture reward itself calls ``reward_model.reward`` exactly.
+    The capture reward itself calls ``reward_map.reward`` exactly.
     """
 
     _extra_size = N_COEFFS
@@ -378,20 +378,20 @@ class SplatRLInspectionEnv(InspectionEnv):
         self,
         config: EnvConfig | Mapping | None = None,
         orbit: OrbitConfig | Mapping | None = None,
-        reward_model: RewardModel | None = None,
+        reward_map: RewardMap | None = None,
     ):
-        self.reward_model = SyntheticRewardModel() if reward_model is None else reward_model
-        if not isinstance(self.reward_model, RewardModel):
+        self.reward_map = SyntheticRewardMap() if reward_map is None else reward_map
+        if not isinstance(self.reward_map, RewardMap):
             raise TypeError(
-                f"reward_model must provide reward(sun_dirs, view_dirs) and coefficients(sun_dirs), "
-                f"got {type(self.reward_model).__name__}"
+                f"reward_map must provide reward(sun_dirs, view_dirs) and coefficients(sun_dirs), "
+                f"got {type(self.reward_map).__name__}"
             )
         super().__init__(config, orbit)
         m = self.cfg.sun_table_size
         sun = sun_direction_body(np.arange(m) * (TWO_PI / m), self.orbit_cfg.sun_longitude, self.orbit_cfg.sun_elevation)
-        coeffs = np.asarray(self.reward_model.coefficients(sun), dtype=np.float64)
+        coeffs = np.asarray(self.reward_map.coefficients(sun), dtype=np.float64)
         if coeffs.shape != (m, N_COEFFS) or not np.all(np.isfinite(coeffs)):
-            raise ValueError(f"reward_model.coefficients must return finite [N, {N_COEFFS}], got {coeffs.shape}")
+            raise ValueError(f"reward_map.coefficients must return finite [N, {N_COEFFS}], got {coeffs.shape}")
         self._coeff_table = (coeffs / math.sqrt(4.0 * math.pi)).astype(np.float32)
         self._table_step = m / TWO_PI
 
@@ -400,9 +400,9 @@ class SplatRLInspectionEnv(InspectionEnv):
 
     def _image_reward(self, view: np.ndarray, sun: np.ndarray, record: dict) -> float:
         # Called for successful captures only, i.e. where I_cap I_valid I_novel = 1 in eq. (14).
-        r = float(image_reward(self.reward_model, _TRUE1, _TRUE1, _TRUE1, sun[None], view[None])[0])
+        r = float(image_reward(self.reward_map, _TRUE1, _TRUE1, _TRUE1, sun[None], view[None])[0])
         if not 0.0 <= r <= 1.0:
-            raise ValueError(f"reward_model.reward returned {r!r}, outside [0, 1]")
+            raise ValueError(f"reward_map.reward returned {r!r}, outside [0, 1]")
         return r
 
 
@@ -468,19 +468,19 @@ ENV_KINDS = ("splatrl", "coverage")
 def make_inspection_env(
     cfg: Mapping[str, Any],
     kind: str,
-    reward_model: RewardModel | None = None,
+    reward_map: RewardMap | None = None,
     initial_inspected: np.ndarray | None = None,
 ) -> InspectionEnv:
     """Build the ``kind`` env ("splatrl" or "coverage") from a project config's ``orbit``, ``env``
-    and ``coverage`` sections (missing sections: defaults). ``reward_model`` is for "splatrl" and
+    and ``coverage`` sections (missing sections: defaults). ``reward_map`` is for "splatrl" and
     ``initial_inspected`` (bool [n_waypoints]) for "coverage"; passing either to the other kind raises.
     """
     if kind == "splatrl":
         if initial_inspected is not None:
             raise ValueError("initial_inspected applies to the coverage env, not 'splatrl'")
-        return SplatRLInspectionEnv(cfg.get("env"), cfg.get("orbit"), reward_model=reward_model)
+        return SplatRLInspectionEnv(cfg.get("env"), cfg.get("orbit"), reward_map=reward_map)
     if kind == "coverage":
-        if reward_model is not None:
-            raise ValueError("reward_model applies to the Splat-RL env, not 'coverage'")
+        if reward_map is not None:
+            raise ValueError("reward_map applies to the Splat-RL env, not 'coverage'")
         return CoverageInspectionEnv(cfg.get("env"), cfg.get("orbit"), cfg.get("coverage"), initial_inspected)
     raise ValueError(f"env kind must be one of {ENV_KINDS}, got {kind!r}")

@@ -1,8 +1,8 @@
 """Reward-model interface of the Splat-RL environment, eq. (14), and its built-in default.
 
 The Sun-conditioned SH model of the reward stage (``splatrl.reward``) implements
-:class:`RewardModel`: ĉ(s) = f_θ(s) gives 25 real-SH coefficients (degree 4, eq. 5) and
-r̂_GS(s, v) = clip(y(v)ᵀ ĉ(s), 0, 1) (eq. 6). :class:`SyntheticRewardModel` is a documented
+:class:`RewardMap`: ĉ(s) = f_θ(s) gives 25 real-SH coefficients (degree 4, eq. 5) and
+r̂_GS(s, v) = clip(y(v)ᵀ ĉ(s), 0, 1) (eq. 6). :class:`SyntheticRewardMap` is a documented
 analytic field in the same basis, used when an env is built without a trained model.
 """
 
@@ -19,7 +19,7 @@ N_COEFFS = (SH_DEGREE + 1) ** 2  # 25
 
 
 @runtime_checkable
-class RewardModel(Protocol):
+class RewardMap(Protocol):
     """What the Splat-RL env needs from a reward model (both methods are batched, numpy in and out)."""
 
     def reward(self, sun_dirs: np.ndarray, view_dirs: np.ndarray) -> np.ndarray:
@@ -49,7 +49,7 @@ def _sh_gains(legendre: np.ndarray) -> np.ndarray:
     return np.concatenate([np.full(2 * l + 1, 4.0 * np.pi * a / (2 * l + 1)) for l, a in enumerate(legendre)])
 
 
-class SyntheticRewardModel:
+class SyntheticRewardMap:
     """Analytic Sun-dependent reconstruction-error field, band-limited to degree 4 real SH.
 
     The field mimics what the coarse GS model gets wrong (docs/conventions.md, target geometry):
@@ -129,7 +129,7 @@ def _as_dirs(d, name: str) -> np.ndarray:
 
 
 def image_reward(
-    model: RewardModel,
+    model: RewardMap,
     requested: np.ndarray,
     valid: np.ndarray,
     novel: np.ndarray,

@@ -107,7 +107,7 @@ def plot_reward_polar(
         table: PSNR-grid table (columns of :data:`splatrl.reward.psnr.GRID_COLUMNS`).
         contexts: Sun-context indices to show.
         predictions: row label → object with ``reward(sun_dirs [...,3], view_dirs [...,3])``
-            (an :class:`splatrl.reward.model.SHRewardField`), evaluated on the plot grid.
+            (an :class:`splatrl.reward.model.SHRewardMap`), evaluated on the plot grid.
         path: output PNG.
         title: figure title.
         max_columns: contexts per band, >= 1.

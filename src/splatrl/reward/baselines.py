@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from splatrl.reward.model import SHRewardField, training_samples, unit_directions
+from splatrl.reward.model import SHRewardMap, training_samples, unit_directions
 from splatrl.core.sh import real_sh_basis
 
 # Tikhonov weight of the least-squares fits, relative to the mean of diag(YᵀY): keeps a fit with
@@ -33,9 +33,9 @@ def fit_sh_coefficients(view_dirs, values, degree: int) -> np.ndarray:
     return np.linalg.solve(gram, y.T @ values)
 
 
-class StaticSH(SHRewardField):
+class StaticSH(SHRewardMap):
     """One SH coefficient vector [(L+1)²], the same for every Sun direction (``eclipse_gate``: see
-    :class:`SHRewardField`)."""
+    :class:`SHRewardMap`)."""
 
     def __init__(self, coefficients: np.ndarray, degree: int, eclipse_gate: float | None = None):
         self.degree = int(degree)
@@ -52,7 +52,7 @@ class StaticSH(SHRewardField):
         return np.broadcast_to(self.coeffs, sun_unit.shape[:-1] + self.coeffs.shape).copy()
 
 
-class InterpolatedSH(SHRewardField):
+class InterpolatedSH(SHRewardMap):
     """Per-context SH fits [K,(L+1)²] at Sun directions [K,3], interpolated in Sun direction.
 
     ``mode="nearest"`` takes the context with the smallest Sun angle; ``mode="linear"`` blends the

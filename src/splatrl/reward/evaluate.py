@@ -11,7 +11,7 @@ import pandas as pd
 from splatrl.core.stagefiles import read_stage_json, stage_file_error
 from splatrl.reward.baselines import InterpolatedSH, StaticSH
 from splatrl.reward.config import RewardModelConfig
-from splatrl.reward.model import SHRewardField, eclipse_sun_x, fit_sh_reward_model, training_samples
+from splatrl.reward.model import SHRewardMap, eclipse_sun_x, fit_sun_sh_reward_map, training_samples
 from splatrl.reward.psnr import GRID_COLUMNS, GRID_FILE, GRID_META_FILE
 
 
@@ -85,17 +85,17 @@ def fit_models(
             ``+gate`` variants use it, the others fit every sample as in the paper.
 
     Returns:
-        (fields, infos): ``fields`` maps method → :class:`SHRewardField`: ``sun_mlp`` (the paper's
+        (fields, infos): ``fields`` maps method → :class:`SHRewardMap`: ``sun_mlp`` (the paper's
         model), ``static_sh``, ``nearest_context_sh``, ``linear_context_sh`` (its alternatives), each
         also as ``<name>+gate``; ``infos`` maps ``sun_mlp`` / ``sun_mlp+gate`` to the training record
-        of :func:`fit_sh_reward_model`.
+        of :func:`fit_sun_sh_reward_map`.
     """
     s, v, r = _arrays(train)
     val_arrays = _arrays(val) if val is not None and len(val) else None
-    fields: dict[str, SHRewardField] = {}
+    fields: dict[str, SHRewardMap] = {}
     infos = {}
     for suffix, gate in (("", None), ("+gate", eclipse_gate)):
-        mlp, infos["sun_mlp" + suffix] = fit_sh_reward_model(
+        mlp, infos["sun_mlp" + suffix] = fit_sun_sh_reward_map(
             s, v, r, config, seed=seed, val=val_arrays, eclipse_gate=gate
         )
         fields["sun_mlp" + suffix] = mlp
@@ -107,7 +107,7 @@ def fit_models(
     return fields, infos
 
 
-def score_fields(fields: dict[str, SHRewardField], splits: dict[str, pd.DataFrame]):
+def score_fields(fields: dict[str, SHRewardMap], splits: dict[str, pd.DataFrame]):
     """(summary, per_context) DataFrames of MSE/R² of the clipped predictions, per method and split."""
     summary, per_ctx = [], []
     for name, field in fields.items():

@@ -21,7 +21,8 @@ from splatrl.reward.config import RewardModelConfig
 from splatrl.core.guards import check_finite
 from splatrl.core.sh import n_basis, real_sh_basis
 
-MODEL_FORMAT = "splatrl.reward.SHRewardModel/1"
+MODEL_FORMAT = "splatrl.reward.SunSHRewardMap/1"
+REWARD_MAP_FILE = "reward_model.npz"  # the fitted map in a reward_model stage folder
 
 
 @contextlib.contextmanager
@@ -64,7 +65,7 @@ def eclipse_sun_x(altitude_m: float) -> float:
     return -float(np.sqrt(1.0 - (R_EARTH / r) ** 2))
 
 
-class SHRewardField:
+class SHRewardMap:
     """A reward over (Sun direction, view direction) given by SH coefficients that depend on the Sun.
 
     Subclasses define :meth:`_coefficients`; :meth:`coefficients` applies the optional eclipse
@@ -146,7 +147,7 @@ def _silu(x: np.ndarray) -> np.ndarray:
     return x * expit(x)
 
 
-class SHRewardModel(SHRewardField):
+class SunSHRewardMap(SHRewardMap):
     """The paper's Sun-conditioned SH model with numpy inference.
 
     Holds the MLP as weight matrices ``weights[k]`` [out, in] and biases ``biases[k]`` [out]
@@ -173,7 +174,7 @@ class SHRewardModel(SHRewardField):
         self._wt = [np.ascontiguousarray(w.T) for w in self.weights]
 
     @classmethod
-    def from_torch(cls, mlp: torch.nn.Sequential, degree: int, eclipse_gate: float | None = None) -> "SHRewardModel":
+    def from_torch(cls, mlp: torch.nn.Sequential, degree: int, eclipse_gate: float | None = None) -> "SunSHRewardMap":
         """Copy the Linear layers of ``mlp`` (as built by :func:`build_coefficient_mlp`)."""
         lin = [m for m in mlp if isinstance(m, torch.nn.Linear)]
         return cls(
@@ -204,14 +205,14 @@ class SHRewardModel(SHRewardField):
             np.savez(f, **arrays)
 
     @classmethod
-    def load(cls, path) -> "SHRewardModel":
+    def load(cls, path) -> "SunSHRewardMap":
         """Read a model written by :meth:`save`."""
         import zipfile
 
         from splatrl.core.stagefiles import StageFileError, stage_file_error
 
         path = Path(path)
-        expected = f"a {MODEL_FORMAT} file (an .npz archive written by SHRewardModel.save)"
+        expected = f"a {MODEL_FORMAT} file (an .npz archive written by SunSHRewardMap.save)"
         try:
             z = np.load(path, allow_pickle=False)
         except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:  # truncated or damaged archive
@@ -240,7 +241,7 @@ class SHRewardModel(SHRewardField):
                 raise stage_file_error(path, expected, e) from e
 
 
-def fit_sh_reward_model(
+def fit_sun_sh_reward_map(
     sun_dirs: np.ndarray,
     view_dirs: np.ndarray,
     rewards: np.ndarray,
@@ -249,7 +250,7 @@ def fit_sh_reward_model(
     val: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     n_history: int = 50,
     eclipse_gate: float | None = None,
-) -> tuple[SHRewardModel, dict]:
+) -> tuple[SunSHRewardMap, dict]:
     """Fit f_θ by full-batch AdamW on the MSE between y(v)ᵀ c(s) and the measured reward.
 
     Args:
@@ -293,7 +294,7 @@ def fit_sh_reward_model(
             opt.zero_grad(set_to_none=True)
             loss = torch.mean((train.predict(mlp) - train.r) ** 2)
             if not torch.isfinite(loss):
-                check_finite("reward-model fit loss (MSE)", loss, epoch, "fit_sh_reward_model epoch")
+                check_finite("reward-model fit loss (MSE)", loss, epoch, "fit_sun_sh_reward_map epoch")
             loss.backward()
             opt.step()
             if epoch % record_every == 0 or epoch == config.epochs:
@@ -303,7 +304,7 @@ def fit_sh_reward_model(
                         entry["val_mse"] = float(torch.mean((val_batch.predict(mlp, clip=True) - val_batch.r) ** 2))
                 history.append(entry)
         fit_s = time.perf_counter() - t0
-    return SHRewardModel.from_torch(mlp, config.degree, eclipse_gate), {"fit_s": fit_s, "history": history}
+    return SunSHRewardMap.from_torch(mlp, config.degree, eclipse_gate), {"fit_s": fit_s, "history": history}
 
 
 class _Batch:

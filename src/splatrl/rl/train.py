@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 from collections import Counter
 from collections.abc import Callable, Mapping
 
@@ -19,13 +20,17 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from splatrl.core.guards import check_step
-from splatrl.env.coverage import fibonacci_waypoints
+from splatrl.env.config import CoverageConfig
+from splatrl.env.coverage import fibonacci_waypoints, initial_coverage_from_views
 from splatrl.env.inspection import EVENTS, InspectionEnv, make_inspection_env
 from splatrl.env.rollout import run_episode
 from splatrl.orbit.sun import in_eclipse, sun_direction_body
 from splatrl.rl.config import PPOConfig
+from splatrl.render.dataset import load_views
+from splatrl.reward.model import REWARD_MAP_FILE, SunSHRewardMap
 from splatrl.rl.smdp import SMDPPPO
 
+POLICY_FILE = "policy.zip"  # the SB3 model in a train_policy stage folder
 CURVE_COLUMNS = ["timesteps", "episodes", "return", "captures", "delta_v", "orbits", "wall_s",
                  *[f"event_{e}" for e in EVENTS if e]]  # fmt: skip
 
@@ -144,7 +149,6 @@ def reachable_waypoints(env_cfg: Mapping, n_nu: int = 3600) -> np.ndarray:
     flown to within the inspection sphere) and a lit Sun direction s with n̂·s ≥ cos(sun_angle);
     the body-frame Sun directions of the orbit are sampled at ``n_nu`` true anomalies.
     """
-    from splatrl.env.config import CoverageConfig
     from splatrl.orbit.config import OrbitConfig
 
     cov = CoverageConfig.from_dict(env_cfg.get("coverage"))
@@ -156,7 +160,15 @@ def reachable_waypoints(env_cfg: Mapping, n_nu: int = 3600) -> np.ndarray:
     return (normals @ sun.T >= math.cos(math.radians(cov.sun_angle_deg))).any(axis=1)
 
 
-def make_env_factory(cfg: Mapping, kind: str, reward_model=None, initial_inspected=None) -> Callable[[], InspectionEnv]:
+def make_env_factory(cfg: Mapping, kind: str, reward_map=None, initial_inspected=None) -> Callable[[], InspectionEnv]:
     """A no-argument constructor of the ``kind`` env from the project config (``env``, ``orbit``,
     ``coverage`` sections); see :func:`splatrl.env.make_inspection_env`."""
-    return lambda: make_inspection_env(cfg, kind, reward_model=reward_model, initial_inspected=initial_inspected)
+    return lambda: make_inspection_env(cfg, kind, reward_map=reward_map, initial_inspected=initial_inspected)
+
+
+def policy_env_factory(cfg: dict, kind: str, inputs: dict[str, Path]):
+    """The env constructor of ``kind`` with its objective's input (reward model or coverage)."""
+    if kind == "splatrl":
+        return make_env_factory(cfg, kind, reward_map=SunSHRewardMap.load(Path(inputs["reward_model"]) / REWARD_MAP_FILE))
+    init = initial_coverage_from_views(load_views(inputs["dataset"], "train"), CoverageConfig.from_dict(cfg.get("coverage")))
+    return make_env_factory(cfg, kind, initial_inspected=init)

@@ -10,8 +10,8 @@ from pathlib import Path
 from splatrl.core.io import write_json, write_timings
 from splatrl.reward.config import RewardModelConfig
 from splatrl.reward.evaluate import fit_models, grid_eclipse_gate, load_psnr_grid, score_fields, split_grid
+from splatrl.reward.model import REWARD_MAP_FILE
 
-MODEL_FILE = "reward_model.npz"
 
 
 def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
@@ -19,7 +19,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
 
     Reads ``cfg["reward_model"]`` (:class:`RewardModelConfig`) and ``cfg["seed"]``;
     ``inputs["psnr_grid"]`` holds ``psnr_grid.csv`` and ``grid_meta.json``. Writes
-    ``reward_model.npz`` (load with :meth:`SHRewardModel.load`), ``fit_report.json`` and
+    ``reward_model.npz`` (load with :meth:`SunSHRewardMap.load`), ``fit_report.json`` and
     ``fit_report.csv`` (MSE and R² per method and split), ``fit_report_per_context.csv``,
     ``metrics.json``, ``timings.json`` (fit seconds per method) and the polar heatmaps
     ``reward_polar_heldout.png`` and ``reward_polar_all_contexts.png``.
@@ -35,7 +35,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     fields, infos = fit_models(train, mcfg, seed, gate, val)
     chosen = "sun_mlp+gate" if mcfg.eclipse_gate else "sun_mlp"
     out = Path(out)
-    fields[chosen].save(out / MODEL_FILE)
+    fields[chosen].save(out / REWARD_MAP_FILE)
     summary, per_ctx = score_fields(fields, {"train": train, "val": val})
     summary.to_csv(out / "fit_report.csv", index=False, float_format="%.6g")
     per_ctx.to_csv(out / "fit_report_per_context.csv", index=False, float_format="%.6g")

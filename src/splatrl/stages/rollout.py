@@ -52,7 +52,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
 
     from splatrl.env.rollout import run_episode
     from splatrl.gs.model import MODEL_FILE, GaussianModel
-    from splatrl.stages.train_policy import POLICY_FILE, policy_env_factory
+    from splatrl.rl.train import POLICY_FILE, policy_env_factory
     from splatrl.target import load_target
 
     kind, iteration = cfg["variant"]["kind"], int(cfg["variant"].get("iteration", 1))

@@ -18,26 +18,10 @@ from pathlib import Path
 import numpy as np
 
 from splatrl.core.io import write_json, write_timings
-from splatrl.env.config import CoverageConfig
-from splatrl.env.coverage import initial_coverage_from_views
 from splatrl.rl.config import PPOConfig
-from splatrl.rl.train import evaluate, make_env_factory, random_policy, reachable_waypoints, train_policy
+from splatrl.rl.train import POLICY_FILE, evaluate, policy_env_factory, random_policy, reachable_waypoints, train_policy
 
-POLICY_FILE = "policy.zip"
 KINDS = ("splatrl", "coverage")
-
-
-def policy_env_factory(cfg: dict, kind: str, inputs: dict[str, Path]):
-    """The env constructor of ``kind`` with its objective's input (reward model or coverage)."""
-    if kind == "splatrl":
-        from splatrl.reward.model import SHRewardModel
-        from splatrl.stages.reward_model import MODEL_FILE
-
-        return make_env_factory(cfg, kind, reward_model=SHRewardModel.load(Path(inputs["reward_model"]) / MODEL_FILE))
-    from splatrl.render.dataset import load_views
-
-    init = initial_coverage_from_views(load_views(inputs["dataset"], "train"), CoverageConfig.from_dict(cfg.get("coverage")))
-    return make_env_factory(cfg, kind, initial_inspected=init)
 
 
 def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
