@@ -594,15 +594,15 @@ def make_figures(
     coarse_map = ("the coarse model's PSNR map", coarse_dirs, coarse_psnr)
     cov_r, sp1, sp2 = rollouts["coverage"], rollouts["splatrl_1"], rollouts["splatrl_2"]
     files += plot_policy_figure([cov_r], [(*coarse_map, [0])], out / "fig3_coverage",
-                                "Coverage policy (31 captures)", r_inspect_m)  # fmt: skip
+                                f"Coverage policy ({len(cov_r.captures)} captures)", r_inspect_m)  # fmt: skip
     files += plot_policy_figure([sp1], [(*coarse_map, [0])], out / "fig4_splatrl_1",
-                                "Splat-RL, one trajectory (31 captures)", r_inspect_m)  # fmt: skip
+                                f"Splat-RL, one trajectory ({len(sp1.captures)} captures)", r_inspect_m)  # fmt: skip
     sp31_dirs, sp31_psnr = mean_psnr_per_view(grids["splatrl_31"])
     files += plot_policy_figure(
         [sp1, sp2],
         [(*coarse_map, [0, 1]),
          ("the Splat-RL-31 model's PSNR map\n(the second trajectory's reward)", sp31_dirs, sp31_psnr, [1])],
-        out / "fig5_splatrl_2", "Splat-RL, two trajectories (31 + 31 captures)", r_inspect_m,
+        out / "fig5_splatrl_2", f"Splat-RL, two trajectories ({len(sp1.captures)} + {len(sp2.captures)} captures)", r_inspect_m,
     )  # fmt: skip
 
     series = [("coverage", cov_r, 0, "tab:blue", "-"), ("Splat-RL, trajectory 1", sp1, 0, TRAJ_COLORS[0], "-"),
