@@ -211,7 +211,7 @@ def test_oracle_is_greedy_by_reward_novel_and_lit():
         c = [k for k, t in ctx.items() if t == r.true_anomaly][0]
         assert (r.sun_x, r.sun_y) == pytest.approx((np.cos(c), np.sin(c)))
     # greedy check against a direct loop over the sorted lit rows (numpy only)
-    order = lit.sort_values(["reward", "context", "view"], ascending=[False, True, True])
+    order = lit.sort_values(["reward", "psnr", "context", "view"], ascending=[False, True, True, True])
     taken = []
     for _, row in order.iterrows():
         u = row[["view_x", "view_y", "view_z"]].to_numpy(float)
@@ -220,6 +220,19 @@ def test_oracle_is_greedy_by_reward_novel_and_lit():
         if len(taken) == 10:
             break
     assert np.allclose(np.array(taken), v)
+
+
+def test_oracle_breaks_saturated_ties_by_the_larger_error():
+    """Rewards saturate at 1 below 20 dB: among equal rewards the lower PSNR goes first."""
+    from splatrl.stages.control import oracle_views
+
+    grid = synthetic_grid(n_views=20, contexts=(0, 1), eclipse=())
+    grid["reward"] = 1.0
+    grid["psnr"] = np.linspace(19.0, 5.0, len(grid))  # the last rows have the largest error
+    chosen = oracle_views(grid, 5, novelty_deg=1.0)
+    worst = grid.sort_values("psnr").iloc[0]
+    assert (chosen["view"].iloc[0], chosen["true_anomaly"].iloc[0]) == (worst["view"], worst["true_anomaly"])
+    assert set(chosen["true_anomaly"]) == {0.5}  # context 1 holds the lower PSNRs here
 
 
 def test_oracle_names_a_shortfall():

@@ -35,7 +35,7 @@ LABELS = {
     "oracle": "upper reference: greedy by the coarse model's measured PSNR-grid reward, no dynamics, no policy",
 }
 ORACLE_COLUMNS = ("context", "true_anomaly", "eclipse", "sun_x", "sun_y", "sun_z", "view", "view_x", "view_y",
-                  "view_z", "reward")  # fmt: skip
+                  "view_z", "psnr", "reward")  # fmt: skip
 """Columns of the PSNR grid the oracle reads (:data:`splatrl.reward.psnr.GRID_COLUMNS` holds them)."""
 
 
@@ -91,13 +91,15 @@ def oracle_views(grid: pd.DataFrame, n: int, novelty_deg: float) -> pd.DataFrame
     """The greedy oracle: ``n`` lit (context, view) rows of a PSNR grid, by reward, mutually novel.
 
     Repeatedly takes the lit row with the highest ``reward`` whose view direction is at least
-    ``novelty_deg`` from every view already taken (ties: lower context, then lower view index).
+    ``novelty_deg`` from every view already taken. Ties (eq. 10 saturates at 1 below 20 dB) go to
+    the lower ``psnr`` [dB] (the larger error), then the lower context and view index.
     ``grid``: rows per (Sun context, view direction) with :data:`ORACLE_COLUMNS`. Returns columns
     true_anomaly [rad], view_x..z, sun_x..z (body frame), context, view, reward_seen (the grid's
     reward of the pair), in the order taken; RuntimeError if fewer than ``n`` qualify.
     """
     lit = grid[~grid["eclipse"].astype(bool)]
-    order = lit.sort_values(["reward", "context", "view"], ascending=[False, True, True], kind="mergesort")
+    order = lit.sort_values(["reward", "psnr", "context", "view"], ascending=[False, True, True, True], kind="mergesort",
+                            na_position="last")  # fmt: skip
     views = order[["view_x", "view_y", "view_z"]].to_numpy(float)
     views = views / np.linalg.norm(views, axis=1, keepdims=True)
     cos_novel = math.cos(math.radians(novelty_deg))
