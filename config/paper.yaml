@@ -5,6 +5,8 @@ dataset:
   height: 256
   n_eval_per_context: 16
 gs:                           # the paper: 30,000 iterations (3DGS schedule)
+  # gs.backend stays "auto": CUDA is used when the job sees a GPU (gsplat if installed, else the
+  # torch backend on CUDA), the C backend on CPU otherwise; benchmarks/README.md, section GPU.
   iterations: 30000
   sh_degree_interval: 1000
   densify_until: 15000

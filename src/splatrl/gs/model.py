@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from splatrl.core.sh import n_basis, real_sh_basis
-from splatrl.gs.raster import _lib as _raster_lib, _threads as _raster_threads, rasterize
+from splatrl.gs.raster import BACKENDS, _lib as _raster_lib, _threads as _raster_threads, rasterize, resolve_backend
 
 MODEL_FILE = "model.pt"  # file name of a saved model in a GS stage folder
 
@@ -115,7 +115,10 @@ class GaussianModel(torch.nn.Module):
         sh_degree: maximum view-dependent SH degree L (0..3).
         sun_vis_degree: degree Lv of the Sun-visibility function ("sun").
         specular_exponent: Blinn-Phong exponent ("sun").
-        backend: rasterizer backend passed to :func:`splatrl.gs.raster.rasterize`.
+        backend: the rasterizer backend preference (one of :data:`splatrl.gs.raster.BACKENDS`),
+            saved with the model; each render resolves it for the parameters' device at run time
+            (:func:`splatrl.gs.raster.resolve_backend`, :attr:`render_backend`), so a model trained
+            with "gsplat" renders with the C backend on a CPU machine and with gsplat on CUDA.
     """
 
     def __init__(self, params: dict, appearance: str = "sun", sh_degree: int = 3, sun_vis_degree: int = 2,
@@ -127,6 +130,8 @@ class GaussianModel(torch.nn.Module):
         extra = sorted(set(params) - set(PARAM_NAMES[appearance]))
         if missing or extra:
             raise ValueError(f"parameters for appearance {appearance!r}: missing {missing}, unexpected {extra}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
         self.appearance = appearance
         self.sh_degree = int(sh_degree)
         self.sun_vis_degree = int(sun_vis_degree)
@@ -194,15 +199,21 @@ class GaussianModel(torch.nn.Module):
     def opacities(self) -> torch.Tensor:
         return torch.sigmoid(self.opacity_logits)
 
+    @property
+    def render_backend(self) -> str:
+        """The backend that renders this model where its parameters are now: ``backend``
+        resolved for their device (:func:`splatrl.gs.raster.resolve_backend`)."""
+        return resolve_backend(self.backend, self.means.device)
+
     def colors(self, cam_center: torch.Tensor, sun_dir: torch.Tensor) -> torch.Tensor:
         """Per-Gaussian RGB [N,3] for a camera at ``cam_center`` [3] (m) and body-frame ``sun_dir`` [3]
         (unit; zero = eclipse).
 
         "sun" colours of CPU tensors come from one fused C kernel, forward and backward
         (csrc/appearance.c: the autograd graph of the ~40 small torch ops cost more than the
-        rasterizer), unless ``backend`` is "torch"; :meth:`colors_reference` is the PyTorch version
-        it is tested against, and what "sh" mode and CUDA use."""
-        if self.appearance == "sun" and self.backend in ("auto", "cpu") and not self.means.is_cuda:
+        rasterizer) when :attr:`render_backend` is "cpu"; :meth:`colors_reference` is the PyTorch
+        version it is tested against, and what "sh" mode, the "torch" backend and CUDA use."""
+        if self.appearance == "sun" and not self.means.is_cuda and self.render_backend == "cpu":
             if float(sun_dir.norm()) == 0.0:  # eclipse: no light at all
                 return torch.zeros_like(self.means)
             vis_basis = real_sh_basis(sun_dir[None, :].detach().float(), self.sun_vis_degree)[0]
@@ -254,7 +265,7 @@ class GaussianModel(torch.nn.Module):
         cam_center = -R.T @ t
         colors = self.colors(cam_center, s)
         return rasterize(self.means, self.quats, self.scales, self.opacities, colors, vm, Kt, width, height,
-                         background=background, backend=self.backend)
+                         background=background, backend=self.render_backend)
 
     # ------------------------------------------------------------------ files
     def _meta(self) -> dict:
@@ -267,8 +278,11 @@ class GaussianModel(torch.nn.Module):
                     "params": {k: v.detach().cpu() for k, v in self.named_parameters()}}, Path(path))
 
     @classmethod
-    def load(cls, path, backend: str | None = None) -> "GaussianModel":
-        """Read a model written by :meth:`save`; ``backend`` overrides the stored backend."""
+    def load(cls, path, backend: str | None = None, device="cpu") -> "GaussianModel":
+        """Read a model written by :meth:`save` onto ``device`` ("auto": :func:`render_device` of
+        its backend; default CPU). The stored backend (the one it was trained with) is kept as the
+        preference, resolved at each render for the device (:attr:`render_backend`); ``backend``
+        overrides it."""
         from splatrl.core.stagefiles import stage_file_error
 
         path = Path(path)
@@ -283,9 +297,11 @@ class GaussianModel(torch.nn.Module):
         if backend is not None:
             meta["backend"] = backend
         try:
-            return cls(doc["params"], **meta)
+            model = cls(doc["params"], **meta)
         except (KeyError, TypeError, ValueError) as e:  # mis-shaped parameters
             raise stage_file_error(path, expected, e) from e
+        dev = render_device(model.backend) if device == "auto" else torch.device(device)
+        return model if dev.type == "cpu" else model.to(dev)
 
     def save_ply(self, path) -> None:
         """Write a standard 3DGS PLY: x,y,z, nx,ny,nz, f_dc_0..2, f_rest_0.., opacity (logit),
@@ -317,6 +333,15 @@ class GaussianModel(torch.nn.Module):
             for name, v in cols:
                 data[name] = v.detach().cpu().numpy()
         PlyData([PlyElement.describe(data, "vertex")]).write(str(Path(path)))
+
+
+def render_device(backend: str) -> torch.device:
+    """Where a stage renders a model with backend preference ``backend``: CUDA when
+    ``torch.cuda.is_available()`` and the preference may run there ("auto", "gsplat": gsplat if
+    installed, else the torch backend on CUDA), else CPU ("cpu", "torch", or no CUDA)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    return torch.device("cuda") if backend in ("auto", "gsplat") and torch.cuda.is_available() else torch.device("cpu")
 
 
 def knn_scale(points: np.ndarray, k: int = 3) -> np.ndarray:

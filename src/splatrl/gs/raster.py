@@ -8,7 +8,10 @@ compositing of the depth-sorted ellipses have three interchangeable backends:
   :func:`set_num_threads`, by default ``torch.get_num_threads()``).
 - ``"torch"``: a pure-PyTorch reference (:func:`project` with autograd, dense compositing per tile),
   which the tests compare ``cpu`` against.
-- ``"gsplat"``: gsplat's CUDA rasterizer, used when gsplat is installed and tensors are on CUDA.
+- ``"gsplat"``: gsplat's CUDA rasterizer (CUDA tensors, gsplat installed).
+
+``"auto"`` picks by the tensors' device at run time (:func:`resolve_backend`): gsplat for CUDA
+tensors when gsplat is installed, else the torch backend on CUDA; the C backend on CPU.
 
 Conventions (docs/conventions.md): OpenCV camera, world→camera ``viewmat``; pixel centres at integer + 0.5;
 quats (w, x, y, z); linear scales; EWA projection with a 0.3 px² low-pass; alpha =
@@ -182,7 +185,7 @@ def project(means, quats, scales, opacities, viewmat, K, width: int, height: int
         # 0.1 % + 0.01 px margin so rounding never culls a pixel the reference would blend
         rx = torch.sqrt(2 * level * a.detach()) * 1.001 + 0.01
         ry = torch.sqrt(2 * level * c.detach()) * 1.001 + 0.01
-        radii = torch.where(visible[:, None], torch.stack([rx, ry], -1), torch.zeros(1, 2, dtype=rx.dtype))
+        radii = torch.where(visible[:, None], torch.stack([rx, ry], -1), torch.zeros(1, 2, dtype=rx.dtype, device=rx.device))
         radii = torch.nan_to_num(radii, nan=0.0, posinf=0.0)
     return {"means2d": means2d, "conics": conics, "depths": z, "radii": radii}
 
@@ -313,7 +316,8 @@ def _composite_torch(means2d, conics, opacities, colors, radii, depths, width: i
             touch = ((md[:, 0] + rr[:, 0] >= x0 + 0.5) & (md[:, 0] - rr[:, 0] <= x1 - 0.5)
                      & (md[:, 1] + rr[:, 1] >= y0 + 0.5) & (md[:, 1] - rr[:, 1] <= y1 - 0.5))
             sel = torch.nonzero(touch).squeeze(1)
-            ys, xs = torch.meshgrid(torch.arange(y0, y1) + 0.5, torch.arange(x0, x1) + 0.5, indexing="ij")
+            ys, xs = torch.meshgrid(torch.arange(y0, y1, device=m2.device) + 0.5,
+                                    torch.arange(x0, x1, device=m2.device) + 0.5, indexing="ij")
             pix = torch.stack([xs.reshape(-1), ys.reshape(-1)], -1)  # [P,2]
             d = m2[sel][None, :, :] - pix[:, None, :]  # [P,G,2]
             a, b, c = cn[sel].unbind(-1)
@@ -328,7 +332,7 @@ def _composite_torch(means2d, conics, opacities, colors, radii, depths, width: i
             T_after = torch.cumprod(1 - alpha, dim=1)
             T_before = torch.cat([torch.ones_like(T_after[:, :1]), T_after[:, :-1]], dim=1)
             img = (alpha * T_before) @ col[sel]  # [P,C]
-            acc = 1 - T_after[:, -1:] if sel.numel() else torch.zeros(pix.shape[0], 1)
+            acc = 1 - T_after[:, -1:] if sel.numel() else torch.zeros(pix.shape[0], 1, device=pix.device)
             row.append(torch.cat([img, acc], -1).reshape(y1 - y0, x1 - x0, C + 1))
         rows.append(torch.cat(row, dim=1))
     out = torch.cat(rows, dim=0)
@@ -359,15 +363,18 @@ def rasterize(means, quats, scales, opacities, colors, viewmat, K, width: int, h
         viewmat: [4,4] world→camera (OpenCV). K: [3,3] intrinsics (pixel centres at integer + 0.5).
         width, height: image size [px].
         background: [D] colour behind the Gaussians (default black).
-        backend: "cpu", "torch", "gsplat" or "auto" (gsplat for CUDA tensors when installed, else cpu).
+        backend: "cpu" (CPU tensors), "torch" (CPU or CUDA), "gsplat" (CUDA) or "auto"
+            (:func:`resolve_backend` for the tensors' device: gsplat or torch on CUDA, cpu on CPU).
 
     Returns dict:
         rgb [H,W,D] composited colour plus (1 - alpha)·background;
         alpha [H,W,1] accumulated opacity;
         depth [H,W,1] expected camera-z depth (m) of the visible Gaussians, Σ w_i z_i / alpha (0 where
         nothing is hit);
-        means2d [N,2] projected centres (px; the trainer reads its gradient for densification;
-        gsplat: its [1,N,2] tensor) and radii [N,2] (px half-extents, 0 = not rendered; gsplat: its own).
+        means2d [N,2] projected centres (px; the trainer reads its gradient for densification) and
+        radii [N,2] (px half-extents, 0 = not rendered). gsplat: its own tensors in its layout,
+        [1,N,2] and [1,N,2] (gsplat < 1.5: [1,N]) unpacked, see :func:`_rasterize_gsplat`;
+        gaussian_ids: None, or for gsplat's packed layout the [nnz] ids of the rows of means2d/radii.
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
@@ -393,11 +400,14 @@ def rasterize(means, quats, scales, opacities, colors, viewmat, K, width: int, h
         raise ValueError(f"background must have {D} values (one per colour channel), got {bg.numel()}")
 
     if backend == "auto":
-        backend = "gsplat" if means.is_cuda and _gsplat_available() else "cpu"
+        backend = resolve_backend("auto", means.device)
     if backend == "gsplat":
+        if not means.is_cuda:
+            raise ValueError(f"backend 'gsplat' needs CUDA tensors, got tensors on {means.device}; "
+                             "use backend='cpu' or 'auto' on CPU")
         return _rasterize_gsplat(means, quats, scales, opacities, colors, viewmat, K, width, height, bg)
-    if means.is_cuda:
-        raise ValueError(f"backend {backend!r} runs on CPU tensors; use backend='gsplat' for CUDA")
+    if backend == "cpu" and means.is_cuda:
+        raise ValueError("backend 'cpu' (the C library) runs on CPU tensors; use 'gsplat', 'torch' or 'auto' for CUDA")
 
     if backend == "cpu":
         m2, cn, dp, rr = _ProjectCPU.apply(means, quats, scales, opacities, _camera_params(viewmat, K, width, height))
@@ -416,10 +426,12 @@ def rasterize(means, quats, scales, opacities, colors, viewmat, K, width: int, h
     if bg is not None:
         rgb = rgb + (1 - alpha) * bg
     depth = torch.where(alpha > 0, depth_sum / alpha.clamp_min(1e-10), torch.zeros_like(alpha))
-    return {"rgb": rgb, "alpha": alpha, "depth": depth, "means2d": proj["means2d"], "radii": proj["radii"]}
+    return {"rgb": rgb, "alpha": alpha, "depth": depth, "means2d": proj["means2d"], "radii": proj["radii"],
+            "gaussian_ids": None}
 
 
 def _gsplat_available() -> bool:
+    """Whether the gsplat package can be imported (it needs CUDA only when it rasterizes)."""
     try:
         import gsplat  # noqa: F401
     except ImportError:
@@ -427,22 +439,74 @@ def _gsplat_available() -> bool:
     return True
 
 
-def _rasterize_gsplat(means, quats, scales, opacities, colors, viewmat, K, width, height, bg) -> dict:
-    """gsplat's CUDA rasterizer ("RGB+ED": colour plus expected depth), same conventions."""
-    if not means.is_cuda:
-        raise ValueError("backend 'gsplat' needs CUDA tensors")
-    if not _gsplat_available():
-        raise ImportError("backend 'gsplat' needs the gsplat package (pip install gsplat)")
-    from gsplat import rasterization
+def resolve_backend(preference: str, device) -> str:
+    """The backend that renders tensors on ``device`` given a backend ``preference`` (one of
+    :data:`BACKENDS`), so that a model trained with one backend renders on any machine:
 
+    - CPU: "torch" stays "torch"; "auto", "cpu" and "gsplat" give "cpu" (the C library).
+    - CUDA: "auto" and "gsplat" give "gsplat" when gsplat is installed, else "torch"; "torch"
+      stays "torch"; "cpu" raises ValueError (the C library cannot read CUDA tensors).
+    """
+    if preference not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {preference!r}")
+    if torch.device(device).type != "cuda":
+        return "torch" if preference == "torch" else "cpu"
+    if preference == "cpu":
+        raise ValueError("backend 'cpu' (the C library) runs on CPU tensors; use 'gsplat', 'torch' or 'auto' for CUDA")
+    if preference == "torch":
+        return "torch"
+    return "gsplat" if _gsplat_available() else "torch"
+
+
+def _gsplat_rasterization():
+    """gsplat's ``rasterization`` function (a separate function so tests can stand in for it)."""
+    try:
+        from gsplat import rasterization
+    except ImportError as e:
+        raise ImportError("backend 'gsplat' needs the gsplat package (pip install gsplat)") from e
+    return rasterization
+
+
+GSPLAT_PACKED = False
+"""gsplat's ``packed`` mode as :func:`rasterize` calls it. Unpacked: one camera gives means2d
+[1,N,2] and radii [1,N,2] over all N Gaussians (culled ones: radii 0), the layout of the other
+backends, for the cost of N rows instead of the visible ones; packed (gsplat's default) returns only
+the nnz visible rows plus their ``gaussian_ids``. :meth:`splatrl.gs.train.Densifier.observe`
+reads either layout."""
+
+
+def _rasterize_gsplat(means, quats, scales, opacities, colors, viewmat, K, width, height, bg,
+                      packed: bool | None = None) -> dict:
+    """gsplat's rasterizer in "RGB+ED" mode (colour plus expected depth), same conventions.
+
+    Args: as :func:`rasterize` (tensors on gsplat's device), ``bg`` None or [D]; ``packed``: gsplat's
+    layout (None: :data:`GSPLAT_PACKED`).
+
+    gsplat composites the D colour channels plus camera depth; with ``backgrounds`` it appends the
+    depth channel's zero background itself, so it is given the [1,D] colour background only. In
+    "RGB+ED" its last channel is already Σ w_i z_i / α (0 where nothing is hit).
+
+    Returns rgb [H,W,D], alpha [H,W,1], depth [H,W,1]; means2d and radii as gsplat returns them
+    (means2d keeps the gradient the trainer reads): unpacked means2d [1,N,2], radii [1,N,2]
+    (gsplat < 1.5: [1,N]), gaussian_ids None; packed means2d [nnz,2], radii [nnz,2] (or [nnz]),
+    gaussian_ids [nnz] (the Gaussian of each row).
+    """
+    packed = GSPLAT_PACKED if packed is None else bool(packed)
+    rasterization = _gsplat_rasterization()
+    D = colors.shape[1]
     colors_out, alphas, meta = rasterization(
         means, quats, scales, opacities, colors, viewmat[None], K[None], width, height,
-        near_plane=NEAR_PLANE, eps2d=EPS2D, render_mode="RGB+ED",
-        backgrounds=None if bg is None else torch.cat([bg, bg.new_zeros(1)])[None],
+        near_plane=NEAR_PLANE, eps2d=EPS2D, render_mode="RGB+ED", packed=packed,
+        backgrounds=None if bg is None else bg[None],
     )
-    means2d = meta["means2d"]  # [1, N, 2] px; the trainer reads its gradient for densification
-    return {"rgb": colors_out[0, ..., :-1], "alpha": alphas[0], "depth": colors_out[0, ..., -1:],
-            "means2d": means2d, "radii": meta["radii"]}
+    if tuple(colors_out.shape) != (1, height, width, D + 1) or tuple(alphas.shape) != (1, height, width, 1):
+        raise RuntimeError(f"gsplat rasterization returned colours {tuple(colors_out.shape)} and alphas "
+                           f"{tuple(alphas.shape)}, expected {(1, height, width, D + 1)} and {(1, height, width, 1)}")
+    gaussian_ids = meta.get("gaussian_ids") if packed else None
+    if packed and gaussian_ids is None:
+        raise RuntimeError("gsplat rasterization(packed=True) returned no meta['gaussian_ids']")
+    return {"rgb": colors_out[0, ..., :D], "alpha": alphas[0], "depth": colors_out[0, ..., D:],
+            "means2d": meta["means2d"], "radii": meta["radii"], "gaussian_ids": gaussian_ids}
 
 
 def num_threads() -> int:
@@ -450,4 +514,4 @@ def num_threads() -> int:
     return int(_lib().gs_num_threads())
 
 
-__all__ = ["rasterize", "project", "quat_to_rotmat", "num_threads", "set_num_threads", "render_threads", "BACKENDS"]
+__all__ = ["rasterize", "resolve_backend", "project", "quat_to_rotmat", "num_threads", "set_num_threads", "render_threads", "BACKENDS"]

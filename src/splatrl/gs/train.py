@@ -205,12 +205,37 @@ class Densifier:
         self.max_radius = torch.zeros(n, device=self.device)
 
     def observe(self, out: dict, width: int, height: int) -> None:
-        """Accumulate after backward: |∂L/∂means2d| in NDC units (× W/2, H/2) of visible Gaussians."""
+        """Accumulate after backward: |∂L/∂means2d| in NDC units (× W/2, H/2) of visible Gaussians
+        (radii > 0), one count per view, and the largest screen radius [px].
+
+        ``out`` is a :func:`splatrl.gs.raster.rasterize` result in one of two layouts:
+        all N Gaussians (means2d [N,2] or gsplat's unpacked [1,N,2]; radii [N,2], [1,N,2] or [1,N],
+        culled ones 0; gaussian_ids None), or gsplat's packed layout (means2d [nnz,2], radii
+        [nnz,2] or [nnz], gaussian_ids [nnz] the Gaussian of each row), scattered by id.
+        """
         g = out["means2d"].grad
         if g is None:
             return
         n = self.grad_sum.shape[0]
-        g = g.reshape(n, 2)  # gsplat returns [1, N, 2] (one camera)
+        ids = out.get("gaussian_ids")
+        if ids is not None:  # packed: rows of the visible Gaussians only
+            ids = ids.reshape(-1).long()
+            nnz = ids.numel()
+            if g.numel() != 2 * nnz or out["radii"].shape[0] != nnz:
+                raise ValueError(f"packed means2d.grad {tuple(g.shape)} / radii {tuple(out['radii'].shape)} "
+                                 f"do not match gaussian_ids [{nnz}]")
+            radii = out["radii"].reshape(nnz, -1).float()
+            visible = (radii > 0).all(-1)
+            gn = (g.reshape(nnz, 2) * torch.tensor([width / 2.0, height / 2.0], device=g.device)).norm(dim=-1)
+            ids, gn, r = ids[visible], gn[visible], radii[visible].max(-1).values
+            self.grad_sum.index_add_(0, ids, gn.to(self.grad_sum.dtype))
+            self.count.index_add_(0, ids, torch.ones_like(gn, dtype=self.count.dtype))
+            self.max_radius.scatter_reduce_(0, ids, r.to(self.max_radius.dtype), reduce="amax")
+            return
+        if g.numel() != 2 * n or out["radii"].numel() not in (n, 2 * n):
+            raise ValueError(f"means2d.grad {tuple(g.shape)} / radii {tuple(out['radii'].shape)} do not cover "
+                             f"the {n} Gaussians the statistics track (packed output needs gaussian_ids)")
+        g = g.reshape(n, 2)  # gsplat unpacked: [1, N, 2] (one camera)
         radii = out["radii"].reshape(n, -1).float()
         visible = (radii > 0).all(-1)
         gn = (g * torch.tensor([width / 2.0, height / 2.0], device=g.device)).norm(dim=-1)
@@ -295,11 +320,24 @@ def evaluate(model: GaussianModel, views) -> np.ndarray:
 
 # ---------------------------------------------------------------------------------------- training
 def training_device(backend: str) -> torch.device:
-    """CUDA when the backend may use gsplat there ("auto"/"gsplat") and both are available, else CPU."""
-    if backend in ("auto", "gsplat") and torch.cuda.is_available() and raster._gsplat_available():
-        return torch.device("cuda")
+    """The device training runs on for ``gs.backend``, chosen at run time.
+
+    "auto": CUDA when ``torch.cuda.is_available()`` (rendering with gsplat if it is installed,
+    else the torch backend on CUDA: :func:`splatrl.gs.raster.resolve_backend`), else CPU.
+    "gsplat": CUDA; RuntimeError when CUDA or the gsplat package is missing.
+    "cpu" and "torch": CPU (the C library, and the PyTorch reference the tests compare it with).
+    """
+    if backend not in raster.BACKENDS:
+        raise ValueError(f"gs.backend must be one of {raster.BACKENDS}, got {backend!r}")
+    cuda = torch.cuda.is_available()
     if backend == "gsplat":
-        raise RuntimeError("gs.backend 'gsplat' needs CUDA and the gsplat package")
+        if not (cuda and raster._gsplat_available()):
+            missing = " and ".join(w for w, ok in (("CUDA", cuda), ("the gsplat package", raster._gsplat_available()))
+                                   if not ok)
+            raise RuntimeError(f"gs.backend 'gsplat' needs CUDA and the gsplat package; missing: {missing}")
+        return torch.device("cuda")
+    if backend == "auto" and cuda:
+        return torch.device("cuda")
     return torch.device("cpu")
 
 

@@ -49,7 +49,7 @@ def _bin_channels(z: "torch.Tensor", edges: np.ndarray) -> "torch.Tensor":
     import torch
 
     B = len(edges) - 1
-    idx = torch.bucketize(z, torch.as_tensor(edges[1:-1], dtype=z.dtype), right=True)  # 0..B-1
+    idx = torch.bucketize(z, torch.as_tensor(edges[1:-1], dtype=z.dtype, device=z.device), right=True)  # 0..B-1
     ind = torch.nn.functional.one_hot(idx, B).to(z.dtype)[:, : B - 1]
     return torch.cat([ind, ind * z[:, None]], 1)
 
@@ -72,9 +72,9 @@ def median_depth(model, viewmat, K, width: int, height: int, z_lo: float, z_hi: 
 
     from splatrl.gs.raster import rasterize
 
-    vm = torch.as_tensor(np.asarray(viewmat), dtype=torch.float32)
     with torch.no_grad():
         means = model.means.detach()
+        vm = torch.as_tensor(np.asarray(viewmat), dtype=torch.float32, device=means.device)
         z = means @ vm[2, :3] + vm[2, 3]
         edges = np.linspace(z_lo, z_hi, bins + 1)
         chans = _bin_channels(z, edges)
@@ -82,11 +82,11 @@ def median_depth(model, viewmat, K, width: int, height: int, z_lo: float, z_hi: 
         parts = []
         for c0 in range(0, chans.shape[1], MAX_CHANNELS):
             out = rasterize(means, *args, chans[:, c0 : c0 + MAX_CHANNELS].contiguous(), vm, np.asarray(K),
-                            width, height, backend=model.backend)  # fmt: skip
+                            width, height, backend=model.render_backend)  # fmt: skip
             parts.append(out["rgb"])
-        img = torch.cat(parts, -1).numpy().astype(np.float64)  # [H,W,2B-2]
-        alpha = out["alpha"][..., 0].numpy().astype(np.float64)
-        total_m = alpha * out["depth"][..., 0].numpy()  # Σ w_i z_i over all bins
+        img = torch.cat(parts, -1).cpu().numpy().astype(np.float64)  # [H,W,2B-2]
+        alpha = out["alpha"][..., 0].cpu().numpy().astype(np.float64)
+        total_m = alpha * out["depth"][..., 0].cpu().numpy()  # Σ w_i z_i over all bins
     w, m = img[..., : bins - 1], img[..., bins - 1 :]
     w = np.concatenate([w, np.maximum(alpha - w.sum(-1), 0.0)[..., None]], -1)
     m = np.concatenate([m, np.maximum(total_m - m.sum(-1), 0.0)[..., None]], -1)
@@ -122,7 +122,7 @@ def gs_depth_maps(model, viewmats, Ks, width: int, height: int, mode: str, alpha
                 d, a = median_depth(model, vm, K, width, height, z_range[0], z_range[1], bins)
             else:
                 r = model.render(vm, K, width, height, np.zeros(3))
-                d, a = r["depth"][..., 0].numpy(), r["alpha"][..., 0].numpy()
+                d, a = r["depth"][..., 0].cpu().numpy(), r["alpha"][..., 0].cpu().numpy()
             depths.append(np.where(a >= alpha_threshold, d, 0.0).astype(np.float32))
             alphas.append(a.astype(np.float32))
     return np.stack(depths), np.stack(alphas)

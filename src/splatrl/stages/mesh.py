@@ -59,7 +59,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     if inputs.get("gs") is not None:
         from splatrl.gs.model import MODEL_FILE, GaussianModel
 
-        model = GaussianModel.load(Path(inputs["gs"]) / MODEL_FILE)
+        model = GaussianModel.load(Path(inputs["gs"]) / MODEL_FILE, device="auto")  # CUDA if the job has it
         depths, _ = gs_depth_maps(model, viewmats, Ks, width, height, mcfg.depth, mcfg.alpha_threshold,
                                   z_range=(dist - radius, dist + radius), bins=mcfg.median_bins)  # fmt: skip
         source, depth_mode = f"GS model {Path(inputs['gs']).name}", mcfg.depth

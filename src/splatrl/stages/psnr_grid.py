@@ -53,7 +53,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     width = gcfg.width or int(meta["width"])
     height = gcfg.height or int(meta["height"])
     gt = GroundTruthRenderer(load_target(inputs["target"]), **(cfg.get("render") or {}))
-    model = GaussianModel.load(Path(inputs["gs"]) / "model.pt")
+    model = GaussianModel.load(Path(inputs["gs"]) / "model.pt", device="auto")  # CUDA if the job has it
 
     def render_gt(viewmat, K, w, h, sun_dir):
         return gt.render(viewmat, K, w, h, sun_dir)["rgb"]

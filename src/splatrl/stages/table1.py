@@ -115,7 +115,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     w, h = int(meta["width"]), int(meta["height"])
     rows = {}
     for key, role in GS_ROWS.items():
-        model = GaussianModel.load(Path(inputs[role]) / MODEL_FILE)
+        model = GaussianModel.load(Path(inputs[role]) / MODEL_FILE, device="auto")  # CUDA if the job has it
         rows[FIG8_LABELS[key]], _ = gs_depth_maps(model, viewmats, Ks, w, h, "expected", FIG8_ALPHA)
     rows["Ground truth"] = gt_depth_maps(target, viewmats, Ks, w, h)
     plot_fig8(rows, titles, out / "fig8_depth.png",
