@@ -94,6 +94,7 @@ gs:                           # Gaussian splatting (3DGS recipe; the paper train
   threads: 0                  # rasterizer threads; 0 = the job's thread count
   log_interval: 100
   eval_interval: 0
+  checkpoint_interval: 500    # iterations between resumable checkpoints (job scratch folder); 0 = off
 psnr_grid:                    # paper: "PSNR-Derived Reward", eqs. (9)-(10)
   n_views: 200                # paper: 200 full-sphere view directions per Sun context (24 x 200 = 4800 samples)
   psnr_low_db: 20.0           # paper: reward 1 at or below 20 dB
@@ -131,6 +132,7 @@ ppo:                          # sMDP PPO (paper: "Proximal Policy Optimization";
   eval_seed: 777
   warm_start: true            # second Splat-RL iteration starts from the first policy's weights
   threads: 1
+  checkpoint_interval: 100000 # timesteps between resumable checkpoints (at rollout ends); 0 = off
 
 rollout:                      # paper: "Matched-Budget Rollout and Reconstruction Update"
   extra_orbits: 10.0          # completion rule if a policy has not used its 31 captures by the time limit

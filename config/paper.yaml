@@ -12,3 +12,4 @@ gs:                           # the paper: 30,000 iterations (3DGS schedule)
   densify_until: 15000
   opacity_reset_interval: 3000
   max_gaussians: 200000
+  checkpoint_interval: 2000   # a killed 30000-iteration job loses at most 2000

@@ -16,6 +16,7 @@ gs:
   opacity_reset_interval: 100
   max_gaussians: 3000
   log_interval: 25
+  checkpoint_interval: 50
 psnr_grid:
   n_views: 40
 reward_model:
@@ -35,6 +36,7 @@ ppo:
   batch_size: 512
   n_epochs: 4
   eval_episodes: 3
+  checkpoint_interval: 8192
 rollout:
   extra_orbits: 5.0
 mesh:

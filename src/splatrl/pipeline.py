@@ -24,6 +24,7 @@ import ast
 import copy
 import hashlib
 import importlib
+import inspect
 import json
 import os
 import shutil
@@ -74,6 +75,11 @@ class Stage:
     def func(self):
         """``run(cfg: dict, inputs: dict[str, Path], out: Path)`` of the stage's module."""
         return importlib.import_module(self.module).run
+
+    @property
+    def takes_scratch(self) -> bool:
+        """Whether the stage's ``run`` accepts ``scratch`` (a checkpoint folder, see :func:`run_spec`)."""
+        return "scratch" in inspect.signature(self.func).parameters
 
 
 MODELS = ("coarse", "coverage_31", "random_31", "splatrl_31", "splatrl_62")
@@ -482,6 +488,15 @@ def damaged_folders(jobs, results: Path, deep: bool = False) -> list[tuple[Path,
 
 
 TMP_PREFIX = ".tmp-"
+SCRATCH_PREFIX = ".ckpt-"
+
+
+def scratch_path(out: Path) -> Path:
+    """The scratch (checkpoint) folder of the job whose output folder is ``out``:
+    ``results/<stage>/.ckpt-<key>/``. Unlike the temporary folder it survives a failed or killed
+    job, so a rerun can resume; it is removed when the job completes."""
+    out = Path(out)
+    return out.parent / f"{SCRATCH_PREFIX}{out.name}"
 
 
 def _tmp_name(key: str) -> str:
@@ -557,11 +572,17 @@ def run_spec(spec: dict) -> Path:
       inputs (as ``<stage>/<key>``), source digest and the manifest, identical across runs.
     * When another runner finished the same key first, this one's folder is dropped (both are
       the same job) and the finished folder is returned.
+    * A stage whose ``run`` takes a ``scratch`` keyword gets the job's scratch folder
+      (:func:`scratch_path`, ``results/<stage>/.ckpt-<key>/``) for checkpoints. It is kept when the
+      job fails or is killed, so the rerun resumes from it, and removed once the job is complete.
+      It is not part of the key and never listed in ``stage.json``.
     """
     stage = STAGES[spec["stage"]]
     out = Path(spec["out"])
+    scratch = scratch_path(out)
     if out.exists():
         verify_stage_folder(out)
+        shutil.rmtree(scratch, ignore_errors=True)  # left by a runner that lost the race
         return out
     for role, p in spec["inputs"].items():
         if not Path(p).is_dir():
@@ -576,7 +597,11 @@ def run_spec(spec: dict) -> Path:
     t0 = time.perf_counter()
     try:
         with _TermAsExit():
-            stage.func(spec["cfg"], {r: Path(p) for r, p in spec["inputs"].items()}, tmp)
+            kwargs = {}
+            if stage.takes_scratch:
+                scratch.mkdir(exist_ok=True)
+                kwargs["scratch"] = scratch
+            stage.func(spec["cfg"], {r: Path(p) for r, p in spec["inputs"].items()}, tmp, **kwargs)
             write_timings(tmp, {"stage_wall_s": time.perf_counter() - t0})
             record = {
                 "stage": stage.name,
@@ -600,4 +625,5 @@ def run_spec(spec: dict) -> Path:
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    shutil.rmtree(scratch, ignore_errors=True)  # the job is complete: its checkpoints are spent
     return out

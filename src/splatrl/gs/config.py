@@ -98,6 +98,10 @@ class GSConfig(Section):
     """Iterations between rows of the training curve, >= 1."""
     eval_interval: int = 0
     """Iterations between evaluations on ``eval_views`` in the curve (0: only at the end)."""
+    checkpoint_interval: int = 2000
+    """Iterations between checkpoints of the training state into the job's scratch folder, from
+    which a rerun of a killed job resumes (0: none). It does not change the result (a resumed run
+    ends with the same bytes on CPU), but as every value a stage reads it is part of the job key."""
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

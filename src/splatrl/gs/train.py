@@ -10,8 +10,12 @@ It takes any :class:`splatrl.render.dataset.Views` (coarse views, or coarse + po
 from __future__ import annotations
 
 import functools
+import hashlib
+import json
 import math
+import os
 import time
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -341,7 +345,8 @@ def training_device(backend: str) -> torch.device:
     return torch.device("cpu")
 
 
-def train(views, cfg, seed: int, eval_views=None, progress: bool = True):
+def train(views, cfg, seed: int, eval_views=None, progress: bool = True, checkpoint_dir=None,
+          checkpoint_interval: int | None = None):
     """Fit a Gaussian model to ``views`` (a :class:`splatrl.render.dataset.Views`).
 
     Args:
@@ -352,6 +357,14 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True):
             bit-for-bit reproducible for a given seed and thread count.
         eval_views: optional views for the curve's ``psnr_eval`` (mean per-view PSNR of the lit ones).
         progress: show a tqdm progress bar.
+        checkpoint_dir: folder for the run's checkpoint (:data:`CHECKPOINT_FILE`), or None (no
+            checkpoints). Every ``checkpoint_interval`` iterations the whole training state is
+            written there atomically: parameters, Adam state, densifier statistics, the iteration,
+            the active SH degree, the remaining image order, the numpy and torch generator states and
+            the curve rows so far. When the folder holds a checkpoint of the same run
+            (:func:`checkpoint_digest`), training resumes after its iteration and, on CPU, ends with
+            the same bytes as an uninterrupted run; a mismatching one is ignored with a note.
+        checkpoint_interval: iterations between checkpoints (0: none); None: ``cfg.checkpoint_interval``.
 
     Returns:
         (model, curve) with curve a DataFrame of :data:`CURVE_COLUMNS`, one row per ``log_interval``.
@@ -385,7 +398,30 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True):
         rows, acc = [], {"loss": 0.0, "l1": 0.0, "psnr": 0.0, "k": 0}
         t0 = time.perf_counter()
         order: list[int] = []
-        bar = tqdm(range(1, cfg.iterations + 1), desc="gs train", disable=not progress, mininterval=1.0)
+        interval = cfg.checkpoint_interval if checkpoint_interval is None else int(checkpoint_interval)
+        ckpt_path = digest = None
+        start = 1
+        if checkpoint_dir is not None and interval > 0:
+            ckpt_path = Path(checkpoint_dir) / CHECKPOINT_FILE
+            Path(checkpoint_dir).mkdir(parents=True, exist_ok=True)
+            digest = checkpoint_digest(views, cfg, seed, eval_views)
+            state = load_checkpoint(ckpt_path, digest)
+            if state is not None:
+                _restore_model(model, state["params"], device)
+                model.active_sh_degree = state["active_sh_degree"]
+                opt = make_optimizer(model, cfg, extent)
+                opt.load_state_dict(state["optimizer"])
+                for name in ("grad_sum", "count", "max_radius"):
+                    setattr(densifier, name, state["densifier"][name].to(device))
+                rng.bit_generator.state = state["numpy_rng"]
+                gen.set_state(state["torch_rng"])
+                order, rows, acc = list(state["order"]), list(state["rows"]), dict(state["acc"])
+                t0 -= state["elapsed_s"]
+                start = state["iteration"] + 1
+                print(f"gs train: resumed from checkpoint {ckpt_path} at iteration {state['iteration']} "
+                      f"of {cfg.iterations} ({model.num_gaussians} Gaussians)", flush=True)
+        bar = tqdm(range(start, cfg.iterations + 1), desc="gs train", disable=not progress, mininterval=1.0,
+                   initial=start - 1, total=cfg.iterations)
         for it in bar:
             if not order:
                 order = list(rng.permutation(lit))
@@ -428,9 +464,78 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True):
                 })
                 acc = {"loss": 0.0, "l1": 0.0, "psnr": 0.0, "k": 0}
                 bar.set_postfix(n=model.num_gaussians, psnr=f"{rows[-1]['psnr_train']:.1f}")
+            if ckpt_path is not None and it % interval == 0:
+                save_checkpoint(ckpt_path, {
+                    "digest": digest, "iteration": it, "active_sh_degree": model.active_sh_degree,
+                    "params": {n: p.detach().cpu().clone() for n, p in model.named_parameters()},
+                    "optimizer": opt.state_dict(),
+                    "densifier": {n: getattr(densifier, n).cpu().clone() for n in ("grad_sum", "count", "max_radius")},
+                    "numpy_rng": rng.bit_generator.state, "torch_rng": gen.get_state(),
+                    "order": [int(j) for j in order], "rows": list(rows), "acc": dict(acc),
+                    "elapsed_s": time.perf_counter() - t0,
+                })
         bar.close()
     return model, pd.DataFrame(rows, columns=list(CURVE_COLUMNS))
 
 
-__all__ = ["train", "evaluate", "ssim", "photometric_loss", "photometric_loss_reference", "backproject_depths", "initial_model", "Densifier",
+# ---------------------------------------------------------------------------------------- checkpoints
+CHECKPOINT_FILE = "gs_checkpoint.pt"  # the one (latest) checkpoint of a training run in its folder
+
+
+def _views_digest(h, views) -> None:
+    """Feed the arrays that training reads from ``views`` into the hash ``h``."""
+    for a in (views.images, views.depths, views.viewmats, views.Ks, views.sun_dirs, views.eclipse):
+        a = np.ascontiguousarray(a)
+        h.update(str((a.dtype.str, a.shape)).encode())
+        h.update(a.tobytes())
+
+
+def checkpoint_digest(views, cfg: GSConfig, seed: int, eval_views=None) -> str:
+    """SHA-256 of what determines a training run: the config (without ``checkpoint_interval``,
+    which does not change the result), the seed, the training views and the evaluation views.
+    A checkpoint is resumed only when its stored digest equals the run's."""
+    h = hashlib.sha256()
+    doc = {k: v for k, v in cfg.to_dict().items() if k != "checkpoint_interval"}
+    h.update(json.dumps({"cfg": doc, "seed": int(seed)}, sort_keys=True, default=str).encode())
+    _views_digest(h, views)
+    if eval_views is not None:
+        h.update(b"eval")
+        _views_digest(h, eval_views)
+    return h.hexdigest()
+
+
+def save_checkpoint(path: Path, state: dict) -> None:
+    """Write ``state`` to ``path`` atomically (a temporary file in the same folder, then
+    ``os.replace``): a crash leaves either the previous checkpoint or the new one, never half."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: Path, digest: str) -> dict | None:
+    """The checkpoint at ``path`` if it exists, is readable and was written by a run with
+    ``digest`` (:func:`checkpoint_digest`); otherwise None, with a printed note saying why."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as e:  # a damaged file is ignored, not fatal: training starts over
+        print(f"gs train: ignoring unreadable checkpoint {path} ({type(e).__name__}: {e})", flush=True)
+        return None
+    if state.get("digest") != digest:
+        print(f"gs train: ignoring checkpoint {path}: it belongs to another config, seed or view set", flush=True)
+        return None
+    return state
+
+
+def _restore_model(model: GaussianModel, params: dict, device) -> None:
+    """Replace every parameter of ``model`` by the checkpoint's tensor of that name (the number of
+    Gaussians may differ from the initial model's after densification)."""
+    for name, _ in list(model.named_parameters()):
+        setattr(model, name, torch.nn.Parameter(params[name].to(device)))
+
+
+__all__ = ["train", "evaluate", "CHECKPOINT_FILE", "checkpoint_digest", "save_checkpoint", "load_checkpoint", "ssim", "photometric_loss", "photometric_loss_reference", "backproject_depths", "initial_model", "Densifier",
            "make_optimizer", "means_lr", "CURVE_COLUMNS", "SH_C0"]

@@ -43,6 +43,10 @@ class PPOConfig(Section):
     """Second Splat-RL iteration: start from the first policy's weights (True) or from scratch."""
     threads: int = 1
     """torch threads for the PPO update (small MLPs: one thread is fastest on a busy 2-core machine)."""
+    checkpoint_interval: int = 100_000
+    """Timesteps between checkpoints of the training state (at rollout boundaries) into the job's
+    scratch folder, from which a rerun of a killed job resumes (0: none). It does not change the
+    result (a resumed run ends with the same weights on CPU), but it is part of the job key."""
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,13 @@ initial-state domain, budget, PPO settings, network, timesteps and seed; only th
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 import math
+import os
+import pickle
+import random
 import time
 from pathlib import Path
 from collections import Counter
@@ -85,27 +91,153 @@ def vec_env(make_env: Callable[[], InspectionEnv], n_envs: int, seed: int) -> Du
     return venv
 
 
+CHECKPOINT_FILE = "ppo_checkpoint.pkl"  # the one (latest) checkpoint of a policy training run
+
+
+def checkpoint_digest(cfg: PPOConfig, seed: int, init_from=None, venv=None) -> str:
+    """SHA-256 of what determines a training run: the PPO settings (without
+    ``checkpoint_interval``, which does not change the result), the seed, the bytes of the
+    warm-start file and the env's spaces. A checkpoint is resumed only when its digest matches."""
+    h = hashlib.sha256()
+    doc = {k: v for k, v in dataclasses.asdict(cfg).items() if k != "checkpoint_interval"}
+    h.update(json.dumps({"cfg": doc, "seed": int(seed)}, sort_keys=True, default=str).encode())
+    if init_from is not None:
+        h.update(Path(init_from).read_bytes())
+    if venv is not None:
+        h.update(repr((venv.observation_space, venv.action_space, venv.num_envs)).encode())
+    return h.hexdigest()
+
+
+class PolicyCheckpoint(BaseCallback):
+    """At the start of a rollout, once ``interval`` timesteps have passed since the last
+    checkpoint, writes (atomically: temporary file, then ``os.replace``) everything the rest of the
+    run depends on: policy weights and Adam state, the VecEnv with its envs (their states and
+    ``np_random``), SB3's last observation and episode starts, the timestep, update and episode
+    counters, the episode-info buffers, the :class:`EpisodeLog` rows and partial returns, and the
+    torch, numpy and Python global RNG states (SB3 samples actions with torch and minibatches with
+    numpy). At a rollout start the previous rollout has been trained on and the buffer is empty,
+    so nothing else is in flight."""
+
+    def __init__(self, path: Path, interval: int, digest: str, log: EpisodeLog):
+        super().__init__()
+        self.path, self.interval, self.digest, self.log = Path(path), int(interval), digest, log
+        self.next_at = interval
+
+    def _on_training_start(self) -> None:
+        self.next_at = (self.model.num_timesteps // self.interval + 1) * self.interval
+
+    def _on_rollout_start(self) -> None:
+        model = self.model
+        if model.num_timesteps < self.next_at:
+            return
+        state = {
+            "digest": self.digest, "num_timesteps": model.num_timesteps,
+            "policy": model.policy.state_dict(), "optimizer": model.policy.optimizer.state_dict(),
+            "venv": model.env, "venv_seeds": list(getattr(model.env, "_seeds", [])),
+            "venv_options": list(getattr(model.env, "_options", [])),
+            "last_obs": model._last_obs, "last_episode_starts": model._last_episode_starts,
+            "n_updates": model._n_updates, "episode_num": model._episode_num,
+            "ep_info_buffer": model.ep_info_buffer, "ep_success_buffer": model.ep_success_buffer,
+            "log": {"rows": self.log.rows, "returns": self.log._returns, "done": self.log._done,
+                    "elapsed_s": time.perf_counter() - self.log._t0},
+            "torch_rng": torch.get_rng_state(), "numpy_rng": np.random.get_state(), "python_rng": random.getstate(),
+        }  # fmt: skip
+        tmp = self.path.with_name(f".{self.path.name}.tmp-{os.getpid()}")
+        with open(tmp, "wb") as f:
+            pickle.dump(state, f, protocol=pickle.HIGHEST_PROTOCOL)
+        os.replace(tmp, self.path)
+        self.next_at = (model.num_timesteps // self.interval + 1) * self.interval
+
+    def _on_step(self) -> bool:
+        return True
+
+
+def load_policy_checkpoint(path: Path, digest: str) -> dict | None:
+    """The checkpoint at ``path`` when it exists, is readable and has ``digest``
+    (:func:`checkpoint_digest`); otherwise None, with a printed note saying why."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    try:
+        with open(path, "rb") as f:
+            state = pickle.load(f)
+    except Exception as e:  # a damaged file is ignored, not fatal: training starts over
+        print(f"train_policy: ignoring unreadable checkpoint {path} ({type(e).__name__}: {e})", flush=True)
+        return None
+    if state.get("digest") != digest:
+        print(f"train_policy: ignoring checkpoint {path}: it belongs to another config, seed or warm start", flush=True)
+        return None
+    return state
+
+
 def train_policy(make_env: Callable[[], InspectionEnv], cfg: PPOConfig, seed: int, tensorboard_dir=None,
-                 init_from=None, progress_bar: bool = True):
+                 init_from=None, progress_bar: bool = True, checkpoint_dir=None, checkpoint_interval: int | None = None):
     """Train sMDP PPO on ``make_env`` copies; returns (model, curve DataFrame, wall seconds).
 
     ``init_from`` (a saved SB3 zip) warm-starts the network weights; the optimiser starts fresh.
     ``seed`` seeds the network, the env copies and SB3's sampling.
+    ``checkpoint_dir``: folder of the run's checkpoint (:data:`CHECKPOINT_FILE`, see
+    :class:`PolicyCheckpoint`), written every ``checkpoint_interval`` timesteps (None:
+    ``cfg.checkpoint_interval``; 0: none) at rollout boundaries. When it holds a checkpoint of the
+    same run, training continues from it to ``cfg.total_timesteps`` and, on CPU, ends with the same
+    weights as an uninterrupted run. The wall seconds returned are this process's.
     """
-    env = vec_env(make_env, cfg.n_envs, seed)
+    interval = cfg.checkpoint_interval if checkpoint_interval is None else int(checkpoint_interval)
     torch.set_num_threads(cfg.threads)
+    env = vec_env(make_env, cfg.n_envs, seed)
+    ckpt_path = state = digest = None
+    if checkpoint_dir is not None and interval > 0:
+        Path(checkpoint_dir).mkdir(parents=True, exist_ok=True)
+        ckpt_path = Path(checkpoint_dir) / CHECKPOINT_FILE
+        digest = checkpoint_digest(cfg, seed, init_from, env)
+        state = load_policy_checkpoint(ckpt_path, digest)
+        if state is not None:
+            env.close()
+            env = state["venv"]
     model = SMDPPPO(
         "MlpPolicy", env, beta=cfg.beta, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
         learning_rate=cfg.learning_rate, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range, ent_coef=cfg.ent_coef,
         vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm, policy_kwargs={"net_arch": list(cfg.net_arch)},
         tensorboard_log=None if tensorboard_dir is None else str(tensorboard_dir), seed=seed, device="cpu", verbose=0,
     )  # fmt: skip
-    if init_from is not None:
-        model.set_parameters(str(init_from), exact_match=True, device="cpu")
     log = EpisodeLog(period_s=env.envs[0].unwrapped.period_s)
+    callbacks: list[BaseCallback] = [log]
+    if ckpt_path is not None:
+        callbacks.append(PolicyCheckpoint(ckpt_path, interval, digest, log))
+    if state is not None:
+        _restore_policy_state(model, log, state, tensorboard_dir)
+        print(f"train_policy: resumed from checkpoint {ckpt_path} at timestep {model.num_timesteps} "
+              f"of {cfg.total_timesteps}", flush=True)
+    elif init_from is not None:
+        model.set_parameters(str(init_from), exact_match=True, device="cpu")
     t0 = time.perf_counter()
-    model.learn(cfg.total_timesteps, callback=log, progress_bar=progress_bar, tb_log_name="ppo")
+    model.learn(cfg.total_timesteps - model.num_timesteps, callback=callbacks, progress_bar=progress_bar,
+                tb_log_name="ppo", reset_num_timesteps=state is None)
     return model, log.curve(), time.perf_counter() - t0
+
+
+def _restore_policy_state(model: SMDPPPO, log: EpisodeLog, state: dict, tensorboard_dir) -> None:
+    """Put the state of a :class:`PolicyCheckpoint` back into a freshly built ``model`` (whose env
+    is the checkpoint's VecEnv) and ``log``."""
+    from stable_baselines3.common.utils import configure_logger
+
+    model.policy.load_state_dict(state["policy"])
+    model.policy.optimizer.load_state_dict(state["optimizer"])
+    # building the model re-seeded the VecEnv's pending reset seeds: put the saved ones back
+    if hasattr(model.env, "_seeds"):
+        model.env._seeds = list(state["venv_seeds"])
+    if hasattr(model.env, "_options"):
+        model.env._options = list(state["venv_options"])
+    model._last_obs, model._last_episode_starts = state["last_obs"], state["last_episode_starts"]
+    model.num_timesteps, model._n_updates, model._episode_num = state["num_timesteps"], state["n_updates"], state["episode_num"]
+    model.ep_info_buffer, model.ep_success_buffer = state["ep_info_buffer"], state["ep_success_buffer"]
+    log.rows, log._returns, log._done = list(state["log"]["rows"]), state["log"]["returns"], list(state["log"]["done"])
+    log._t0 = time.perf_counter() - state["log"]["elapsed_s"]
+    torch.set_rng_state(state["torch_rng"])
+    np.random.set_state(state["numpy_rng"])
+    random.setstate(state["python_rng"])
+    # the same tensorboard run name (ppo_1) as an uninterrupted run, not SB3's "continue" name
+    model.set_logger(configure_logger(model.verbose, None if tensorboard_dir is None else str(tensorboard_dir), "ppo", True))
 
 
 def random_policy(seed: int) -> Callable[[np.ndarray], np.ndarray]:

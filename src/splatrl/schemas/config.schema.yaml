@@ -101,7 +101,7 @@ properties:
                lr_sh_rest, lr_normals, lr_sun_vis, lr_specular, ssim_lambda, densify_from, densify_until,
                densify_interval, densify_grad_threshold, percent_dense, prune_opacity, prune_scale,
                prune_screen_px, opacity_reset_interval, max_gaussians, backend, threads, log_interval,
-               eval_interval]
+               eval_interval, checkpoint_interval]
     properties:
       iterations: {type: integer, minimum: 1}
       appearance: {type: string, enum: [sun, sh]}
@@ -137,6 +137,7 @@ properties:
       threads: {type: integer, minimum: 0}
       log_interval: {type: integer, minimum: 1}
       eval_interval: {type: integer, minimum: 0}
+      checkpoint_interval: {type: integer, minimum: 0}
   psnr_grid:
     description: PSNR grid of a GS model over Sun contexts x view directions (splatrl.reward.PSNRGridConfig).
     type: object
@@ -166,7 +167,7 @@ properties:
     description: sMDP PPO settings shared by every policy (splatrl.rl.config.PPOConfig).
     type: object
     additionalProperties: false
-    required: [total_timesteps, n_envs, n_steps, batch_size, n_epochs, learning_rate, gae_lambda, clip_range, ent_coef, vf_coef, max_grad_norm, beta, net_arch, eval_episodes, eval_seed, warm_start, threads]
+    required: [total_timesteps, n_envs, n_steps, batch_size, n_epochs, learning_rate, gae_lambda, clip_range, ent_coef, vf_coef, max_grad_norm, beta, net_arch, eval_episodes, eval_seed, warm_start, threads, checkpoint_interval]
     properties:
       total_timesteps: {type: integer, minimum: 1}
       n_envs: {type: integer, minimum: 1, maximum: 256}
@@ -185,6 +186,7 @@ properties:
       eval_seed: {type: integer, minimum: 0}
       warm_start: {type: boolean}
       threads: {type: integer, minimum: 1}
+      checkpoint_interval: {type: integer, minimum: 0}
   rollout:
     description: The deterministic evaluation episode whose captures refine the GS model (splatrl.rl.config.RolloutConfig).
     type: object

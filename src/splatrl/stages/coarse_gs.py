@@ -21,10 +21,11 @@ from splatrl.render.dataset import load_views
 from splatrl.stages.gs_outputs import METRICS_FILE, write_model_outputs
 
 
-def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
+def run(cfg: dict, inputs: dict[str, Path], out: Path, scratch: Path | None = None) -> None:
     """Stage coarse_gs. Reads ``cfg["gs"]`` (:class:`GSConfig`) and ``cfg["seed"]`` (int);
     ``inputs["dataset"]`` is the dataset folder (``inputs["target"]`` is not needed: the dataset's
-    images carry everything)."""
+    images carry everything). ``scratch``: the job's checkpoint folder (every
+    ``gs.checkpoint_interval`` iterations; a rerun resumes from it), None for no checkpoints."""
     t_start = time.perf_counter()
     gs_cfg = GSConfig.from_dict(cfg.get("gs"))
     seed = cfg.get("seed")
@@ -36,7 +37,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     train_views, eval_views = load_views(dataset, "train"), load_views(dataset, "eval")
     meta = json.loads((dataset / "meta.json").read_text())
     t0 = time.perf_counter()
-    model, curve = train(train_views, gs_cfg, seed, progress=True)
+    model, curve = train(train_views, gs_cfg, seed, progress=True, checkpoint_dir=scratch)
     train_s = time.perf_counter() - t0
     extra = {
         "iterations": gs_cfg.iterations, "appearance": gs_cfg.appearance, "seed": seed,

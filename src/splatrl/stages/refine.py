@@ -30,7 +30,9 @@ def refine_config(cfg: dict) -> GSConfig:
     return gs if iterations is None else dataclasses.replace(gs, iterations=int(iterations))
 
 
-def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
+def run(cfg: dict, inputs: dict[str, Path], out: Path, scratch: Path | None = None) -> None:
+    """Stage refine; ``scratch`` is the job's checkpoint folder (every ``gs.checkpoint_interval``
+    iterations; a rerun resumes from it), None for no checkpoints."""
     name = cfg["variant"]["name"]
     gs_cfg = refine_config(cfg)
     seed = int(cfg["seed"])
@@ -42,7 +44,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     views = concat_views(coarse, *sets)
     meta = json.loads((dataset / "meta.json").read_text())
     t0 = time.perf_counter()
-    model, curve = train(views, gs_cfg, seed, progress=True)
+    model, curve = train(views, gs_cfg, seed, progress=True, checkpoint_dir=scratch)
     train_s = time.perf_counter() - t0
     extra = {"model": name, "iterations": gs_cfg.iterations, "appearance": gs_cfg.appearance, "seed": seed,
              "n_train_views": len(views), "n_captures": int(sum(len(s) for s in sets)),

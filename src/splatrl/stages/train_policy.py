@@ -24,7 +24,9 @@ from splatrl.rl.train import POLICY_FILE, evaluate, policy_env_factory, random_p
 KINDS = ("splatrl", "coverage")
 
 
-def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
+def run(cfg: dict, inputs: dict[str, Path], out: Path, scratch: Path | None = None) -> None:
+    """Stage train_policy; ``scratch`` is the job's checkpoint folder (every
+    ``ppo.checkpoint_interval`` timesteps; a rerun resumes from it), None for no checkpoints."""
     from splatrl.plots.rl import plot_training_curve
 
     kind = cfg["variant"]["kind"]
@@ -38,7 +40,8 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     make_env = policy_env_factory(cfg, kind, inputs)
     init = Path(inputs["init_policy"]) / POLICY_FILE if "init_policy" in inputs else None
     out = Path(out)
-    model, curve, wall = train_policy(make_env, pcfg, seed, tensorboard_dir=out / "tensorboard", init_from=init)
+    model, curve, wall = train_policy(make_env, pcfg, seed, tensorboard_dir=out / "tensorboard", init_from=init,
+                                      checkpoint_dir=scratch)
     model.save(out / POLICY_FILE)
     curve.drop(columns=["wall_s"]).to_csv(out / "train_curve.csv", index=False, float_format="%.6g")
     env = make_env()
