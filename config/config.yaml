@@ -130,7 +130,6 @@ ppo:                          # sMDP PPO (paper: "Proximal Policy Optimization";
   net_arch: [64, 64]          # actor and critic MLPs (SB3 default)
   eval_episodes: 50           # evaluation episodes from random starts after training
   eval_seed: 777
-  warm_start: true            # second Splat-RL iteration starts from the first policy's weights
   threads: 1
   checkpoint_interval: 100000 # timesteps between resumable checkpoints (at rollout ends); 0 = off
 
@@ -167,3 +166,7 @@ sweep:                        # seed sweep + statistics (`snakemake --cores 2 sw
   confidence: 0.95            # confidence level of the bootstrap intervals
   bootstrap_seed: 0           # seed of the bootstrap resampling (the intervals are reproducible)
   significance: 0.05          # level the summary's sentences test the Wilcoxon p-values against
+
+iteration2:                   # the second Splat-RL iteration (paper: "iterating once off an image set")
+  warm_start: true            # its policy starts from the first policy's weights (false: from scratch);
+                              # read by the plan only: toggling it reruns nothing of iteration 1

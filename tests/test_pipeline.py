@@ -148,3 +148,11 @@ def test_stage_json_is_the_same_for_any_results_root(tmp_path, base_config):
     assert ra == (jobs["target"].path(b) / "stage.json").read_bytes()
     spec = jobs["dataset"].spec(a)
     assert spec["inputs"]["target"].endswith(f"target/{jobs['target'].key}")
+
+
+def test_iteration2_warm_start_changes_only_the_second_iteration(base_config):
+    on, off = plan(base_config), plan(deep_update(base_config, {"iteration2": {"warm_start": False}}))
+    assert "init_policy" in on["train_policy_splatrl_2"].inputs and "init_policy" not in off["train_policy_splatrl_2"].inputs
+    changed = {n for n in on if on[n].key != off[n].key}
+    assert {"train_policy_splatrl_2", "rollout_splatrl_2", "refine_splatrl_62", "table1"} <= changed
+    assert not changed & {"train_policy_splatrl_1", "rollout_splatrl_1", "refine_splatrl_31", "refine_coverage_31"}

@@ -406,7 +406,7 @@ def experiment(cfg: dict, jobs: dict[str, Job]) -> None:
     # Second Splat-RL iteration: the error map of splatrl-31, a policy on it, a rollout that goes on.
     jobs["psnr_grid_splatrl_31"] = make_job("psnr_grid", cfg, gs=jobs["refine_splatrl_31"], **common)
     jobs["reward_model_splatrl_31"] = make_job("reward_model", cfg, psnr_grid=jobs["psnr_grid_splatrl_31"])
-    warm = {"init_policy": jobs["train_policy_splatrl_1"]} if _get(cfg, "ppo.warm_start") else {}
+    warm = {"init_policy": jobs["train_policy_splatrl_1"]} if _get(cfg, "iteration2.warm_start") else {}
     jobs["train_policy_splatrl_2"] = make_job("train_policy", cfg, {"kind": "splatrl", "iteration": 2},
                                               reward_model=jobs["reward_model_splatrl_31"], **warm)
     jobs["rollout_splatrl_2"] = make_job("rollout", cfg, {"kind": "splatrl", "iteration": 2},

@@ -13,7 +13,6 @@ import functools
 import hashlib
 import json
 import math
-import os
 import time
 from pathlib import Path
 
@@ -21,6 +20,7 @@ import numpy as np
 import pandas as pd
 import torch
 
+from splatrl.core.checkpoint import load_checkpoint, save_checkpoint
 from splatrl.gs.config import GSConfig
 from splatrl.gs.model import GaussianModel, SH_C0
 from splatrl.gs import raster
@@ -405,7 +405,7 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True, checkpo
             ckpt_path = Path(checkpoint_dir) / CHECKPOINT_FILE
             Path(checkpoint_dir).mkdir(parents=True, exist_ok=True)
             digest = checkpoint_digest(views, cfg, seed, eval_views)
-            state = load_checkpoint(ckpt_path, digest)
+            state = load_checkpoint(ckpt_path, digest, "gs train")
             if state is not None:
                 _restore_model(model, state["params"], device)
                 model.active_sh_degree = state["active_sh_degree"]
@@ -504,32 +504,6 @@ def checkpoint_digest(views, cfg: GSConfig, seed: int, eval_views=None) -> str:
     return h.hexdigest()
 
 
-def save_checkpoint(path: Path, state: dict) -> None:
-    """Write ``state`` to ``path`` atomically (a temporary file in the same folder, then
-    ``os.replace``): a crash leaves either the previous checkpoint or the new one, never half."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
-
-
-def load_checkpoint(path: Path, digest: str) -> dict | None:
-    """The checkpoint at ``path`` if it exists, is readable and was written by a run with
-    ``digest`` (:func:`checkpoint_digest`); otherwise None, with a printed note saying why."""
-    path = Path(path)
-    if not path.is_file():
-        return None
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as e:  # a damaged file is ignored, not fatal: training starts over
-        print(f"gs train: ignoring unreadable checkpoint {path} ({type(e).__name__}: {e})", flush=True)
-        return None
-    if state.get("digest") != digest:
-        print(f"gs train: ignoring checkpoint {path}: it belongs to another config, seed or view set", flush=True)
-        return None
-    return state
-
-
 def _restore_model(model: GaussianModel, params: dict, device) -> None:
     """Replace every parameter of ``model`` by the checkpoint's tensor of that name (the number of
     Gaussians may differ from the initial model's after densification)."""
@@ -537,5 +511,5 @@ def _restore_model(model: GaussianModel, params: dict, device) -> None:
         setattr(model, name, torch.nn.Parameter(params[name].to(device)))
 
 
-__all__ = ["train", "evaluate", "CHECKPOINT_FILE", "checkpoint_digest", "save_checkpoint", "load_checkpoint", "ssim", "photometric_loss", "photometric_loss_reference", "backproject_depths", "initial_model", "Densifier",
+__all__ = ["train", "evaluate", "CHECKPOINT_FILE", "checkpoint_digest", "ssim", "photometric_loss", "photometric_loss_reference", "backproject_depths", "initial_model", "Densifier",
            "make_optimizer", "means_lr", "CURVE_COLUMNS", "SH_C0"]

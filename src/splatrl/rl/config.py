@@ -39,8 +39,6 @@ class PPOConfig(Section):
     """Evaluation episodes from random initial states after training (policy and random policy)."""
     eval_seed: int = 777
     """Seed of the evaluation episodes' initial states (the same for every policy)."""
-    warm_start: bool = True
-    """Second Splat-RL iteration: start from the first policy's weights (True) or from scratch."""
     threads: int = 1
     """torch threads for the PPO update (small MLPs: one thread is fastest on a busy 2-core machine)."""
     checkpoint_interval: int = 100_000

@@ -11,8 +11,6 @@ import dataclasses
 import hashlib
 import json
 import math
-import os
-import pickle
 import random
 import time
 from pathlib import Path
@@ -25,6 +23,7 @@ import torch
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from splatrl.core.checkpoint import load_checkpoint, save_checkpoint
 from splatrl.core.guards import check_step
 from splatrl.env.config import CoverageConfig
 from splatrl.env.coverage import fibonacci_waypoints, initial_coverage_from_views
@@ -142,32 +141,11 @@ class PolicyCheckpoint(BaseCallback):
                     "elapsed_s": time.perf_counter() - self.log._t0},
             "torch_rng": torch.get_rng_state(), "numpy_rng": np.random.get_state(), "python_rng": random.getstate(),
         }  # fmt: skip
-        tmp = self.path.with_name(f".{self.path.name}.tmp-{os.getpid()}")
-        with open(tmp, "wb") as f:
-            pickle.dump(state, f, protocol=pickle.HIGHEST_PROTOCOL)
-        os.replace(tmp, self.path)
+        save_checkpoint(self.path, state)
         self.next_at = (model.num_timesteps // self.interval + 1) * self.interval
 
     def _on_step(self) -> bool:
         return True
-
-
-def load_policy_checkpoint(path: Path, digest: str) -> dict | None:
-    """The checkpoint at ``path`` when it exists, is readable and has ``digest``
-    (:func:`checkpoint_digest`); otherwise None, with a printed note saying why."""
-    path = Path(path)
-    if not path.is_file():
-        return None
-    try:
-        with open(path, "rb") as f:
-            state = pickle.load(f)
-    except Exception as e:  # a damaged file is ignored, not fatal: training starts over
-        print(f"train_policy: ignoring unreadable checkpoint {path} ({type(e).__name__}: {e})", flush=True)
-        return None
-    if state.get("digest") != digest:
-        print(f"train_policy: ignoring checkpoint {path}: it belongs to another config, seed or warm start", flush=True)
-        return None
-    return state
 
 
 def train_policy(make_env: Callable[[], InspectionEnv], cfg: PPOConfig, seed: int, tensorboard_dir=None,
@@ -190,7 +168,7 @@ def train_policy(make_env: Callable[[], InspectionEnv], cfg: PPOConfig, seed: in
         Path(checkpoint_dir).mkdir(parents=True, exist_ok=True)
         ckpt_path = Path(checkpoint_dir) / CHECKPOINT_FILE
         digest = checkpoint_digest(cfg, seed, init_from, env)
-        state = load_policy_checkpoint(ckpt_path, digest)
+        state = load_checkpoint(ckpt_path, digest, "train_policy")
         if state is not None:
             env.close()
             env = state["venv"]

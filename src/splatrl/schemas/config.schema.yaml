@@ -167,7 +167,7 @@ properties:
     description: sMDP PPO settings shared by every policy (splatrl.rl.config.PPOConfig).
     type: object
     additionalProperties: false
-    required: [total_timesteps, n_envs, n_steps, batch_size, n_epochs, learning_rate, gae_lambda, clip_range, ent_coef, vf_coef, max_grad_norm, beta, net_arch, eval_episodes, eval_seed, warm_start, threads, checkpoint_interval]
+    required: [total_timesteps, n_envs, n_steps, batch_size, n_epochs, learning_rate, gae_lambda, clip_range, ent_coef, vf_coef, max_grad_norm, beta, net_arch, eval_episodes, eval_seed, threads, checkpoint_interval]
     properties:
       total_timesteps: {type: integer, minimum: 1}
       n_envs: {type: integer, minimum: 1, maximum: 256}
@@ -184,7 +184,6 @@ properties:
       net_arch: {type: array, items: {type: integer, minimum: 1}, minItems: 1}
       eval_episodes: {type: integer, minimum: 1}
       eval_seed: {type: integer, minimum: 0}
-      warm_start: {type: boolean}
       threads: {type: integer, minimum: 1}
       checkpoint_interval: {type: integer, minimum: 0}
   rollout:
@@ -242,3 +241,10 @@ properties:
       confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
       bootstrap_seed: {type: integer, minimum: 0}
       significance: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+  iteration2:
+    description: The second Splat-RL iteration. Read by the plan only (it decides train_policy_splatrl_2's inputs), so toggling it reruns nothing of the first iteration.
+    type: object
+    additionalProperties: false
+    required: [warm_start]
+    properties:
+      warm_start: {type: boolean}
