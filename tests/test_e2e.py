@@ -1,4 +1,8 @@
-"""End-to-end: the Snakemake DAG on config/tiny.yaml in a temporary directory."""
+"""End-to-end: the Snakemake DAG on config/tiny.yaml in a temporary directory.
+
+The whole tiny DAG runs once per module (the ``tiny_run`` fixture); every test reads it or
+dry-runs against it, so the tests run alone, in any order, or with ``-k``.
+"""
 
 import json
 import os
@@ -8,71 +12,116 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pandas as pd
 import pytest
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.e2e
+TINY = yaml.safe_load((ROOT / "config" / "tiny.yaml").read_text())
+BUDGET = TINY["env"]["budget"]
 
 
 def snakemake(workdir: Path, *args: str, check: bool = True) -> subprocess.CompletedProcess:
     env = dict(os.environ)
     env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
     cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(workdir), *args]
-    p = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=1200, cwd=workdir)
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=1800, cwd=workdir)
     if check and p.returncode != 0:
         raise AssertionError(f"{' '.join(cmd)} failed:\n{p.stdout[-4000:]}\n{p.stderr[-4000:]}")
     return p
 
 
-def scheduled(p: subprocess.CompletedProcess) -> set[str]:
-    """Rule names a dry run would execute."""
-    return set(re.findall(r"^rule (\w+):", p.stdout + p.stderr, flags=re.M)) - {"all"}
+def scheduled(p: subprocess.CompletedProcess) -> dict[str, int]:
+    """Rule name -> count of jobs a dry run would execute (from its job-stats table)."""
+    table = re.search(r"^job\s+count\n[-\s]+\n(.*?)^total", p.stdout + p.stderr, flags=re.M | re.S)
+    if table is None:
+        return {}
+    rows = (line.split() for line in table.group(1).strip().splitlines())
+    return {name: int(n) for name, n in rows if name != "all"}
 
 
-@pytest.fixture(scope="module")
-def workdir(tmp_path_factory):
-    wd = tmp_path_factory.mktemp("e2e")
+def new_workdir(tmp_path_factory, name: str) -> Path:
+    wd = tmp_path_factory.mktemp(name)
     shutil.copytree(ROOT / "config", wd / "config")
     return wd
 
 
-def test_bad_config_stops_before_any_job(workdir):
-    p = snakemake(workdir, "-n", "all", "--configfile", "config/tiny.yaml", "--config", "seed=-3", check=False)
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory) -> Path:
+    """A work dir in which `snakemake --cores 2 all` on the tiny config has completed."""
+    wd = new_workdir(tmp_path_factory, "e2e")
+    snakemake(wd, "--cores", "2", "all", "--configfile", "config/tiny.yaml")
+    return wd
+
+
+def only_folder(parent: Path) -> Path:
+    folders = [p for p in parent.iterdir() if p.is_dir()]
+    assert len(folders) == 1, folders
+    return folders[0]
+
+
+def test_bad_config_stops_before_any_job(tmp_path_factory):
+    wd = new_workdir(tmp_path_factory, "bad")
+    p = snakemake(wd, "-n", "all", "--configfile", "config/tiny.yaml", "--config", "seed=-3", check=False)
     assert p.returncode != 0
     assert "'seed'" in p.stdout + p.stderr and "minimum" in p.stdout + p.stderr
-    assert not (workdir / "results").exists()
+    assert not (wd / "results").exists()
 
 
-def test_dataset_stage_alone(workdir):
-    snakemake(workdir, "--cores", "2", "dataset", "--configfile", "config/tiny.yaml")
-    (ds,) = (workdir / "results" / "dataset").iterdir()
+def test_dataset_stage_alone_builds_only_what_it_needs(tmp_path_factory):
+    wd = new_workdir(tmp_path_factory, "dataset")
+    snakemake(wd, "--cores", "2", "dataset", "--configfile", "config/tiny.yaml")
+    ds = only_folder(wd / "results" / "dataset")
     meta = json.loads((ds / "meta.json").read_text())
-    assert meta["n_train"] == 60 and meta["n_train_in_cone"] == 0
-    assert len(list((ds / "images" / "train").glob("*.png"))) == 60
-    assert not (workdir / "results" / "coarse_gs").exists()  # only the stage asked for and its inputs
+    assert meta["n_train"] == TINY["dataset"]["n_train"] and meta["n_train_in_cone"] == 0
+    assert len(list((ds / "images" / "train").glob("*.png"))) == TINY["dataset"]["n_train"]
+    assert sorted(p.name for p in (wd / "results").iterdir() if p.name not in ("logs", "benchmarks")) == ["dataset", "target"]
 
 
-def test_full_tiny_dag_then_nothing_to_do(workdir):
-    dry = snakemake(workdir, "-n", "all", "--configfile", "config/tiny.yaml")
-    assert {"coarse_gs_job", "psnr_grid_job", "reward_model_job"} <= scheduled(dry)
-    assert "dataset_job" not in scheduled(dry)  # already complete from the previous test
-    snakemake(workdir, "--cores", "2", "all", "--configfile", "config/tiny.yaml")
-    again = snakemake(workdir, "-n", "all", "--configfile", "config/tiny.yaml")
-    assert scheduled(again) == set(), again.stdout
-    res = workdir / "results"
-    for stage in ("target", "dataset", "coarse_gs", "psnr_grid", "reward_model"):
-        (folder,) = (res / stage).iterdir()
-        assert json.loads((folder / "stage.json").read_text())["stage"] == stage
-    (gs,) = (res / "coarse_gs").iterdir()
-    metrics = json.loads((gs / "metrics.json").read_text())
-    assert metrics  # the stage measured something
-    assert not list(res.glob("*/.tmp-*"))
+def test_complete_tree_schedules_nothing(tiny_run):
+    again = snakemake(tiny_run, "-n", "all", "--configfile", "config/tiny.yaml")
+    assert scheduled(again) == {}, again.stdout[-3000:]
+    assert not list((tiny_run / "results").glob("*/.tmp-*"))
 
 
-def test_later_value_reruns_only_downstream(workdir):
-    (workdir / "later.yaml").write_text("reward_model:\n  epochs: 7\n")
-    dry = snakemake(workdir, "-n", "all", "--configfile", "config/tiny.yaml", "later.yaml")
-    assert scheduled(dry) == {"reward_model_job"}
-    # Setting the value back finds the old folders: nothing to do.
-    back = snakemake(workdir, "-n", "all", "--configfile", "config/tiny.yaml")
-    assert scheduled(back) == set()
+def test_every_planned_job_completed_once(tiny_run):
+    res = tiny_run / "results"
+    expect = {"target": 1, "dataset": 1, "coarse_gs": 1, "psnr_grid": 5, "reward_model": 2, "train_policy": 3,
+              "rollout": 3, "control": 2, "refine": 5, "mesh": 7, "metrics": 7, "table1": 1, "figures": 1}
+    for stage, n in expect.items():
+        folders = [p for p in (res / stage).iterdir() if p.is_dir()]
+        assert len(folders) == n, (stage, folders)
+        for f in folders:
+            assert json.loads((f / "stage.json").read_text())["stage"] == stage
+
+
+def test_rollouts_hold_the_budget_of_real_captures(tiny_run):
+    for folder in [*(tiny_run / "results" / "rollout").iterdir(), *(tiny_run / "results" / "control").iterdir()]:
+        caps = pd.read_csv(folder / "captures.csv")
+        assert len(caps) == BUDGET
+        assert all((folder / p).is_file() for p in caps["image"])
+        frames = json.loads((folder / "transforms_train.json").read_text())["frames"]
+        assert len(frames) == BUDGET
+        assert caps["psnr_pre"].between(5, 101).all() and caps["lit_fraction"].between(0, 1).all()
+
+
+def test_table1_has_every_row_and_column(tiny_run):
+    paper = tiny_run / "results" / "paper"
+    table = pd.read_csv(paper / "table1.csv")
+    assert len(table) == 6
+    for col in ("chamfer", "hd95", "hd", "fscore"):
+        assert col in table.columns and table[col].notna().all(), col
+    captures = dict(zip(table["row"], table["captures"]))
+    assert captures["coarse"] == 0 and captures["splatrl_62"] == 2 * BUDGET
+    assert (paper / "table1.md").read_text().count("\n|") >= 7
+    for fig in ("fig3_coverage", "fig4_splatrl_1", "fig5_splatrl_2", "fig6_illumination", "fig7_psnr_change", "fig8_depth"):
+        assert (paper / f"{fig}.png").stat().st_size > 10_000 and (paper / f"{fig}.pdf").is_file(), fig
+
+
+def test_a_late_value_reruns_only_what_reads_it(tiny_run):
+    (tiny_run / "later.yaml").write_text("metrics:\n  fscore_threshold: 0.03\n")
+    dry = snakemake(tiny_run, "-n", "all", "--configfile", "config/tiny.yaml", "later.yaml")
+    assert scheduled(dry) == {"metrics_job": 7, "table1_job": 1, "paper": 1}
+    back = snakemake(tiny_run, "-n", "all", "--configfile", "config/tiny.yaml")  # set back: nothing to do
+    assert scheduled(back) == {}
