@@ -25,3 +25,19 @@ def target():
     from splatrl.target import build_target
 
     return build_target()
+
+
+def assert_figure(path: Path, min_width: int = 300, min_height: int = 200) -> None:
+    """A written figure: a PNG at least ``min_width`` x ``min_height`` px that is not blank (its
+    pixels vary), with a PDF beside it when the stage writes one (checked by its header)."""
+    import numpy as np
+    from PIL import Image
+
+    path = Path(path)
+    img = np.asarray(Image.open(path).convert("L"), dtype=float)
+    assert img.shape[1] >= min_width and img.shape[0] >= min_height, (path, img.shape)
+    assert img.std() > 5.0, f"{path} looks blank (pixel std {img.std():.2f})"
+    assert (img < 128).mean() > 0.005, f"{path} has almost no dark pixels (no lines or text)"
+    pdf = path.with_suffix(".pdf")
+    if pdf.exists():
+        assert pdf.read_bytes()[:5] == b"%PDF-", pdf

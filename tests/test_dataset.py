@@ -15,6 +15,7 @@ from splatrl.orbit import OrbitConfig
 from splatrl.stages.dataset import run as run_dataset
 from splatrl.stages.target import run as run_target
 from splatrl.target import load_target
+from conftest import assert_figure
 
 AXIS = np.array([0.0, 0.0, 1.0])
 
@@ -97,6 +98,6 @@ def test_dataset_stage_writes_images_and_cameras(tmp_path):
     np.testing.assert_allclose(c / np.linalg.norm(c, axis=1, keepdims=True), v.view_dirs, atol=1e-5)
     both = concat_views(v, e)
     assert len(both) == len(v) + len(e)
-    assert (tmp_path / "d" / "fig2_orbit_contexts.png").stat().st_size > 10000
+    assert_figure(tmp_path / "d" / "fig2_orbit_contexts.png")
     with pytest.raises(ValueError, match="split"):
         load_views(tmp_path / "d", "test")

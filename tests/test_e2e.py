@@ -15,6 +15,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import yaml
+from conftest import assert_figure
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.e2e
@@ -116,7 +117,8 @@ def test_table1_has_every_row_and_column(tiny_run):
     assert captures["coarse"] == 0 and captures["splatrl_62"] == 2 * BUDGET
     assert (paper / "table1.md").read_text().count("\n|") >= 7
     for fig in ("fig3_coverage", "fig4_splatrl_1", "fig5_splatrl_2", "fig6_illumination", "fig7_psnr_change", "fig8_depth"):
-        assert (paper / f"{fig}.png").stat().st_size > 10_000 and (paper / f"{fig}.pdf").is_file(), fig
+        assert_figure(paper / f"{fig}.png", 600, 400)
+        assert (paper / f"{fig}.pdf").is_file(), fig
 
 
 def test_a_late_value_reruns_only_what_reads_it(tiny_run):

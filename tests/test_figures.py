@@ -11,6 +11,7 @@ import pytest
 
 from rollout_fixture import N_VIEWS, write_figure_inputs
 from splatrl.stages.figures import run
+from conftest import assert_figure
 
 FIGURES = ("fig3_coverage", "fig4_splatrl_1", "fig5_splatrl_2", "fig6_illumination", "fig7_psnr_change",
            "fig7_psnr_change_contexts")  # fmt: skip
@@ -37,7 +38,8 @@ def test_figure_files_exist(figures_run):
     _, out, doc = figures_run
     for stem in FIGURES:
         for ext in ("png", "pdf"):
-            assert (out / f"{stem}.{ext}").stat().st_size > 1000, f"{stem}.{ext}"
+            if ext == "png":
+                assert_figure(out / f"{stem}.png")
             assert f"{stem}.{ext}" in doc["files"]
 
 

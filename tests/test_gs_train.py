@@ -12,6 +12,7 @@ from splatrl.gs.model import GaussianModel
 from splatrl.gs.train import CURVE_COLUMNS, evaluate, ssim, train
 from synthetic_gs import teacher_views
 from splatrl.render.dataset import Views
+from conftest import assert_figure
 
 def _teacher_views() -> Views:
     return teacher_views(n_views=12, size=32, n_gaussians=80, seed=0)
@@ -124,7 +125,7 @@ def test_coarse_gs_stage_writes_its_outputs(tmp_path):
     assert GaussianModel.load(out / "model.pt").num_gaussians == metrics["n_gaussians"]
     assert PlyData.read(str(out / "point_cloud.ply"))["vertex"].count == metrics["n_gaussians"]
     assert len(pd.read_csv(out / "train_curve.csv")) == 2
-    assert (out / "depth_eval.png").stat().st_size > 5000
+    assert_figure(out / "depth_eval.png")
     with pytest.raises(ValueError, match="seed"):
         run_coarse_gs({"gs": gs, "seed": "zero"}, {"dataset": tmp_path / "d"}, tmp_path / "gs")
 

@@ -107,7 +107,8 @@ def test_run_psnr_grid_on_a_small_gs_model(tmp_path, target):
     lit = ~table["eclipse"]
     assert lit.sum() == 6 * sum(not c["eclipse"] for c in meta["sun_contexts"]) > 0
     assert table.loc[lit, "psnr"].between(5, 100).all()
-    np.testing.assert_allclose(table.loc[lit, "reward"], psnr_reward(table.loc[lit, "psnr"].to_numpy()))
+    # eq. (10) written out: 1 at or below 20 dB, 0 at or above 35 dB, linear between
+    np.testing.assert_allclose(table.loc[lit, "reward"], np.clip((35.0 - table.loc[lit, "psnr"].to_numpy()) / 15.0, 0, 1))
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["n_rendered"] == lit.sum() and metrics["width"] == 32 and metrics["height"] == 24
     assert json.loads((out / GRID_META_FILE).read_text())["orbit"]["altitude_m"] == ALTITUDE

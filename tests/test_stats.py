@@ -11,6 +11,7 @@ from splatrl.config import ConfigError, load_config
 from splatrl.recon.table import COLUMNS, METRIC_COLUMNS, ROWS
 from splatrl.stages import sweep_summary
 from splatrl.stats.seeds import LOWER_IS_BETTER, read_seed_tables
+from conftest import assert_figure
 
 SWEEP = {"seeds": [0, 1, 2, 3, 4], "bootstrap_reps": 300, "confidence": 0.95, "bootstrap_seed": 0, "significance": 0.05}
 
@@ -129,7 +130,8 @@ def test_mixed_signs_are_not_a_win(tmp_path):
 
 def test_figure_and_outputs(tmp_path):
     out = run_stage(tmp_path, range(5), better_splatrl)
-    assert (out / "sweep_summary.png").stat().st_size > 20_000 and (out / "sweep_summary.pdf").is_file()
+    assert_figure(out / "sweep_summary.png", 800, 400)
+    assert (out / "sweep_summary.pdf").is_file()
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["seeds"] == [0, 1, 2, 3, 4] and doc["smallest_wilcoxon_p"] == pytest.approx(0.0625)
 
