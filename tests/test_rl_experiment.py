@@ -108,3 +108,24 @@ def test_a_short_training_beats_random_on_the_splatrl_env():
     rand = evaluate(env, random_policy(777), 4, seed=777, deterministic=False)
     assert trained["mean_captures"] > rand["mean_captures"] + 3
     assert sum(trained["events"].values()) == 4
+
+
+def test_policy_training_is_byte_reproducible(tmp_path):
+    """Two trainings with one seed on CPU: the same weights and the same policy.zip bytes."""
+    import hashlib
+
+    from stable_baselines3 import PPO
+
+    from splatrl.rl.train import save_policy
+
+    make_env = make_env_factory({}, "coverage")
+    cfg = PPOConfig.from_dict({"total_timesteps": 2048, "n_steps": 256, "batch_size": 256, "n_epochs": 2})
+    digests = []
+    for run in ("a", "b"):
+        model, curve, _ = train_policy(make_env, cfg, seed=5, progress_bar=False)
+        save_policy(model, tmp_path / f"{run}.zip")
+        digests.append(hashlib.sha256((tmp_path / f"{run}.zip").read_bytes()).hexdigest())
+    assert digests[0] == digests[1]
+    loaded = PPO.load(tmp_path / "a.zip", device="cpu")
+    obs = make_env().reset(seed=1)[0]
+    assert np.array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])

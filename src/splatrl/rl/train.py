@@ -218,6 +218,24 @@ def _restore_policy_state(model: SMDPPPO, log: EpisodeLog, state: dict, tensorbo
     model.set_logger(configure_logger(model.verbose, None if tensorboard_dir is None else str(tensorboard_dir), "ppo", True))
 
 
+def save_policy(model, path: Path) -> None:
+    """Save an SB3 model as a zip whose bytes depend only on the model: the wall-clock
+    ``start_time`` is left out, and the entries, which SB3 stamps with the current time, are
+    rewritten with a fixed one (1980-01-01) in the same order and compression
+    (``SMDPPPO.load``/``PPO.load`` read it as usual)."""
+    import zipfile
+
+    path = Path(path)
+    model.save(path, exclude=["start_time"])
+    with zipfile.ZipFile(path) as src:
+        entries = [(info, src.read(info.filename)) for info in src.infolist()]
+    with zipfile.ZipFile(path, "w") as dst:
+        for info, data in entries:
+            fixed = zipfile.ZipInfo(info.filename, date_time=(1980, 1, 1, 0, 0, 0))
+            fixed.compress_type, fixed.external_attr = info.compress_type, info.external_attr
+            dst.writestr(fixed, data)
+
+
 def random_policy(seed: int) -> Callable[[np.ndarray], np.ndarray]:
     """Uniform random actions in [-1, 1]^5 (the reference every learned policy must beat)."""
     rng = np.random.default_rng(seed)

@@ -19,7 +19,7 @@ import numpy as np
 
 from splatrl.core.io import write_json, write_timings
 from splatrl.rl.config import PPOConfig
-from splatrl.rl.train import POLICY_FILE, evaluate, policy_env_factory, random_policy, reachable_waypoints, train_policy
+from splatrl.rl.train import POLICY_FILE, evaluate, policy_env_factory, random_policy, reachable_waypoints, save_policy, train_policy
 
 KINDS = ("splatrl", "coverage")
 
@@ -42,7 +42,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path, scratch: Path | None = No
     out = Path(out)
     model, curve, wall = train_policy(make_env, pcfg, seed, tensorboard_dir=out / "tensorboard", init_from=init,
                                       checkpoint_dir=scratch)
-    model.save(out / POLICY_FILE)
+    save_policy(model, out / POLICY_FILE)
     curve.drop(columns=["wall_s"]).to_csv(out / "train_curve.csv", index=False, float_format="%.6g")
     env = make_env()
     doc = {
