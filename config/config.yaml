@@ -168,5 +168,8 @@ sweep:                        # seed sweep + statistics (`snakemake --cores 2 sw
   significance: 0.05          # level the summary's sentences test the Wilcoxon p-values against
 
 iteration2:                   # the second Splat-RL iteration (paper: "iterating once off an image set")
-  warm_start: true            # its policy starts from the first policy's weights (false: from scratch);
-                              # read by the plan only: toggling it reruns nothing of iteration 1
+  warm_start: false           # its policy trains from scratch (true: from the first policy's weights). Measured
+                              # at the default config, 600k steps each, 50 evaluation episodes on the second
+                              # reward map: from scratch return 24.05, 50/50 episodes complete, dV 10.0 m/s;
+                              # warm start return 23.43, 49/50 (one collision), dV 14.5 m/s. Read by the plan
+                              # only: toggling it reruns nothing of iteration 1

@@ -151,7 +151,8 @@ def test_stage_json_is_the_same_for_any_results_root(tmp_path, base_config):
 
 
 def test_iteration2_warm_start_changes_only_the_second_iteration(base_config):
-    on, off = plan(base_config), plan(deep_update(base_config, {"iteration2": {"warm_start": False}}))
+    on = plan(deep_update(base_config, {"iteration2": {"warm_start": True}}))
+    off = plan(deep_update(base_config, {"iteration2": {"warm_start": False}}))
     assert "init_policy" in on["train_policy_splatrl_2"].inputs and "init_policy" not in off["train_policy_splatrl_2"].inputs
     changed = {n for n in on if on[n].key != off[n].key}
     assert {"train_policy_splatrl_2", "rollout_splatrl_2", "refine_splatrl_62", "table1"} <= changed
