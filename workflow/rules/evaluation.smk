@@ -56,7 +56,7 @@ rule table1_job:
     output:
         report(
             directory("results/table1/{key}"),
-            patterns=["{name,[^/]+}.png"],
+            patterns=["{name,[^/]+}.png", "{name,table1}.csv", "{name,capture_sets}.csv"],
             caption="../report/table1.rst",
             category="Table 1",
         ),
