@@ -168,8 +168,11 @@ sweep:                        # seed sweep + statistics (`snakemake --cores 2 sw
   significance: 0.05          # level the summary's sentences test the Wilcoxon p-values against
 
 iteration2:                   # the second Splat-RL iteration (paper: "iterating once off an image set")
-  warm_start: false           # its policy trains from scratch (true: from the first policy's weights). Measured
-                              # at the default config, 600k steps each, 50 evaluation episodes on the second
-                              # reward map: from scratch return 24.05, 50/50 episodes complete, dV 10.0 m/s;
-                              # warm start return 23.43, 49/50 (one collision), dV 14.5 m/s. Read by the plan
-                              # only: toggling it reruns nothing of iteration 1
+  warm_start: true            # its policy starts from the first policy's weights (false: from scratch). Measured
+                              # at the default config, 600k steps each: on 50 episodes from random starts, from
+                              # scratch did better (return 24.05, 50/50 complete, dV 10.0 m/s; warm start 23.43,
+                              # 49/50, 14.5 m/s), but in the iteration-2 rollout itself, which starts where
+                              # iteration 1 ended with its 31 views in the novelty buffer, the from-scratch policy
+                              # made 19 of 31 captures in 20 orbits (forced captures included) while the warm-start
+                              # policy made 31 in 1.5 orbits. Read by the plan only: toggling it reruns nothing of
+                              # iteration 1
