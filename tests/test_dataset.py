@@ -10,6 +10,7 @@ from splatrl.render.dataset import (
     cone_half_angle,
     load_views,
     sun_contexts,
+    view_geometry,
 )
 from splatrl.orbit import OrbitConfig
 from splatrl.stages.dataset import run as run_dataset
@@ -96,6 +97,11 @@ def test_dataset_stage_writes_images_and_cameras(tmp_path):
     # Cameras are consistent: the camera centre lies along the stored view direction.
     c = -np.einsum("nji,nj->ni", v.viewmats[:, :3, :3], v.viewmats[:, :3, 3])
     np.testing.assert_allclose(c / np.linalg.norm(c, axis=1, keepdims=True), v.view_dirs, atol=1e-5)
+    # The JSON-only reader gives the same geometry as the full loader.
+    dirs, suns, ecl = view_geometry(tmp_path / "d", "train")
+    np.testing.assert_allclose(dirs, v.view_dirs, atol=1e-6)
+    np.testing.assert_allclose(suns, v.sun_dirs, atol=1e-6)
+    np.testing.assert_array_equal(ecl, v.eclipse)
     both = concat_views(v, e)
     assert len(both) == len(v) + len(e)
     assert_figure(tmp_path / "d" / "fig2_orbit_contexts.png")

@@ -249,6 +249,18 @@ def _read_png(path: Path, shape: tuple[int, ...], what: str) -> np.ndarray:
     return a
 
 
+def view_geometry(dataset_dir: Path, split: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """View directions [N,3], body-frame Sun directions [N,3] and eclipse flags [N] of a split,
+    read from its ``transforms_<split>.json`` alone (no image is decoded): what the coverage rule
+    needs of the coarse training views."""
+    path = Path(dataset_dir) / f"transforms_{split}.json"
+    doc = read_stage_json(path, f"the {split} split's camera record (JSON with frames)", ("frames",))
+    frames = doc["frames"]
+    return (np.array([f["view_dir"] for f in frames], dtype=np.float64).reshape(-1, 3),
+            np.array([f["sun_dir"] for f in frames], dtype=np.float64).reshape(-1, 3),
+            np.array([f["eclipse"] for f in frames], dtype=bool))
+
+
 def load_views(dataset_dir: Path, split: str) -> Views:
     """Load split ``"train"`` or ``"eval"`` of a finished dataset folder as :class:`Views`."""
     dataset_dir = Path(dataset_dir)

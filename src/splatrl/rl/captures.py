@@ -25,9 +25,9 @@ import torch
 
 from splatrl.core.image import psnr
 from splatrl.env.config import CoverageConfig
-from splatrl.env.coverage import fibonacci_waypoints, initial_coverage, initial_coverage_from_views
+from splatrl.env.coverage import fibonacci_waypoints, initial_coverage, inspected_by
 from splatrl.render.camera import look_at
-from splatrl.render.dataset import DatasetConfig, write_split
+from splatrl.render.dataset import DatasetConfig, view_geometry, write_split
 from splatrl.render.raytrace import GroundTruthRenderer
 
 CAPTURES_FILE = "captures.csv"
@@ -94,8 +94,6 @@ def write_capture_set(out: Path, captures: pd.DataFrame, target, render_cfg: dic
     where known) into ``out`` in the dataset format, measure each image (:func:`image_measures`
     and the pre-capture PSNR of ``gs_model``), write ``captures.csv`` and ``waypoints.csv``; returns
     the completed capture table."""
-    from splatrl.render.dataset import load_views
-
     out = Path(out)
     dcfg = dataset_config(dataset_dir)
     views = captures[["view_x", "view_y", "view_z"]].to_numpy(float)
@@ -116,12 +114,11 @@ def write_capture_set(out: Path, captures: pd.DataFrame, target, render_cfg: dic
     for col, values in pd.DataFrame(measures).items():
         table[col] = values.to_numpy()
     table["index"] = np.arange(len(table))
-    train = load_views(dataset_dir, "train")
-    initial = initial_coverage_from_views(train, coverage_cfg)
+    initial = initial_coverage(*view_geometry(dataset_dir, "train"), coverage_cfg)
     normals = fibonacci_waypoints(coverage_cfg.n_waypoints)
     inspected, new = initial.copy(), []
     for v, s in zip(views, suns):  # along the set, as the coverage env counts them
-        hit = initial_coverage(v[None], s[None], np.zeros(1, bool), coverage_cfg) & ~inspected
+        hit = inspected_by(v[None], s[None], normals, coverage_cfg)[0] & ~inspected
         new.append(int(hit.sum()))
         inspected |= hit
     table["waypoints_new"] = new

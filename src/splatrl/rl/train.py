@@ -26,12 +26,13 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from splatrl.core.checkpoint import load_checkpoint, save_checkpoint
 from splatrl.core.guards import check_step
 from splatrl.env.config import CoverageConfig
-from splatrl.env.coverage import fibonacci_waypoints, initial_coverage_from_views
+from splatrl.env.coverage import fibonacci_waypoints, initial_coverage
 from splatrl.env.inspection import EVENTS, InspectionEnv, make_inspection_env
 from splatrl.env.rollout import run_episode
+from splatrl.orbit.config import OrbitConfig
 from splatrl.orbit.sun import in_eclipse, sun_direction_body
 from splatrl.rl.config import PPOConfig
-from splatrl.render.dataset import load_views
+from splatrl.render.dataset import view_geometry
 from splatrl.reward.model import REWARD_MAP_FILE, SunSHRewardMap
 from splatrl.rl.smdp import SMDPPPO
 
@@ -277,8 +278,6 @@ def reachable_waypoints(env_cfg: Mapping, n_nu: int = 3600) -> np.ndarray:
     flown to within the inspection sphere) and a lit Sun direction s with n̂·s ≥ cos(sun_angle);
     the body-frame Sun directions of the orbit are sampled at ``n_nu`` true anomalies.
     """
-    from splatrl.orbit.config import OrbitConfig
-
     cov = CoverageConfig.from_dict(env_cfg.get("coverage"))
     orbit = OrbitConfig.from_dict(env_cfg.get("orbit"))
     nu = 2 * math.pi * np.arange(n_nu) / n_nu
@@ -298,5 +297,5 @@ def policy_env_factory(cfg: dict, kind: str, inputs: dict[str, Path]):
     """The env constructor of ``kind`` with its objective's input (reward model or coverage)."""
     if kind == "splatrl":
         return make_env_factory(cfg, kind, reward_map=SunSHRewardMap.load(Path(inputs["reward_model"]) / REWARD_MAP_FILE))
-    init = initial_coverage_from_views(load_views(inputs["dataset"], "train"), CoverageConfig.from_dict(cfg.get("coverage")))
+    init = initial_coverage(*view_geometry(inputs["dataset"], "train"), CoverageConfig.from_dict(cfg.get("coverage")))
     return make_env_factory(cfg, kind, initial_inspected=init)
