@@ -13,6 +13,7 @@ target:                       # procedural ACRIMSAT-like spacecraft (NASA model 
   panel_thickness_m: 0.025
   wing_axis: z                # wings along the orbit normal (DESIGN.md); x/y selectable for sweeps
   panel_normal: x             # panel normals zenith/nadir
+  shade_dish_radius_m: 0.0    # self-shadowing variant: a boom-mounted dish above the +wing (0 = none; sensitivity study)
 
 orbit:
   altitude_m: 400000.0        # paper: circular 400 km, zero inclination
@@ -99,6 +100,7 @@ psnr_grid:                    # paper: "PSNR-Derived Reward", eqs. (9)-(10)
   n_views: 200                # paper: 200 full-sphere view directions per Sun context (24 x 200 = 4800 samples)
   psnr_low_db: 20.0           # paper: reward 1 at or below 20 dB
   psnr_high_db: 35.0          # paper: reward 0 at or above 35 dB
+  measure: image              # paper: full-image PSNR; "target": PSNR over target pixels only (sensitivity study)
   width: null                 # null: the dataset's image size
   height: null
 
@@ -166,6 +168,17 @@ sweep:                        # seed sweep + statistics (`snakemake --cores 2 sw
   confidence: 0.95            # confidence level of the bootstrap intervals
   bootstrap_seed: 0           # seed of the bootstrap resampling (the intervals are reproducible)
   significance: 0.05          # level the summary's sentences test the Wilcoxon p-values against
+
+sensitivity:                  # one factor at a time (`snakemake --cores 2 sensitivity --configfile config/sweep.yaml
+                              # config/sensitivity.yaml`): per setting, the experiment at each seed + a mechanism number
+  seeds: []                   # seeds of every setting (config/sensitivity.yaml: [0, 1, 2])
+  settings: {}                # name -> config overlay merged onto this config; empty: no study
+  run: null                   # names of the settings to run (null: all); the rest are only planned by name
+  mechanism:                  # geometry-only mechanism number (splatrl.stats.mechanism), per setting
+    n_contexts: 24            # Sun positions over the orbit (eclipse left out)
+    n_views: 300              # Fibonacci view directions at the dataset's camera range
+    image_size: 64            # ray-traced pixels per side of each (view, Sun) pair
+    wing_lit_min: 0.05        # a pair sees the withheld wing lit when its sunlit wing pixels >= 5 % of the target's
 
 iteration2:                   # the second Splat-RL iteration (paper: "iterating once off an image set")
   warm_start: true            # its policy starts from the first policy's weights (false: from scratch). Measured

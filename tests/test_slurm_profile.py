@@ -32,7 +32,7 @@ def test_every_job_rule_has_resources_and_gpu_rules_ask_for_one():
     res = prof["set-resources"]
     rules = job_rules()
     assert {"coarse_gs_job", "sweep_summary_job", "paper"} <= rules
-    local = {"sweep"}  # localrules in workflow/rules/sweep.smk
+    local = {"sweep", "sensitivity"}  # localrules in workflow/rules/sweep.smk
     missing = sorted(r for r in rules - local if r not in res)
     assert not missing, f"rules without resources in the SLURM profile: {missing}"
     for r in rules - local:
@@ -54,3 +54,26 @@ def test_sweep_dry_run_through_the_profile(tmp_path):
     assert re.search(r"^table1_job\s+5$", out, flags=re.M), out[-3000:]
     assert "slurm_extra=--gres=gpu:1" in out and "runtime=240" in out
     assert not (tmp_path / "results").exists()  # a dry run writes nothing
+
+
+def test_sensitivity_dry_run_through_the_profile(tmp_path):
+    """The whole sensitivity study (11 settings x 3 seeds at config/sweep.yaml's scale) resolves
+    through the profile; jobs that settings share appear once."""
+    shutil.copytree(ROOT / "config", tmp_path / "config")
+    env = dict(os.environ)
+    env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
+    cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(tmp_path), "-n",
+           "--profile", str(PROFILE), "sensitivity", "--configfile", "config/sweep.yaml",
+           "config/sensitivity.yaml"]  # fmt: skip
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600, cwd=tmp_path)
+    out = p.stdout + p.stderr
+    assert p.returncode == 0, out[-4000:]
+    n_settings = len(yaml.safe_load((ROOT / "config" / "sensitivity.yaml").read_text())["sensitivity"]["settings"])
+    assert re.search(r"^sensitivity_summary_job\s+1$", out, flags=re.M), out[-3000:]
+    tables = int(re.search(r"^table1_job\s+(\d+)$", out, flags=re.M).group(1))
+    assert tables == 3 * n_settings  # every (setting, seed) has its own Table 1
+    mech = int(re.search(r"^mechanism_job\s+(\d+)$", out, flags=re.M).group(1))
+    assert 1 < mech < n_settings  # settings with the default geometry share one mechanism job
+    datasets = int(re.search(r"^dataset_job\s+(\d+)$", out, flags=re.M).group(1))
+    assert datasets < 3 * n_settings  # settings that leave the dataset alone share it
+    assert not (tmp_path / "results").exists()

@@ -177,6 +177,21 @@ STAGES: dict[str, Stage] = {
             doc="the paper's Figures 3-7 (trajectories, captures, illumination, held-out PSNR change)",
         ),
         Stage("sweep_summary", reads=("sweep",), inputs=(), optional=("table1_seed*",), doc="statistics over seeds: IQM and bootstrap CIs per metric and model, paired differences"),
+        Stage(
+            "mechanism",
+            reads=("dataset", "orbit", "coverage", "render", "metrics.withheld_part", "sensitivity.mechanism"),
+            inputs=("target",),
+            doc="geometry-only mechanism number of a setting: of the (view, Sun) pairs seeing the withheld wing lit, "
+                "the fraction the coverage rule admits",
+        ),
+        Stage(
+            "sensitivity_summary",
+            reads=("sweep",),
+            inputs=(),
+            optional=("table1_*", "mechanism_*"),
+            doc="sensitivity study: per setting the paired Splat-RL - coverage differences over seeds against its "
+                "mechanism number",
+        ),
     ]
 }
 
@@ -292,10 +307,20 @@ def source_files(module: str, root: Path | None = None) -> tuple[Path, ...]:
 
 
 def source_digest(module: str, root: Path | None = None) -> str:
-    """SHA-256 over the relative paths and bytes of :func:`source_files` of ``module``."""
+    """SHA-256 over the relative paths and bytes of :func:`source_files` of ``module``
+    (memoised per file list, modification time and size, so planning thousands of jobs reads each
+    source once)."""
     root = Path(root or Path(splatrl.__file__).parent)
+    files = source_files(module, root)
+    stamp = tuple((str(f), f.stat().st_mtime_ns, f.stat().st_size) for f in files)
+    return _digest(stamp, root)
+
+
+@lru_cache(maxsize=None)
+def _digest(stamp: tuple, root: Path) -> str:
     h = hashlib.sha256()
-    for f in source_files(module, root):
+    for name, _, _ in stamp:
+        f = Path(name)
         h.update(str(f.relative_to(root)).encode())
         h.update(b"\0")
         h.update(f.read_bytes())
@@ -365,7 +390,60 @@ def plan(cfg: dict) -> dict[str, Job]:
             jobs[f"table1_seed{s}"] = sub["table1"]
         jobs["sweep_summary"] = make_job(
             "sweep_summary", cfg, **{f"table1_seed{s}": sub["table1"] for s, sub in per_seed.items()})
+    sensitivity_jobs(cfg, jobs)
     return jobs
+
+
+SENSITIVITY_RESERVED = ("sweep", "sensitivity", "seed")
+"""Top-level keys a sensitivity setting may not overlay (they define the study itself)."""
+
+
+def setting_config(cfg: dict, name: str, overlay: dict) -> dict:
+    """The config of sensitivity setting ``name``: ``overlay`` merged onto ``cfg``, validated, with
+    errors naming ``sensitivity.settings.<name>``."""
+    if not isinstance(overlay, dict):
+        raise ConfigError(f"config key 'sensitivity.settings.{name}': must be a mapping (a config overlay), "
+                          f"got {overlay!r}")  # fmt: skip
+    bad = [k for k in overlay if k in SENSITIVITY_RESERVED]
+    if bad:
+        raise ConfigError(f"config key 'sensitivity.settings.{name}.{bad[0]}': a setting may not change "
+                          f"{', '.join(SENSITIVITY_RESERVED)} (they define the study)")  # fmt: skip
+    merged = config.deep_update(cfg, overlay)
+    try:
+        validate(merged)
+    except ConfigError as e:
+        raise ConfigError(f"sensitivity setting {name!r}: {e}") from e
+    return merged
+
+
+def sensitivity_jobs(cfg: dict, jobs: dict[str, Job]) -> None:
+    """Add the sensitivity study to ``jobs`` when ``sensitivity.settings`` is not empty: per
+    setting ``<name>`` the job ``mechanism_<name>``, per setting of ``sensitivity.run`` (None: all)
+    the experiment at each of ``sensitivity.seeds`` (``table1_<name>_seed<s>``), and
+    ``sensitivity_summary`` over them.
+    Jobs a setting does not change share their keys with the base experiment and other settings."""
+    sens = cfg.get("sensitivity") or {}
+    settings = sens.get("settings") or {}
+    if not settings:
+        return
+    run = sens.get("run")
+    names = list(settings) if run is None else list(run)
+    unknown = [n for n in names if n not in settings]
+    if unknown:
+        raise ConfigError(f"config key 'sensitivity.run': {unknown[0]!r} is not a setting; settings: "
+                          f"{', '.join(settings)}")  # fmt: skip
+    seeds = [int(s) for s in (sens.get("seeds") or [cfg["seed"]])]
+    roles: dict[str, Job] = {}
+    for name, overlay in settings.items():  # the mechanism number of every setting (geometry only, cheap)
+        scfg = setting_config(cfg, name, overlay)
+        jobs[f"mechanism_{name}"] = roles[f"mechanism_{name}"] = make_job(
+            "mechanism", scfg, target=make_job("target", scfg))
+        if name in names:  # the experiment only for the settings that run
+            for seed in seeds:
+                table = experiment_jobs({**scfg, "seed": seed})["table1"]
+                jobs[f"table1_{name}_seed{seed}"] = roles[f"table1_{name}_seed{seed}"] = table
+    jobs["sensitivity_summary"] = make_job(
+        "sensitivity_summary", cfg, {"settings": settings, "run": names, "seeds": seeds}, **roles)
 
 
 def experiment_jobs(cfg: dict) -> dict[str, Job]:

@@ -6,6 +6,7 @@
 
 localrules:
     sweep,
+    sensitivity,
 
 
 rule sweep_summary_job:
@@ -48,5 +49,74 @@ rule sweep:
         directory("results/sweep"),
     log:
         "results/logs/sweep.log",
+    shell:
+        "splatrl publish {input.summary} --to {output} > {log} 2>&1"
+
+
+# Sensitivity study: per setting of `sensitivity.settings` its mechanism number (geometry only) and,
+# for the settings of `sensitivity.run`, the experiment at each of `sensitivity.seeds`; the study
+# (stage sensitivity_summary) and results/sensitivity/, its published copy.
+#   snakemake --cores 2 sensitivity --configfile config/sweep.yaml config/sensitivity.yaml
+
+
+rule mechanism_job:
+    input:
+        unpack(job_inputs("mechanism")),
+    output:
+        directory("results/mechanism/{key}"),
+    params:
+        job=job_spec("mechanism"),
+    log:
+        stage_log("mechanism"),
+    benchmark:
+        stage_benchmark("mechanism")
+    threads: JOB_THREADS
+    resources:
+        mem_mb=2000,
+        runtime=20,
+    shell:
+        "splatrl mechanism --job {params.job:q} --threads {threads} > {log} 2>&1"
+
+
+rule sensitivity_summary_job:
+    input:
+        unpack(job_inputs("sensitivity_summary")),
+    output:
+        report(
+            directory("results/sensitivity_summary/{key}"),
+            patterns=["{name,[^/]+}.png"],
+            caption="../report/sensitivity_summary.rst",
+            category="Sensitivity study",
+        ),
+    params:
+        job=job_spec("sensitivity_summary"),
+    log:
+        stage_log("sensitivity_summary"),
+    benchmark:
+        stage_benchmark("sensitivity_summary")
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=15,
+    shell:
+        "splatrl sensitivity_summary --job {params.job:q} --threads {threads} > {log} 2>&1"
+
+
+def _sensitivity_summary_folder(wildcards):
+    if "sensitivity_summary" not in JOBS:
+        raise ValueError(
+            "target 'sensitivity' needs sensitivity.settings: "
+            "snakemake --cores 2 sensitivity --configfile config/sweep.yaml config/sensitivity.yaml"
+        )
+    return path_of("sensitivity_summary")
+
+
+rule sensitivity:
+    input:
+        summary=_sensitivity_summary_folder,
+    output:
+        directory("results/sensitivity"),
+    log:
+        "results/logs/sensitivity.log",
     shell:
         "splatrl publish {input.summary} --to {output} > {log} 2>&1"

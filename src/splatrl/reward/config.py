@@ -28,6 +28,9 @@ class PSNRGridConfig(Section):
     """PSNR [dB] at or below which the reward is 1 (eq. 10). Paper: 20."""
     psnr_high_db: float = 35.0
     """PSNR [dB] at or above which the reward is 0 (eq. 10); must exceed ``psnr_low_db``. Paper: 35."""
+    measure: str = "image"
+    """Error measure (:data:`splatrl.reward.psnr.MEASURES`): ``image``, the paper's full-image PSNR,
+    or ``target``, the PSNR over target pixels only (not dominated by the empty background)."""
     width: int | None = None
     """Render width [px], >= 8; None uses the dataset's ``meta.json`` width."""
     height: int | None = None

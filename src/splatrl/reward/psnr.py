@@ -3,6 +3,11 @@
 For each Sun context and each full-sphere view direction the GS model and the ground truth are
 rendered with the same camera; PSNR (eq. 9) of the pair is mapped to a reward in [0, 1] (eq. 10).
 Eclipse contexts are not rendered: their reward is 0 by the paper's rule and their PSNR is NaN.
+
+Error measures (``measure``): ``"image"`` is the paper's PSNR over the whole image (eq. 9), in
+which the black background and dark, unlit views weigh heavily; ``"target"`` is the PSNR over the
+pixels that show the target in the ground truth or any light in the prediction (so background
+floaters still count), a measure not dominated by how much of the frame is empty.
 """
 
 from __future__ import annotations
@@ -13,7 +18,7 @@ from typing import Callable, Sequence
 import numpy as np
 import pandas as pd
 
-from splatrl.core.image import MSE_FLOOR, psnr
+from splatrl.core.image import MSE_FLOOR, psnr, psnr_from_mse
 
 GRID_FILE = "psnr_grid.csv"  # the table in a psnr_grid stage folder
 GRID_META_FILE = "grid_meta.json"  # the dataset orbit and grid settings beside it
@@ -25,7 +30,20 @@ GRID_COLUMNS = [
 ]  # fmt: skip
 
 RenderFn = Callable[..., object]
-"""``render(viewmat [4,4], K [3,3], width, height, sun_dir [3]) -> rgb [H,W,3] in [0,1]``."""
+"""``render(viewmat [4,4], K [3,3], width, height, sun_dir [3]) -> rgb [H,W,3] in [0,1]`` (the
+ground-truth renderer may return a dict with ``rgb`` and a bool ``mask`` [H,W] of target pixels)."""
+
+MEASURES = ("image", "target")
+"""Error measures of the grid (see the module docstring)."""
+PRED_LIGHT_MIN = 1.0 / 255.0
+"""A predicted pixel brighter than this (any channel) enters the ``target`` measure."""
+
+
+def masked_mse(pred: np.ndarray, gt: np.ndarray, gt_mask: np.ndarray) -> float:
+    """MSE of the ``target`` measure: over pixels of ``gt_mask`` [H,W] or with predicted light;
+    ``pred``, ``gt`` [H,W,3]. NaN when no pixel qualifies."""
+    sel = np.asarray(gt_mask, dtype=bool) | (pred.max(axis=-1) > PRED_LIGHT_MIN)
+    return float(np.mean((pred[sel] - gt[sel]) ** 2)) if sel.any() else float("nan")
 
 
 def psnr_reward(p, low_db: float = 20.0, high_db: float = 35.0):
@@ -57,6 +75,7 @@ def compute_psnr_grid(
     psnr_low_db: float = 20.0,
     psnr_high_db: float = 35.0,
     progress: bool = False,
+    measure: str = "image",
 ) -> tuple[pd.DataFrame, dict]:
     """Render prediction and ground truth per (Sun context, view direction) and score them.
 
@@ -71,12 +90,16 @@ def compute_psnr_grid(
         width, height: image size [px].
         psnr_low_db, psnr_high_db: bounds of eq. (10).
         progress: show a tqdm progress bar over the rendered (context, view) pairs.
+        measure: ``"image"`` (eq. 9 over the whole image) or ``"target"`` (target pixels only;
+            ``render_gt`` must then return a dict with ``rgb`` and ``mask``).
 
     Returns:
         (table, timing): ``table`` has one row per (context, view) with :data:`GRID_COLUMNS`;
         eclipse rows have NaN mse/psnr and reward 0. ``timing`` holds seconds spent in
         ``render_pred`` and ``render_gt`` and the number of rendered pairs.
     """
+    if measure not in MEASURES:
+        raise ValueError(f"measure must be one of {MEASURES}, got {measure!r}")
     view_dirs = np.asarray(view_dirs, dtype=np.float64)
     if view_dirs.ndim != 2 or view_dirs.shape[1] != 3 or len(view_dirs) == 0:
         raise ValueError(f"view_dirs must have shape [V,3] with V >= 1, got {view_dirs.shape}")
@@ -106,8 +129,14 @@ def compute_psnr_grid(
                 t0 = time.perf_counter()
                 pred = _rgb_numpy(render_pred(viewmat, K, width, height, sun))
                 t1 = time.perf_counter()
-                gt = _rgb_numpy(render_gt(viewmat, K, width, height, sun))
+                gt_out = render_gt(viewmat, K, width, height, sun)
                 t2 = time.perf_counter()
+                gt_mask = None
+                if isinstance(gt_out, dict):
+                    gt_mask, gt_out = gt_out.get("mask"), gt_out["rgb"]
+                if measure == "target" and gt_mask is None:
+                    raise ValueError("measure 'target' needs render_gt to return a dict with 'rgb' and 'mask'")
+                gt = _rgb_numpy(gt_out)
                 t_pred += t1 - t0
                 t_gt += t2 - t1
                 n_rendered += 1
@@ -116,8 +145,15 @@ def compute_psnr_grid(
                     raise ValueError(
                         f"renderers must return [H,W,3] = {(height, width, 3)}, got pred {pred.shape}, gt {gt.shape}"
                     )
-                mse = float(np.mean((pred - gt) ** 2))
-                p = psnr(pred, gt)
+                if measure == "image":
+                    mse = float(np.mean((pred - gt) ** 2))
+                    p = psnr(pred, gt)
+                else:
+                    mse = masked_mse(pred, gt, gt_mask)
+                    if not np.isfinite(mse):
+                        raise ValueError(f"measure 'target': context {ctx['index']}, view {vi} shows no target "
+                                         "pixel and no predicted light (camera framing?)")
+                    p = float(psnr_from_mse(mse))
                 reward = psnr_reward(p, psnr_low_db, psnr_high_db)
             rows.append(
                 (int(ctx["index"]), float(ctx["true_anomaly"]), eclipse, *sun, vi, *v, mse, p, reward)

@@ -19,7 +19,7 @@ properties:
   target:
     type: object
     additionalProperties: false
-    required: [bus_diameter_m, bus_height_m, span_m, wing_width_m, wing_gap_m, panel_thickness_m, wing_axis, panel_normal]
+    required: [bus_diameter_m, bus_height_m, span_m, wing_width_m, wing_gap_m, panel_thickness_m, wing_axis, panel_normal, shade_dish_radius_m]
     properties:
       bus_diameter_m: {type: number, minimum: 0.1, maximum: 10}
       bus_height_m: {type: number, minimum: 0.1, maximum: 10}
@@ -29,6 +29,7 @@ properties:
       panel_thickness_m: {type: number, minimum: 0.001, maximum: 0.5}
       wing_axis: {$ref: "#/definitions/axis"}
       panel_normal: {$ref: "#/definitions/axis"}
+      shade_dish_radius_m: {type: number, minimum: 0.0, maximum: 5}
   orbit:
     type: object
     additionalProperties: false
@@ -142,11 +143,12 @@ properties:
     description: PSNR grid of a GS model over Sun contexts x view directions (splatrl.reward.PSNRGridConfig).
     type: object
     additionalProperties: false
-    required: [n_views, psnr_low_db, psnr_high_db, width, height]
+    required: [n_views, psnr_low_db, psnr_high_db, measure, width, height]
     properties:
       n_views: {type: integer, minimum: 1, maximum: 100000}
       psnr_low_db: {type: number}
       psnr_high_db: {type: number}
+      measure: {enum: [image, target]}
       width: {type: [integer, "null"], minimum: 8, maximum: 4096}
       height: {type: [integer, "null"], minimum: 8, maximum: 4096}
   reward_model:
@@ -241,6 +243,36 @@ properties:
       confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
       bootstrap_seed: {type: integer, minimum: 0}
       significance: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+  sensitivity:
+    description: >
+      One-factor-at-a-time sensitivity study (splatrl.stats.SensitivityConfig): per setting (a
+      named config overlay), the experiment at each seed and the geometric mechanism number; stage
+      sensitivity_summary. Empty settings: no study.
+    type: object
+    additionalProperties: false
+    required: [seeds, settings, run, mechanism]
+    properties:
+      seeds:
+        type: array
+        items: {type: integer, minimum: 0}
+        uniqueItems: true
+      settings:
+        type: object
+        propertyNames: {pattern: "^[a-z][a-z0-9_]*$"}
+        additionalProperties: {type: object}
+      run:
+        type: [array, "null"]
+        items: {type: string}
+        uniqueItems: true
+      mechanism:
+        type: object
+        additionalProperties: false
+        required: [n_contexts, n_views, image_size, wing_lit_min]
+        properties:
+          n_contexts: {type: integer, minimum: 1, maximum: 3600}
+          n_views: {type: integer, minimum: 1, maximum: 100000}
+          image_size: {type: integer, minimum: 8, maximum: 1024}
+          wing_lit_min: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
   iteration2:
     description: The second Splat-RL iteration. Read by the plan only (it decides train_policy_splatrl_2's inputs), so toggling it reruns nothing of the first iteration.
     type: object

@@ -56,7 +56,8 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     model = GaussianModel.load(Path(inputs["gs"]) / "model.pt", device="auto")  # CUDA if the job has it
 
     def render_gt(viewmat, K, w, h, sun_dir):
-        return gt.render(viewmat, K, w, h, sun_dir)["rgb"]
+        o = gt.render(viewmat, K, w, h, sun_dir)
+        return {"rgb": o["rgb"], "mask": o["mask"]}
 
     camera = functools.partial(
         look_at, distance=float(meta["camera_distance"]), radius=float(meta["target_radius"]), width=width, height=height
@@ -64,7 +65,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     with raster.render_threads():
         table, timing = compute_psnr_grid(
             gs_render_fn(model), render_gt, camera, meta["sun_contexts"], fibonacci_sphere(gcfg.n_views),
-            width, height, gcfg.psnr_low_db, gcfg.psnr_high_db, progress=True,
+            width, height, gcfg.psnr_low_db, gcfg.psnr_high_db, progress=True, measure=gcfg.measure,
         )  # fmt: skip
     out = Path(out)
     table.to_csv(out / GRID_FILE, index=False, float_format="%.9g")

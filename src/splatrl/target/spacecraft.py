@@ -60,6 +60,11 @@ class TargetConfig(Section):
     """Body axis along which the wings extend (docs/conventions.md: z, the orbit normal)."""
     panel_normal: str = "x"
     """Body axis of the panel normals (docs/conventions.md: x, zenith/nadir). Must differ from wing_axis."""
+    shade_dish_radius_m: float = 0.0
+    """Self-shadowing variant: radius of a second antenna dish carried on a boom from the bus's
+    zenith face to a point above the +wing's centre (0: none, the default target). The dish faces
+    zenith, 0.3 m above the bus face, and shades the withheld wing while the Sun is within roughly
+    45 degrees of zenith, a shadow that the coverage rule's sphere model cannot see."""
 
 
 @dataclass
@@ -132,6 +137,16 @@ def build_target(cfg: TargetConfig = TargetConfig()) -> Target:
     dish.apply_transform(trimesh.transformations.rotation_matrix(-np.pi / 2, [0, 1, 0]))
     dish.apply_translation([-h / 2.0 - 0.18, -0.12, 0.0])
     parts.append(_part(dish, "antenna"))
+    if cfg.shade_dish_radius_m > 0:
+        # Boom from the zenith face to above the +wing's centre, carrying a zenith-facing dish.
+        z_mid = (root + tip) / 2.0
+        top = np.array([h / 2.0 + 0.3, 0.0, z_mid])
+        boom = trimesh.creation.cylinder(radius=0.015, segment=[[h / 2.0, 0.0, 0.2 * r_bus], top])
+        parts.append(_part(boom, "antenna"))
+        shade = trimesh.creation.cone(radius=cfg.shade_dish_radius_m, height=0.06, sections=32)
+        shade.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0]))
+        shade.apply_translation(top)
+        parts.append(_part(shade, "antenna"))
 
     labels = np.concatenate([np.full(len(m.faces), lab, dtype=np.int32) for m, lab in parts])
     mesh = trimesh.util.concatenate([m for m, _ in parts])

@@ -1,6 +1,7 @@
 # Snakemake profile for a SLURM cluster (snakemake-executor-plugin-slurm, in environment.lock).
 #   snakemake --profile workflow/profiles/slurm --configfile config/paper.yaml all
 #   snakemake --profile workflow/profiles/slurm sweep --configfile config/sweep.yaml   (seed sweep)
+#   snakemake --profile workflow/profiles/slurm sensitivity --configfile config/sweep.yaml config/sensitivity.yaml
 # Set slurm_account/slurm_partition for your site here, or on the command line:
 #   --default-resources slurm_account=<acct> slurm_partition=<part>     (docs/cluster.md)
 # Every rule that runs a job is listed below with runtime [min], mem_mb [MB] and cpus_per_task,
@@ -82,6 +83,14 @@ set-resources:
     runtime: 15
     mem_mb: 2000
     cpus_per_task: 1
+  mechanism_job:              # 24 Sun positions x 300 views ray traced at 64 px: a few minutes on 4 CPUs
+    runtime: 30
+    mem_mb: 2000
+    cpus_per_task: 4
+  sensitivity_summary_job:    # bootstrap statistics per setting: seconds
+    runtime: 15
+    mem_mb: 2000
+    cpus_per_task: 1
   paper:                      # copies files (a local rule would need the Snakefile; it is quick)
     runtime: 5
     mem_mb: 1000
@@ -101,4 +110,6 @@ set-threads:
   table1_job: 1
   figures_job: 1
   sweep_summary_job: 1
+  mechanism_job: 4
+  sensitivity_summary_job: 1
   paper: 1

@@ -1,0 +1,231 @@
+"""The sensitivity study's statistics: per setting, Splat-RL against coverage over seeds, beside the
+setting's geometric mechanism number (:mod:`splatrl.stats.mechanism`).
+
+Each setting that ran gives, per seed, one Table 1 (``table1.csv``); :func:`splatrl.stats.seeds.summarise`
+turns a setting's tables into its paired comparisons (A − B per seed, bootstrap interval of the
+mean difference, Wilcoxon p, win rate, probability of improvement). Here the comparisons of every
+setting are joined with its mechanism number, and, over the settings that ran, the rank
+correlation (``scipy.stats.spearmanr``) between the mechanism number and Splat-RL's advantage is
+computed where at least 3 settings ran. The paper's explanation predicts a negative correlation:
+the less of the useful (lit withheld-wing) geometry the coverage rule admits, the larger Splat-RL's
+advantage. Advantage is signed so that positive favours Splat-RL whatever the metric's direction.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from splatrl.stats.seeds import LOWER_IS_BETTER, METRIC_LABELS, read_seed_tables, summarise
+
+MECHANISM_FILE = "mechanism.json"
+KEY_METRICS = ("wing_chamfer", "psnr_in_cone", "wing_completeness", "chamfer")
+"""Metrics the summary table and figure show (every metric is in the CSV)."""
+PRIMARY = ("splatrl_31", "coverage_31")
+"""The comparison the study is about: Splat-RL-31 − coverage-31 at a matched budget."""
+
+_TABLE_ROLE = re.compile(r"^table1_(?P<name>.+)_seed(?P<seed>\d+)$")
+_MECH_ROLE = re.compile(r"^mechanism_(?P<name>.+)$")
+
+
+def setting_inputs(inputs: dict[str, Path]) -> tuple[dict[str, dict[int, Path]], dict[str, Path]]:
+    """Split a ``sensitivity_summary`` job's inputs into per-setting seed tables
+    (``table1_<name>_seed<s>``) and mechanism folders (``mechanism_<name>``); other roles raise."""
+    tables: dict[str, dict[int, Path]] = {}
+    mechs: dict[str, Path] = {}
+    for role, path in inputs.items():
+        if m := _TABLE_ROLE.match(role):
+            tables.setdefault(m["name"], {})[int(m["seed"])] = Path(path)
+        elif m := _MECH_ROLE.match(role):
+            mechs[m["name"]] = Path(path)
+        else:
+            raise KeyError(f"sensitivity_summary: unexpected input role {role!r}")
+    missing = sorted(set(tables) - set(mechs))
+    if missing:
+        raise KeyError(f"sensitivity_summary: setting(s) {missing} have tables but no mechanism_<name> input")
+    return tables, mechs
+
+
+def read_mechanism(folder: Path, name: str) -> dict:
+    path = Path(folder) / MECHANISM_FILE
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} not found: input 'mechanism_{name}' is not a finished mechanism stage folder")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path} (input 'mechanism_{name}') is not valid JSON: {e}") from e
+
+
+def advantage_sign(metric: str) -> float:
+    """+1 when a larger A − B favours A (Splat-RL), −1 when lower is better."""
+    return -1.0 if LOWER_IS_BETTER[metric] else 1.0
+
+
+def study(tables: dict[str, dict[int, Path]], mechs: dict[str, Path], settings: dict[str, dict], reps: int,
+          confidence: float, bootstrap_seed: int, significance: float):  # fmt: skip
+    """Statistics of the study. Returns (settings_table, comparisons, seed_diffs, correlations):
+
+    * ``settings_table``: one row per setting (name, overlay as JSON, ran, n_seeds, the mechanism
+      numbers);
+    * ``comparisons``: :func:`splatrl.stats.seeds.summarise`'s comparisons of every setting that
+      ran, with ``setting``, the mechanism numbers and ``advantage`` (mean difference signed so that
+      positive favours A) and its interval;
+    * ``seed_diffs``: the per-seed paired differences of the primary comparison, signed as advantage;
+    * ``correlations``: per metric, Spearman's rho and p between the mechanism number and the
+      primary comparison's advantage over the settings that ran (NaN with fewer than 3).
+    """
+    rows, comps, diffs = [], [], []
+    for name, overlay in settings.items():
+        mech = read_mechanism(mechs[name], name)
+        ran = name in tables
+        rows.append({"setting": name, "overlay": json.dumps(overlay, sort_keys=True), "ran": ran,
+                     "n_seeds": len(tables.get(name, {})), **{k: mech[k] for k in MECH_KEYS}})  # fmt: skip
+        if not ran:
+            continue
+        roles = {s: f"table1_{name}_seed{s}" for s in tables[name]}
+        long = read_seed_tables(tables[name], roles)
+        _, c, paired = summarise(long, reps, confidence, bootstrap_seed, significance)
+        c = c.assign(setting=name, **{k: mech[k] for k in MECH_KEYS})
+        sign = c["metric"].map(advantage_sign)
+        c["advantage"] = sign * c["mean_diff"]
+        lo, hi = sign * c["diff_ci_low"], sign * c["diff_ci_high"]
+        c["advantage_ci_low"], c["advantage_ci_high"] = np.minimum(lo, hi), np.maximum(lo, hi)
+        comps.append(c)
+        p = paired[(paired["a"] == PRIMARY[0]) & (paired["b"] == PRIMARY[1])].copy()
+        p["advantage"] = p["metric"].map(advantage_sign) * p["difference"]
+        diffs.append(p.assign(setting=name, mechanism=mech["mechanism"]))
+    settings_table = pd.DataFrame(rows)
+    comparisons = pd.concat(comps, ignore_index=True) if comps else pd.DataFrame()
+    seed_diffs = pd.concat(diffs, ignore_index=True) if diffs else pd.DataFrame()
+    return settings_table, comparisons, seed_diffs, correlations(comparisons)
+
+
+MECH_KEYS = ("mechanism", "mechanism_in_cone", "precision", "wing_lit_share_of_pairs", "admitted_share")
+
+
+def correlations(comparisons: pd.DataFrame) -> pd.DataFrame:
+    """Spearman's rho (and its p) between ``mechanism`` and the primary comparison's ``advantage``
+    per metric, over the settings that ran; NaN with fewer than 3 settings or a constant column."""
+    from scipy import stats
+
+    out = []
+    if comparisons.empty:
+        return pd.DataFrame(columns=["metric", "n_settings", "spearman_rho", "spearman_p"])
+    prim = comparisons[(comparisons["a"] == PRIMARY[0]) & (comparisons["b"] == PRIMARY[1])]
+    for metric, g in prim.groupby("metric", sort=False):
+        x, y = g["mechanism"].to_numpy(float), g["advantage"].to_numpy(float)
+        ok = np.isfinite(x) & np.isfinite(y)
+        rho = p = math.nan
+        if ok.sum() >= 3 and np.ptp(x[ok]) > 0 and np.ptp(y[ok]) > 0:
+            r = stats.spearmanr(x[ok], y[ok])
+            rho, p = float(r.statistic), float(r.pvalue)
+        out.append({"metric": metric, "n_settings": int(ok.sum()), "spearman_rho": rho, "spearman_p": p})
+    return pd.DataFrame(out)
+
+
+def _f(v, digits: int = 3) -> str:
+    return "–" if v is None or not np.isfinite(v) else f"{v:.{digits}g}"
+
+
+def markdown(settings_table: pd.DataFrame, comparisons: pd.DataFrame, corr: pd.DataFrame, seeds: list[int],
+             significance: float) -> str:  # fmt: skip
+    """``sensitivity.md``: the settings with their mechanism numbers, the primary comparison per
+    setting and key metric, its verdicts, and the correlation with the mechanism number."""
+    lines = ["# Sensitivity study", "",
+             f"One factor at a time; each setting that ran is the whole experiment at seeds {seeds}. "
+             "Mechanism number = of the (view, Sun) pairs that see the withheld wing lit (in range), the fraction "
+             "the coverage rule admits (geometry only). Advantage = Splat-RL-31 − coverage-31 signed so that "
+             "positive favours Splat-RL; brackets: bootstrap interval of the mean over seeds; p: two-sided "
+             "Wilcoxon signed-rank; wins: seeds favouring Splat-RL.", "",
+             "## Settings and mechanism numbers", "",
+             "| setting | overlay | ran (seeds) | mechanism | in cone | P(wing lit \\| admitted) | wing-lit pairs |",
+             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in settings_table.itertuples():
+        lines.append(f"| {r.setting} | `{r.overlay}` | {'yes' if r.ran else 'no'} ({r.n_seeds}) | {_f(r.mechanism)} | "
+                     f"{_f(r.mechanism_in_cone)} | {_f(r.precision)} | {_f(r.wing_lit_share_of_pairs)} |")  # fmt: skip
+    lines += ["", "## Splat-RL-31 − coverage-31 per setting", ""]
+    if comparisons.empty:
+        lines += ["No setting ran: only the mechanism numbers above were computed.", ""]
+    else:
+        prim = comparisons[(comparisons["a"] == PRIMARY[0]) & (comparisons["b"] == PRIMARY[1])]
+        head = "| setting | mechanism | " + " | ".join(METRIC_LABELS[m] for m in KEY_METRICS) + " |"
+        lines += [head, "|---|---|" + "---|" * len(KEY_METRICS)]
+        for name, g in prim.groupby("setting", sort=False):
+            cells = []
+            for m in KEY_METRICS:
+                r = g[g["metric"] == m]
+                if r.empty:
+                    cells.append("–")
+                    continue
+                r = r.iloc[0]
+                cells.append(f"{_f(r.advantage)} [{_f(r.advantage_ci_low)}, {_f(r.advantage_ci_high)}], "
+                             f"p {_f(r.wilcoxon_p)}, {int(r.wins)}/{int(r.n_seeds)}")  # fmt: skip
+            lines.append(f"| {name} | {_f(g['mechanism'].iloc[0])} | " + " | ".join(cells) + " |")
+        lines += ["", "### What each setting supports", ""]
+        for r in prim[prim["metric"].isin(KEY_METRICS)].itertuples():
+            lines.append(f"- **{r.setting}**: {r.verdict}")
+        lines += ["", "## Advantage against the mechanism number", ""]
+        for r in corr.itertuples():
+            if np.isfinite(r.spearman_rho):
+                lines.append(f"- {METRIC_LABELS.get(r.metric, r.metric)}: Spearman rho = {r.spearman_rho:.2f} "
+                             f"(p = {r.spearman_p:.3g}) over {r.n_settings} settings; the paper's explanation "
+                             "predicts rho < 0.")  # fmt: skip
+            else:
+                lines.append(f"- {METRIC_LABELS.get(r.metric, r.metric)}: {r.n_settings} setting(s) ran with a "
+                             "varying mechanism number; a rank correlation needs at least 3.")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def plot(settings_table: pd.DataFrame, comparisons: pd.DataFrame, seed_diffs: pd.DataFrame, path: Path) -> None:
+    """``sensitivity.png``/``.pdf``: left, the mechanism number of every setting (bar per setting,
+    all vs in-cone); right, per key metric, Splat-RL's advantage (mean and interval, per-seed dots)
+    against the mechanism number for the settings that ran."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(15, 6.5), layout="constrained")
+    grid = fig.add_gridspec(2, 3, width_ratios=[1.3, 1, 1])
+    ax = fig.add_subplot(grid[:, 0])
+    y = np.arange(len(settings_table))
+    ax.barh(y - 0.2, settings_table["mechanism"], height=0.4, label="all views", color="tab:blue")
+    ax.barh(y + 0.2, settings_table["mechanism_in_cone"], height=0.4, label="views in the withheld cone",
+            color="tab:orange")  # fmt: skip
+    ax.set_yticks(y, [f"{n}{'' if ran else ' (not run)'}" for n, ran in zip(settings_table["setting"],
+                                                                             settings_table["ran"])])  # fmt: skip
+    ax.invert_yaxis()
+    ax.set_xlim(0, 1)
+    ax.set_xlabel("P(coverage rule admits | pair sees withheld wing lit)")
+    ax.set_title("Mechanism number per setting (geometry only)")
+    ax.legend(loc="lower right", fontsize=8)
+    prim = (comparisons[(comparisons["a"] == PRIMARY[0]) & (comparisons["b"] == PRIMARY[1])]
+            if not comparisons.empty else comparisons)  # fmt: skip
+    for i, metric in enumerate(KEY_METRICS):
+        a = fig.add_subplot(grid[i // 2, 1 + i % 2])
+        a.axhline(0.0, color="0.6", lw=0.8)
+        if not prim.empty:
+            g = prim[prim["metric"] == metric]
+            d = seed_diffs[seed_diffs["metric"] == metric]
+            a.scatter(d["mechanism"], d["advantage"], s=10, color="0.5", alpha=0.6, label="per seed")
+            a.errorbar(g["mechanism"], g["advantage"], yerr=[g["advantage"] - g["advantage_ci_low"],
+                       g["advantage_ci_high"] - g["advantage"]], fmt="o", color="tab:red", capsize=3,
+                       label="mean, bootstrap interval")  # fmt: skip
+            for r in g.itertuples():
+                a.annotate(r.setting, (r.mechanism, r.advantage), fontsize=7, xytext=(4, 3), textcoords="offset points")
+        else:
+            a.text(0.5, 0.5, "no setting ran", ha="center", va="center", transform=a.transAxes)
+        a.set_xlabel("mechanism number")
+        a.set_ylabel(f"advantage, {METRIC_LABELS[metric]}")
+        a.set_title(f"Splat-RL-31 vs coverage-31: {METRIC_LABELS[metric]}", fontsize=9)
+        if i == 0 and not prim.empty:
+            a.legend(fontsize=7)
+    fig.suptitle("Sensitivity study: where Splat-RL's advantage holds (positive = Splat-RL better)")
+    fig.savefig(path, dpi=120)
+    fig.savefig(Path(path).with_suffix(".pdf"), metadata={"CreationDate": None})
+    plt.close(fig)

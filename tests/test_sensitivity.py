@@ -1,0 +1,222 @@
+"""Sensitivity study: the mechanism number (geometry only), the self-shadowing target variant, the
+target-pixel error measure, the plan's per-setting jobs (shared keys) and the summary stage."""
+
+import json
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from splatrl.config import ConfigError
+from splatrl.env.config import CoverageConfig
+from splatrl.orbit.config import OrbitConfig
+from splatrl.pipeline import all_jobs, load_config, plan
+from splatrl.render import GroundTruthRenderer
+from splatrl.render.camera import look_at
+from splatrl.reward.psnr import compute_psnr_grid
+from splatrl.stages import sensitivity_summary
+from splatrl.stats.mechanism import mechanism_numbers, pair_table
+from splatrl.target.spacecraft import TargetConfig, build_target
+from conftest import assert_figure
+from test_stats import SWEEP, base_values, write_table
+
+SMALL = dict(n_contexts=12, n_views=40, image_size=32, camera_distance=20.0, cone_half_angle_deg=150.0, threads=1)
+
+
+def _wing_lit_px(target, sun, view=(1.0, 0.3, 0.5), size=64):
+    g = GroundTruthRenderer(target, threads=1)
+    v = np.asarray(view) / np.linalg.norm(view)
+    vm, K = look_at(v, 20.0, target.radius, size, size)
+    o = g.render(vm, K, size, size, np.asarray(sun, float))
+    wing = np.flatnonzero(target.face_labels == target.label_names.index("wing_pos"))
+    return int((np.isin(o["face"], wing) & o["lit"]).sum()), int(np.isin(o["face"], wing).sum())
+
+
+def test_shade_dish_shadows_the_withheld_wing_near_zenith_sun_only():
+    plain, shaded = build_target(TargetConfig()), build_target(TargetConfig(shade_dish_radius_m=0.22))
+    lit0, seen0 = _wing_lit_px(plain, [1.0, 0.0, 0.0])
+    lit1, seen1 = _wing_lit_px(shaded, [1.0, 0.0, 0.0])
+    assert lit0 > 0.9 * seen0  # the default wing is fully lit by a zenith Sun
+    assert lit1 < 0.5 * seen1  # the dish shades most of it
+    far = [math.cos(math.radians(75)), math.sin(math.radians(75)), 0.0]
+    lit2, seen2 = _wing_lit_px(shaded, far)
+    assert lit2 > 0.85 * seen2  # a low Sun passes beside the dish
+    assert len(shaded.mesh.faces) > len(plain.mesh.faces)
+    assert abs(shaded.span - plain.span) < 0.01 * plain.span  # D stays the wing span
+    with pytest.raises(ConfigError, match="shade_dish_radius_m"):
+        TargetConfig(shade_dish_radius_m=-0.1)
+
+
+def test_mechanism_number_follows_the_coverage_rule():
+    t = build_target(TargetConfig())
+    strict = pair_table(t, OrbitConfig(), CoverageConfig(view_angle_deg=30.0, sun_angle_deg=60.0), **SMALL)
+    loose = pair_table(t, OrbitConfig(), CoverageConfig(view_angle_deg=30.0, sun_angle_deg=90.0), **SMALL)
+    everything = pair_table(t, OrbitConfig(), CoverageConfig(view_angle_deg=180.0, sun_angle_deg=180.0), **SMALL)
+    ms, ml, me = (mechanism_numbers(p) for p in (strict, loose, everything))
+    # The same geometry: the same pairs see the wing lit whatever the rule.
+    assert (strict["wing_lit"] == loose["wing_lit"]).all() and ms["n_wing_lit"] > 10
+    assert me["mechanism"] == 1.0 and me["admitted_share"] == 1.0
+    assert 0.0 < ms["mechanism"] < ml["mechanism"] <= 1.0  # a looser Sun angle admits more lit-wing pairs
+    # By hand from the table: P(admitted | wing lit).
+    lit = strict[strict["wing_lit"]]
+    assert ms["mechanism"] == pytest.approx(lit["admitted"].mean())
+    assert ms["n_contexts_lit"] < 12  # eclipse contexts are left out
+    assert set(strict.columns) >= {"wing_lit_share", "admitted", "in_cone"}
+
+
+def test_mechanism_sees_the_self_shadow():
+    plain = mechanism_numbers(pair_table(build_target(TargetConfig()), OrbitConfig(), CoverageConfig(), **SMALL))
+    shaded = mechanism_numbers(pair_table(build_target(TargetConfig(shade_dish_radius_m=0.22)), OrbitConfig(),
+                                          CoverageConfig(), **SMALL))  # fmt: skip
+    assert shaded["n_wing_lit"] < plain["n_wing_lit"]
+    assert shaded["precision"] < plain["precision"]  # more admitted pairs show a shadowed wing
+
+
+def test_mechanism_rejects_bad_input():
+    t = build_target(TargetConfig())
+    with pytest.raises(ValueError, match="withheld_part 'wing_x'"):
+        pair_table(t, OrbitConfig(), CoverageConfig(), withheld_part="wing_x", **SMALL)
+    with pytest.raises(ValueError, match="wing_lit_min"):
+        pair_table(t, OrbitConfig(), CoverageConfig(), wing_lit_min=1.5, **SMALL)
+
+
+def _square_renderers(offset=0.1):
+    h = w = 20
+    mask = np.zeros((h, w), bool)
+    mask[5:10, 5:10] = True  # 25 of 400 pixels show the target
+    gt = np.zeros((h, w, 3))
+    gt[mask] = 0.5
+    pred = gt.copy()
+    pred[mask] += offset
+    return (lambda *a: pred), (lambda *a: {"rgb": gt, "mask": mask}), (lambda *a: gt), w, h
+
+
+def test_target_measure_scores_target_pixels_only():
+    rp, rg, rg_plain, w, h = _square_renderers(0.1)
+    ctx = [{"index": 0, "true_anomaly": 0.0, "sun_dir": [1.0, 0.0, 0.0], "eclipse": False}]
+    views = np.array([[1.0, 0.0, 0.0]])
+    cam = lambda v: (np.eye(4), np.eye(3))  # noqa: E731
+    img, _ = compute_psnr_grid(rp, rg, cam, ctx, views, w, h, measure="image")
+    tgt, _ = compute_psnr_grid(rp, rg, cam, ctx, views, w, h, measure="target")
+    assert tgt["psnr"].iloc[0] == pytest.approx(20.0)  # MSE 0.01 on the target's pixels
+    assert img["psnr"].iloc[0] == pytest.approx(20.0 + 10 * math.log10(400 / 25))  # diluted by the background
+    plain, _ = compute_psnr_grid(rp, rg_plain, cam, ctx, views, w, h)  # an array-returning GT still works
+    assert plain["psnr"].iloc[0] == pytest.approx(img["psnr"].iloc[0])
+    with pytest.raises(ValueError, match="needs render_gt to return a dict"):
+        compute_psnr_grid(rp, rg_plain, cam, ctx, views, w, h, measure="target")
+    with pytest.raises(ValueError, match="measure must be one of"):
+        compute_psnr_grid(rp, rg, cam, ctx, views, w, h, measure="ssim")
+
+
+def _cfg(repo_root, overlay=None):
+    paths = [repo_root / "config" / "config.yaml", repo_root / "config" / "sweep.yaml",
+             repo_root / "config" / "sensitivity.yaml"]  # fmt: skip
+    return load_config(paths, overlay)
+
+
+def test_plan_shares_what_a_setting_does_not_change(repo_root):
+    cfg = _cfg(repo_root)
+    jobs = plan(cfg)
+    settings = cfg["sensitivity"]["settings"]
+    assert {f"mechanism_{n}" for n in settings} <= set(jobs)
+    assert "table1_self_shadow_seed2" in jobs and "sensitivity_summary" in jobs
+    # The base setting is the sweep's experiment: same keys.
+    for s in (0, 1, 2):
+        assert jobs[f"table1_default_seed{s}"].key == jobs[f"table1_seed{s}"].key
+    aj = {n: all_jobs({n: jobs[n]}) for n in ("table1_default_seed0", "table1_coverage_sun_90_seed0",
+                                             "table1_refine_3x_seed0", "table1_self_shadow_seed0")}  # fmt: skip
+
+    def keys(name, stage):
+        return {k for (st, k) in aj[name] if st == stage}
+
+    base, cov, ref, shade = (f"table1_{n}_seed0" for n in ("default", "coverage_sun_90", "refine_3x", "self_shadow"))
+    # Coverage's Sun angle: dataset, coarse GS and the reward model are shared.
+    for stage in ("dataset", "coarse_gs", "reward_model"):
+        assert keys(base, stage) & keys(cov, stage), stage
+    # Refinement iterations: the policies and rollouts are shared, the refinements are not.
+    assert keys(base, "train_policy") & keys(ref, "train_policy")
+    assert not (keys(base, "refine") & keys(ref, "refine"))
+    # A different target shares nothing downstream of it.
+    assert not (keys(base, "dataset") & keys(shade, "dataset"))
+    # The mechanism number depends on geometry only: the dB-bounds setting has the default's.
+    assert jobs["mechanism_bounds_15_30"].key == jobs["mechanism_default"].key
+    assert jobs["mechanism_coverage_sun_90"].key != jobs["mechanism_default"].key
+
+
+def test_plan_runs_a_subset_and_names_bad_settings(repo_root):
+    cfg = _cfg(repo_root, {"sensitivity": {"run": ["default"]}})
+    jobs = plan(cfg)
+    assert "table1_default_seed0" in jobs and "table1_beta_30_seed0" not in jobs
+    assert "mechanism_beta_30" in jobs  # every setting's mechanism number
+    with pytest.raises(ConfigError, match="'sensitivity.run': 'nope'"):
+        plan(_cfg(repo_root, {"sensitivity": {"run": ["nope"]}}))
+    with pytest.raises(ConfigError, match="sensitivity setting 'bad'.*coverage.sun_angle_deg"):
+        plan(_cfg(repo_root, {"sensitivity": {"settings": {"bad": {"coverage": {"sun_angle_deg": "wide"}}}}}))
+    with pytest.raises(ConfigError, match="sensitivity.settings.loop.sweep"):
+        plan(_cfg(repo_root, {"sensitivity": {"settings": {"loop": {"sweep": {"seeds": [0, 1]}}}}}))
+
+
+def _mechanism_folder(path, mechanism):
+    path.mkdir(parents=True)
+    (path / "mechanism.json").write_text(json.dumps({
+        "mechanism": mechanism, "mechanism_in_cone": mechanism - 0.01, "precision": 0.5,
+        "wing_lit_share_of_pairs": 0.3, "admitted_share": 0.4}))  # fmt: skip
+    return path
+
+
+def test_summary_signs_the_advantage_and_lists_every_setting(tmp_path):
+    seeds = [0, 1, 2]
+    inputs = {}
+    gains = {"low": 0.6, "high": 0.95}  # Splat-RL's wing Chamfer as a share of coverage's
+    for name, share in gains.items():
+        for s in seeds:
+            wing = base_values(s)["wing_chamfer"] * share
+            inputs[f"table1_{name}_seed{s}"] = write_table(tmp_path / f"{name}{s}", s, {"wing_chamfer": wing})
+    mech = {"low": 0.4, "high": 0.9, "idle": 0.7}
+    for name, m in mech.items():
+        inputs[f"mechanism_{name}"] = _mechanism_folder(tmp_path / f"m_{name}", m)
+    out = tmp_path / "out"
+    out.mkdir()
+    variant = {"settings": {"low": {"a": 1}, "high": {"b": 2}, "idle": {"c": 3}}, "run": ["low", "high"], "seeds": seeds}
+    sensitivity_summary.run({"sweep": SWEEP, "variant": variant}, inputs, out)
+    comps = pd.read_csv(out / "comparisons.csv")
+    prim = comps[(comps["comparison"] == "splatrl_31 - coverage_31") & (comps["metric"] == "wing_chamfer")]
+    adv = dict(zip(prim["setting"], prim["advantage"]))
+    for name, share in gains.items():
+        expect = np.mean([base_values(s)["wing_chamfer"] * (1 - share) for s in seeds])
+        assert adv[name] == pytest.approx(expect)  # positive: lower wing Chamfer favours Splat-RL
+    assert (prim["wins"] == 3).all()
+    tie = comps[(comps["comparison"] == "splatrl_31 - coverage_31") & (comps["metric"] == "chamfer")]
+    assert (tie["advantage"] == 0).all()
+    settings = pd.read_csv(out / "settings.csv")
+    assert list(settings["setting"]) == ["low", "high", "idle"] and list(settings["ran"]) == [True, True, False]
+    md = (out / "sensitivity.md").read_text()
+    assert "| idle |" in md and "no (0)" in md and "a rank correlation needs at least 3" in md
+    corr = pd.read_csv(out / "correlations.csv")
+    assert corr["spearman_rho"].isna().all()  # 2 settings ran
+    assert_figure(out / "sensitivity.png")
+
+
+def test_summary_correlation_with_three_settings(tmp_path):
+    seeds = [0, 1, 2]
+    inputs = {}
+    for name, share, m in (("a", 0.5, 0.3), ("b", 0.7, 0.5), ("c", 0.9, 0.8)):
+        for s in seeds:
+            inputs[f"table1_{name}_seed{s}"] = write_table(
+                tmp_path / f"{name}{s}", s, {"wing_chamfer": base_values(s)["wing_chamfer"] * share})
+        inputs[f"mechanism_{name}"] = _mechanism_folder(tmp_path / f"m{name}", m)
+    out = tmp_path / "out"
+    out.mkdir()
+    variant = {"settings": {"a": {}, "b": {}, "c": {}}, "run": ["a", "b", "c"], "seeds": seeds}
+    sensitivity_summary.run({"sweep": SWEEP, "variant": variant}, inputs, out)
+    corr = pd.read_csv(out / "correlations.csv").set_index("metric")
+    assert corr.loc["wing_chamfer", "spearman_rho"] == pytest.approx(-1.0)  # advantage falls as mechanism rises
+    assert "Spearman rho = -1.00" in (out / "sensitivity.md").read_text()
+
+
+def test_summary_names_a_missing_mechanism(tmp_path):
+    inputs = {f"table1_x_seed{s}": write_table(tmp_path / f"x{s}", s) for s in (0, 1)}
+    with pytest.raises(KeyError, match=r"\['x'\] have tables but no mechanism"):
+        sensitivity_summary.run({"sweep": SWEEP, "variant": {"settings": {"x": {}}, "run": ["x"], "seeds": [0, 1]}},
+                                inputs, tmp_path)
