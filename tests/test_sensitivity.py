@@ -134,6 +134,15 @@ def test_plan_shares_what_a_setting_does_not_change(repo_root):
     # Coverage's Sun angle: dataset, coarse GS and the reward model are shared.
     for stage in ("dataset", "coarse_gs", "reward_model"):
         assert keys(base, stage) & keys(cov, stage), stage
+    # ... and the first Splat-RL policy, which never reads the coverage rule (the second one learns
+    # from a rollout, which records waypoint hits); the coverage policy is not.
+    splat = {j.key for (st, _), j in aj[base].items() if st == "train_policy" and j.cfg["variant"] ==
+             {"kind": "splatrl", "iteration": 1}}  # fmt: skip
+    assert len(splat) == 1 and splat <= keys(cov, "train_policy")
+    covp = {j.key for (st, _), j in aj[base].items() if st == "train_policy" and j.cfg["variant"]["kind"] == "coverage"}
+    assert not (covp & keys(cov, "train_policy"))
+    assert all("coverage" not in j.cfg for (st, _), j in aj[cov].items()
+               if st == "train_policy" and j.cfg["variant"]["kind"] == "splatrl")  # fmt: skip
     # Refinement iterations: the policies and rollouts are shared, the refinements are not.
     assert keys(base, "train_policy") & keys(ref, "train_policy")
     assert not (keys(base, "refine") & keys(ref, "refine"))
@@ -190,7 +199,7 @@ def test_summary_signs_the_advantage_and_lists_every_setting(tmp_path):
     tie = comps[(comps["comparison"] == "splatrl_31 - coverage_31") & (comps["metric"] == "chamfer")]
     assert (tie["advantage"] == 0).all()
     settings = pd.read_csv(out / "settings.csv")
-    assert list(settings["setting"]) == ["low", "high", "idle"] and list(settings["ran"]) == [True, True, False]
+    assert list(settings["setting"]) == ["high", "idle", "low"] and list(settings["ran"]) == [True, False, True]
     md = (out / "sensitivity.md").read_text()
     assert "| idle |" in md and "no (0)" in md and "a rank correlation needs at least 3" in md
     corr = pd.read_csv(out / "correlations.csv")

@@ -60,6 +60,15 @@ class Stage:
     optional: tuple[str, ...] = ()
     """Input roles a job may leave out (e.g. the previous rollout of a second iteration); a role
     ending in ``*`` stands for any number of roles with that prefix (e.g. ``table1_seed*``)."""
+    unread_by_kind: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    """(variant kind, sections) pairs: sections of ``reads`` a job of that ``variant["kind"]`` does
+    not read, left out of its config slice and key (a Splat-RL policy never sees the coverage rule,
+    so a sensitivity setting that changes only the rule shares it)."""
+
+    def reads_for(self, variant: dict | None) -> tuple[str, ...]:
+        """The sections a job with ``variant`` reads."""
+        unread = dict(self.unread_by_kind).get((variant or {}).get("kind"), ())
+        return tuple(r for r in self.reads if r not in unread)
 
     def allows(self, role: str) -> bool:
         """Whether ``role`` is one of this stage's input roles."""
@@ -123,6 +132,7 @@ STAGES: dict[str, Stage] = {
             reads=("env", "orbit", "coverage", "ppo", "seed"),
             inputs=(),
             optional=("reward_model", "dataset", "init_policy"),
+            unread_by_kind=(("splatrl", ("coverage",)),),
             doc="sMDP PPO policy of one kind (splatrl: reward_model; coverage: dataset), curves, evaluation",
         ),
         Stage(
@@ -228,11 +238,12 @@ def _get(cfg: dict, dotted: str):
     return cur
 
 
-def config_slice(stage: Stage, cfg: dict) -> dict:
-    """The part of ``cfg`` a stage reads, nested as in the config (top-level names kept), in
-    :func:`splatrl.config.canonical` form: equal numbers have one spelling, hence one key."""
+def config_slice(stage: Stage, cfg: dict, variant: dict | None = None) -> dict:
+    """The part of ``cfg`` a stage (job of ``variant``) reads, nested as in the config (top-level
+    names kept), in :func:`splatrl.config.canonical` form: equal numbers have one spelling, hence
+    one key."""
     out: dict = {}
-    for dotted in stage.reads:
+    for dotted in stage.reads_for(variant):
         parts = dotted.split(".")
         cur = out
         for p in parts[:-1]:
@@ -352,7 +363,7 @@ def make_job(stage_name: str, cfg: dict, variant: dict | None = None, **inputs: 
             f"stage {stage_name}: inputs {sorted(inputs)} do not match roles {list(stage.inputs)}"
             f" (optional {list(stage.optional)})"
         )
-    sl = config_slice(stage, cfg)
+    sl = config_slice(stage, cfg, variant)
     if variant:
         sl["variant"] = copy.deepcopy(variant)
     return Job(stage_name, sl, dict(inputs), job_key(stage, sl, inputs))

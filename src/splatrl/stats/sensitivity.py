@@ -80,7 +80,8 @@ def study(tables: dict[str, dict[int, Path]], mechs: dict[str, Path], settings: 
       primary comparison's advantage over the settings that ran (NaN with fewer than 3).
     """
     rows, comps, diffs = [], [], []
-    for name, overlay in settings.items():
+    order = sorted(settings, key=lambda n: (n != "default", n))  # the base first
+    for name, overlay in ((n, settings[n]) for n in order):
         mech = read_mechanism(mechs[name], name)
         ran = name in tables
         rows.append({"setting": name, "overlay": json.dumps(overlay, sort_keys=True), "ran": ran,
@@ -202,8 +203,8 @@ def plot(settings_table: pd.DataFrame, comparisons: pd.DataFrame, seed_diffs: pd
     ax.invert_yaxis()
     ax.set_xlim(0, 1)
     ax.set_xlabel("P(coverage rule admits | pair sees withheld wing lit)")
-    ax.set_title("Mechanism number per setting (geometry only)")
-    ax.legend(loc="lower right", fontsize=8)
+    ax.set_title("Mechanism number per setting (geometry only)", pad=22)
+    ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.04), ncol=2, fontsize=8, frameon=False)
     prim = (comparisons[(comparisons["a"] == PRIMARY[0]) & (comparisons["b"] == PRIMARY[1])]
             if not comparisons.empty else comparisons)  # fmt: skip
     for i, metric in enumerate(KEY_METRICS):
