@@ -1,8 +1,11 @@
-"""Build of the C kernels of splatrl.gs (src/splatrl/gs/csrc: rasterizer, appearance, loss).
+"""Build of the C kernels of splatrl.gs (src/splatrl/gs/csrc: rasterizer, appearance, loss, Adam).
 
 It is compiled as a plain shared library (no Python C API) that ``splatrl.gs.raster`` loads with
 ctypes, so the build needs only setuptools and a C compiler: no torch or numpy headers. Flags are
 portable x86-64 (AVX2 + FMA, OpenMP), not -march=native, so a built wheel runs on any AVX2 CPU.
+-fno-wrapv undoes the -fwrapv of Python's own CFLAGS (which setuptools puts first): with wrapping
+signed indices GCC leaves loops such as the SSIM blur's unvectorised (measured: the loss kernel
+2.5 ms instead of 1.2 ms at 128x128); nothing in csrc relies on signed overflow.
 """
 
 import platform
@@ -11,7 +14,7 @@ from setuptools import Extension, setup
 from setuptools.command.build_ext import build_ext
 
 _X86 = platform.machine().lower() in ("x86_64", "amd64", "i686", "x86")
-_CFLAGS = ["-O3", "-fopenmp", "-std=c11", "-Wall"] + (["-mavx2", "-mfma"] if _X86 else [])
+_CFLAGS = ["-O3", "-fno-wrapv", "-fopenmp", "-std=c11", "-Wall"] + (["-mavx2", "-mfma"] if _X86 else [])
 
 
 class _BuildPlainLibrary(build_ext):
@@ -25,7 +28,9 @@ setup(
     ext_modules=[
         Extension(
             "splatrl.gs._raster_c",
-            sources=["src/splatrl/gs/csrc/raster.c", "src/splatrl/gs/csrc/appearance.c", "src/splatrl/gs/csrc/loss.c"],
+            sources=["src/splatrl/gs/csrc/raster.c", "src/splatrl/gs/csrc/appearance.c", "src/splatrl/gs/csrc/loss.c",
+                     "src/splatrl/gs/csrc/adam.c"],
+            depends=["src/splatrl/gs/csrc/threads.h"],
             extra_compile_args=_CFLAGS,
             extra_link_args=["-fopenmp"],
         )

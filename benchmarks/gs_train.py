@@ -56,7 +56,7 @@ def breakdown(views, cfg: GSConfig, steps: int, seed: int = 0) -> dict:
             t.append(time.perf_counter())
             leaf_colors = colors.detach().requires_grad_()
             out = raster.rasterize(model.means, model.quats, model.scales, model.opacities, leaf_colors, vm, K, W, H,
-                                   backend=model.backend)
+                                   backend=model.backend, depth=False)  # as training renders
             out["means2d"].retain_grad()
             t.append(time.perf_counter())
             rgb = out["rgb"].detach().requires_grad_()

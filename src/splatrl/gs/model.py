@@ -50,6 +50,22 @@ def view_sh_basis(dirs: torch.Tensor, degree: int) -> torch.Tensor:
     return real_sh_basis(dirs, degree) * _sh_signs(degree).to(dirs)
 
 
+_SUN_BASIS: dict = {}  # (Sun direction bytes, degree) -> real SH basis [(L+1)²]; a dataset has few Sun contexts
+
+
+def _sun_basis(sun_dir: torch.Tensor, degree: int) -> torch.Tensor:
+    """``real_sh_basis(sun_dir, degree)`` of one direction [3], remembered per direction (the SH
+    recurrence is a few hundred µs of small torch ops; training cycles through a few Sun contexts)."""
+    s = sun_dir.detach().float().cpu().contiguous()
+    key = (s.numpy().tobytes(), int(degree))
+    basis = _SUN_BASIS.get(key)
+    if basis is None:
+        if len(_SUN_BASIS) >= 4096:
+            _SUN_BASIS.clear()
+        basis = _SUN_BASIS[key] = real_sh_basis(s[None, :], int(degree))[0]
+    return basis
+
+
 def _as_float_tensor(v, shape: tuple, name: str) -> torch.Tensor:
     t = v.detach().to(torch.float32) if isinstance(v, torch.Tensor) else torch.as_tensor(np.asarray(v, dtype=np.float32))
     if tuple(t.shape) != shape:
@@ -216,7 +232,7 @@ class GaussianModel(torch.nn.Module):
         if self.appearance == "sun" and not self.means.is_cuda and self.render_backend == "cpu":
             if float(sun_dir.norm()) == 0.0:  # eclipse: no light at all
                 return torch.zeros_like(self.means)
-            vis_basis = real_sh_basis(sun_dir[None, :].detach().float(), self.sun_vis_degree)[0]
+            vis_basis = _sun_basis(sun_dir, self.sun_vis_degree)
             return _SunColorsCPU.apply(self.means, self.normals, self.albedo_logits, self.specular_logits,
                                        self.sun_vis, self.sh_rest, cam_center, sun_dir, vis_basis,
                                        self.active_sh_degree, self.specular_exponent)
@@ -247,12 +263,13 @@ class GaussianModel(torch.nn.Module):
         return torch.clamp_min(lit + residual, 0.0)
 
     # ------------------------------------------------------------------ rendering
-    def render(self, viewmat, K, width: int, height: int, sun_dir, background=None) -> dict:
+    def render(self, viewmat, K, width: int, height: int, sun_dir, background=None, depth: bool = True) -> dict:
         """Render one view. ``viewmat`` [4,4] world→camera (OpenCV), ``K`` [3,3], ``sun_dir`` [3]
         body-frame unit Sun direction (zero vector: eclipse), numpy or torch.
 
-        Returns dict rgb [H,W,3], alpha [H,W,1], depth [H,W,1] (expected camera-z depth, m) as torch
-        tensors (differentiable), plus means2d / radii for the trainer's densification statistics.
+        Returns dict rgb [H,W,3], alpha [H,W,1], depth [H,W,1] (expected camera-z depth, m; None with
+        ``depth=False``, which training uses: :func:`splatrl.gs.raster.rasterize`) as torch tensors
+        (differentiable), plus means2d / radii for the trainer's densification statistics.
         """
         dev = self.means.device
         vm = _as_float_tensor(viewmat, (4, 4), "viewmat").to(dev)
@@ -265,7 +282,7 @@ class GaussianModel(torch.nn.Module):
         cam_center = -R.T @ t
         colors = self.colors(cam_center, s)
         return rasterize(self.means, self.quats, self.scales, self.opacities, colors, vm, Kt, width, height,
-                         background=background, backend=self.render_backend)
+                         background=background, backend=self.render_backend, depth=depth)
 
     # ------------------------------------------------------------------ files
     def _meta(self) -> dict:

@@ -94,10 +94,14 @@ def _lib() -> ctypes.CDLL:
         lib.gs_forward.restype = i32
         lib.gs_backward.argtypes = [i64, i32, p, p, p, p, p, p, p, i32, i32, p, p, p, p, p, p, p, p, i32]
         lib.gs_backward.restype = i32
-        lib.gs_project_forward.argtypes = [i64, p, p, p, p, p, p, p, p, p, i32]
+        lib.gs_project_state_floats.argtypes = []
+        lib.gs_project_state_floats.restype = i32
+        lib.gs_project_forward.argtypes = [i64, p, p, p, p, p, p, p, p, p, p, i32]
         lib.gs_project_forward.restype = None
-        lib.gs_project_backward.argtypes = [i64, p, p, p, p, p, p, p, p, p, p, i32]
+        lib.gs_project_backward.argtypes = [i64, p, p, p, p, p, p, p, p, p, p, p, i32]
         lib.gs_project_backward.restype = None
+        lib.gs_tile_lists.argtypes = [i64, p, p, p, i32, i32, p, p, i64]
+        lib.gs_tile_lists.restype = i64
         lib.gs_depth_order.argtypes = [i64, p, p, p]
         lib.gs_depth_order.restype = i64
         f32 = ctypes.c_float
@@ -107,8 +111,10 @@ def _lib() -> ctypes.CDLL:
         lib.gs_sun_colors_forward.restype = None
         lib.gs_sun_colors_backward.argtypes = [i64, i32, p, p, i32, i32, p, f32, p, p, p, p, p, p, p, p, i32]
         lib.gs_sun_colors_backward.restype = None
-        lib.gs_photometric_loss.argtypes = [i32, i32, p, p, p, i32, f32, p, p, p]
+        lib.gs_photometric_loss.argtypes = [i32, i32, p, p, p, i32, f32, p, p, p, i32]
         lib.gs_photometric_loss.restype = i32
+        lib.gs_adam_step.argtypes = [i32, p, p, p, p, p, p, p, ctypes.c_double, ctypes.c_double, ctypes.c_double, i32]
+        lib.gs_adam_step.restype = None
         lib.gs_num_threads.argtypes = []
         lib.gs_num_threads.restype = i32
         _LIB = lib
@@ -201,7 +207,12 @@ def _camera_params(viewmat: torch.Tensor, K: torch.Tensor, width: int, height: i
 
 
 class _ProjectCPU(torch.autograd.Function):
-    """:func:`project` in C (csrc/raster.c); differentiable w.r.t. means, quats, scales."""
+    """:func:`project` in C (csrc/raster.c); differentiable w.r.t. means, quats, scales. When a
+    gradient is wanted the forward keeps each Gaussian's intermediate values (camera point, rotation,
+    Jacobian rows: gs_project_state_floats() floats) for the backward instead of its recomputing
+    them; ``reuse_state=False`` recomputes them (the two give the same gradients, tested)."""
+
+    reuse_state = True
 
     @staticmethod
     def forward(ctx, means, quats, scales, opacities, cam):
@@ -209,23 +220,26 @@ class _ProjectCPU(torch.autograd.Function):
         n = means.shape[0]
         m, q, s, o = (v.detach().float().contiguous() for v in (means, quats, scales, opacities))
         means2d, conics, depths, radii = torch.empty(n, 2), torch.empty(n, 3), torch.empty(n), torch.empty(n, 2)
+        keep = _ProjectCPU.reuse_state and any(ctx.needs_input_grad[:3])
+        state = torch.empty(n, lib.gs_project_state_floats()) if keep else None
         lib.gs_project_forward(n, cam.data_ptr(), m.data_ptr(), q.data_ptr(), s.data_ptr(), o.data_ptr(),
-                               means2d.data_ptr(), conics.data_ptr(), depths.data_ptr(), radii.data_ptr(), _threads())
-        ctx.save_for_backward(m, q, s, cam)
+                               means2d.data_ptr(), conics.data_ptr(), depths.data_ptr(), radii.data_ptr(),
+                               state.data_ptr() if keep else None, _threads())
+        ctx.save_for_backward(m, q, s, cam, state)
         ctx.mark_non_differentiable(radii)
         return means2d, conics, depths, radii
 
     @staticmethod
     def backward(ctx, g_means2d, g_conics, g_depths, _g_radii):
         lib = _lib()
-        m, q, s, cam = ctx.saved_tensors
+        m, q, s, cam, state = ctx.saved_tensors
         n = m.shape[0]
         gm2, gc, gd = (torch.zeros(shape) if g is None else g.float().contiguous()
                        for g, shape in ((g_means2d, (n, 2)), (g_conics, (n, 3)), (g_depths, (n,))))
         g_means, g_quats, g_scales = torch.empty(n, 3), torch.empty(n, 4), torch.empty(n, 3)
-        lib.gs_project_backward(n, cam.data_ptr(), m.data_ptr(), q.data_ptr(), s.data_ptr(), gm2.data_ptr(),
-                                gc.data_ptr(), gd.data_ptr(), g_means.data_ptr(), g_quats.data_ptr(),
-                                g_scales.data_ptr(), _threads())
+        lib.gs_project_backward(n, cam.data_ptr(), m.data_ptr(), q.data_ptr(), s.data_ptr(),
+                                None if state is None else state.data_ptr(), gm2.data_ptr(), gc.data_ptr(),
+                                gd.data_ptr(), g_means.data_ptr(), g_quats.data_ptr(), g_scales.data_ptr(), _threads())
         return g_means, g_quats, g_scales, None, None
 
 
@@ -241,8 +255,36 @@ def depth_order(radii: torch.Tensor, depths: torch.Tensor) -> torch.Tensor:
     return order[:m]
 
 
+_PAIRS_HINT = [0]  # the last call's pair count: the next ids buffer is sized from it (one call, mostly)
+
+
 def _tile_lists(means2d: torch.Tensor, radii: torch.Tensor, depths: torch.Tensor, width: int, height: int):
-    """C binning: CSR tile offsets [n_tiles+1] int32 and Gaussian ids [pairs] int32, front to back."""
+    """C binning: CSR tile offsets [n_tiles+1] int32 and Gaussian ids [pairs] int32, front to back.
+
+    One C call (gs_tile_lists: depth order, tile ranges once, count and scatter); the same lists as
+    :func:`_tile_lists_reference`, the step-by-step path, which the tests compare it with."""
+    lib = _lib()
+    m2 = means2d.detach().float().contiguous()
+    rr = radii.float().contiguous()
+    dp = depths.detach().float().contiguous()
+    n_tiles = ((width + TILE - 1) // TILE) * ((height + TILE - 1) // TILE)
+    offsets = torch.empty(n_tiles + 1, dtype=torch.int32)
+    cap = _PAIRS_HINT[0] + _PAIRS_HINT[0] // 4 + 1024
+    for _ in range(2):
+        ids = torch.empty(cap, dtype=torch.int32)
+        pairs = lib.gs_tile_lists(rr.shape[0], m2.data_ptr(), rr.data_ptr(), dp.data_ptr(), width, height,
+                                  offsets.data_ptr(), ids.data_ptr(), cap)
+        if pairs < 0:
+            raise MemoryError("gs_tile_lists: out of memory")
+        if pairs <= cap:
+            break
+        cap = int(pairs)
+    _PAIRS_HINT[0] = int(pairs)
+    return offsets, ids[: max(int(pairs), 1)]
+
+
+def _tile_lists_reference(means2d: torch.Tensor, radii: torch.Tensor, depths: torch.Tensor, width: int, height: int):
+    """:func:`_tile_lists` step by step: :func:`depth_order`, then gs_bin's counting and filling passes."""
     lib = _lib()
     order = depth_order(radii, depths)
     m2 = means2d.detach().float().contiguous()
@@ -351,7 +393,7 @@ def _check(name: str, t: torch.Tensor, shape: tuple):
 
 
 def rasterize(means, quats, scales, opacities, colors, viewmat, K, width: int, height: int,
-              background=None, backend: str = "auto") -> dict:
+              background=None, backend: str = "auto", depth: bool = True) -> dict:
     """Render Gaussians into one camera (differentiable w.r.t. means, quats, scales, opacities, colors).
 
     Args:
@@ -365,12 +407,16 @@ def rasterize(means, quats, scales, opacities, colors, viewmat, K, width: int, h
         background: [D] colour behind the Gaussians (default black).
         backend: "cpu" (CPU tensors), "torch" (CPU or CUDA), "gsplat" (CUDA) or "auto"
             (:func:`resolve_backend` for the tensors' device: gsplat or torch on CUDA, cpu on CPU).
+        depth: whether to render the depth map. False (training: the loss reads colour only) gives
+            ``depth`` None and skips compositing the depth channel on the cpu and torch backends;
+            rgb, alpha and every gradient are the same as with depth (its channel is composited
+            independently of the others).
 
     Returns dict:
         rgb [H,W,D] composited colour plus (1 - alpha)·background;
         alpha [H,W,1] accumulated opacity;
         depth [H,W,1] expected camera-z depth (m) of the visible Gaussians, Σ w_i z_i / alpha (0 where
-        nothing is hit);
+        nothing is hit), or None when ``depth`` is False;
         means2d [N,2] projected centres (px; the trainer reads its gradient for densification) and
         radii [N,2] (px half-extents, 0 = not rendered). gsplat: its own tensors in its layout,
         [1,N,2] and [1,N,2] (gsplat < 1.5: [1,N]) unpacked, see :func:`_rasterize_gsplat`;
@@ -405,7 +451,8 @@ def rasterize(means, quats, scales, opacities, colors, viewmat, K, width: int, h
         if not means.is_cuda:
             raise ValueError(f"backend 'gsplat' needs CUDA tensors, got tensors on {means.device}; "
                              "use backend='cpu' or 'auto' on CPU")
-        return _rasterize_gsplat(means, quats, scales, opacities, colors, viewmat, K, width, height, bg)
+        out = _rasterize_gsplat(means, quats, scales, opacities, colors, viewmat, K, width, height, bg)
+        return out if depth else {**out, "depth": None}
     if backend == "cpu" and means.is_cuda:
         raise ValueError("backend 'cpu' (the C library) runs on CPU tensors; use 'gsplat', 'torch' or 'auto' for CUDA")
 
@@ -414,7 +461,8 @@ def rasterize(means, quats, scales, opacities, colors, viewmat, K, width: int, h
         proj = {"means2d": m2, "conics": cn, "depths": dp, "radii": rr}
     else:
         proj = project(means, quats, scales, opacities, viewmat, K, width, height)
-    color_depth = torch.cat([colors, proj["depths"][:, None]], -1)  # depth rides along as a channel
+    # depth rides along as a channel
+    color_depth = torch.cat([colors, proj["depths"][:, None]], -1) if depth else colors
     if backend == "cpu":
         offsets, ids = _tile_lists(proj["means2d"], proj["radii"], proj["depths"], width, height)
         img, alpha = _CompositeCPU.apply(proj["means2d"], proj["conics"], opacities, color_depth, proj["radii"], offsets,
@@ -422,11 +470,13 @@ def rasterize(means, quats, scales, opacities, colors, viewmat, K, width: int, h
     else:
         img, alpha = _composite_torch(proj["means2d"], proj["conics"], opacities, color_depth, proj["radii"],
                                       proj["depths"], width, height)
-    rgb, depth_sum = img[..., :D], img[..., D:]
+    rgb = img[..., :D] if depth else img
     if bg is not None:
         rgb = rgb + (1 - alpha) * bg
-    depth = torch.where(alpha > 0, depth_sum / alpha.clamp_min(1e-10), torch.zeros_like(alpha))
-    return {"rgb": rgb, "alpha": alpha, "depth": depth, "means2d": proj["means2d"], "radii": proj["radii"],
+    depth_map = None
+    if depth:
+        depth_map = torch.where(alpha > 0, img[..., D:] / alpha.clamp_min(1e-10), torch.zeros_like(alpha))
+    return {"rgb": rgb, "alpha": alpha, "depth": depth_map, "means2d": proj["means2d"], "radii": proj["radii"],
             "gaussian_ids": None}
 
 

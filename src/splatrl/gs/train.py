@@ -63,7 +63,8 @@ def ssim(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 
 class _PhotometricLossCPU(torch.autograd.Function):
     """:func:`photometric_loss_reference` by the C library (csrc/loss.c: separable SSIM blur, the
-    gradient computed with the loss); returns (loss, l1), differentiable w.r.t. pred."""
+    gradient computed with the loss, on the rasterizer's threads); returns (loss, l1),
+    differentiable w.r.t. pred."""
 
     @staticmethod
     def forward(ctx, pred, target, ssim_lambda):
@@ -75,16 +76,20 @@ class _PhotometricLossCPU(torch.autograd.Function):
         win = _window()
         rc = raster._lib().gs_photometric_loss(
             H, W, p.data_ptr(), t.data_ptr(), win.data_ptr(), win.numel() // 2, float(ssim_lambda), out.data_ptr(),
-            g_loss.data_ptr() if want else None, g_l1.data_ptr() if want else None)
+            g_loss.data_ptr() if want else None, g_l1.data_ptr() if want else None, raster._threads())
         if rc != 0:
             raise MemoryError("gs_photometric_loss: out of memory")
         ctx.save_for_backward(g_loss, g_l1)
+        ctx.set_materialize_grads(False)  # an unused output (l1, in training) gets no zeros multiplied in
         return out[0].float(), out[1].float()
 
     @staticmethod
     def backward(ctx, gl, gl1):
         g_loss, g_l1 = ctx.saved_tensors
-        return g_loss * gl + g_l1 * gl1, None, None
+        terms = [g * w for g, w in ((g_loss, gl), (g_l1, gl1)) if w is not None]
+        if not terms:
+            return None, None, None
+        return (terms[0] if len(terms) == 1 else terms[0] + terms[1]), None, None
 
 
 def photometric_loss_reference(pred: torch.Tensor, target: torch.Tensor, ssim_lambda: float):
@@ -166,14 +171,91 @@ def initial_model(views, cfg: GSConfig, rng: np.random.Generator) -> tuple[Gauss
 
 
 # ---------------------------------------------------------------------------------------- optimizer
-def make_optimizer(model: GaussianModel, cfg: GSConfig, extent: float) -> torch.optim.Adam:
+class FusedAdam(torch.optim.Adam):
+    """``torch.optim.Adam(..., fused=True)`` whose step on CPU float32 parameters is one call of the
+    C library for all parameter groups (csrc/adam.c, on the rasterizer's threads) instead of one
+    single-threaded torch kernel per group: the same arithmetic as torch's fused CPU kernel, the same
+    per-parameter state (``step``, ``exp_avg``, ``exp_avg_sq``), so ``state_dict`` / checkpoints and
+    the densifier's state surgery (:func:`_replace`) are unchanged. Anything the C step does not
+    cover (CUDA, other dtypes, amsgrad, maximize, weight decay, a closure, a tensor lr) runs
+    torch's step, which is also :meth:`step_reference`, the reference the tests compare against."""
+
+    def __init__(self, params, lr: float = 1e-3, betas=(0.9, 0.999), eps: float = 1e-8, **kw):
+        super().__init__(params, lr=lr, betas=betas, eps=eps, fused=True, **kw)
+
+    @torch.no_grad()
+    def step_reference(self, closure=None):
+        """torch.optim.Adam's own (fused) step."""
+        return super().step(closure)
+
+    def _c_step_applies(self) -> bool:
+        for group in self.param_groups:
+            if (group["amsgrad"] or group["maximize"] or group["weight_decay"] != 0 or group["capturable"]
+                    or group["differentiable"] or torch.is_tensor(group["lr"]) or torch.is_tensor(group["betas"][0])):
+                return False
+            for p in group["params"]:
+                if p.grad is None:
+                    continue
+                g = p.grad
+                if (p.is_cuda or p.dtype != torch.float32 or g.dtype != torch.float32 or g.is_sparse
+                        or not p.is_contiguous() or not g.is_contiguous() or g.shape != p.shape):
+                    return False
+                st = self.state.get(p)
+                if st and not all(st[k].is_contiguous() and st[k].dtype == torch.float32
+                                  for k in ("exp_avg", "exp_avg_sq")):
+                    return False
+        return True
+
+    @torch.no_grad()
+    def step(self, closure=None):
+        if closure is not None or not self._c_step_applies():
+            return super().step(closure)
+        cols = {k: [] for k in ("numel", "p", "g", "m", "v", "lr", "step", "beta1", "beta2", "eps")}
+        steps = []
+        for group in self.param_groups:
+            for p in group["params"]:
+                if p.grad is None:
+                    continue
+                st = self.state[p]
+                if len(st) == 0:  # lazy initialisation, as torch.optim.Adam._init_group (fused)
+                    st["step"] = torch.zeros((), dtype=torch.float32, device=p.device)
+                    st["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+                    st["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+                steps.append(st["step"])
+                b1, b2 = group["betas"]
+                for k, v in (("numel", p.numel()), ("p", p.data_ptr()), ("g", p.grad.data_ptr()),
+                             ("m", st["exp_avg"].data_ptr()), ("v", st["exp_avg_sq"].data_ptr()),
+                             ("lr", float(group["lr"])), ("beta1", float(b1)), ("beta2", float(b2)),
+                             ("eps", float(group["eps"]))):
+                    cols[k].append(v)
+        if not steps:
+            return None
+        torch._foreach_add_(steps, 1)  # as torch: the count is incremented before the update
+        cols["step"] = [float(s) for s in steps]
+        lib = raster._lib()
+        # one call per run of tensors that share betas and eps (in training: all of them)
+        i = 0
+        while i < len(steps):
+            j = i + 1
+            key = (cols["beta1"][i], cols["beta2"][i], cols["eps"][i])
+            while j < len(steps) and j - i < 64 and (cols["beta1"][j], cols["beta2"][j], cols["eps"][j]) == key:
+                j += 1
+            ints = np.array([cols[k][i:j] for k in ("numel", "p", "g", "m", "v")], dtype=np.int64)
+            dbls = np.array([cols["lr"][i:j], cols["step"][i:j]], dtype=np.float64)
+            lib.gs_adam_step(j - i, *(ints[r].ctypes.data for r in range(5)), dbls[0].ctypes.data,
+                             dbls[1].ctypes.data, *key, raster._threads())
+            i = j
+        return None
+
+
+def make_optimizer(model: GaussianModel, cfg: GSConfig, extent: float) -> FusedAdam:
     """Adam with one parameter group per parameter (named), at the 3DGS learning rates."""
     lrs = {"means": cfg.lr_means * extent, "log_scales": cfg.lr_scales, "quats": cfg.lr_quats,
            "opacity_logits": cfg.lr_opacities, "sh_dc": cfg.lr_color, "albedo_logits": cfg.lr_color,
            "sh_rest": cfg.lr_sh_rest, "normals": cfg.lr_normals, "sun_vis": cfg.lr_sun_vis,
            "specular_logits": cfg.lr_specular}
     groups = [{"params": [p], "lr": lrs[name], "name": name} for name, p in model.named_parameters()]
-    return torch.optim.Adam(groups, eps=1e-15, fused=True)
+    return FusedAdam(groups, eps=1e-15)
 
 
 def means_lr(cfg: GSConfig, extent: float, step: int) -> float:
@@ -317,7 +399,7 @@ def evaluate(model: GaussianModel, views) -> np.ndarray:
     with torch.no_grad():
         for i in range(len(views)):
             sun = np.zeros(3) if views.eclipse[i] else views.sun_dirs[i]
-            r = model.render(views.viewmats[i], views.Ks[i], views.width, views.height, sun)
+            r = model.render(views.viewmats[i], views.Ks[i], views.width, views.height, sun, depth=False)
             out[i] = psnr(r["rgb"].clamp(0, 1).cpu().numpy(), views.images[i])
     return out
 
@@ -431,7 +513,7 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True, checkpo
                     group["lr"] = means_lr(cfg, extent, it)
             if it % cfg.sh_degree_interval == 0:
                 model.active_sh_degree = min(model.active_sh_degree + 1, model.sh_degree)
-            out = model.render(views.viewmats[i], views.Ks[i], W, H, views.sun_dirs[i])
+            out = model.render(views.viewmats[i], views.Ks[i], W, H, views.sun_dirs[i], depth=False)
             if out["means2d"] is not None:
                 out["means2d"].retain_grad()
             target = images[i].to(device)
@@ -511,5 +593,5 @@ def _restore_model(model: GaussianModel, params: dict, device) -> None:
         setattr(model, name, torch.nn.Parameter(params[name].to(device)))
 
 
-__all__ = ["train", "evaluate", "CHECKPOINT_FILE", "checkpoint_digest", "ssim", "photometric_loss", "photometric_loss_reference", "backproject_depths", "initial_model", "Densifier",
+__all__ = ["train", "evaluate", "FusedAdam", "CHECKPOINT_FILE", "checkpoint_digest", "ssim", "photometric_loss", "photometric_loss_reference", "backproject_depths", "initial_model", "Densifier",
            "make_optimizer", "means_lr", "CURVE_COLUMNS", "SH_C0"]

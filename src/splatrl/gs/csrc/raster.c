@@ -24,6 +24,8 @@
 #include <omp.h>
 #endif
 
+#include "threads.h"
+
 #define TILE 16
 #define ALPHA_MIN (1.0f / 255.0f)
 #define ALPHA_MAX 0.999f
@@ -87,7 +89,7 @@ static inline v8f vexp(v8f x) {
 /* Threads for one parallel region. A num_threads clause, not omp_set_num_threads: torch shares
  * this OpenMP runtime (its bundled libgomp.so.1 satisfies our dependency), and setting the calling
  * thread's default would silently change the thread count of every later torch operation. */
-static int region_threads(int nthreads) {
+int gs_region_threads(int nthreads) {
 #ifdef _OPENMP
     return nthreads > 0 ? nthreads : omp_get_max_threads();
 #else
@@ -136,22 +138,11 @@ static inline uint32_t float_key(float f) {
     return (u & 0x80000000u) ? ~u : (u | 0x80000000u);
 }
 
-/*
- * Front-to-back order of the rendered Gaussians (radii > 0 on both axes) into order [n]: their
- * indices sorted by depth, ties by index, i.e. a stable sort (the result of raster.py's reference
- * `torch.argsort(depths[visible], stable=True)`). LSD radix sort on the depth bits, four 8-bit
- * passes, each skipped when all keys share that byte: linear time, no comparison sort.
- * Returns the number of rendered Gaussians (entries written), or -1 when out of memory.
- */
-int64_t gs_depth_order(int64_t n, const float *depths, const float *radii, int64_t *order) {
+/* Stable LSD radix sort of the rendered Gaussians (radii > 0 on both axes) by depth into order
+ * [n]; keys: scratch [2n], buf: scratch [n]. Returns how many were written. */
+static int64_t depth_sort(int64_t n, const float *depths, const float *radii, int64_t *order, uint32_t *keys,
+                          int64_t *buf) {
     int64_t m = 0;
-    uint32_t *keys = (uint32_t *)malloc(sizeof(uint32_t) * 2 * (size_t)(n > 0 ? n : 1));
-    int64_t *buf = (int64_t *)malloc(sizeof(int64_t) * (size_t)(n > 0 ? n : 1));
-    if (!keys || !buf) {
-        free(keys);
-        free(buf);
-        return -1;
-    }
     for (int64_t g = 0; g < n; ++g)
         if (radii[2 * g] > 0.0f && radii[2 * g + 1] > 0.0f) {
             keys[m] = float_key(depths[g]);
@@ -175,6 +166,25 @@ int64_t gs_depth_order(int64_t n, const float *depths, const float *radii, int64
         o_in = o_out, o_out = ot;
     }
     if (o_in != order) memcpy(order, o_in, sizeof(int64_t) * (size_t)m);
+    return m;
+}
+
+/*
+ * Front-to-back order of the rendered Gaussians (radii > 0 on both axes) into order [n]: their
+ * indices sorted by depth, ties by index, i.e. a stable sort (the result of raster.py's reference
+ * `torch.argsort(depths[visible], stable=True)`). LSD radix sort on the depth bits, four 8-bit
+ * passes, each skipped when all keys share that byte: linear time, no comparison sort.
+ * Returns the number of rendered Gaussians (entries written), or -1 when out of memory.
+ */
+int64_t gs_depth_order(int64_t n, const float *depths, const float *radii, int64_t *order) {
+    uint32_t *keys = (uint32_t *)malloc(sizeof(uint32_t) * 2 * (size_t)(n > 0 ? n : 1));
+    int64_t *buf = (int64_t *)malloc(sizeof(int64_t) * (size_t)(n > 0 ? n : 1));
+    if (!keys || !buf) {
+        free(keys);
+        free(buf);
+        return -1;
+    }
+    const int64_t m = depth_sort(n, depths, radii, order, keys, buf);
     free(keys);
     free(buf);
     return m;
@@ -239,7 +249,7 @@ typedef struct {
 
 /* Per-thread scratch kept across calls (OpenMP keeps its threads, so it is reused): allocating a
  * few MB afresh per call costs page faults that, measured, took longer than the arithmetic. */
-enum { SCRATCH_CACHE, SCRATCH_ACC, N_SCRATCH };
+enum { SCRATCH_CACHE, SCRATCH_ACC, SCRATCH_BIN, N_SCRATCH };
 static _Thread_local struct {
     void *p;
     size_t size;
@@ -253,6 +263,54 @@ static void *scratch(int slot, size_t bytes) {
         scratch_buf[slot].size = scratch_buf[slot].p ? bytes : 0;
     }
     return scratch_buf[slot].p;
+}
+
+/*
+ * gs_depth_order followed by both passes of gs_bin in one call, with the depth order and each
+ * Gaussian's tile range computed once (the two-call path computes the ranges twice and goes
+ * through Python between the steps); the same lists. Fills tile_offsets [n_tiles + 1] and, when
+ * the (tile, Gaussian) pairs fit the capacity `cap`, ids [pairs]. Returns the number of pairs (when
+ * it exceeds cap, ids is untouched: call again with a larger buffer), or -1 when out of memory.
+ */
+int64_t gs_tile_lists(int64_t n, const float *means2d, const float *radii, const float *depths, int width,
+                      int height, int32_t *tile_offsets, int32_t *ids, int64_t cap) {
+    const int tiles_x = (width + TILE - 1) / TILE, tiles_y = (height + TILE - 1) / TILE;
+    const int n_tiles = tiles_x * tiles_y;
+    const size_t nn = (size_t)(n > 0 ? n : 1);
+    /* order [n] int64, sort scratch [n] int64 (reused for the ranges) and keys [2n] uint32 */
+    char *mem = (char *)scratch(SCRATCH_BIN, nn * (2 * sizeof(int64_t) + 2 * sizeof(uint32_t)) + sizeof(int32_t) * (size_t)n_tiles);
+    if (!mem) return -1;
+    int64_t *order = (int64_t *)mem, *buf = order + nn;
+    uint32_t *keys = (uint32_t *)(buf + nn);
+    int32_t *cursor = (int32_t *)(keys + 2 * nn);
+    const int64_t m = depth_sort(n, depths, radii, order, keys, buf);
+    /* the tile ranges of the sorted Gaussians, packed as 4 x int16 (tiles_x, tiles_y < 2^15) into buf */
+    int16_t(*range)[4] = (int16_t(*)[4])buf;
+    if (tiles_x >= 32768 || tiles_y >= 32768) return -1;
+    memset(tile_offsets, 0, sizeof(int32_t) * (size_t)(n_tiles + 1));
+    for (int64_t k = 0; k < m; ++k) {
+        const int64_t g = order[k];
+        int tx0, tx1, ty0, ty1;
+        if (!tile_range(means2d[2 * g], means2d[2 * g + 1], radii[2 * g], radii[2 * g + 1], width, height, &tx0,
+                        &tx1, &ty0, &ty1)) {
+            range[k][0] = -1;
+            continue;
+        }
+        range[k][0] = (int16_t)tx0, range[k][1] = (int16_t)tx1, range[k][2] = (int16_t)ty0, range[k][3] = (int16_t)ty1;
+        for (int ty = ty0; ty <= ty1; ++ty)
+            for (int tx = tx0; tx <= tx1; ++tx) tile_offsets[ty * tiles_x + tx + 1] += 1;
+    }
+    for (int t = 0; t < n_tiles; ++t) tile_offsets[t + 1] += tile_offsets[t];
+    const int64_t total = tile_offsets[n_tiles];
+    if (total > cap || ids == NULL) return total;
+    memcpy(cursor, tile_offsets, sizeof(int32_t) * (size_t)n_tiles);
+    for (int64_t k = 0; k < m; ++k) {
+        if (range[k][0] < 0) continue;
+        const int32_t g = (int32_t)order[k];
+        for (int ty = range[k][2]; ty <= range[k][3]; ++ty)
+            for (int tx = range[k][0]; tx <= range[k][1]; ++tx) ids[cursor[ty * tiles_x + tx]++] = g;
+    }
+    return total;
 }
 
 static int cache_alloc(TileCache *tc, int count, int C) {
@@ -387,7 +445,7 @@ int gs_forward(int64_t n, int C, const float *means2d, const float *radii, const
     const int tiles_x = (width + TILE - 1) / TILE, tiles_y = (height + TILE - 1) / TILE;
     const int n_tiles = tiles_x * tiles_y;
     int failed = 0;
-    const int nth = region_threads(nthreads);
+    const int nth = gs_region_threads(nthreads);
 #pragma omp parallel for schedule(dynamic, 1) reduction(| : failed) num_threads(nth)
     for (int t = 0; t < n_tiles; ++t) {
         const int start = tile_offsets[t], count = tile_offsets[t + 1] - start;
@@ -402,8 +460,11 @@ int gs_forward(int64_t n, int C, const float *means2d, const float *radii, const
         for (int y = y0; y < y0 + TILE && y < height; ++y) {
             const int32_t *row = tc.row_ids + tc.row_start[y - y0], nr = tc.row_start[y - y0 + 1] - tc.row_start[y - y0];
             for (int xg = x0; xg < x0 + TILE && xg < width; xg += LANES) {
-                /* C = 4 (colour + depth, as in training) as a constant: accumulators in registers */
-                if (C == 4)
+                /* C = 3 (colour, as in training) and 4 (colour + depth) as constants: accumulators
+                 * in registers */
+                if (C == 3)
+                    forward_group(&tc, row, nr, count, 3, xg, y, width, out_img, out_T, out_last);
+                else if (C == 4)
                     forward_group(&tc, row, nr, count, 4, xg, y, width, out_img, out_T, out_last);
                 else
                     forward_group(&tc, row, nr, count, C, xg, y, width, out_img, out_T, out_last);
@@ -486,7 +547,7 @@ int gs_backward(int64_t n, int C, const float *means2d, const float *radii, cons
     float *slots = (float *)malloc(sizeof(float) * (size_t)(pairs > 0 ? pairs : 1) * K); /* all written below */
     if (!slots) return -1;
     int failed = 0;
-    const int nth = region_threads(nthreads);
+    const int nth = gs_region_threads(nthreads);
 #pragma omp parallel for schedule(dynamic, 1) reduction(| : failed) num_threads(nth)
     for (int t = 0; t < n_tiles; ++t) {
         const int start = tile_offsets[t], count = tile_offsets[t + 1] - start;
@@ -505,7 +566,9 @@ int gs_backward(int64_t n, int C, const float *means2d, const float *radii, cons
         for (int y = y0; y < y0 + TILE && y < height; ++y) {
             const int32_t *row = tc.row_ids + tc.row_start[y - y0], nr = tc.row_start[y - y0 + 1] - tc.row_start[y - y0];
             for (int xg = x0; xg < x0 + TILE && xg < width; xg += LANES) {
-                if (C == 4) /* as in forward_group */
+                if (C == 3) /* as in forward_group */
+                    backward_group(&tc, row, nr, 3, acc, xg, y, width, out_T, out_last, grad_img, grad_alpha);
+                else if (C == 4)
                     backward_group(&tc, row, nr, 4, acc, xg, y, width, out_T, out_last, grad_img, grad_alpha);
                 else
                     backward_group(&tc, row, nr, C, acc, xg, y, width, out_T, out_last, grad_img, grad_alpha);
@@ -584,16 +647,21 @@ static void proj_state(const Camera *cam, const float *m, const float *q, const 
 
 /* cam: [R(9), t(3), fx, fy, cx, cy, lim_xn, lim_xp, lim_yn, lim_yp, near, eps2d] (22 floats).
  * Outputs: means2d [n,2], conics [n,3], depths [n], radii [n,2] (0 where culled). */
+int gs_project_state_floats(void) { return (int)(sizeof(ProjState) / sizeof(float)); }
+
+/* state: NULL, or [n, gs_project_state_floats()] floats that receive each Gaussian's ProjState for
+ * gs_project_backward (which otherwise recomputes it). */
 void gs_project_forward(int64_t n, const float *cam_params, const float *means, const float *quats,
                         const float *scales, const float *opac, float *means2d, float *conics,
-                        float *depths, float *radii, int nthreads) {
+                        float *depths, float *radii, float *state, int nthreads) {
     Camera cam;
     memcpy(&cam, cam_params, sizeof(Camera));
-    const int nth = region_threads(nthreads);
+    const int nth = gs_region_threads(nthreads);
 #pragma omp parallel for schedule(static) num_threads(nth)
     for (int64_t g = 0; g < n; ++g) {
         ProjState st;
         proj_state(&cam, means + 3 * g, quats + 4 * g, scales + 3 * g, &st);
+        if (state) memcpy((ProjState *)state + g, &st, sizeof st);
         const float a = st.j0[0] * st.j0[0] + st.j0[1] * st.j0[1] + st.j0[2] * st.j0[2] + cam.eps2d;
         const float b = st.j0[0] * st.j1[0] + st.j0[1] * st.j1[1] + st.j0[2] * st.j1[2];
         const float c = st.j1[0] * st.j1[0] + st.j1[1] * st.j1[1] + st.j1[2] * st.j1[2] + cam.eps2d;
@@ -617,20 +685,24 @@ void gs_project_forward(int64_t n, const float *cam_params, const float *means, 
     }
 }
 
-/* Gradients w.r.t. means [n,3], quats [n,4], scales [n,3] from those w.r.t. the outputs. */
+/* Gradients w.r.t. means [n,3], quats [n,4], scales [n,3] from those w.r.t. the outputs. state: the
+ * forward's (gs_project_forward with the same inputs), or NULL to recompute it here. */
 void gs_project_backward(int64_t n, const float *cam_params, const float *means, const float *quats,
-                         const float *scales, const float *g_means2d, const float *g_conics,
+                         const float *scales, const float *state, const float *g_means2d, const float *g_conics,
                          const float *g_depths, float *g_means, float *g_quats, float *g_scales,
                          int nthreads) {
     Camera cam;
     memcpy(&cam, cam_params, sizeof(Camera));
     const float *R = cam.R;
-    const int nth = region_threads(nthreads);
+    const int nth = gs_region_threads(nthreads);
 #pragma omp parallel for schedule(static) num_threads(nth)
     for (int64_t g = 0; g < n; ++g) {
         ProjState st;
         const float *s = scales + 3 * g, *q = quats + 4 * g;
-        proj_state(&cam, means + 3 * g, q, s, &st);
+        if (state)
+            memcpy(&st, (const ProjState *)state + g, sizeof st);
+        else
+            proj_state(&cam, means + 3 * g, q, s, &st);
         const float *j0 = st.j0, *j1 = st.j1;
         const float a = j0[0] * j0[0] + j0[1] * j0[1] + j0[2] * j0[2] + cam.eps2d;
         const float b = j0[0] * j1[0] + j0[1] * j1[1] + j0[2] * j1[2];
