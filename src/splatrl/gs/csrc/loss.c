@@ -15,7 +15,7 @@
 #define SSIM_C1 (0.01f * 0.01f)
 #define SSIM_C2 (0.03f * 0.03f)
 
-/* Scratch kept across calls on the calling thread: a fresh megabyte per call costs page faults. */
+/* Scratch kept across calls on the calling thread (1.3 MB at 128x128): no call allocates. */
 static _Thread_local struct {
     float *p;
     size_t size;
