@@ -203,3 +203,26 @@ def test_c_library_exports_the_fast_path_entry_points():
     for name in ("gs_adam_step", "gs_tile_lists", "gs_project_state_floats"):
         assert hasattr(lib, name)
     assert lib.gs_project_state_floats() > 0
+
+
+@pytest.mark.parametrize("radii_cols", [2, 1])  # [N,2] (cpu, gsplat >= 1.5) and [1,N] (older gsplat)
+def test_densifier_statistics_equal_the_whole_row_reductions(radii_cols):
+    from splatrl.gs.config import GSConfig
+    from splatrl.gs.train import Densifier
+
+    n, g = 3000, torch.Generator().manual_seed(0)
+    d = Densifier(GSConfig.from_dict({}), 1.0, n)
+    sums, counts, radius = torch.zeros(n), torch.zeros(n), torch.zeros(n)
+    for _ in range(3):
+        m2 = torch.zeros(n, 2, requires_grad=True)
+        m2.grad = torch.randn(n, 2, generator=g) * 1e-3
+        radii = torch.rand(n, 2, generator=g) * 4 * (torch.rand(n, 2, generator=g) > 0.2)
+        radii = radii if radii_cols == 2 else radii[:, :1].reshape(1, n)
+        d.observe({"means2d": m2, "radii": radii}, 64, 48)
+        r = radii.reshape(n, -1).float()
+        visible = (r > 0).all(-1)
+        gn = (m2.grad * torch.tensor([32.0, 24.0])).norm(dim=-1)
+        sums += torch.where(visible, gn, torch.zeros_like(gn))
+        counts += visible.float()
+        radius = torch.maximum(radius, r.max(-1).values)
+    assert torch.equal(d.grad_sum, sums) and torch.equal(d.count, counts) and torch.equal(d.max_radius, radius)

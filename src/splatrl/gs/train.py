@@ -323,11 +323,14 @@ class Densifier:
                              f"the {n} Gaussians the statistics track (packed output needs gaussian_ids)")
         g = g.reshape(n, 2)  # gsplat unpacked: [1, N, 2] (one camera)
         radii = out["radii"].reshape(n, -1).float()
-        visible = (radii > 0).all(-1)
+        # per-column ops instead of .all(-1) / .max(-1) over the short last axis (same values, several
+        # times faster on CPU)
+        r0, r1 = radii.unbind(-1) if radii.shape[1] == 2 else (radii[:, 0], radii[:, 0])
+        visible = (r0 > 0) & (r1 > 0)
         gn = (g * torch.tensor([width / 2.0, height / 2.0], device=g.device)).norm(dim=-1)
         self.grad_sum += torch.where(visible, gn, torch.zeros_like(gn))
         self.count += visible.float()
-        self.max_radius = torch.maximum(self.max_radius, radii.max(-1).values)
+        self.max_radius = torch.maximum(self.max_radius, torch.maximum(r0, r1))
 
     def step(self, model: GaussianModel, opt, it: int, gen: torch.Generator) -> None:
         """Hook after the optimizer step of iteration ``it`` (1-based). As in 3DGS, densification,
