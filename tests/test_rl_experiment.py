@@ -15,7 +15,7 @@ from splatrl.rl.captures import angular_overlap, image_measures
 from splatrl.rl.config import PPOConfig
 from splatrl.rl.train import evaluate, make_env_factory, random_policy, reachable_waypoints, train_policy
 from splatrl.stages.control import random_views
-from splatrl.stages.rollout import _policy_with_completion_rule
+from splatrl.stages.rollout import _policy_with_completion_rule, check_budget
 
 
 def test_random_views_are_lit_mutually_novel_and_seeded():
@@ -129,3 +129,18 @@ def test_policy_training_is_byte_reproducible(tmp_path):
     loaded = PPO.load(tmp_path / "a.zip", device="cpu")
     obs = make_env().reset(seed=1)[0]
     assert np.array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+
+
+def test_shortfall_rule_fails_or_records(capsys):
+    check_budget(31, 31, "fail", "unused")  # the full budget passes either way
+    with pytest.raises(RuntimeError, match=r"made 24 of 31.*no capture set is written \(rollout.shortfall: fail\)"):
+        check_budget(24, 31, "fail", "made 24 of 31")
+    check_budget(24, 31, "record", "made 24 of 31")
+    assert "writing the 24 captures" in capsys.readouterr().out
+    with pytest.raises(RuntimeError, match="record"):
+        check_budget(0, 31, "record", "made 0 of 31")  # nothing to refine on
+    from splatrl.config import ConfigError
+    from splatrl.rl.config import RolloutConfig
+
+    with pytest.raises(ConfigError, match="shortfall"):
+        RolloutConfig(shortfall="ignore")

@@ -256,3 +256,18 @@ def test_batch_statistics_equal_rliables():
         assert iqm_along(x)[i] == pytest.approx(metrics.aggregate_iqm(x[i][:, None]))
         assert poi_along(x, y)[i] == pytest.approx(metrics.probability_of_improvement(x[i][:, None], y[i][:, None]))
     assert poi_along(y, y)[0] == pytest.approx(0.5)
+
+
+def test_summary_lists_captures_per_seed_and_names_shortfalls(tmp_path):
+    inputs = {f"table1_seed{s}": write_table(tmp_path / f"t{s}", s) for s in (0, 1, 2)}
+    for s, n in ((0, 55), (1, 62), (2, 62)):
+        t = pd.read_csv(inputs[f"table1_seed{s}"] / "table1.csv")
+        t.loc[t["row"] == "splatrl_62", "captures"] = n
+        t.to_csv(inputs[f"table1_seed{s}"] / "table1.csv", index=False)
+    out = tmp_path / "out"
+    out.mkdir()
+    sweep_summary.run({"sweep": {**SWEEP, "seeds": [0, 1, 2]}}, inputs, out)
+    md = (out / "summary.md").read_text()
+    assert "## Captures per seed" in md and "splatrl_62 at seed 0 (55 of 62)" in md
+    counts = pd.read_csv(out / "captures.csv", index_col=0)
+    assert counts.loc["splatrl_62", "0"] == 55 and counts.loc["coverage_31", "1"] == 31

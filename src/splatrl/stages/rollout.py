@@ -47,6 +47,17 @@ def _policy_with_completion_rule(model, env, time_limit_s: float):
     return act
 
 
+def check_budget(n_ok: int, budget: int, shortfall: str, why: str) -> None:
+    """The shortfall rule (:attr:`RolloutConfig.shortfall`) for a rollout with ``n_ok`` of
+    ``budget`` captures: raise RuntimeError(``why``) under ``fail`` or with no capture at all;
+    under ``record`` print a warning and return (the stage writes what it got)."""
+    if n_ok >= budget:
+        return
+    if shortfall == "fail" or n_ok == 0:
+        raise RuntimeError(f"{why}; no capture set is written (rollout.shortfall: {shortfall})")
+    print(f"warning: {why}; rollout.shortfall is 'record': writing the {n_ok} captures", flush=True)
+
+
 def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     from stable_baselines3 import PPO
 
@@ -79,12 +90,11 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     attempts = res.captures
     ok = attempts[attempts["success"].astype(bool)] if len(attempts) else attempts
     if len(ok) < ecfg.budget:
-        why = (f"rollout[{kind}, iteration {iteration}]: the policy made {len(ok)} of {ecfg.budget} successful captures "
-               f"before the episode ended by '{res.event}' at {res.decisions['time_s'].iloc[-1] / env.period_s:.2f} "
-               f"orbits (time limit {ecfg.max_orbits} orbits + {rcfg.extra_orbits} with forced captures)")
-        if rcfg.shortfall == "fail" or len(ok) == 0:
-            raise RuntimeError(f"{why}; no capture set is written (rollout.shortfall: {rcfg.shortfall})")
-        print(f"warning: {why}; rollout.shortfall is 'record': writing the {len(ok)} captures", flush=True)
+        check_budget(len(ok), ecfg.budget, rcfg.shortfall,
+                     f"rollout[{kind}, iteration {iteration}]: the policy made {len(ok)} of {ecfg.budget} successful "
+                     f"captures before the episode ended by '{res.event}' at "
+                     f"{res.decisions['time_s'].iloc[-1] / env.period_s:.2f} orbits (time limit {ecfg.max_orbits} "
+                     f"orbits + {rcfg.extra_orbits} with forced captures)")  # fmt: skip
     dv_steps = np.linalg.norm(dec[["dv_x", "dv_y", "dv_z"]].to_numpy(), axis=1)
     dv_before = np.concatenate([[0.0], np.cumsum(dv_steps)])[ok["step"].to_numpy()]  # the capture precedes the burn
     pos = ok[["x", "y", "z"]].to_numpy()
