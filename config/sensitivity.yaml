@@ -6,7 +6,7 @@
 # admits), and each setting of `run` (null: all) the whole experiment at each seed. Stages a setting
 # does not change keep their content keys, so they are shared with the base experiment, the seed
 # sweep and the other settings (e.g. coverage_sun_90 reruns only what the coverage rule reaches).
-# On 2 cores each setting costs about 3 x 18 min at config/sweep.yaml's scale; on a cluster they
+# On 2 cores each setting costs up to 3 x ~10 CPU-minutes at config/sweep.yaml's scale; on a cluster they
 # all run at once (docs/cluster.md). To run a subset here, list it in an extra overlay, e.g.
 #   printf 'sensitivity:\n  run: [default, coverage_sun_90]\n' > /tmp/run.yaml
 #   snakemake --cores 2 sensitivity --configfile config/sweep.yaml config/sensitivity.yaml /tmp/run.yaml
