@@ -136,6 +136,7 @@ ppo:                          # sMDP PPO (paper: "Proximal Policy Optimization";
 rollout:                      # paper: "Matched-Budget Rollout and Reconstruction Update"
   extra_orbits: 10.0          # completion rule if a policy has not used its 31 captures by the time limit
   dense_dt_s: 10.0            # trajectory sampling for figures
+  shortfall: fail             # short of the budget even after the completion rule: fail (default) | record
 
 refine:                       # paper: matched refinement settings for every refined model
   iterations: null            # null: gs.iterations (the coarse count)

@@ -28,6 +28,10 @@ psnr_grid:
 ppo:
   total_timesteps: 300000     # 600k -> 300k decisions per policy: 3 policies per seed at ~1.7 min instead of ~3.5
 
+rollout:                      # a rollout short of its budget after the completion rule is recorded, not fatal: measured
+  shortfall: record           # at this scale, seed 0's iteration-2 policy took 24 of 31 captures and then no novel view
+                              # in 10 or 40 extra orbits; Table 1 and the summary show the capture counts
+
 mesh:
   voxel_size: 0.0067          # x D = 11.9 mm: about half the 96-px pixel footprint at the target, as 0.005 is at 128 px
   truncation: 0.02            # x D, 3 voxels as in the default

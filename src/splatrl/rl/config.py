@@ -60,3 +60,9 @@ class RolloutConfig(Section):
     view is taken whenever one comes; such captures are counted as ``forced`` in the outputs."""
     dense_dt_s: float = 10.0
     """Sampling interval [s] of the written trajectory (trajectory.csv)."""
+    shortfall: str = "fail"
+    """What a rollout does when even the completion rule leaves it short of the budget: ``fail``
+    (the stage fails and says why; matched budgets are the comparison's premise) or ``record``
+    (it writes the captures it got and records ``shortfall`` = budget − captures in metrics.json;
+    Table 1's captures column shows the count, and a sweep's summary lists such seeds). A sweep
+    uses ``record`` so one policy's failure at one seed is measured, not fatal to the others."""

@@ -190,10 +190,11 @@ properties:
     description: The deterministic evaluation episode whose captures refine the GS model (splatrl.rl.config.RolloutConfig).
     type: object
     additionalProperties: false
-    required: [extra_orbits, dense_dt_s]
+    required: [extra_orbits, dense_dt_s, shortfall]
     properties:
       extra_orbits: {type: number, minimum: 0}
       dense_dt_s: {type: number, exclusiveMinimum: 0}
+      shortfall: {enum: [fail, record]}
   refine:
     description: GS refinement on the coarse set plus policy captures; every other setting is the gs section's.
     type: object

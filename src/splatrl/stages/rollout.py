@@ -79,10 +79,12 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     attempts = res.captures
     ok = attempts[attempts["success"].astype(bool)] if len(attempts) else attempts
     if len(ok) < ecfg.budget:
-        raise RuntimeError(
-            f"rollout[{kind}, iteration {iteration}]: the policy made {len(ok)} of {ecfg.budget} successful captures "
-            f"before the episode ended by '{res.event}' at {res.decisions['time_s'].iloc[-1] / env.period_s:.2f} orbits "
-            f"(time limit {ecfg.max_orbits} orbits + {rcfg.extra_orbits} with forced captures); no capture set is written")
+        why = (f"rollout[{kind}, iteration {iteration}]: the policy made {len(ok)} of {ecfg.budget} successful captures "
+               f"before the episode ended by '{res.event}' at {res.decisions['time_s'].iloc[-1] / env.period_s:.2f} "
+               f"orbits (time limit {ecfg.max_orbits} orbits + {rcfg.extra_orbits} with forced captures)")
+        if rcfg.shortfall == "fail" or len(ok) == 0:
+            raise RuntimeError(f"{why}; no capture set is written (rollout.shortfall: {rcfg.shortfall})")
+        print(f"warning: {why}; rollout.shortfall is 'record': writing the {len(ok)} captures", flush=True)
     dv_steps = np.linalg.norm(dec[["dv_x", "dv_y", "dv_z"]].to_numpy(), axis=1)
     dv_before = np.concatenate([[0.0], np.cumsum(dv_steps)])[ok["step"].to_numpy()]  # the capture precedes the burn
     pos = ok[["x", "y", "z"]].to_numpy()
@@ -107,7 +109,8 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     first = dec.iloc[0]
     write_json(out / "metrics.json", {
         "kind": kind, "iteration": iteration, "seed": seed, "event": res.event,
-        "n_captures": int(len(table)), "n_requests": int(len(attempts)), "n_decisions": int(len(dec)),
+        "n_captures": int(len(table)), "budget": int(ecfg.budget), "shortfall": int(ecfg.budget - len(table)),
+        "n_requests": int(len(attempts)), "n_decisions": int(len(dec)),
         "delta_v_used": res.delta_v_used, "delta_v_total": res.delta_v_used + dv_offset,
         "start_time_s": t_offset, "end_time_s": end_s, "duration_s": end_s - t_offset,
         "duration_orbits": (end_s - t_offset) / env.period_s,

@@ -50,8 +50,39 @@ def _f(v, digits: int = 4) -> str:
     return f"{v:.{digits}g}"
 
 
-def summary_markdown(models: pd.DataFrame, comps: pd.DataFrame, seeds: list[int], cfg: SweepConfig) -> str:
-    """``summary.md``: the per-model table of each metric, the comparison tables and the sentences."""
+def capture_counts(folders: dict[int, Path]) -> pd.DataFrame:
+    """Captures per Table 1 row (index) and seed (columns) from each seed's ``table1.csv``; rows
+    without captures (coarse, ground-truth floor) are left out."""
+    cols = {}
+    for seed, folder in sorted(folders.items()):
+        t = pd.read_csv(Path(folder) / "table1.csv").set_index("row")
+        cols[seed] = t["captures"]
+    counts = pd.DataFrame(cols)
+    return counts[(counts.fillna(0) > 0).any(axis=1)]
+
+
+def captures_markdown(counts: pd.DataFrame) -> list[str]:
+    """The captures table of ``summary.md``, saying which seeds fell short of the others' count."""
+    lines = ["## Captures per seed", "",
+             "Images each refined model was trained on beyond the coarse set. A count below the row's "
+             "largest is a rollout short of its budget (rollout.shortfall: record): that seed's model had "
+             "fewer images, which favours the other side of any comparison it enters.", "",
+             "| Model | " + " | ".join(f"seed {s}" for s in counts.columns) + " |",
+             "|---|" + "---|" * len(counts.columns)]  # fmt: skip
+    short = []
+    for row, vals in counts.iterrows():
+        full = vals.max()
+        lines.append(f"| {row} | " + " | ".join("–" if pd.isna(v) else (f"**{int(v)}**" if v < full else f"{int(v)}")
+                                                for v in vals) + " |")  # fmt: skip
+        short += [f"{row} at seed {s} ({int(v)} of {int(full)})" for s, v in vals.items() if pd.notna(v) and v < full]
+    lines += ["", ("Short of the budget: " + "; ".join(short) + ".") if short else "Every seed used the full budget.", ""]
+    return lines
+
+
+def summary_markdown(models: pd.DataFrame, comps: pd.DataFrame, seeds: list[int], cfg: SweepConfig,
+                     counts: pd.DataFrame | None = None) -> str:
+    """``summary.md``: the per-model table of each metric, the comparison tables, the sentences and
+    (with ``counts``) the captures per seed."""
     n = len(seeds)
     pct = f"{100 * cfg.confidence:g}%"
     lines = [f"# Seed sweep: {n} seeds ({', '.join(map(str, seeds))})", "",
@@ -95,6 +126,8 @@ def summary_markdown(models: pd.DataFrame, comps: pd.DataFrame, seeds: list[int]
                          f"{r.win_rate:.2f} | {r.wins} / {r.losses} / {r.ties} | {r.wilcoxon_p:.3g} | {r.poi:.2f} | "
                          f"[{_f(r.poi_ci_low, 2)}, {_f(r.poi_ci_high, 2)}] |")  # fmt: skip
         lines += [""] + [f"- {v}" for v in sub["verdict"]] + [""]
+    if counts is not None:
+        lines += captures_markdown(counts)
     return "\n".join(lines)
 
 
@@ -161,7 +194,9 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     comps.to_csv(out / "comparisons.csv", index=False, float_format="%.6g")
     paired.to_csv(out / "paired_differences.csv", index=False, float_format="%.9g")
     seeds = sorted(folders)
-    (out / "summary.md").write_text(summary_markdown(models, comps, seeds, scfg))
+    counts = capture_counts(folders)
+    counts.to_csv(out / "captures.csv", float_format="%.0f")
+    (out / "summary.md").write_text(summary_markdown(models, comps, seeds, scfg, counts))
     plot_sweep(long, models, out / "sweep_summary.png", scfg.confidence)
     write_json(out / "metrics.json", {"seeds": seeds, "n_seeds": len(seeds), "n_comparisons": int(len(comps)),
                                       "smallest_wilcoxon_p": smallest_wilcoxon_p(len(seeds))})  # fmt: skip
