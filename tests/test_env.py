@@ -308,3 +308,15 @@ def test_env_eclipse_and_sun_agree_with_orbit_module(orbit):
         lit = not in_eclipse(nu, oc.altitude_m, oc.sun_longitude, oc.sun_elevation)
         assert obs[12] == float(lit)
         np.testing.assert_allclose(obs[9:12], sun_direction_body(nu, oc.sun_longitude, oc.sun_elevation), atol=1e-6)
+
+
+def test_default_prior_views_make_their_directions_not_novel():
+    env = E.SplatRLInspectionEnv()
+    env.default_prior_views = np.array([[0.0, 1.0, 0.0]])
+    obs, _ = reset_at(env, [0.0, 120.0, 0.0, 0.0, 0.0, 0.0])  # looking along +y, already taken
+    assert obs[13] == 0.0
+    _, reward, _, _, info = env.step(act(u_cap=CAPTURE))
+    assert not info["capture"]["novel"] and reward == 0.0 and info["n_captures"] == 0
+    # A reset option overrides the default; an empty one clears it.
+    obs, _ = env.reset(options={"state": [0.0, 120.0, 0.0, 0.0, 0.0, 0.0], "prior_views": np.zeros((0, 3))})
+    assert obs[13] == 1.0

@@ -157,3 +157,30 @@ def test_iteration2_warm_start_changes_only_the_second_iteration(base_config):
     changed = {n for n in on if on[n].key != off[n].key}
     assert {"train_policy_splatrl_2", "rollout_splatrl_2", "refine_splatrl_62", "table1"} <= changed
     assert not changed & {"train_policy_splatrl_1", "rollout_splatrl_1", "refine_splatrl_31", "refine_coverage_31"}
+
+
+def test_iteration2_prior_views_wires_the_first_rollout_into_the_second_training(base_config):
+    on = plan(deep_update(base_config, {"iteration2": {"prior_views": True}}))
+    off = plan(deep_update(base_config, {"iteration2": {"prior_views": False}}))
+    assert on["train_policy_splatrl_2"].inputs["previous"].key == on["rollout_splatrl_1"].key
+    assert "previous" not in off["train_policy_splatrl_2"].inputs
+    changed = {n for n in on if on[n].key != off[n].key}
+    assert {"train_policy_splatrl_2", "rollout_splatrl_2", "refine_splatrl_62"} <= changed
+    assert not changed & {"train_policy_splatrl_1", "rollout_splatrl_1", "refine_splatrl_31", "train_policy_coverage"}
+
+
+def test_policy_env_factory_starts_episodes_with_the_previous_views(tmp_path):
+    import numpy as np
+    import pandas as pd
+
+    from splatrl.rl.train import previous_views, with_prior_views
+    from splatrl.env import inspection as E
+
+    prev = tmp_path / "rollout"
+    prev.mkdir()
+    pd.DataFrame({"view_x": [0.0, 1.0], "view_y": [1.0, 0.0], "view_z": [0.0, 0.0]}).to_csv(prev / "captures.csv")
+    views = previous_views(prev)
+    env = with_prior_views(lambda: E.SplatRLInspectionEnv(), views)()
+    np.testing.assert_array_equal(env.default_prior_views, views)
+    obs, _ = env.reset(options={"state": [0.0, 120.0, 0.0, 0.0, 0.0, 0.0]})
+    assert obs[13] == 0.0  # +y was a previous view

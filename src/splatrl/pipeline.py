@@ -131,7 +131,7 @@ STAGES: dict[str, Stage] = {
             "train_policy",
             reads=("env", "orbit", "coverage", "ppo", "seed"),
             inputs=(),
-            optional=("reward_model", "dataset", "init_policy"),
+            optional=("reward_model", "dataset", "init_policy", "previous"),
             unread_by_kind=(("splatrl", ("coverage",)),),
             doc="sMDP PPO policy of one kind (splatrl: reward_model; coverage: dataset), curves, evaluation",
         ),
@@ -496,6 +496,8 @@ def experiment(cfg: dict, jobs: dict[str, Job]) -> None:
     jobs["psnr_grid_splatrl_31"] = make_job("psnr_grid", cfg, gs=jobs["refine_splatrl_31"], **common)
     jobs["reward_model_splatrl_31"] = make_job("reward_model", cfg, psnr_grid=jobs["psnr_grid_splatrl_31"])
     warm = {"init_policy": jobs["train_policy_splatrl_1"]} if _get(cfg, "iteration2.warm_start") else {}
+    if _get(cfg, "iteration2.prior_views"):  # train in the deployment condition: iteration 1's views already taken
+        warm["previous"] = jobs["rollout_splatrl_1"]
     jobs["train_policy_splatrl_2"] = make_job("train_policy", cfg, {"kind": "splatrl", "iteration": 2},
                                               reward_model=jobs["reward_model_splatrl_31"], **warm)
     jobs["rollout_splatrl_2"] = make_job("rollout", cfg, {"kind": "splatrl", "iteration": 2},

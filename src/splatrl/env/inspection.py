@@ -47,7 +47,8 @@ from ``init_velocity`` ("drift_free": [0, −2 n x0, 0], the no-drift HCW condit
 isotropic Gaussian noise of ``init_velocity_sigma_mps`` per axis; true anomaly uniform in [0, 2π).
 ``reset(options={"state": [6], "true_anomaly": ν})`` fixes either (for tests and evaluation);
 ``options={"prior_views": [P,3]}`` adds earlier view directions (e.g. a previous rollout's
-captures) that count for novelty but not against the budget.
+captures) that count for novelty but not against the budget; ``env.default_prior_views`` gives
+every reset without that option the same ones.
 """
 
 from __future__ import annotations
@@ -100,6 +101,9 @@ class InspectionEnv(gym.Env):
         super().__init__()
         self.cfg: EnvConfig = _config(EnvConfig, config)
         self.orbit_cfg: OrbitConfig = _config(OrbitConfig, orbit)
+        self.default_prior_views: np.ndarray | None = None
+        """[P, 3] view directions every reset without a ``prior_views`` option starts with (None:
+        none), e.g. an iteration-2 policy trained in its deployment condition."""
         cfg = self.cfg
         self.n = mean_motion(self.orbit_cfg.altitude_m)
         self.period_s = TWO_PI / self.n
@@ -247,8 +251,8 @@ class InspectionEnv(gym.Env):
         if unknown:
             raise KeyError(f"unknown reset option(s) {unknown}; valid: ['prior_views', 'state', 'true_anomaly']")
         self._prior = None
-        if options.get("prior_views") is not None:
-            prior = np.asarray(options["prior_views"], dtype=np.float64).reshape(-1, 3)
+        if options.get("prior_views", self.default_prior_views) is not None:
+            prior = np.asarray(options.get("prior_views", self.default_prior_views), dtype=np.float64).reshape(-1, 3)
             norms = np.linalg.norm(prior, axis=1, keepdims=True)
             if not np.all(np.isfinite(prior)) or np.any(norms == 0):
                 raise ValueError("reset option 'prior_views' must be finite non-zero [P, 3] directions")

@@ -293,9 +293,31 @@ def make_env_factory(cfg: Mapping, kind: str, reward_map=None, initial_inspected
     return lambda: make_inspection_env(cfg, kind, reward_map=reward_map, initial_inspected=initial_inspected)
 
 
+def with_prior_views(make_env: Callable[[], InspectionEnv], views: np.ndarray) -> Callable[[], InspectionEnv]:
+    """``make_env`` whose envs start every episode with ``views`` [P, 3] in their novelty buffer
+    (:attr:`InspectionEnv.default_prior_views`)."""
+    views = np.asarray(views, dtype=np.float64).reshape(-1, 3)
+
+    def make():
+        env = make_env()
+        env.default_prior_views = views
+        return env
+
+    return make
+
+
+def previous_views(rollout_dir: Path) -> np.ndarray:
+    """View directions [P, 3] of a rollout stage folder's captures."""
+    from splatrl.rl.captures import CAPTURES_FILE
+
+    return pd.read_csv(Path(rollout_dir) / CAPTURES_FILE)[["view_x", "view_y", "view_z"]].to_numpy(np.float64)
+
+
 def policy_env_factory(cfg: dict, kind: str, inputs: dict[str, Path]):
-    """The env constructor of ``kind`` with its objective's input (reward model or coverage)."""
+    """The env constructor of ``kind`` with its objective's input (reward model or coverage); with
+    input ``previous`` (a rollout folder) every episode starts with its views in the novelty buffer."""
     if kind == "splatrl":
-        return make_env_factory(cfg, kind, reward_map=SunSHRewardMap.load(Path(inputs["reward_model"]) / REWARD_MAP_FILE))
+        make = make_env_factory(cfg, kind, reward_map=SunSHRewardMap.load(Path(inputs["reward_model"]) / REWARD_MAP_FILE))
+        return with_prior_views(make, previous_views(inputs["previous"])) if "previous" in inputs else make
     init = initial_coverage(*view_geometry(inputs["dataset"], "train"), CoverageConfig.from_dict(cfg.get("coverage")))
     return make_env_factory(cfg, kind, initial_inspected=init)

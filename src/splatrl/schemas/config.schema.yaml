@@ -278,6 +278,7 @@ properties:
     description: The second Splat-RL iteration. Read by the plan only (it decides train_policy_splatrl_2's inputs), so toggling it reruns nothing of the first iteration.
     type: object
     additionalProperties: false
-    required: [warm_start]
+    required: [warm_start, prior_views]
     properties:
       warm_start: {type: boolean}
+      prior_views: {type: boolean}
