@@ -190,3 +190,8 @@ iteration2:                   # the second Splat-RL iteration (paper: "iterating
                               # made 19 of 31 captures in 20 orbits (forced captures included) while the warm-start
                               # policy made 31 in 1.5 orbits. Read by the plan only: toggling it reruns nothing of
                               # iteration 1
+  prior_views: false          # true: the iteration-2 policy trains with iteration 1's 31 views in every episode's
+                              # novelty buffer, the condition it is deployed in (false: empty buffer, as measured in
+                              # README). Diagnostic at config/sweep.yaml's scale, seeds 0-4, iteration-2 rollout
+                              # captures false -> true: 24 -> 31, 31 -> 31, 28 -> 31, 8 -> 30, 31 -> 31 (4 of 5 complete
+                              # instead of 2). Off until a sweep measures its effect on the models. Read by the plan only
