@@ -195,16 +195,18 @@ def plot(settings_table: pd.DataFrame, comparisons: pd.DataFrame, seed_diffs: pd
     grid = fig.add_gridspec(2, 3, width_ratios=[1.3, 1, 1])
     ax = fig.add_subplot(grid[:, 0])
     y = np.arange(len(settings_table))
-    ax.barh(y - 0.2, settings_table["mechanism"], height=0.4, label="all views", color="tab:blue")
-    ax.barh(y + 0.2, settings_table["mechanism_in_cone"], height=0.4, label="views in the withheld cone",
+    h = 0.27
+    ax.barh(y - h, settings_table["mechanism"], height=h, label="P(admitted | wing lit), all views", color="tab:blue")
+    ax.barh(y, settings_table["mechanism_in_cone"], height=h, label="the same, views in the withheld cone",
             color="tab:orange")  # fmt: skip
+    ax.barh(y + h, settings_table["precision"], height=h, label="P(wing lit | admitted)", color="0.6")
     ax.set_yticks(y, [f"{n}{'' if ran else ' (not run)'}" for n, ran in zip(settings_table["setting"],
                                                                              settings_table["ran"])])  # fmt: skip
     ax.invert_yaxis()
     ax.set_xlim(0, 1)
-    ax.set_xlabel("P(coverage rule admits | pair sees withheld wing lit)")
-    ax.set_title("Mechanism number per setting (geometry only)", pad=22)
-    ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.04), ncol=2, fontsize=8, frameon=False)
+    ax.set_xlabel("share of (view, Sun) pairs")
+    ax.set_title("Mechanism number per setting (geometry only)")
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=2, fontsize=8, frameon=False)
     prim = (comparisons[(comparisons["a"] == PRIMARY[0]) & (comparisons["b"] == PRIMARY[1])]
             if not comparisons.empty else comparisons)  # fmt: skip
     for i, metric in enumerate(KEY_METRICS):
