@@ -323,7 +323,7 @@ def source_digest(module: str, root: Path | None = None) -> str:
     source once)."""
     root = Path(root or Path(splatrl.__file__).parent)
     files = source_files(module, root)
-    stamp = tuple((str(f), f.stat().st_mtime_ns, f.stat().st_size) for f in files)
+    stamp = tuple((str(f), st.st_mtime_ns, st.st_size) for f in files for st in [f.stat()])
     return _digest(stamp, root)
 
 

@@ -251,8 +251,9 @@ class InspectionEnv(gym.Env):
         if unknown:
             raise KeyError(f"unknown reset option(s) {unknown}; valid: ['prior_views', 'state', 'true_anomaly']")
         self._prior = None
-        if options.get("prior_views", self.default_prior_views) is not None:
-            prior = np.asarray(options.get("prior_views", self.default_prior_views), dtype=np.float64).reshape(-1, 3)
+        prior = options.get("prior_views", self.default_prior_views)
+        if prior is not None:
+            prior = np.asarray(prior, dtype=np.float64).reshape(-1, 3)
             norms = np.linalg.norm(prior, axis=1, keepdims=True)
             if not np.all(np.isfinite(prior)) or np.any(norms == 0):
                 raise ValueError("reset option 'prior_views' must be finite non-zero [P, 3] directions")

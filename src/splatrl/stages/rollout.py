@@ -28,7 +28,7 @@ import pandas as pd
 
 from splatrl.core.io import write_json
 from splatrl.env.config import CoverageConfig, EnvConfig
-from splatrl.rl.captures import CAPTURES_FILE, WAYPOINTS_FILE, capture_set_summary, write_capture_set
+from splatrl.rl.captures import WAYPOINTS_FILE, capture_set_summary, write_capture_set
 from splatrl.rl.config import RolloutConfig
 
 VEL = ("vx", "vy", "vz")
@@ -80,9 +80,9 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
         if "previous" not in inputs:
             raise KeyError(f"rollout iteration {iteration} needs input 'previous' (the earlier rollout)")
         prev = json.loads((Path(inputs["previous"]) / "metrics.json").read_text())
-        prev_caps = pd.read_csv(Path(inputs["previous"]) / CAPTURES_FILE)
-        options = {"state": prev["final_state"], "true_anomaly": prev["final_true_anomaly"],
-                   "prior_views": prev_caps[["view_x", "view_y", "view_z"]].to_numpy()}  # fmt: skip
+        # policy_env_factory gave the env the previous rollout's views (input "previous") as the
+        # novelty buffer every episode starts with; the episode continues from its final state.
+        options = {"state": prev["final_state"], "true_anomaly": prev["final_true_anomaly"]}
         t_offset, dv_offset, reset_seed = prev["end_time_s"], prev["delta_v_total"], None
     res = run_episode(env, _policy_with_completion_rule(model, env, limit_s), seed=reset_seed, options=options,
                       deterministic=True, dense_dt_s=rcfg.dense_dt_s)  # fmt: skip

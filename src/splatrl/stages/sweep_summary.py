@@ -25,7 +25,7 @@ import pandas as pd
 
 from splatrl.core.io import write_json
 from splatrl.stats.config import SweepConfig
-from splatrl.stats.seeds import METRIC_LABELS, METRICS, read_seed_tables, smallest_wilcoxon_p, summarise
+from splatrl.stats.seeds import METRIC_LABELS, METRICS, fmt, read_seed_tables, smallest_wilcoxon_p, summarise
 
 ROLE_RE = re.compile(r"^table1_seed(\d+)$")
 
@@ -45,9 +45,7 @@ def seed_inputs(inputs: dict[str, Path]) -> tuple[dict[int, Path], dict[int, str
 
 
 def _f(v, digits: int = 4) -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "–"
-    return f"{v:.{digits}g}"
+    return fmt(v, digits)
 
 
 def capture_counts(folders: dict[int, Path]) -> pd.DataFrame:

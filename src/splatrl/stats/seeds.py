@@ -207,6 +207,11 @@ def compare(a, b, lower_is_better: bool, reps: int, confidence: float, rng) -> d
             "poi_ci_low": poi_lo, "poi_ci_high": poi_hi}  # fmt: skip
 
 
+def fmt(v, digits: int = 4) -> str:
+    """``v`` with ``digits`` significant digits for the summaries' tables; "–" for None or non-finite."""
+    return "–" if v is None or not np.isfinite(v) else f"{v:.{digits}g}"
+
+
 def _g(x: float) -> str:
     return "nan" if not np.isfinite(x) else f"{x:.3g}"
 

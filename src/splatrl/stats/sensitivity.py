@@ -21,11 +21,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from splatrl.stats.seeds import LOWER_IS_BETTER, METRIC_LABELS, read_seed_tables, summarise
+from splatrl.stats.seeds import LOWER_IS_BETTER, METRIC_LABELS, fmt, read_seed_tables, summarise
 
 MECHANISM_FILE = "mechanism.json"
 KEY_METRICS = ("wing_chamfer", "psnr_in_cone", "wing_completeness", "chamfer")
 """Metrics the summary table and figure show (every metric is in the CSV)."""
+MECH_KEYS = ("mechanism", "mechanism_in_cone", "precision", "wing_lit_share_of_pairs", "admitted_share")
+"""Mechanism numbers (:func:`splatrl.stats.mechanism.mechanism_numbers`) carried into the tables."""
 PRIMARY = ("splatrl_31", "coverage_31")
 """The comparison the study is about: Splat-RL-31 − coverage-31 at a matched budget."""
 
@@ -106,8 +108,6 @@ def study(tables: dict[str, dict[int, Path]], mechs: dict[str, Path], settings: 
     return settings_table, comparisons, seed_diffs, correlations(comparisons)
 
 
-MECH_KEYS = ("mechanism", "mechanism_in_cone", "precision", "wing_lit_share_of_pairs", "admitted_share")
-
 
 def correlations(comparisons: pd.DataFrame) -> pd.DataFrame:
     """Spearman's rho (and its p) between ``mechanism`` and the primary comparison's ``advantage``
@@ -130,7 +130,7 @@ def correlations(comparisons: pd.DataFrame) -> pd.DataFrame:
 
 
 def _f(v, digits: int = 3) -> str:
-    return "–" if v is None or not np.isfinite(v) else f"{v:.{digits}g}"
+    return fmt(v, digits)
 
 
 def markdown(settings_table: pd.DataFrame, comparisons: pd.DataFrame, corr: pd.DataFrame, seeds: list[int],
