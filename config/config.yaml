@@ -69,6 +69,7 @@ gs:                           # Gaussian splatting (3DGS recipe; the paper train
   specular_exponent: 32.0
   init: depth                 # back-projected training depth maps (the analogue of SfM points)
   init_points: 5000
+  init_perturb_ulp: 0         # robustness studies: initial means moved by this many float32 ulps (0: none)
   init_opacity: 0.1           # 3DGS: 0.1
   lr_means: 0.00016           # 3DGS: 1.6e-4 x scene extent, exponential decay to 1.6e-6
   lr_means_final: 0.0000016
@@ -137,8 +138,11 @@ ppo:                          # sMDP PPO (paper: "Proximal Policy Optimization";
 
 rollout:                      # paper: "Matched-Budget Rollout and Reconstruction Update"
   extra_orbits: 10.0          # completion rule if a policy has not used its 31 captures by the time limit
+  completion_actions: deterministic  # during the extra orbits: the policy's mean action | sampled from its distribution
   dense_dt_s: 10.0            # trajectory sampling for figures
-  shortfall: fail             # short of the budget even after the completion rule: fail (default) | record
+  shortfall: record           # short of the budget even after the completion rule: record (the captures it got are
+                              # written, the shortfall is in metrics.json, Table 1 marks the row with its real image
+                              # count and the sweep leaves it out of paired comparisons) | fail (stop the run there)
 
 refine:                       # paper: matched refinement settings for every refined model
   iterations: null            # null: gs.iterations (the coarse count)
@@ -170,6 +174,12 @@ sweep:                        # seed sweep + statistics (`snakemake --cores 2 sw
   bootstrap_seed: 0           # seed of the bootstrap resampling (the intervals are reproducible)
   significance: 0.05          # level the summary's sentences test the Wilcoxon p-values against
 
+completion:                   # iteration-2 completion study (`snakemake --cores 2 completion --configfile
+                              # config/completion.yaml`): the chain to the second Splat-RL rollout per seed and per
+                              # float-level perturbation, and how many runs reach 62 images
+  seeds: []                   # empty: no study; config/completion.yaml lists 10 seeds
+  perturb_ulp: [1, -1]        # gs.init_perturb_ulp of each run (each changes every model's bytes)
+
 sensitivity:                  # one factor at a time (`snakemake --cores 2 sensitivity --configfile config/sweep.yaml
                               # config/sensitivity.yaml`): per setting, the experiment at each seed + a mechanism number
   seeds: []                   # seeds of every setting (config/sensitivity.yaml: [0, 1, 2])
@@ -190,8 +200,10 @@ iteration2:                   # the second Splat-RL iteration (paper: "iterating
                               # made 19 of 31 captures in 20 orbits (forced captures included) while the warm-start
                               # policy made 31 in 1.5 orbits. Read by the plan only: toggling it reruns nothing of
                               # iteration 1
-  prior_views: false          # true: the iteration-2 policy trains with iteration 1's 31 views in every episode's
-                              # novelty buffer, the condition it is deployed in (false: empty buffer, as measured in
-                              # README). Diagnostic at config/sweep.yaml's scale, seeds 0-4, iteration-2 rollout
-                              # captures false -> true: 24 -> 31, 31 -> 31, 28 -> 31, 8 -> 30, 31 -> 31 (4 of 5 complete
-                              # instead of 2). Off until a sweep measures its effect on the models. Read by the plan only
+  prior_views: true           # the iteration-2 policy trains with iteration 1's 31 views in every episode's novelty
+                              # buffer, the condition it is deployed in (false: an empty buffer). At config/sweep.yaml's
+                              # scale, seeds 0-4, iteration-2 captures false -> true: 24/31/28/8/31 -> 31/31/31/30/31
+  start: continue             # continue: its training episodes start where iteration 1's rollout ended (state with the
+                              # env's velocity noise, true anomaly), as its rollout does; implies prior_views.
+                              # random: the env's random shell. Both are read by the plan only: toggling them reruns
+                              # nothing of iteration 1. Completion measured in README ("Floats across machines")

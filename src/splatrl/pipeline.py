@@ -188,6 +188,14 @@ STAGES: dict[str, Stage] = {
         ),
         Stage("sweep_summary", reads=("sweep",), inputs=(), optional=("table1_seed*",), doc="statistics over seeds: IQM and bootstrap CIs per metric and model, paired differences"),
         Stage(
+            "completion_summary",
+            reads=("completion",),
+            inputs=(),
+            optional=("gs_seed*", "rollout1_seed*", "rollout2_seed*"),
+            doc="completion study: per seed and float-level perturbation, the captures of both Splat-RL rollouts "
+                "against the 62-image budget",
+        ),
+        Stage(
             "mechanism",
             reads=("dataset", "orbit", "coverage", "render", "metrics.withheld_part", "sensitivity.mechanism"),
             inputs=("target",),
@@ -402,7 +410,29 @@ def plan(cfg: dict) -> dict[str, Job]:
         jobs["sweep_summary"] = make_job(
             "sweep_summary", cfg, **{f"table1_seed{s}": sub["table1"] for s, sub in per_seed.items()})
     sensitivity_jobs(cfg, jobs)
+    completion_jobs(cfg, jobs)
     return jobs
+
+
+def completion_jobs(cfg: dict, jobs: dict[str, Job]) -> None:
+    """Add the completion study to ``jobs`` when ``completion.seeds`` lists seeds: per seed and
+    per perturbation of ``completion.perturb_ulp`` (``gs.init_perturb_ulp``) the chain up to the
+    second Splat-RL rollout, and ``completion_summary`` over them. A run with the config's own
+    seed and perturbation shares every key with the main experiment."""
+    from splatrl.stages.completion_summary import run_role
+
+    comp = cfg.get("completion") or {}
+    seeds, ulps = comp.get("seeds") or [], comp.get("perturb_ulp") or []
+    if not seeds:
+        return
+    roles: dict[str, Job] = {}
+    for seed in seeds:
+        for ulp in ulps:
+            sub = experiment_jobs(config.deep_update(cfg, {"seed": int(seed), "gs": {"init_perturb_ulp": int(ulp)}}))
+            roles[run_role("gs", seed, ulp)] = sub["coarse_gs"]
+            roles[run_role("rollout1", seed, ulp)] = sub["rollout_splatrl_1"]
+            roles[run_role("rollout2", seed, ulp)] = sub["rollout_splatrl_2"]
+    jobs["completion_summary"] = make_job("completion_summary", cfg, **roles)
 
 
 SENSITIVITY_RESERVED = ("sweep", "sensitivity", "seed")
@@ -496,9 +526,12 @@ def experiment(cfg: dict, jobs: dict[str, Job]) -> None:
     jobs["psnr_grid_splatrl_31"] = make_job("psnr_grid", cfg, gs=jobs["refine_splatrl_31"], **common)
     jobs["reward_model_splatrl_31"] = make_job("reward_model", cfg, psnr_grid=jobs["psnr_grid_splatrl_31"])
     warm = {"init_policy": jobs["train_policy_splatrl_1"]} if _get(cfg, "iteration2.warm_start") else {}
-    if _get(cfg, "iteration2.prior_views"):  # train in the deployment condition: iteration 1's views already taken
+    variant2 = {"kind": "splatrl", "iteration": 2}
+    if _get(cfg, "iteration2.start") == "continue":  # episodes start where the first rollout ended
+        variant2["start"] = "continue"
+    if _get(cfg, "iteration2.prior_views") or "start" in variant2:  # iteration 1's views already taken
         warm["previous"] = jobs["rollout_splatrl_1"]
-    jobs["train_policy_splatrl_2"] = make_job("train_policy", cfg, {"kind": "splatrl", "iteration": 2},
+    jobs["train_policy_splatrl_2"] = make_job("train_policy", cfg, variant2,
                                               reward_model=jobs["reward_model_splatrl_31"], **warm)
     jobs["rollout_splatrl_2"] = make_job("rollout", cfg, {"kind": "splatrl", "iteration": 2},
                                          policy=jobs["train_policy_splatrl_2"], gs=jobs["refine_splatrl_31"],

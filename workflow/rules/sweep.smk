@@ -120,3 +120,51 @@ rule sensitivity:
         "results/logs/sensitivity.log",
     shell:
         "splatrl publish {input.summary} --to {output} > {log} 2>&1"
+
+
+# Completion study: the chain to the second Splat-RL rollout per seed of `completion.seeds` and per
+# float-level perturbation of `completion.perturb_ulp`; its table (stage completion_summary) and
+# results/completion/, the published copy.
+#   snakemake --cores 2 completion --configfile config/completion.yaml
+
+
+localrules:
+    completion,
+
+
+rule completion_summary_job:
+    input:
+        unpack(job_inputs("completion_summary")),
+    output:
+        directory("results/completion_summary/{key}"),
+    params:
+        job=job_spec("completion_summary"),
+    log:
+        stage_log("completion_summary"),
+    benchmark:
+        stage_benchmark("completion_summary")
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=5,
+    shell:
+        "splatrl completion_summary --job {params.job:q} --threads {threads} > {log} 2>&1"
+
+
+def _completion_summary_folder(wildcards):
+    if "completion_summary" not in JOBS:
+        raise ValueError(
+            "target 'completion' needs completion.seeds: snakemake --cores 2 completion --configfile config/completion.yaml"
+        )
+    return path_of("completion_summary")
+
+
+rule completion:
+    input:
+        summary=_completion_summary_folder,
+    output:
+        directory("results/completion"),
+    log:
+        "results/logs/completion.log",
+    shell:
+        "splatrl publish {input.summary} --to {output} > {log} 2>&1"

@@ -48,7 +48,8 @@ isotropic Gaussian noise of ``init_velocity_sigma_mps`` per axis; true anomaly u
 ``reset(options={"state": [6], "true_anomaly": ν})`` fixes either (for tests and evaluation);
 ``options={"prior_views": [P,3]}`` adds earlier view directions (e.g. a previous rollout's
 captures) that count for novelty but not against the budget; ``env.default_prior_views`` gives
-every reset without that option the same ones.
+every reset without that option the same ones, and ``env.default_start`` replaces the random
+shell by one state (velocity noise added) and true anomaly.
 """
 
 from __future__ import annotations
@@ -104,6 +105,12 @@ class InspectionEnv(gym.Env):
         self.default_prior_views: np.ndarray | None = None
         """[P, 3] view directions every reset without a ``prior_views`` option starts with (None:
         none), e.g. an iteration-2 policy trained in its deployment condition."""
+        self.default_start: tuple[np.ndarray, float] | None = None
+        """(state [6], true anomaly) every reset without a ``state`` option starts from instead of
+        the random shell: the position as given, the velocity plus the env's Gaussian noise of
+        ``init_velocity_sigma_mps`` per axis, the true anomaly as given unless the
+        ``true_anomaly`` option is passed (None: the random start), e.g. an iteration-2 policy
+        trained from where the first rollout ended."""
         cfg = self.cfg
         self.n = mean_motion(self.orbit_cfg.altitude_m)
         self.period_s = TWO_PI / self.n
@@ -270,6 +277,9 @@ class InspectionEnv(gym.Env):
                     f"reset option 'state' has range {r} m, outside (r_collision_m, r_keepin_m] = "
                     f"({cfg.r_collision_m}, {cfg.r_keepin_m}]"
                 )
+        elif self.default_start is not None:
+            start = np.asarray(self.default_start[0], dtype=np.float64)
+            state = start + np.concatenate([np.zeros(3), rng.normal(scale=cfg.init_velocity_sigma_mps, size=3)])
         else:
             direction = rng.normal(size=3)
             direction /= np.linalg.norm(direction)
@@ -279,7 +289,12 @@ class InspectionEnv(gym.Env):
             if cfg.init_velocity == "drift_free":
                 vel[1] += -2.0 * self.n * pos[0]
             state = np.concatenate([pos, vel])
-        nu0 = options["true_anomaly"] if "true_anomaly" in options else rng.random() * TWO_PI
+        if "true_anomaly" in options:
+            nu0 = options["true_anomaly"]
+        elif self.default_start is not None and "state" not in options:
+            nu0 = float(self.default_start[1])
+        else:
+            nu0 = rng.random() * TWO_PI
         if not np.isfinite(nu0):
             raise ValueError(f"reset option 'true_anomaly' must be finite, got {nu0!r}")
         self._state = state.tolist()

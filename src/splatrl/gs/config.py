@@ -41,6 +41,11 @@ class GSConfig(Section):
     SfM points from the training images), "random" samples the bounding sphere."""
     init_points: int = 5000
     """Initial number of Gaussians, >= 1. (3DGS: the SfM points.)"""
+    init_perturb_ulp: int = 0
+    """Float-level perturbation for robustness studies: every coordinate of the initial means
+    (float32) moves this many units in the last place (> 0 up, < 0 down; 0: none). A 1-ulp change
+    is far below any physical scale yet changes the trained model's bytes, as another machine's
+    floats do, so a result that survives it does not hang on this machine's rounding."""
     init_opacity: float = 0.1
     """Initial opacity, in (0, 1). 3DGS: 0.1."""
     lr_means: float = 1.6e-4

@@ -167,7 +167,20 @@ def initial_model(views, cfg: GSConfig, rng: np.random.Generator) -> tuple[Gauss
         pts = d / np.linalg.norm(d, axis=1, keepdims=True) * r * rng.random((cfg.init_points, 1)) ** (1 / 3)
         model = GaussianModel.from_points(pts, np.full_like(pts, 0.5), **kw)
         extent = r
+    if cfg.init_perturb_ulp:
+        with torch.no_grad():
+            model.means.copy_(perturb_ulp(model.means, cfg.init_perturb_ulp))
     return model, max(extent, 1e-3)
+
+
+def perturb_ulp(x: torch.Tensor, ulps: int) -> torch.Tensor:
+    """``x`` with every entry moved ``ulps`` units in the last place of its dtype (towards +inf
+    for ulps > 0, -inf for ulps < 0): the smallest change its floats can make."""
+    out = x.clone()
+    toward = torch.full_like(out, math.inf if ulps > 0 else -math.inf)
+    for _ in range(abs(int(ulps))):
+        out = torch.nextafter(out, toward)
+    return out
 
 
 # ---------------------------------------------------------------------------------------- optimizer

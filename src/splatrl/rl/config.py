@@ -58,11 +58,17 @@ class RolloutConfig(Section):
     for every policy): the episode goes on for up to this many more orbits with the policy's own
     manoeuvres and coasts, and its capture command forced on at each decision, so a valid, novel
     view is taken whenever one comes; such captures are counted as ``forced`` in the outputs."""
+    completion_actions: str = "deterministic"
+    """The policy's actions during the completion rule's extra orbits: ``deterministic`` (the mean
+    action, as before the time limit) or ``sampled`` (drawn from the policy's own action
+    distribution, seeded by the config's ``seed``): still the policy's control, but a mean action
+    that circles views already taken can leave that loop."""
     dense_dt_s: float = 10.0
     """Sampling interval [s] of the written trajectory (trajectory.csv)."""
-    shortfall: str = "fail"
-    """What a rollout does when even the completion rule leaves it short of the budget: ``fail``
-    (the stage fails and says why; matched budgets are the comparison's premise) or ``record``
-    (it writes the captures it got and records ``shortfall`` = budget − captures in metrics.json;
-    Table 1's captures column shows the count, and a sweep's summary lists such seeds). A sweep
-    uses ``record`` so one policy's failure at one seed is measured, not fatal to the others."""
+    shortfall: str = "record"
+    """What a rollout does when even the completion rule leaves it short of the budget: ``record``
+    (the default: it writes the captures it got, never padded, records ``shortfall`` = budget −
+    captures in metrics.json and warns; Table 1 marks the row with its real image count, and a
+    sweep leaves that seed out of the row's paired comparisons and lists it apart) or ``fail``
+    (the stage fails and says why). The default records because a run that stops after its
+    expensive stages gives its user nothing, while a marked row is measured and visible."""

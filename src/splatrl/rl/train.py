@@ -306,6 +306,32 @@ def with_prior_views(make_env: Callable[[], InspectionEnv], views: np.ndarray) -
     return make
 
 
+def with_start(make_env: Callable[[], InspectionEnv], state, true_anomaly: float) -> Callable[[], InspectionEnv]:
+    """``make_env`` whose envs start every episode at ``state`` [6] (velocity noise of the env's
+    ``init_velocity_sigma_mps`` added) and ``true_anomaly`` [rad] (:attr:`InspectionEnv.default_start`)."""
+    state = np.asarray(state, dtype=np.float64).reshape(6)
+    true_anomaly = float(true_anomaly)
+    if not (np.all(np.isfinite(state)) and math.isfinite(true_anomaly)):
+        raise ValueError(f"with_start: state and true anomaly must be finite, got {state.tolist()}, {true_anomaly!r}")
+
+    def make():
+        env = make_env()
+        env.default_start = (state, true_anomaly)
+        return env
+
+    return make
+
+
+def previous_end(rollout_dir: Path) -> tuple[np.ndarray, float]:
+    """(final state [6], final true anomaly [rad]) of a rollout stage folder: where it ended."""
+    path = Path(rollout_dir) / "metrics.json"
+    doc = json.loads(path.read_text())
+    missing = [k for k in ("final_state", "final_true_anomaly") if k not in doc]
+    if missing:
+        raise KeyError(f"{path} lacks {missing}: not a finished rollout stage folder")
+    return np.asarray(doc["final_state"], dtype=np.float64), float(doc["final_true_anomaly"])
+
+
 def previous_views(rollout_dir: Path) -> np.ndarray:
     """View directions [P, 3] of a rollout stage folder's captures."""
     from splatrl.rl.captures import CAPTURES_FILE
@@ -313,11 +339,27 @@ def previous_views(rollout_dir: Path) -> np.ndarray:
     return pd.read_csv(Path(rollout_dir) / CAPTURES_FILE)[["view_x", "view_y", "view_z"]].to_numpy(np.float64)
 
 
+START_MODES = ("random", "continue")
+"""Where training episodes start (``variant["start"]`` of a train_policy job): the env's random
+shell, or where the ``previous`` rollout ended (:func:`with_start`)."""
+
+
 def policy_env_factory(cfg: dict, kind: str, inputs: dict[str, Path]):
     """The env constructor of ``kind`` with its objective's input (reward model or coverage); with
-    input ``previous`` (a rollout folder) every episode starts with its views in the novelty buffer."""
+    input ``previous`` (a rollout folder) every episode starts with its views in the novelty buffer
+    and, when ``cfg["variant"]["start"]`` is "continue", from the state and true anomaly where it
+    ended (the deployment condition of the second iteration)."""
+    start = (cfg.get("variant") or {}).get("start", "random")
+    if start not in START_MODES:
+        raise ValueError(f"variant start must be one of {START_MODES}, got {start!r}")
+    if start == "continue" and "previous" not in inputs:
+        raise KeyError("variant start 'continue' needs input 'previous' (the rollout whose end it starts from)")
     if kind == "splatrl":
         make = make_env_factory(cfg, kind, reward_map=SunSHRewardMap.load(Path(inputs["reward_model"]) / REWARD_MAP_FILE))
-        return with_prior_views(make, previous_views(inputs["previous"])) if "previous" in inputs else make
+        if "previous" in inputs:
+            make = with_prior_views(make, previous_views(inputs["previous"]))
+            if start == "continue":
+                make = with_start(make, *previous_end(inputs["previous"]))
+        return make
     init = initial_coverage(*view_geometry(inputs["dataset"], "train"), CoverageConfig.from_dict(cfg.get("coverage")))
     return make_env_factory(cfg, kind, initial_inspected=init)

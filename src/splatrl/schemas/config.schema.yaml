@@ -98,7 +98,7 @@ properties:
     type: object
     additionalProperties: false
     required: [iterations, appearance, sh_degree, sh_degree_interval, sun_vis_degree, specular_exponent, init,
-               init_points, init_opacity, lr_means, lr_means_final, lr_scales, lr_quats, lr_opacities, lr_color,
+               init_points, init_perturb_ulp, init_opacity, lr_means, lr_means_final, lr_scales, lr_quats, lr_opacities, lr_color,
                lr_sh_rest, lr_normals, lr_sun_vis, lr_specular, ssim_lambda, densify_from, densify_until,
                densify_interval, densify_grad_threshold, percent_dense, prune_opacity, prune_scale,
                prune_screen_px, opacity_reset_interval, max_gaussians, backend, threads, log_interval,
@@ -112,6 +112,7 @@ properties:
       specular_exponent: {type: number, exclusiveMinimum: 0}
       init: {type: string, enum: [depth, random]}
       init_points: {type: integer, minimum: 1}
+      init_perturb_ulp: {type: integer, minimum: -64, maximum: 64}
       init_opacity: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
       lr_means: {type: number, exclusiveMinimum: 0}
       lr_means_final: {type: number, exclusiveMinimum: 0}
@@ -192,9 +193,10 @@ properties:
     description: The deterministic evaluation episode whose captures refine the GS model (splatrl.rl.config.RolloutConfig).
     type: object
     additionalProperties: false
-    required: [extra_orbits, dense_dt_s, shortfall]
+    required: [extra_orbits, completion_actions, dense_dt_s, shortfall]
     properties:
       extra_orbits: {type: number, minimum: 0}
+      completion_actions: {enum: [deterministic, sampled]}
       dense_dt_s: {type: number, exclusiveMinimum: 0}
       shortfall: {enum: [fail, record]}
   refine:
@@ -244,6 +246,24 @@ properties:
       confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
       bootstrap_seed: {type: integer, minimum: 0}
       significance: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+  completion:
+    description: >
+      Completion study of the second Splat-RL iteration (stage completion_summary): the chain up to
+      the iteration-2 rollout per seed and per float-level perturbation (gs.init_perturb_ulp).
+      Empty seeds: no study.
+    type: object
+    additionalProperties: false
+    required: [seeds, perturb_ulp]
+    properties:
+      seeds:
+        type: array
+        items: {type: integer, minimum: 0}
+        uniqueItems: true
+      perturb_ulp:
+        type: array
+        items: {type: integer, minimum: -64, maximum: 64}
+        uniqueItems: true
+        minItems: 1
   sensitivity:
     description: >
       One-factor-at-a-time sensitivity study (splatrl.stats.SensitivityConfig): per setting (a
@@ -278,7 +298,8 @@ properties:
     description: The second Splat-RL iteration. Read by the plan only (it decides train_policy_splatrl_2's inputs), so toggling it reruns nothing of the first iteration.
     type: object
     additionalProperties: false
-    required: [warm_start, prior_views]
+    required: [warm_start, prior_views, start]
     properties:
       warm_start: {type: boolean}
+      start: {type: string, enum: [random, continue]}
       prior_views: {type: boolean}

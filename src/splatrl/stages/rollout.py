@@ -34,13 +34,16 @@ from splatrl.rl.config import RolloutConfig
 VEL = ("vx", "vy", "vz")
 
 
-def _policy_with_completion_rule(model, env, time_limit_s: float):
-    """Deterministic policy actions; after ``time_limit_s`` the capture command is forced on."""
+def _policy_with_completion_rule(model, env, time_limit_s: float, sampled: bool = False):
+    """Deterministic policy actions; after ``time_limit_s`` the capture command is forced on and,
+    when ``sampled``, actions are drawn from the policy's distribution (torch's generator: the
+    caller seeds it) instead of its mean."""
 
     def act(obs):
-        action, _ = model.predict(obs, deterministic=True)
+        late = env.time_s >= time_limit_s
+        action, _ = model.predict(obs, deterministic=not (sampled and late))
         action = np.array(action, dtype=np.float64)
-        if env.time_s >= time_limit_s:
+        if late:
             action[4] = 1.0
         return action
 
@@ -84,7 +87,12 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
         # novelty buffer every episode starts with; the episode continues from its final state.
         options = {"state": prev["final_state"], "true_anomaly": prev["final_true_anomaly"]}
         t_offset, dv_offset, reset_seed = prev["end_time_s"], prev["delta_v_total"], None
-    res = run_episode(env, _policy_with_completion_rule(model, env, limit_s), seed=reset_seed, options=options,
+    sampled = rcfg.completion_actions == "sampled"
+    if sampled:
+        import torch
+
+        torch.manual_seed(seed)  # the sampled completion actions are reproducible
+    res = run_episode(env, _policy_with_completion_rule(model, env, limit_s, sampled), seed=reset_seed, options=options,
                       deterministic=True, dense_dt_s=rcfg.dense_dt_s)  # fmt: skip
     dec = res.decisions
     attempts = res.captures

@@ -91,6 +91,10 @@ set-resources:
     runtime: 15
     mem_mb: 2000
     cpus_per_task: 1
+  completion_summary_job:     # reads the runs' metrics.json: seconds
+    runtime: 5
+    mem_mb: 1000
+    cpus_per_task: 1
   paper:                      # copies files (a local rule would need the Snakefile; it is quick)
     runtime: 5
     mem_mb: 1000
@@ -112,4 +116,5 @@ set-threads:
   sweep_summary_job: 1
   mechanism_job: 4
   sensitivity_summary_job: 1
+  completion_summary_job: 1
   paper: 1
