@@ -172,7 +172,8 @@ sweep:                        # seed sweep + statistics (`snakemake --cores 2 sw
   bootstrap_reps: 2000        # bootstrap resamples per interval (rliable's examples use 2000+)
   confidence: 0.95            # confidence level of the bootstrap intervals
   bootstrap_seed: 0           # seed of the bootstrap resampling (the intervals are reproducible)
-  significance: 0.05          # level the summary's sentences test the Wilcoxon p-values against
+  significance: 0.05          # level the summary's sentences test the paired t-test p-values against
+  primary_metric: chamfer     # each comparison's primary metric (paper's lead column); the others are Holm-adjusted
 
 completion:                   # iteration-2 completion study (`snakemake --cores 2 completion --configfile
                               # config/completion.yaml`): the chain to the second Splat-RL rollout per seed and per

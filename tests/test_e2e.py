@@ -127,3 +127,17 @@ def test_a_late_value_reruns_only_what_reads_it(tiny_run):
     assert scheduled(dry) == {"metrics_job": 7, "table1_job": 1, "paper": 1}
     back = snakemake(tiny_run, "-n", "all", "--configfile", "config/tiny.yaml")  # set back: nothing to do
     assert scheduled(back) == {}
+
+
+def test_iteration2_completes_its_budget_under_both_float_perturbations(tmp_path_factory):
+    """The tiny experiment's second Splat-RL iteration, once per float-level perturbation of the
+    models (gs.init_perturb_ulp +1 and -1: different model bytes, as another machine's floats give),
+    reaches its budget: 2 x 8 captures in each run."""
+    wd = new_workdir(tmp_path_factory, "completion")
+    (wd / "completion.yaml").write_text("completion:\n  seeds: [0]\n  perturb_ulp: [1, -1]\n")
+    snakemake(wd, "--cores", "2", "completion", "--configfile", "config/tiny.yaml", "completion.yaml")
+    table = pd.read_csv(wd / "results" / "completion" / "completion.csv")
+    assert sorted(table["perturb_ulp"]) == [-1, 1]
+    assert table["coarse_model_sha256"].nunique() == 2  # the perturbations changed the models' bytes
+    assert (table["captures_1"] == BUDGET).all() and (table["captures_2"] == BUDGET).all(), table.to_string()
+    assert table["complete"].all()

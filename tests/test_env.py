@@ -320,3 +320,26 @@ def test_default_prior_views_make_their_directions_not_novel():
     # A reset option overrides the default; an empty one clears it.
     obs, _ = env.reset(options={"state": [0.0, 120.0, 0.0, 0.0, 0.0, 0.0], "prior_views": np.zeros((0, 3))})
     assert obs[13] == 1.0
+
+
+def test_default_start_replaces_the_random_shell():
+    from splatrl.env.inspection import SplatRLInspectionEnv
+
+    env = SplatRLInspectionEnv({"init_velocity_sigma_mps": 0.01})
+    start = np.array([30.0, -40.0, 5.0, 0.0, 0.01, 0.0])
+    env.default_start = (start, 1.25)
+    vels = []
+    for seed in range(4):
+        env.reset(seed=seed)
+        np.testing.assert_array_equal(env.state[:3], start[:3])  # the position as given
+        assert env.true_anomaly == pytest.approx(1.25)
+        vels.append(env.state[3:] - start[3:])
+    vels = np.array(vels)
+    assert np.all(np.abs(vels) < 0.05) and len({tuple(v) for v in vels.round(12)}) == 4  # noise, per seed
+    env.reset(seed=0, options={"true_anomaly": 0.5})
+    assert env.true_anomaly == pytest.approx(0.5)
+    env.reset(seed=0, options={"state": [0.0, 120.0, 0.0, 0.0, 0.0, 0.0]})
+    np.testing.assert_array_equal(env.state, [0.0, 120.0, 0.0, 0.0, 0.0, 0.0])  # an explicit state wins
+    env.default_start = None
+    env.reset(seed=0)
+    assert not np.allclose(env.state[:3], start[:3])

@@ -117,3 +117,23 @@ def test_training_steps_match_the_torch_reference_path():
         opt.step()
         opt.zero_grad(set_to_none=True)
         ref.zero_grad(set_to_none=True)
+
+
+def test_init_perturb_ulp_moves_every_initial_mean_by_that_many_ulps():
+    """The float-level perturbation of robustness studies: ±k ulps of every initial coordinate
+    (nothing else), so two perturbations start from different bytes a rounding apart."""
+    from splatrl.gs.train import perturb_ulp
+
+    views = teacher_views(n_views=4, size=32, n_gaussians=40, seed=0)
+    base, *_ = initial_model(views, GSConfig.from_dict(dict(init_points=200, backend="cpu")), np.random.default_rng(0))
+    for k in (1, -1, 3):
+        cfg = GSConfig.from_dict(dict(init_points=200, backend="cpu", init_perturb_ulp=k))
+        model, _ = initial_model(views, cfg, np.random.default_rng(0))
+        up = base.means.detach()
+        for _ in range(abs(k)):
+            up = torch.nextafter(up, torch.full_like(up, np.inf if k > 0 else -np.inf))
+        assert torch.equal(model.means.detach(), up) and not torch.equal(model.means.detach(), base.means.detach())
+        for name in ("log_scales", "opacity_logits"):
+            assert torch.equal(getattr(model, name), getattr(base, name))
+    x = torch.tensor([1.0, -2.0, 0.0])
+    assert torch.equal(perturb_ulp(perturb_ulp(x, 2), -2), x)

@@ -159,14 +159,19 @@ def test_iteration2_warm_start_changes_only_the_second_iteration(base_config):
     assert not changed & {"train_policy_splatrl_1", "rollout_splatrl_1", "refine_splatrl_31", "refine_coverage_31"}
 
 
-def test_iteration2_prior_views_wires_the_first_rollout_into_the_second_training(base_config):
-    on = plan(deep_update(base_config, {"iteration2": {"prior_views": True}}))
-    off = plan(deep_update(base_config, {"iteration2": {"prior_views": False}}))
-    assert on["train_policy_splatrl_2"].inputs["previous"].key == on["rollout_splatrl_1"].key
-    assert "previous" not in off["train_policy_splatrl_2"].inputs
-    changed = {n for n in on if on[n].key != off[n].key}
+def assert_only_iteration2_changed(a: dict, b: dict) -> None:
+    """Plans ``a`` and ``b`` differ in the second iteration's jobs and not in the first's."""
+    changed = {n for n in a if a[n].key != b[n].key}
     assert {"train_policy_splatrl_2", "rollout_splatrl_2", "refine_splatrl_62"} <= changed
     assert not changed & {"train_policy_splatrl_1", "rollout_splatrl_1", "refine_splatrl_31", "train_policy_coverage"}
+
+
+def test_iteration2_prior_views_wires_the_first_rollout_into_the_second_training(base_config):
+    on = plan(deep_update(base_config, {"iteration2": {"prior_views": True, "start": "random"}}))
+    off = plan(deep_update(base_config, {"iteration2": {"prior_views": False, "start": "random"}}))
+    assert on["train_policy_splatrl_2"].inputs["previous"].key == on["rollout_splatrl_1"].key
+    assert "previous" not in off["train_policy_splatrl_2"].inputs
+    assert_only_iteration2_changed(on, off)
 
 
 def test_policy_env_factory_starts_episodes_with_the_previous_views(tmp_path):
@@ -184,3 +189,58 @@ def test_policy_env_factory_starts_episodes_with_the_previous_views(tmp_path):
     np.testing.assert_array_equal(env.default_prior_views, views)
     obs, _ = env.reset(options={"state": [0.0, 120.0, 0.0, 0.0, 0.0, 0.0]})
     assert obs[13] == 0.0  # +y was a previous view
+
+
+def test_iteration2_start_continue_trains_from_where_the_first_rollout_ended(base_config):
+    cont = plan(deep_update(base_config, {"iteration2": {"prior_views": False, "start": "continue"}}))
+    rand = plan(deep_update(base_config, {"iteration2": {"prior_views": True, "start": "random"}}))
+    job = cont["train_policy_splatrl_2"]
+    assert job.cfg["variant"] == {"kind": "splatrl", "iteration": 2, "start": "continue"}
+    assert job.inputs["previous"].key == cont["rollout_splatrl_1"].key  # continue implies the prior views
+    assert "start" not in rand["train_policy_splatrl_2"].cfg["variant"]
+    assert_only_iteration2_changed(cont, rand)
+
+
+def test_policy_env_factory_continue_starts_at_the_previous_end(tmp_path):
+    import json
+
+    import numpy as np
+    import pandas as pd
+
+    from splatrl.rl.train import policy_env_factory
+    from splatrl.reward.model import REWARD_MAP_FILE
+
+    prev = tmp_path / "rollout"
+    prev.mkdir()
+    pd.DataFrame({"view_x": [0.0], "view_y": [1.0], "view_z": [0.0]}).to_csv(prev / "captures.csv")
+    end = [30.0, -40.0, 5.0, 0.01, 0.02, -0.01]
+    (prev / "metrics.json").write_text(json.dumps({"final_state": end, "final_true_anomaly": 2.5}))
+    cfg = {"env": {"init_velocity_sigma_mps": 0.0}, "variant": {"kind": "splatrl", "iteration": 2, "start": "continue"}}
+    rm = tmp_path / "rm"
+    rm.mkdir()
+    from splatrl.reward.model import SunSHRewardMap
+
+    rng = np.random.default_rng(0)  # a small Sun -> 25-coefficient MLP: any map will do here
+    SunSHRewardMap([rng.normal(size=(8, 3)), 0.01 * rng.normal(size=(25, 8))], [np.zeros(8), np.zeros(25)],
+                   4).save(rm / REWARD_MAP_FILE)
+    env = policy_env_factory(cfg, "splatrl", {"reward_model": rm, "previous": prev})()
+    for seed in (0, 1):
+        env.reset(seed=seed)
+        np.testing.assert_allclose(env.state, end)
+        assert env.true_anomaly == pytest.approx(2.5)
+    with pytest.raises(KeyError, match="previous"):
+        policy_env_factory(cfg, "splatrl", {"reward_model": rm})
+
+
+def test_completion_study_plans_every_seed_and_perturbation(base_config):
+    cfg = deep_update(base_config, {"completion": {"seeds": [0, 3], "perturb_ulp": [1, -1]}})
+    jobs = plan(cfg)
+    job = jobs["completion_summary"]
+    assert sorted(job.inputs) == sorted(f"{r}_seed{s}_ulp{u}" for r in ("gs", "rollout1", "rollout2")
+                                        for s in (0, 3) for u in ("p1", "m1"))
+    gs = {job.inputs[f"gs_seed0_ulp{u}"].key for u in ("p1", "m1")} | {jobs["coarse_gs"].key}
+    assert len(gs) == 3  # each perturbation is its own coarse model, none the unperturbed one
+    assert job.inputs["rollout2_seed3_ulpm1"].cfg["variant"]["iteration"] == 2
+    base = plan(deep_update(base_config, {"completion": {"seeds": [0], "perturb_ulp": [0]}}))
+    assert base["completion_summary"].inputs["rollout2_seed0_ulpp0"].key == base["rollout_splatrl_2"].key
+    assert "completion_summary" not in plan(base_config)

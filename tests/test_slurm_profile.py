@@ -32,7 +32,7 @@ def test_every_job_rule_has_resources_and_gpu_rules_ask_for_one():
     res = prof["set-resources"]
     rules = job_rules()
     assert {"coarse_gs_job", "sweep_summary_job", "paper"} <= rules
-    local = {"sweep", "sensitivity"}  # localrules in workflow/rules/sweep.smk
+    local = {"sweep", "sensitivity", "completion"}  # localrules in workflow/rules/sweep.smk
     missing = sorted(r for r in rules - local if r not in res)
     assert not missing, f"rules without resources in the SLURM profile: {missing}"
     for r in rules - local:

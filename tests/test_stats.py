@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+from scipy import stats
 
 from splatrl.config import ConfigError, load_config
 from splatrl.recon.table import COLUMNS, METRIC_COLUMNS, ROWS
@@ -71,9 +72,15 @@ def test_better_in_every_seed_gives_win_rate_1_and_the_smallest_p(tmp_path):
     # the mean difference is the numpy mean of the per-seed differences
     diff = np.mean([better_splatrl(s)["chamfer"] - base_values(s)["chamfer"] for s in range(5)])
     assert main.loc["chamfer", "mean_diff"] == pytest.approx(diff, rel=1e-5)
-    assert main.loc["chamfer", "diff_ci_high"] < 0  # every resample of the seeds keeps the sign
+    assert main.loc["chamfer", "diff_ci_high"] < 0  # the t interval of a consistent difference excludes 0
+    # the paired t-test rejects where 5 seeds' Wilcoxon cannot (p >= 0.0625 whatever the data)
+    d = np.array([better_splatrl(s)["chamfer"] - base_values(s)["chamfer"] for s in range(5)])
+    assert main.loc["chamfer", "ttest_p"] == pytest.approx(stats.ttest_1samp(d, 0).pvalue, rel=1e-6)
+    assert main.loc["chamfer", "ttest_p"] < 0.05 and main.loc["chamfer", "role"] == "primary"
+    sec = main[main["role"] == "secondary"]
+    assert len(sec) == len(LOWER_IS_BETTER) - 1 and (sec["ttest_p_holm"] >= sec["ttest_p"]).all()
     md = (out / "summary.md").read_text()
-    assert "0.0625" in md and "not significant at 0.05" in md and "every seed agrees" in md
+    assert "0.0625" in md and "significant at 0.05" in md and "Primary metric: Chamfer / D" in md
     # splatrl_62 equals coverage here (both at the base values): it is worse than splatrl_31 everywhere
     second = comps[comps["comparison"] == "splatrl_62 - splatrl_31"]
     assert (second["win_rate"] == 0.0).all() and np.allclose(second["poi"], 0.0)
@@ -109,7 +116,8 @@ def test_six_consistent_seeds_can_be_significant(tmp_path):
     out = run_stage(tmp_path, range(6), better_splatrl)
     main = pd.read_csv(out / "comparisons.csv").query("comparison == 'splatrl_31 - coverage_31'")
     assert np.allclose(main["wilcoxon_p"], 2 / 2**6)
-    assert main["verdict"].str.contains("significant at 0.05 \\(two-sided").all()
+    assert main["verdict"].str.contains(r": significant at 0\.05\.").all()
+    assert main["verdict"].str.contains("Wilcoxon p = 0.0312").all()  # 2 / 2**6, beside the t-test's p
     assert "smallest two-sided exact Wilcoxon signed-rank p" not in (out / "summary.md").read_text()
 
 
@@ -271,3 +279,78 @@ def test_summary_lists_captures_per_seed_and_names_shortfalls(tmp_path):
     assert "## Captures per seed" in md and "splatrl_62 at seed 0 (55 of 62)" in md
     counts = pd.read_csv(out / "captures.csv", index_col=0)
     assert counts.loc["splatrl_62", "0"] == 55 and counts.loc["coverage_31", "1"] == 31
+
+
+def test_a_model_short_of_its_budget_is_left_out_of_its_comparisons(tmp_path):
+    """Seed 0's splatrl-62 had 55 of 62 images: it leaves that model's statistics and every
+    comparison it enters at seed 0 (never compared as if matched); the others keep all seeds."""
+    seeds = (0, 1, 2, 3)
+    inputs = {f"table1_seed{s}": write_table(tmp_path / f"t{s}", s) for s in seeds}
+    for s in seeds:
+        t = pd.read_csv(inputs[f"table1_seed{s}"] / "table1.csv")
+        t["budget"] = t["captures"]
+        t.loc[t["row"] == "splatrl_62", ["captures", "budget"]] = (55 if s == 0 else 62), 62
+        if s == 0:
+            t.loc[t["row"] == "splatrl_62", "chamfer"] = 9.0  # would dominate any mean it entered
+        t.to_csv(inputs[f"table1_seed{s}"] / "table1.csv", index=False)
+    out = tmp_path / "out"
+    out.mkdir()
+    sweep_summary.run({"sweep": {**SWEEP, "seeds": list(seeds)}}, inputs, out)
+    comps = pd.read_csv(out / "comparisons.csv", keep_default_na=False)
+    c = comps[(comps["comparison"] == "splatrl_62 - splatrl_31") & (comps["metric"] == "chamfer")].iloc[0]
+    assert c["n_seeds"] == 3 and str(c["excluded_seeds"]) == "0" and float(c["mean_a"]) < 1.0
+    m = comps[(comps["comparison"] == "splatrl_31 - coverage_31") & (comps["metric"] == "chamfer")].iloc[0]
+    assert m["n_seeds"] == 4 and m["excluded_seeds"] == ""
+    models = pd.read_csv(out / "summary.csv")
+    r = models[(models["row"] == "splatrl_62") & (models["metric"] == "chamfer")].iloc[0]
+    assert r["n_seeds"] == 3 and r["n_excluded"] == 1 and r["max"] < 1.0
+    md = (out / "summary.md").read_text()
+    assert "Unmatched budgets, left out:** splatrl_62 at seed 0" in md
+
+
+def test_table1_marks_a_row_short_of_its_budget():
+    from splatrl.recon.table import SHORT_MARK, build_table1, ordering_check, table1_markdown
+
+    metrics = {k: {"chamfer": 0.05, "hd95": 0.1, "hd": 0.2} for k in ROWS}
+    caps = {"coarse": (0, 0.0, 0), "coverage_31": (31, 1.0, 31), "random_31": (31, 0.0, 31),
+            "splatrl_31": (31, 1.2, 31), "splatrl_62": (55, 2.0, 62)}  # fmt: skip
+    table = build_table1(metrics, caps)
+    assert table.set_index("row").loc["splatrl_62", ["captures", "budget"]].tolist() == [55, 62]
+    holds, note = ordering_check(table)
+    assert "Unmatched: splatrl_62" in note
+    md = table1_markdown(table, note)
+    assert f"55 of 62 {SHORT_MARK}" in md and "has 55 of its 62 images" in md
+    full = build_table1(metrics, {**caps, "splatrl_62": (62, 2.0, 62)})
+    assert SHORT_MARK not in table1_markdown(full, ordering_check(full)[1])
+
+
+
+def test_paired_intervals_cover_at_small_n():
+    """Coverage of the paired-difference interval (Student t, :func:`t_interval`) by simulation,
+    vectorised: 40,000 samples of n differences, nominal 95 %. Normal data and a skewed one
+    (gamma(4), skewness 1). Measured: 95.0 / 95.0 % normal, 93.2 / 93.7 % gamma at n = 5 / 10; the
+    percentile bootstrap it replaces covered 84 / 90 % on normal data."""
+    from splatrl.stats.seeds import t_interval
+
+    rng = np.random.default_rng(12345)
+    for n in (5, 10):
+        for draw, mean in ((lambda shape: rng.normal(0.3, 2.0, size=shape), 0.3),
+                           (lambda shape: rng.gamma(4.0, 0.5, size=shape), 2.0)):  # fmt: skip
+            lo, hi = t_interval(draw((40000, n)), 0.95)
+            coverage = float(np.mean((lo <= mean) & (mean <= hi)))
+            assert coverage >= 0.93, (n, mean, coverage)
+
+
+def test_holm_and_the_detectable_difference():
+    from splatrl.stats.seeds import detectable_difference, holm
+
+    np.testing.assert_allclose(holm([0.01, 0.04, 0.03, 0.5]), [0.04, 0.09, 0.09, 0.5])
+    # paired t, alpha 0.05 two-sided, power 0.8: standardised effect 1.68 at n = 5, 1.00 at n = 10
+    assert detectable_difference(1.0, 5) == pytest.approx(1.682, abs=2e-3)
+    assert detectable_difference(2.0, 10) == pytest.approx(2 * 0.996, abs=4e-3)
+    from scipy import stats as st  # the power at that effect is 0.8
+
+    n, eff = 7, detectable_difference(1.0, 7)
+    crit = st.t.ppf(0.975, n - 1)
+    power = st.nct.sf(crit, n - 1, eff * np.sqrt(n)) + st.nct.cdf(-crit, n - 1, eff * np.sqrt(n))
+    assert power == pytest.approx(0.8, abs=1e-6)

@@ -40,7 +40,10 @@ METRIC_COLUMNS = {
     "psnr_in_cone": "psnr_in_cone",
     "psnr_out_cone": "psnr_out_cone",
 }
-COLUMNS = ["row", "method", *METRIC_COLUMNS, "captures", "delta_v_mps", "paper_chamfer", "paper_hd95", "paper_hd"]
+COLUMNS = ["row", "method", *METRIC_COLUMNS, "captures", "budget", "delta_v_mps", "paper_chamfer", "paper_hd95",
+           "paper_hd"]  # fmt: skip
+SHORT_MARK = "⚠"
+"""Marks a row whose model had fewer images than its budget (a rollout short of it, recorded)."""
 ORDER_KEYS = ("chamfer", "hd95", "hd")
 
 
@@ -50,7 +53,9 @@ def build_table1(metrics: dict[str, dict], captures: dict[str, tuple[int, float]
     Args:
         metrics: row key -> metrics.json of its metrics stage (chamfer, hd95, hd ÷ D, ...; the
             PSNR fields may be absent, as for the ground-truth floor).
-        captures: row key -> (successful captures, ΔV used [m/s]); rows left out get None.
+        captures: row key -> (successful captures, ΔV used [m/s]) or (captures, ΔV, budget), the
+            budget being the images the row's model should have had (default: its captures);
+            rows left out get None.
 
     The ``paper_*`` columns hold :data:`PAPER_TABLE1` where the paper has the row, else None.
     """
@@ -65,18 +70,40 @@ def build_table1(metrics: dict[str, dict], captures: dict[str, tuple[int, float]
                 raise KeyError(f"metrics of row {key!r} lack {col!r}")
         rec = {"row": key, "method": label}
         rec.update({col: m.get(src) for col, src in METRIC_COLUMNS.items()})
-        n, dv = captures.get(key, (None, None))
+        n, dv, *budget = captures.get(key, (None, None))
         rec["captures"], rec["delta_v_mps"] = n, dv
+        rec["budget"] = budget[0] if budget else n
         paper = PAPER_TABLE1.get(key)
         rec["paper_chamfer"], rec["paper_hd95"], rec["paper_hd"] = paper[1:] if paper else (None, None, None)
         records.append(rec)
     return pd.DataFrame.from_records(records, columns=COLUMNS)
 
 
+def short_rows(table: pd.DataFrame) -> pd.DataFrame:
+    """The rows of ``table`` whose model had fewer images than its budget."""
+    n, budget = pd.to_numeric(table["captures"]), pd.to_numeric(table["budget"])
+    return table[(n < budget).fillna(False)]
+
+
+def shortfall_note(table: pd.DataFrame) -> str:
+    """One sentence naming every row short of its budget ("" when none)."""
+    short = short_rows(table)
+    if short.empty:
+        return ""
+    parts = [f"{r.method} has {int(r.captures)} of its {int(r.budget)} images" for r in short.itertuples(index=False)]
+    return (f"{SHORT_MARK} Short of the budget: " + "; ".join(parts) + ". Its rollout ended short even after the "
+            "completion rule (rollout.shortfall: record); the images were not padded, and the row is not a "
+            "matched-budget comparison with the others.")  # fmt: skip
+
+
 def ordering_check(table: pd.DataFrame) -> tuple[bool, str]:
     """Whether the paper's ordering Splat-RL-62 < Splat-RL-31 < heuristic coverage holds on
-    Chamfer, HD95 and HD in ``table``; returns (holds, a one-line statement naming any failure)."""
+    Chamfer, HD95 and HD in ``table``; returns (holds, a one-line statement naming any failure,
+    and saying so when one of the three rows is short of its budget)."""
     rows = table.set_index("row")
+    short = set(short_rows(table)["row"]) & {"splatrl_62", "splatrl_31", "coverage_31"}
+    caveat = (f" {SHORT_MARK} Unmatched: {', '.join(sorted(short))} had fewer images than the budget, so this "
+              "is not the paper's matched comparison.") if short else ""  # fmt: skip
     failed = []
     for k in ORDER_KEYS:
         a, b, c = (float(rows.loc[r, k]) for r in ("splatrl_62", "splatrl_31", "coverage_31"))
@@ -84,9 +111,9 @@ def ordering_check(table: pd.DataFrame) -> tuple[bool, str]:
             failed.append(f"{k} ({a:.4f} / {b:.4f} / {c:.4f})")
     if not failed:
         return True, ("The paper's ordering (Splat-RL 62 < Splat-RL 31 < heuristic coverage on Chamfer, HD95 "
-                      "and HD) holds in this run.")  # fmt: skip
+                      "and HD) holds in this run." + caveat)  # fmt: skip
     return False, ("The paper's ordering (Splat-RL 62 < Splat-RL 31 < heuristic coverage) does not hold in this "
-                   "run on " + ", ".join(failed) + " (Splat-RL 62 / Splat-RL 31 / coverage).")  # fmt: skip
+                   "run on " + ", ".join(failed) + " (Splat-RL 62 / Splat-RL 31 / coverage)." + caveat)  # fmt: skip
 
 
 def _fmt(v, digits: int) -> str:
@@ -103,12 +130,15 @@ def table1_markdown(table: pd.DataFrame, note: str) -> str:
             "PSNR out [dB]", "Captures", "ΔV [m/s]", "Paper Chamfer", "Paper HD95", "Paper HD"]  # fmt: skip
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in table.itertuples(index=False):
-        cells = [r.method, _fmt(r.chamfer, 4), _fmt(r.hd95, 4), _fmt(r.hd, 4), _fmt(r.wing_chamfer, 4),
+        short = r.captures is not None and r.budget is not None and pd.notna(r.captures) and r.captures < r.budget
+        caps = f"{int(r.captures)} of {int(r.budget)} {SHORT_MARK}" if short else _fmt(r.captures, 0)
+        cells = [f"{r.method} {SHORT_MARK}" if short else r.method, _fmt(r.chamfer, 4), _fmt(r.hd95, 4), _fmt(r.hd, 4), _fmt(r.wing_chamfer, 4),
                  _fmt(r.wing_completeness, 3), _fmt(r.fscore, 3), _fmt(r.psnr_in_cone, 2), _fmt(r.psnr_out_cone, 2),
-                 _fmt(r.captures, 0), _fmt(r.delta_v_mps, 3), _fmt(r.paper_chamfer, 4), _fmt(r.paper_hd95, 4),
+                 caps, _fmt(r.delta_v_mps, 3), _fmt(r.paper_chamfer, 4), _fmt(r.paper_hd95, 4),
                  _fmt(r.paper_hd, 4)]  # fmt: skip
         lines.append("| " + " | ".join(cells) + " |")
     legend = ("Distances ÷ the characteristic span D (this run) or the solar-panel span (paper columns, "
               "from the paper's Table 1); wing = the withheld +wing; F-score and wing completeness at the metrics "
               "threshold; PSNR on the held-out lit evaluation views inside / outside the withheld cone.")  # fmt: skip
-    return "\n".join(lines) + "\n\n" + legend + "\n\n" + note + "\n"
+    shortfall = shortfall_note(table)
+    return "\n".join(lines) + "\n\n" + legend + "\n\n" + (shortfall + "\n\n" if shortfall else "") + note + "\n"

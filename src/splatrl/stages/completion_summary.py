@@ -84,7 +84,7 @@ def completion_markdown(table: pd.DataFrame) -> str:
     n, ok = len(table), int(table["complete"].sum())
     budget = int(table["budget_total"].max())
     lines = [f"# Iteration-2 completion: {ok} of {n} runs reached {budget} images", "",
-             f"{table['seed'].nunique()} seeds x perturbations {sorted(table['perturb_ulp'].unique().tolist())} "
+             f"{table['seed'].nunique()} seed{'s' if table['seed'].nunique() != 1 else ''} x perturbations {sorted(table['perturb_ulp'].unique().tolist())} "
              "(gs.init_perturb_ulp: the initial Gaussian means moved by that many float32 ulps, which changes "
              "every model's bytes). Forced: iteration-2 captures taken under the rollout's completion rule.", "",
              "| seed | ulp | coarse model sha256 | PSNR in cone [dB] | iteration 1 | iteration 2 | total | event | forced | orbits |",
@@ -101,6 +101,32 @@ def completion_markdown(table: pd.DataFrame) -> str:
     if (same < table.groupby("seed").size()).any():
         lines += ["", "Warning: some seed's perturbations gave identical coarse models; they are not independent runs."]
     return "\n".join(lines) + "\n"
+
+
+RECORD_GLOB = "seed*.csv"
+RECORD_SUMMARY = "completion.md"
+
+
+def read_record(folder: Path) -> pd.DataFrame:
+    """The rows of a completion record in the repository (``docs/results/completion``): every
+    ``seed*.csv`` (one seed's rows of ``completion.csv``, committed as each seed finished), in
+    seed and perturbation order."""
+    files = sorted(Path(folder).glob(RECORD_GLOB))
+    if not files:
+        raise FileNotFoundError(f"{folder}: no {RECORD_GLOB} rows of a completion record")
+    table = pd.concat([pd.read_csv(f) for f in files], ignore_index=True)
+    missing = [c for c in COLUMNS if c not in table.columns]
+    if missing:
+        raise KeyError(f"{folder}: record rows lack column(s) {missing}")
+    table["complete"] = table["complete"].astype(bool)
+    return table[COLUMNS].sort_values(["seed", "perturb_ulp"]).reset_index(drop=True)
+
+
+def write_record_summary(folder: Path) -> str:
+    """(Re)write ``completion.md`` of a record folder from its rows with this code; returns it."""
+    text = completion_markdown(read_record(folder))
+    (Path(folder) / RECORD_SUMMARY).write_text(text)
+    return text
 
 
 def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:

@@ -147,6 +147,6 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
                               CoverageConfig.from_dict(cfg.get("coverage")))  # fmt: skip
     write_json(out / "metrics.json", {
         "kind": kind, "iteration": 1, "seed": seed, "label": LABELS[kind],
-        "delta_v_used": 0.0, "delta_v_total": 0.0, "event": "", **extra,
+        "delta_v_used": 0.0, "delta_v_total": 0.0, "event": "", "budget": int(ecfg.budget), **extra,
         **capture_set_summary(table, pd.read_csv(out / WAYPOINTS_FILE)),
     })  # fmt: skip

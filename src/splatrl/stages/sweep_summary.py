@@ -25,7 +25,8 @@ import pandas as pd
 
 from splatrl.core.io import write_json
 from splatrl.stats.config import SweepConfig
-from splatrl.stats.seeds import METRIC_LABELS, METRICS, fmt, read_seed_tables, smallest_wilcoxon_p, summarise
+from splatrl.stats.seeds import (METRIC_LABELS, METRICS, fmt, read_seed_tables, smallest_wilcoxon_p, summarise,
+                                 unmatched)
 
 ROLE_RE = re.compile(r"^table1_seed(\d+)$")
 
@@ -78,23 +79,39 @@ def captures_markdown(counts: pd.DataFrame) -> list[str]:
 
 
 def summary_markdown(models: pd.DataFrame, comps: pd.DataFrame, seeds: list[int], cfg: SweepConfig,
-                     counts: pd.DataFrame | None = None) -> str:
+                     counts: pd.DataFrame | None = None, excluded: list[tuple[int, str]] = ()) -> str:
     """``summary.md``: the per-model table of each metric, the comparison tables, the sentences and
-    (with ``counts``) the captures per seed."""
+    (with ``counts``) the captures per seed; ``excluded`` lists the (seed, row) values left out as
+    short of their budget (:func:`splatrl.stats.seeds.unmatched`)."""
     n = len(seeds)
     pct = f"{100 * cfg.confidence:g}%"
     lines = [f"# Seed sweep: {n} seeds ({', '.join(map(str, seeds))})", "",
              f"Each seed is one whole experiment (dataset, coarse model, policies, refinements, meshes). IQM = "
              f"interquartile mean (rliable; the 25% trimmed mean, with {n} seeds the mean of the middle "
-             f"{n - 2 * int(0.25 * n)}); intervals are {pct} percentile-bootstrap intervals over seeds "
-             f"({cfg.bootstrap_reps} resamples, scipy.stats.bootstrap), wide with few seeds. Distances are "
+             f"{n - 2 * int(0.25 * n)}) with a {pct} percentile-bootstrap interval over seeds "
+             f"({cfg.bootstrap_reps} resamples, scipy.stats.bootstrap); means and mean paired differences have "
+             f"{pct} Student-t intervals (their coverage is measured in the test suite: 95 % on normal data, "
+             f"93-94 % on a skewed one at 5-10 seeds, where a percentile bootstrap covers 84-90 %). Distances are "
              f"divided by the span D; lower is better for distances and ΔV, higher for F-score, "
-             f"completeness and PSNR.", ""]  # fmt: skip
+             f"completeness and PSNR.", "",
+             f"**Primary metric: {METRIC_LABELS[cfg.primary_metric]}.** Each paired comparison is decided on it by "
+             f"a two-sided paired t-test at {cfg.significance:g}; every other metric is secondary, its t-test and "
+             f"Wilcoxon p-values Holm-adjusted within the comparison (family-wise error {cfg.significance:g}). "
+             f"MDE: the smallest true paired difference the seeds run detect with 80 % power at "
+             f"{cfg.significance:g}, from the measured SD of the differences.", ""]  # fmt: skip
+    if excluded:
+        lines += [f"**Unmatched budgets, left out:** " + "; ".join(f"{row} at seed {s}" for s, row in excluded)
+                  + ". A model short of its image budget at a seed (its rollout ended short after the completion "
+                  "rule, rollout.shortfall: record) is left out of that model's statistics and of every paired "
+                  "comparison it enters at that seed; those comparisons have fewer seeds (column `excluded_seeds` "
+                  "of comparisons.csv) and the captures table below lists the counts.", ""]  # fmt: skip
+    else:
+        lines += ["Every model had its full image budget at every seed: every comparison is matched.", ""]
     lo_p = smallest_wilcoxon_p(n)
     if lo_p >= cfg.significance:
         lines += [f"**With {n} seeds the smallest two-sided exact Wilcoxon signed-rank p is {lo_p:.4g}** "
-                  f"(every seed agreeing), so no paired comparison can be significant at {cfg.significance:g}; "
-                  f"a consistent sign in every seed (win rate 1) is the strongest result {n} seeds can give.", ""]  # fmt: skip
+                  f"(every seed agreeing), so the Wilcoxon test cannot reach {cfg.significance:g}; the paired t-test "
+                  f"can, under its normality assumption.", ""]  # fmt: skip
     lines += ["## Per model", ""]
     for metric in METRICS:
         sub = models[models["metric"] == metric]
@@ -111,17 +128,21 @@ def summary_markdown(models: pd.DataFrame, comps: pd.DataFrame, seeds: list[int]
         lines.append("")
     lines += ["## Paired comparisons (A − B, seed by seed)", "",
               "Win rate: share of seeds where the difference favours A. P(A better): rliable's probability of "
-              "improvement over all pairs of seeds (0.5 = no tendency). p: two-sided Wilcoxon signed-rank "
-              "(scipy, exact for small samples).", ""]  # fmt: skip
+              "improvement over all pairs of seeds (0.5 = no tendency). t p: two-sided paired t-test; W p: "
+              "two-sided Wilcoxon signed-rank (scipy, exact for small samples); Holm: adjusted over the secondary "
+              "metrics (the primary's is its raw p). MDE: minimum detectable paired difference (80 % power).", ""]  # fmt: skip
     for comp, sub in comps.groupby("comparison", sort=False):
         a, b = sub["a"].iloc[0], sub["b"].iloc[0]
         la = models.loc[models["row"] == a, "method"].iloc[0]
         lb = models.loc[models["row"] == b, "method"].iloc[0]
-        lines += [f"### {la} − {lb}", "", f"| Metric | mean A − B | {pct} CI | win rate (A) | W / L / T | p | P(A better) | {pct} CI |",
-                  "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+        lines += [f"### {la} − {lb}", "", f"| Metric | role | seeds | mean A − B | {pct} CI (t) | MDE | win rate (A) | "
+                  f"W / L / T | t p | t p Holm | W p | W p Holm | P(A better) | {pct} CI |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
         for r in sub.itertuples(index=False):
-            lines.append(f"| {METRIC_LABELS[r.metric]} | {_f(r.mean_diff)} | [{_f(r.diff_ci_low)}, {_f(r.diff_ci_high)}] | "
-                         f"{r.win_rate:.2f} | {r.wins} / {r.losses} / {r.ties} | {r.wilcoxon_p:.3g} | {r.poi:.2f} | "
+            lines.append(f"| {METRIC_LABELS[r.metric]} | {r.role} | {r.n_seeds} | {_f(r.mean_diff)} | "
+                         f"[{_f(r.diff_ci_low)}, {_f(r.diff_ci_high)}] | {_f(r.mde, 2)} | {r.win_rate:.2f} | "
+                         f"{r.wins} / {r.losses} / {r.ties} | {_f(r.ttest_p, 3)} | {_f(r.ttest_p_holm, 3)} | "
+                         f"{r.wilcoxon_p:.3g} | {r.wilcoxon_p_holm:.3g} | {r.poi:.2f} | "
                          f"[{_f(r.poi_ci_low, 2)}, {_f(r.poi_ci_high, 2)}] |")  # fmt: skip
         lines += [""] + [f"- {v}" for v in sub["verdict"]] + [""]
     if counts is not None:
@@ -185,7 +206,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     folders, roles = seed_inputs(inputs)
     long = read_seed_tables(folders, roles)
     models, comps, paired = summarise(long, scfg.bootstrap_reps, scfg.confidence, scfg.bootstrap_seed,
-                                      scfg.significance)  # fmt: skip
+                                      scfg.significance, scfg.primary_metric)  # fmt: skip
     out = Path(out)
     long.to_csv(out / "seed_values.csv", index=False, float_format="%.9g")
     models.to_csv(out / "summary.csv", index=False, float_format="%.6g")
@@ -194,7 +215,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     seeds = sorted(folders)
     counts = capture_counts(folders)
     counts.to_csv(out / "captures.csv", float_format="%.0f")
-    (out / "summary.md").write_text(summary_markdown(models, comps, seeds, scfg, counts))
+    (out / "summary.md").write_text(summary_markdown(models, comps, seeds, scfg, counts, unmatched(long)))
     plot_sweep(long, models, out / "sweep_summary.png", scfg.confidence)
     write_json(out / "metrics.json", {"seeds": seeds, "n_seeds": len(seeds), "n_comparisons": int(len(comps)),
                                       "smallest_wilcoxon_p": smallest_wilcoxon_p(len(seeds))})  # fmt: skip

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from splatrl.core.io import write_json, write_timings
-from splatrl.recon.table import ROWS, build_table1, ordering_check, table1_markdown
+from splatrl.recon.table import ROWS, build_table1, ordering_check, shortfall_note, table1_markdown
 
 GS_ROWS = {"coarse": "gs_coarse", "coverage_31": "gs_coverage_31", "splatrl_31": "gs_splatrl_31",
            "splatrl_62": "gs_splatrl_62"}  # fmt: skip
@@ -30,7 +30,8 @@ def _read_json(folder: Path, role: str) -> dict:
     return json.loads(path.read_text())
 
 
-def _rollout(folder: Path, role: str) -> tuple[int, float]:
+def _rollout(folder: Path, role: str) -> tuple[int, float, int]:
+    """(successful captures, ΔV used [m/s], budget) of a rollout or control folder."""
     doc = _read_json(folder, role)
     for key in ("n_captures", "delta_v_used"):
         if key not in doc:
@@ -38,7 +39,10 @@ def _rollout(folder: Path, role: str) -> tuple[int, float]:
     n, dv = doc["n_captures"], doc["delta_v_used"]
     if isinstance(n, bool) or not isinstance(n, int) or n < 0:
         raise ValueError(f"{Path(folder) / 'metrics.json'}: n_captures must be an integer >= 0, got {n!r}")
-    return n, float(dv)
+    budget = doc.get("budget", n)
+    if isinstance(budget, bool) or not isinstance(budget, int) or budget < 0:
+        raise ValueError(f"{Path(folder) / 'metrics.json'}: budget must be an integer >= 0, got {budget!r}")
+    return n, float(dv), budget
 
 
 def fig8_views(target, meta: dict):
@@ -100,10 +104,12 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     metrics = {k: _read_json(inputs[f"metrics_{k}"], f"metrics_{k}") for k in ROWS}
     cov, rl1, rl2 = (_rollout(inputs[r], r) for r in ("rollout_coverage", "rollout_splatrl_1", "rollout_splatrl_2"))
     rnd = _rollout(inputs["control_random"], "control_random")
-    captures = {"coarse": (0, 0.0), "coverage_31": cov, "random_31": rnd, "splatrl_31": rl1,
-                "splatrl_62": (rl1[0] + rl2[0], rl1[1] + rl2[1])}  # fmt: skip
+    captures = {"coarse": (0, 0.0, 0), "coverage_31": cov, "random_31": rnd, "splatrl_31": rl1,
+                "splatrl_62": (rl1[0] + rl2[0], rl1[1] + rl2[1], rl1[2] + rl2[2])}  # fmt: skip
     table = build_table1(metrics, captures)
     holds, note = ordering_check(table)
+    for line in filter(None, [shortfall_note(table)]):
+        print(f"warning: {line}", flush=True)
     out = Path(out)
     table.to_csv(out / "table1.csv", index=False, float_format="%.6g")
     (out / "table1.md").write_text(table1_markdown(table, note))

@@ -26,7 +26,10 @@ class SweepConfig(Section):
     bootstrap_seed: int = 0
     """Seed of the bootstrap resampling (the same intervals on every rerun)."""
     significance: float = 0.05
-    """Level the summary's sentences compare the Wilcoxon p-values with."""
+    """Level the summary's sentences compare the paired t-test p-values with."""
+    primary_metric: str = "chamfer"
+    """The metric each paired comparison is decided on (the paper's lead column, Chamfer ÷ D);
+    the other metrics are secondary, their p-values Holm-adjusted within the comparison."""
 
 
 @dataclass(frozen=True)
