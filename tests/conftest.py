@@ -21,6 +21,17 @@ def base_config():
 
 
 @pytest.fixture(scope="session")
+def tiny_run(tmp_path_factory) -> Path:
+    """A work dir in which `snakemake --cores 2 all` on the tiny config has completed (once per
+    session: the end-to-end tests and the SLURM comparison read it; none of them changes it)."""
+    from e2e_helpers import new_workdir, snakemake
+
+    wd = new_workdir(tmp_path_factory, "e2e")
+    snakemake(wd, "--cores", "2", "all", "--configfile", "config/tiny.yaml")
+    return wd
+
+
+@pytest.fixture(scope="session")
 def target():
     from splatrl.target import build_target
 

@@ -1,59 +1,22 @@
 """End-to-end: the Snakemake DAG on config/tiny.yaml in a temporary directory.
 
-The whole tiny DAG runs once per module (the ``tiny_run`` fixture); every test reads it or
-dry-runs against it, so the tests run alone, in any order, or with ``-k``.
+The whole tiny DAG runs once per session (the ``tiny_run`` fixture of conftest.py); every test
+reads it or dry-runs against it, so the tests run alone, in any order, or with ``-k``.
 """
 
 import json
-import os
-import re
-import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import pandas as pd
 import pytest
 import yaml
 from conftest import assert_figure
+from e2e_helpers import new_workdir, scheduled, snakemake
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.e2e
 TINY = yaml.safe_load((ROOT / "config" / "tiny.yaml").read_text())
 BUDGET = TINY["env"]["budget"]
-
-
-def snakemake(workdir: Path, *args: str, check: bool = True) -> subprocess.CompletedProcess:
-    env = dict(os.environ)
-    env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
-    cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(workdir), *args]
-    p = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=1800, cwd=workdir)
-    if check and p.returncode != 0:
-        raise AssertionError(f"{' '.join(cmd)} failed:\n{p.stdout[-4000:]}\n{p.stderr[-4000:]}")
-    return p
-
-
-def scheduled(p: subprocess.CompletedProcess) -> dict[str, int]:
-    """Rule name -> count of jobs a dry run would execute (from its job-stats table)."""
-    table = re.search(r"^job\s+count\n[-\s]+\n(.*?)^total", p.stdout + p.stderr, flags=re.M | re.S)
-    if table is None:
-        return {}
-    rows = (line.split() for line in table.group(1).strip().splitlines())
-    return {name: int(n) for name, n in rows if name != "all"}
-
-
-def new_workdir(tmp_path_factory, name: str) -> Path:
-    wd = tmp_path_factory.mktemp(name)
-    shutil.copytree(ROOT / "config", wd / "config")
-    return wd
-
-
-@pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory) -> Path:
-    """A work dir in which `snakemake --cores 2 all` on the tiny config has completed."""
-    wd = new_workdir(tmp_path_factory, "e2e")
-    snakemake(wd, "--cores", "2", "all", "--configfile", "config/tiny.yaml")
-    return wd
 
 
 def only_folder(parent: Path) -> Path:

@@ -126,6 +126,11 @@ def test_policy_training_is_byte_reproducible(tmp_path):
         save_policy(model, tmp_path / f"{run}.zip")
         digests.append(hashlib.sha256((tmp_path / f"{run}.zip").read_bytes()).hexdigest())
     assert digests[0] == digests[1]
+    import zipfile
+
+    # another process (e.g. the job under SLURM) has other memory addresses: none are in the file
+    data = zipfile.ZipFile(tmp_path / "a.zip").read("data")
+    assert b" at 0x" not in data and b"<function ActorCriticPolicy.forward>" in data
     loaded = PPO.load(tmp_path / "a.zip", device="cpu")
     obs = make_env().reset(seed=1)[0]
     assert np.array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])

@@ -1,5 +1,6 @@
 # The exact merged config of this study: config/config.yaml + config/sweep.yaml + config/completion.yaml
-# at commit 6642716 (the chain's code; later commits leave its keys unchanged).
+# at commit 6642716. Later commits change the keys of train_policy and the stages after it (policy.zip no longer
+# carries memory addresses) but not what the chain computes.
 seed: 0
 target:
   bus_diameter_m: 0.79

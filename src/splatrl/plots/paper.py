@@ -202,7 +202,8 @@ def save(fig, stem: Path) -> list[str]:
     stem = Path(stem)
     names = []
     for ext in ("png", "pdf"):
-        fig.savefig(stem.with_suffix(f".{ext}"), dpi=DPI)
+        # no creation date in the PDF: a rerun (or the same job on another host) gives the same bytes
+        fig.savefig(stem.with_suffix(f".{ext}"), dpi=DPI, **({"metadata": {"CreationDate": None}} if ext == "pdf" else {}))
         names.append(stem.with_suffix(f".{ext}").name)
     plt.close(fig)
     return names

@@ -221,15 +221,21 @@ def _restore_policy_state(model: SMDPPPO, log: EpisodeLog, state: dict, tensorbo
 
 def save_policy(model, path: Path) -> None:
     """Save an SB3 model as a zip whose bytes depend only on the model: the wall-clock
-    ``start_time`` is left out, and the entries, which SB3 stamps with the current time, are
-    rewritten with a fixed one (1980-01-01) in the same order and compression
+    ``start_time`` is left out; the readable copies of class attributes in ``data``, which carry
+    the process's memory addresses (``<function ... at 0x7f...>``: another process, e.g. the same
+    job under SLURM, gives other ones), lose the address (SB3 loads from the pickled
+    ``:serialized:`` fields, not from these); and the entries, which SB3 stamps with the current
+    time, are rewritten with a fixed one (1980-01-01) in the same order and compression
     (``SMDPPPO.load``/``PPO.load`` read it as usual)."""
+    import re
     import zipfile
 
     path = Path(path)
     model.save(path, exclude=["start_time"])
     with zipfile.ZipFile(path) as src:
         entries = [(info, src.read(info.filename)) for info in src.infolist()]
+    entries = [(info, re.sub(rb" at 0x[0-9a-fA-F]+>", b">", data) if info.filename == "data" else data)
+               for info, data in entries]
     with zipfile.ZipFile(path, "w") as dst:
         for info, data in entries:
             fixed = zipfile.ZipInfo(info.filename, date_time=(1980, 1, 1, 0, 0, 0))

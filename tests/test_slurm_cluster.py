@@ -1,0 +1,124 @@
+"""The workflow through a real SLURM cluster: a single-node cluster started by
+``workflow/scripts/slurm_local.sh`` (munged, slurmctld, slurmd), the tiny DAG submitted job by job
+with sbatch by Snakemake's SLURM executor (the project's profile, sized for this node), its outputs
+compared byte for byte with a local run, and a job made to fail inside SLURM.
+
+Slow (two tiny DAGs, one through the scheduler). Needs SLURM installed (``slurm_local.sh install``,
+which ``.ci/run`` runs) and root (it starts the daemons); otherwise it skips and says why.
+"""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from e2e_helpers import new_workdir, snakemake
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "workflow" / "scripts" / "slurm_local.sh"
+pytestmark = [pytest.mark.slow, pytest.mark.e2e]
+
+
+def _why_not() -> str | None:
+    missing = [c for c in ("slurmctld", "slurmd", "sbatch", "squeue", "munged") if shutil.which(c) is None]
+    if missing:
+        return (f"SLURM is not installed ({', '.join(missing)} not on PATH): `bash workflow/scripts/slurm_local.sh "
+                "install` installs Debian's packages (.ci/run does)")  # fmt: skip
+    if os.geteuid() != 0:
+        return "starting slurmctld and slurmd needs root"
+    return None
+
+
+def _script(env: dict, *args: str) -> str:
+    p = subprocess.run(["bash", str(SCRIPT), *args], capture_output=True, text=True, env=env, timeout=180)
+    assert p.returncode == 0, f"slurm_local.sh {' '.join(args)} failed:\n{p.stdout}\n{p.stderr}"
+    return p.stdout
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    """A running single-node cluster; yields (environment with SLURM_CONF, profile folder, state folder)."""
+    why = _why_not()
+    if why:
+        pytest.skip(why)
+    state = tmp_path_factory.mktemp("slurm")
+    env = {**os.environ, "SPLATRL_SLURM_DIR": str(state), "PYTHON": sys.executable}
+    env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
+    out = _script(env, "start")
+    assert "idle" in out
+    env["SLURM_CONF"] = str(state / "slurm.conf")
+    profile = Path(_script(env, "profile").strip().splitlines()[-1])
+    try:
+        yield env, profile, state
+    finally:
+        _script(env, "stop")
+
+
+def _manifests(results: Path) -> dict[str, dict]:
+    """stage/key -> the file manifest (name -> size, SHA-256) of every finished stage folder,
+    without TensorBoard's event files: like timings.json they record wall-clock times (and the
+    host and PID in their names), so no two runs share them."""
+    out = {}
+    for record in results.glob("*/*/stage.json"):
+        files = json.loads(record.read_text())["manifest"]
+        out[f"{record.parent.parent.name}/{record.parent.name}"] = {
+            name: f for name, f in files.items() if ".tfevents." not in name}
+    return out
+
+
+def _completed(state: Path) -> list[str]:
+    log = state / "log" / "jobcomp.log"
+    return [line for line in log.read_text().splitlines() if "JobState=COMPLETED" in line] if log.exists() else []
+
+
+@pytest.fixture(scope="module")
+def slurm_run(cluster, tmp_path_factory):
+    env, profile, state = cluster
+    wd = new_workdir(tmp_path_factory, "slurm_tiny")
+    before = len(_completed(state))
+    p = snakemake(wd, "--profile", str(profile), "all", "--configfile", "config/tiny.yaml", env=env, timeout=2400)
+    return wd, p, _completed(state)[before:]
+
+
+def test_the_tiny_dag_runs_through_slurm_and_matches_a_local_run(slurm_run, tiny_run):
+    wd, p, completed = slurm_run
+    via_slurm, here = _manifests(wd / "results"), _manifests(tiny_run / "results")
+    assert via_slurm.keys() == here.keys() and len(here) > 30
+    differ = sorted(k for k in here if via_slurm[k] != here[k])
+    assert not differ, f"stage folders whose files differ between SLURM and local runs: {differ}"
+    # one SLURM job per Snakemake job: every stage folder and the `paper` copy went through sbatch
+    assert len(completed) == len(here) + 1, (len(completed), len(here))
+    assert "with SLURM jobid" in p.stdout + p.stderr
+
+
+def test_a_job_failing_inside_slurm_is_reported_and_leaves_nothing(slurm_run, cluster):
+    """table1's input altered in place (same size, other bytes): the pre-run check (sizes) passes,
+    the job's own digest check fails inside SLURM. Snakemake names the job's log; no folder is left
+    at its key; with the input restored, a rerun completes with the same files."""
+    env, profile, _ = cluster
+    wd, _, _ = slurm_run
+    res = wd / "results"
+    table = next(res.glob("table1/*/stage.json")).parent
+    manifest = json.loads((table / "stage.json").read_text())["manifest"]
+    metrics = next(res.glob("metrics/*/metrics.json"))
+    good = metrics.read_bytes()
+    shutil.rmtree(table)
+    try:
+        metrics.write_bytes(good.replace(b"0", b"1", 1) if b"0" in good else good[::-1])
+        assert metrics.stat().st_size == len(good)
+        p = snakemake(wd, "--profile", str(profile), "all", "--configfile", "config/tiny.yaml", env=env, check=False)
+        text = p.stdout + p.stderr
+        assert p.returncode != 0
+        assert f"results/logs/table1/{table.name}.log" in text and "Error in rule table1_job" in text
+        assert "SLURM" in text
+        assert not table.exists() and not list((res / "table1").glob(".tmp-*"))
+        log = (wd / "results" / "logs" / "table1" / f"{table.name}.log").read_text()
+        assert "metrics.json" in log  # the job said which file was damaged
+    finally:
+        metrics.write_bytes(good)
+    snakemake(wd, "--profile", str(profile), "all", "--configfile", "config/tiny.yaml", env=env)
+    assert json.loads((table / "stage.json").read_text())["manifest"] == manifest
