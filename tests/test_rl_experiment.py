@@ -122,7 +122,8 @@ def test_policy_training_is_byte_reproducible(tmp_path):
     cfg = PPOConfig.from_dict({"total_timesteps": 2048, "n_steps": 256, "batch_size": 256, "n_epochs": 2})
     digests = []
     for run in ("a", "b"):
-        model, curve, _ = train_policy(make_env, cfg, seed=5, progress_bar=False)
+        # each run logs to its own folder, as each job does to its own temporary one
+        model, curve, _ = train_policy(make_env, cfg, seed=5, progress_bar=False, tensorboard_dir=tmp_path / f"tb-{run}")
         save_policy(model, tmp_path / f"{run}.zip")
         digests.append(hashlib.sha256((tmp_path / f"{run}.zip").read_bytes()).hexdigest())
     assert digests[0] == digests[1]

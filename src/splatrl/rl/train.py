@@ -221,7 +221,8 @@ def _restore_policy_state(model: SMDPPPO, log: EpisodeLog, state: dict, tensorbo
 
 def save_policy(model, path: Path) -> None:
     """Save an SB3 model as a zip whose bytes depend only on the model: the wall-clock
-    ``start_time`` is left out; the readable copies of class attributes in ``data``, which carry
+    ``start_time`` and the ``tensorboard_log`` path (the job's temporary folder, named by its PID)
+    are left out; the readable copies of class attributes in ``data``, which carry
     the process's memory addresses (``<function ... at 0x7f...>``: another process, e.g. the same
     job under SLURM, gives other ones), lose the address (SB3 loads from the pickled
     ``:serialized:`` fields, not from these); and the entries, which SB3 stamps with the current
@@ -231,7 +232,7 @@ def save_policy(model, path: Path) -> None:
     import zipfile
 
     path = Path(path)
-    model.save(path, exclude=["start_time"])
+    model.save(path, exclude=["start_time", "tensorboard_log"])  # the log path names the job's temporary folder
     with zipfile.ZipFile(path) as src:
         entries = [(info, src.read(info.filename)) for info in src.infolist()]
     entries = [(info, re.sub(rb" at 0x[0-9a-fA-F]+>", b">", data) if info.filename == "data" else data)
