@@ -78,7 +78,7 @@ EOF
 }
 
 start_munge() {
-  if munge -n </dev/null >/dev/null 2>&1 && unmunge </dev/null >/dev/null 2>&1 <<<"$(munge -n </dev/null)"; then
+  if munge -n </dev/null 2>/dev/null | unmunge >/dev/null 2>&1; then
     return  # a munged already answers
   fi
   [ -s /etc/munge/munge.key ] || { dd if=/dev/urandom of=/etc/munge/munge.key bs=1024 count=1 status=none; }
