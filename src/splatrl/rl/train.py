@@ -35,6 +35,7 @@ from splatrl.rl.config import PPOConfig
 from splatrl.render.dataset import view_geometry
 from splatrl.reward.model import REWARD_MAP_FILE, SunSHRewardMap
 from splatrl.rl.smdp import SMDPPPO
+from splatrl.rl.vec_env import SerialVecEnv
 
 POLICY_FILE = "policy.zip"  # the SB3 model in a train_policy stage folder
 CURVE_COLUMNS = ["timesteps", "episodes", "return", "captures", "delta_v", "orbits", "wall_s",
@@ -84,9 +85,10 @@ class EpisodeLog(BaseCallback):
         return pd.DataFrame(self.rows, columns=CURVE_COLUMNS)
 
 
-def vec_env(make_env: Callable[[], InspectionEnv], n_envs: int, seed: int) -> DummyVecEnv:
-    """``n_envs`` copies of ``make_env()`` in one process, seeded ``seed, seed + 1, ...``."""
-    venv = DummyVecEnv([make_env] * n_envs)
+def vec_env(make_env: Callable[[], InspectionEnv], n_envs: int, seed: int, fast: bool = True) -> DummyVecEnv:
+    """``n_envs`` copies of ``make_env()`` in one process, seeded ``seed, seed + 1, ...``
+    (``fast``: :class:`SerialVecEnv`, ``DummyVecEnv`` without the per-step copy of the infos)."""
+    venv = (SerialVecEnv if fast else DummyVecEnv)([make_env] * n_envs)
     venv.seed(seed)
     return venv
 
@@ -150,7 +152,8 @@ class PolicyCheckpoint(BaseCallback):
 
 
 def train_policy(make_env: Callable[[], InspectionEnv], cfg: PPOConfig, seed: int, tensorboard_dir=None,
-                 init_from=None, progress_bar: bool = True, checkpoint_dir=None, checkpoint_interval: int | None = None):
+                 init_from=None, progress_bar: bool = True, checkpoint_dir=None, checkpoint_interval: int | None = None,
+                 fast: bool = True):
     """Train sMDP PPO on ``make_env`` copies; returns (model, curve DataFrame, wall seconds).
 
     ``init_from`` (a saved SB3 zip) warm-starts the network weights; the optimiser starts fresh.
@@ -163,7 +166,7 @@ def train_policy(make_env: Callable[[], InspectionEnv], cfg: PPOConfig, seed: in
     """
     interval = cfg.checkpoint_interval if checkpoint_interval is None else int(checkpoint_interval)
     torch.set_num_threads(cfg.threads)
-    env = vec_env(make_env, cfg.n_envs, seed)
+    env = vec_env(make_env, cfg.n_envs, seed, fast=fast)
     ckpt_path = state = digest = None
     if checkpoint_dir is not None and interval > 0:
         Path(checkpoint_dir).mkdir(parents=True, exist_ok=True)
@@ -174,7 +177,7 @@ def train_policy(make_env: Callable[[], InspectionEnv], cfg: PPOConfig, seed: in
             env.close()
             env = state["venv"]
     model = SMDPPPO(
-        "MlpPolicy", env, beta=cfg.beta, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
+        "MlpPolicy", env, beta=cfg.beta, fast=fast, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
         learning_rate=cfg.learning_rate, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range, ent_coef=cfg.ent_coef,
         vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm, policy_kwargs={"net_arch": list(cfg.net_arch)},
         tensorboard_log=None if tensorboard_dir is None else str(tensorboard_dir), seed=seed, device="cpu", verbose=0,
@@ -221,8 +224,8 @@ def _restore_policy_state(model: SMDPPPO, log: EpisodeLog, state: dict, tensorbo
 
 def save_policy(model, path: Path) -> None:
     """Save an SB3 model as a zip whose bytes depend only on the model: the wall-clock
-    ``start_time`` and the ``tensorboard_log`` path (the job's temporary folder, named by its PID)
-    are left out; the readable copies of class attributes in ``data``, which carry
+    ``start_time``, the ``tensorboard_log`` path (the job's temporary folder, named by its PID) and
+    SMDPPPO's ``fast`` flag are left out; the readable copies of class attributes in ``data``, which carry
     the process's memory addresses (``<function ... at 0x7f...>``: another process, e.g. the same
     job under SLURM, gives other ones), lose the address (SB3 loads from the pickled
     ``:serialized:`` fields, not from these); and the entries, which SB3 stamps with the current
@@ -232,7 +235,9 @@ def save_policy(model, path: Path) -> None:
     import zipfile
 
     path = Path(path)
-    model.save(path, exclude=["start_time", "tensorboard_log"])  # the log path names the job's temporary folder
+    # the log path names the job's temporary folder; `fast` says how rollouts were collected, not
+    # what was learnt (both paths give the same weights)
+    model.save(path, exclude=["start_time", "tensorboard_log", "fast"])
     with zipfile.ZipFile(path) as src:
         entries = [(info, src.read(info.filename)) for info in src.infolist()]
     entries = [(info, re.sub(rb" at 0x[0-9a-fA-F]+>", b">", data) if info.filename == "data" else data)
