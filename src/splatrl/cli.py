@@ -4,6 +4,8 @@ Standalone use (no Snakemake)::
 
     splatrl dataset                                   # default config, runs missing upstream stages
     splatrl coarse_gs --configfile config/tiny.yaml   # overlays merge onto config/config.yaml
+    splatrl refine --variant splatrl_31               # one job of a multi-job stage (its upstream too)
+    splatrl refine -n                                 # every job of the stage: list them, run nothing
     splatrl dataset --set dataset.withheld_fraction=0
     splatrl plan                                      # every job's key and folder
 
@@ -52,6 +54,28 @@ def _threads(n: int | None) -> None:
         torch.set_num_threads(n)
 
 
+def stage_jobs(jobs: dict, stage: str) -> dict:
+    """The jobs of ``stage`` in a plan, by job name (``psnr_grid``, ``psnr_grid_splatrl_31``, ...)."""
+    return {name: job for name, job in jobs.items() if job.stage == stage}
+
+
+def select_jobs(jobs: dict, stage: str, variant: str | None) -> list:
+    """The job(s) ``splatrl <stage> [--variant V]`` builds: every job of ``stage`` without a
+    variant; with one, the job named ``V`` or ``<stage>_V`` ('-' read as '_', so ``splatrl-31``
+    and ``splatrl_31`` both work). Raises ConfigError listing the stage's job names otherwise."""
+    mine = stage_jobs(jobs, stage)
+    if not mine:
+        raise ConfigError(f"stage {stage!r} has no job in this configuration's plan")
+    if variant is None:
+        return list(mine.values())
+    v = variant.replace("-", "_")
+    for name in (v, f"{stage}_{v}"):
+        if name in mine:
+            return [mine[name]]
+    raise ConfigError(f"stage {stage!r} has no job {variant!r}; its jobs: {', '.join(sorted(mine))} "
+                      f"(--variant takes a job name or the part after '{stage}_')")  # fmt: skip
+
+
 def _run_stage(args) -> int:
     _threads(args.threads)
     if args.job:
@@ -62,18 +86,27 @@ def _run_stage(args) -> int:
         return 0
     cfg = load_config([args.base, *args.configfile], _parse_set(args.set))
     jobs = plan(cfg)
-    if args.stage not in jobs:
-        raise ConfigError(f"stage {args.stage!r} is not part of this configuration's plan")
-    todo = [jobs[args.stage]] if args.no_deps else ordered(jobs[args.stage])
-    for job in todo:
+    chosen = select_jobs(jobs, args.stage, args.variant)
+    todo: dict = {}
+    for target in chosen:
+        for job in [target] if args.no_deps else ordered(target):
+            todo.setdefault((job.stage, job.key), job)
+    names = {(j.stage, j.key): n for n, j in jobs.items()}
+    for job in todo.values():
         path = job.path(args.results)
+        name = names.get((job.stage, job.key), job.stage)
+        if args.dry_run:
+            print(f"{name:28s} {job.key}  {path}  [{stage_state(path)}]")
+            continue
         if path.exists():
             run_spec(job.spec(args.results))  # verifies the folder: StageFileError if corrupt
-            print(f"[{job.stage}] {path} (complete)")
+            print(f"[{name}] {path} (complete)")
             continue
-        print(f"[{job.stage}] running -> {path}", flush=True)
+        print(f"[{name}] running -> {path}", flush=True)
         run_spec(job.spec(args.results))
-    print(jobs[args.stage].path(args.results))
+    if not args.dry_run:
+        for target in chosen:
+            print(target.path(args.results))
     return 0
 
 
@@ -136,7 +169,10 @@ def build_parser() -> argparse.ArgumentParser:
         sp = sub.add_parser(name, help=stage.doc)
         common(sp)
         sp.add_argument("--job", help="JSON job spec (how Snakemake calls a stage)")
+        sp.add_argument("--variant", metavar="NAME", help="one job of the stage: its job name or the part after "
+                        f"'{name}_' (e.g. refine --variant splatrl_31); default: every job of the stage")
         sp.add_argument("--no-deps", action="store_true", help="fail instead of running missing upstream stages")
+        sp.add_argument("--dry-run", "-n", action="store_true", help="list the jobs it would build and their state")
         sp.add_argument("--threads", type=int, default=None, help="torch/OpenMP threads")
         sp.set_defaults(func=_run_stage, stage=name)
     sp = sub.add_parser("plan", help="print every job's content key and folder")

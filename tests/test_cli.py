@@ -1,0 +1,77 @@
+"""``splatrl <stage> [--variant NAME]``: every job of every stage is reachable from the CLI, with
+its upstream jobs; a real run of one job of a multi-job stage rebuilds exactly its folder."""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from splatrl.cli import select_jobs, stage_jobs
+from splatrl.config import ConfigError
+from splatrl.pipeline import STAGES, load_config, ordered, plan
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _cli(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "splatrl.cli", *args], capture_output=True, text=True, cwd=cwd)
+
+
+@pytest.fixture(scope="module")
+def default_plan():
+    return plan(load_config([ROOT / "config" / "config.yaml"]))
+
+
+def test_every_job_of_every_multi_job_stage_is_selectable(default_plan):
+    multi = {s for s in STAGES if len(stage_jobs(default_plan, s)) > 1}
+    assert {"refine", "rollout", "train_policy", "control", "mesh", "metrics", "psnr_grid", "reward_model"} <= multi
+    for stage in multi:
+        mine = stage_jobs(default_plan, stage)
+        assert select_jobs(default_plan, stage, None) == list(mine.values())
+        for name, job in mine.items():
+            assert select_jobs(default_plan, stage, name) == [job]
+            if name != stage:
+                short = name[len(stage) + 1:]
+                assert select_jobs(default_plan, stage, short) == [job]
+                assert select_jobs(default_plan, stage, short.replace("_", "-")) == [job]
+    with pytest.raises(ConfigError, match="refine_splatrl_31"):  # the message lists the stage's jobs
+        select_jobs(default_plan, "refine", "splatrl_99")
+
+
+def test_the_cli_lists_a_job_and_its_upstream_jobs(default_plan):
+    """``-n`` prints the job and every upstream job in dependency order (one line each), for one
+    variant of each multi-job stage."""
+    for stage, variant in (("refine", "splatrl_62"), ("rollout", "splatrl_2"), ("train_policy", "coverage"),
+                           ("control", "oracle"), ("mesh", "gt_floor"), ("metrics", "random_31"),
+                           ("psnr_grid", "splatrl_31"), ("reward_model", "splatrl_31")):
+        p = _cli(stage, "--variant", variant, "-n", "--results", "/nonexistent")
+        assert p.returncode == 0, p.stderr
+        job = default_plan[f"{stage}_{variant}"]
+        lines = p.stdout.strip().splitlines()
+        assert [ln.split()[1] for ln in lines] == [j.key for j in ordered(job)]
+        assert lines[-1].split()[0] == f"{stage}_{variant}" and all(ln.endswith("[missing]") for ln in lines)
+    p = _cli("refine", "--variant", "nope", "-n")
+    assert p.returncode == 2 and "refine_coverage_31" in p.stderr
+
+
+@pytest.mark.e2e
+def test_one_job_of_a_multi_job_stage_runs_from_the_cli(tiny_run, tmp_path):
+    """``splatrl metrics --variant gt_floor`` in a results root holding only its upstream folders
+    (copied from the tiny run): it checks them, runs the one missing job, and writes the same files
+    as the Snakemake run did."""
+    cfg = load_config([ROOT / "config" / "config.yaml", ROOT / "config" / "tiny.yaml"])
+    jobs = plan(cfg)
+    job = jobs["metrics_gt_floor"]
+    results = tmp_path / "results"
+    for dep in ordered(job)[:-1]:
+        shutil.copytree(dep.path(tiny_run / "results"), dep.path(results))
+    p = _cli("metrics", "--variant", "gt_floor", "--configfile", "config/tiny.yaml", "--results", str(results))
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert p.stdout.count("(complete)") == len(ordered(job)) - 1 and "[metrics_gt_floor] running" in p.stdout
+    ours = json.loads((job.path(results) / "stage.json").read_text())["manifest"]
+    theirs = json.loads((job.path(tiny_run / "results") / "stage.json").read_text())["manifest"]
+    assert {k: v for k, v in ours.items() if k != "timings.json"} == {k: v for k, v in theirs.items() if k != "timings.json"}
+    assert not [j for j in jobs.values() if j.stage == "metrics" and j is not job and j.path(results).exists()]
