@@ -1,7 +1,7 @@
 """Pipeline timings: wall time and peak memory per stage of the last run, from Snakemake's benchmarks.
 
     python benchmarks/pipeline.py [--configfile OVERLAY ...] [--results results] [--jobs]
-    python benchmarks/pipeline.py --configfile config/sweep.yaml        # the seed sweep's jobs
+    python benchmarks/pipeline.py --configfile config/quick.yaml        # the seed sweep's jobs
 
 Every rule writes ``results/benchmarks/<stage>/<key>.tsv`` (Snakemake's benchmark format: columns
 ``s`` [wall seconds], ``h:m:s``, ``max_rss`` [MB], ``max_vms``, ``max_uss``, ``max_pss``,

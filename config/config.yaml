@@ -146,6 +146,9 @@ rollout:                      # paper: "Matched-Budget Rollout and Reconstructio
 
 refine:                       # paper: matched refinement settings for every refined model
   iterations: null            # null: gs.iterations (the coarse count)
+  init_views: all             # depth maps seeding the initial points: all (coarse set + captures, ~4 % of the points from
+                              # each capture set's exact depth) | coarse (coarse set only: captures supervise by images
+                              # alone, as a chaser without a depth sensor); factor (d) of config/factors.yaml measures it
 
 mesh:                         # TSDF meshes (paper: TSDF fusion of GS depth; it gives no parameters)
   n_views: 96                 # full-sphere Fibonacci views, the same for every model (48 measured the same floor)
@@ -167,7 +170,8 @@ metrics:                      # paper: eqs. (16)-(18), Chamfer / HD95 / HD norma
   withheld_part: wing_pos     # the +wing, on which the withheld cone is centred
 
 sweep:                        # seed sweep + statistics (`snakemake --cores 2 sweep --configfile config/sweep.yaml`)
-  seeds: []                   # empty: `all` is the one experiment at `seed`; config/sweep.yaml lists [0, 1, 2, 3, 4]
+  seeds: []                   # empty: `all` is the one experiment at `seed`; config/sweep.yaml lists 0-9 (this scale),
+                              # config/quick.yaml 0-4 at a reduced scale
                               # (a non-empty list adds the whole experiment once per seed to every target, `all` too)
   bootstrap_reps: 2000        # bootstrap resamples per interval (rliable's examples use 2000+)
   confidence: 0.95            # confidence level of the bootstrap intervals
@@ -181,7 +185,7 @@ completion:                   # iteration-2 completion study (`snakemake --cores
   seeds: []                   # empty: no study; config/completion.yaml lists 10 seeds
   perturb_ulp: [1, -1]        # gs.init_perturb_ulp of each run (each changes every model's bytes)
 
-sensitivity:                  # one factor at a time (`snakemake --cores 2 sensitivity --configfile config/sweep.yaml
+sensitivity:                  # one factor at a time (`snakemake --cores 2 sensitivity --configfile config/quick.yaml
                               # config/sensitivity.yaml`): per setting, the experiment at each seed + a mechanism number
   seeds: []                   # seeds of every setting (config/sensitivity.yaml: [0, 1, 2])
   settings: {}                # name -> config overlay merged onto this config; empty: no study
@@ -202,7 +206,7 @@ iteration2:                   # the second Splat-RL iteration (paper: "iterating
                               # policy made 31 in 1.5 orbits. Read by the plan only: toggling it reruns nothing of
                               # iteration 1
   prior_views: true           # the iteration-2 policy trains with iteration 1's 31 views in every episode's novelty
-                              # buffer, the condition it is deployed in (false: an empty buffer). At config/sweep.yaml's
+                              # buffer, the condition it is deployed in (false: an empty buffer). At config/quick.yaml's
                               # scale, seeds 0-4, iteration-2 captures false -> true: 24/31/28/8/31 -> 31/31/31/30/31
   start: continue             # continue: its training episodes start where iteration 1's rollout ended (state with the
                               # env's velocity noise, true anomaly), as its rollout does; implies prior_views.

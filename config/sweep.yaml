@@ -1,37 +1,12 @@
-# Seed sweep at reduced scale: `snakemake --cores 2 sweep --configfile config/sweep.yaml`.
-# Overlay on config/config.yaml. Five seeds, each one whole experiment (dataset, coarse GS, both
-# policies, rollouts, controls, 5 refinements, meshes, metrics, Table 1), then the statistics
-# (stage sweep_summary) published to results/sweep/. Sized so the sweep fits about two hours on 2
-# idle cores (estimate in docs/cluster.md): every change below trades accuracy for time and is the
-# same for every model and seed, so the comparisons between models stay matched. Science settings
-# are the default's: withheld fraction, reward bounds (20/35 dB), coverage rule (30/60 deg, 100
-# waypoints), budget (31 captures), novelty (10 deg), orbit, PPO discount.
+# Seed sweep of Table 1's experiment: `snakemake --cores 2 sweep --configfile config/sweep.yaml`.
+# Overlay on config/config.yaml: the default science and scale (128 px, 3000 GS iterations, 600k
+# decisions per policy), ten seeds, each one whole experiment (dataset, coarse GS, both policies,
+# rollouts, controls, 5 refinements, meshes, metrics, Table 1), then the statistics (stage
+# sweep_summary: paired t intervals and tests, Wilcoxon, Holm, IQM, probability of improvement,
+# detectable differences) published to results/sweep/. Ten seeds make the smallest two-sided
+# paired Wilcoxon p 2/2^10 = 0.002 (five seeds cannot go below 0.0625). About 21 CPU-minutes per
+# seed on 2 cores; seeds are independent jobs, so a cluster runs them side by side (docs/cluster.md).
+# The reduced-scale quick look is config/quick.yaml; the factors run on these seeds' first five
+# (config/factors.yaml), sharing their jobs.
 sweep:
-  seeds: [0, 1, 2, 3, 4]      # 5 seeds: the fewest for which a paired Wilcoxon test can say anything (min p 0.0625)
-
-dataset:
-  width: 96                   # 128 -> 96 px: ~0.56x the pixels of every GS iteration, PSNR grid and capture render
-  height: 96
-
-gs:                           # 3000 -> 1500 iterations: each of the 6 GS trainings per seed (coarse + 5 refinements)
-  iterations: 1500            # takes about half as long; the schedule below is halved with it
-  sh_degree_interval: 250     # 500 -> 250 (the SH degree still reaches 3 by iteration 750)
-  densify_from: 250           # 500 -> 250
-  densify_until: 1000         # 2000 -> 1000: densification over the same share of the schedule
-  opacity_reset_interval: 500  # 1000 -> 500
-
-psnr_grid:
-  n_views: 100                # 200 -> 100 view directions per Sun context (24 x 100 = 2400 samples, still
-                              # ~6 per SH coefficient per lit context for the degree-4 reward model); 5 grids per seed,
-                              # lattice spacing ~20 deg > the 10 deg novelty, so oracle-31 still finds 31 views
-
-ppo:
-  total_timesteps: 300000     # 600k -> 300k decisions per policy: 3 policies per seed at ~1.7 min instead of ~3.5
-
-rollout:                      # a rollout short of its budget after the completion rule is recorded, not fatal: measured
-  shortfall: record           # at this scale, seed 0's iteration-2 policy took 24 of 31 captures and then no novel view
-                              # in 10 or 40 extra orbits; Table 1 and the summary show the capture counts
-
-mesh:
-  voxel_size: 0.0067          # x D = 11.9 mm: about half the 96-px pixel footprint at the target, as 0.005 is at 128 px
-  truncation: 0.02            # x D, 3 voxels as in the default
+  seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]

@@ -110,7 +110,7 @@ def test_target_measure_scores_target_pixels_only():
 
 
 def _cfg(repo_root, overlay=None):
-    paths = [repo_root / "config" / "config.yaml", repo_root / "config" / "sweep.yaml",
+    paths = [repo_root / "config" / "config.yaml", repo_root / "config" / "quick.yaml",
              repo_root / "config" / "sensitivity.yaml"]  # fmt: skip
     return load_config(paths, overlay)
 
@@ -229,3 +229,29 @@ def test_summary_names_a_missing_mechanism(tmp_path):
     with pytest.raises(KeyError, match=r"\['x'\] have tables but no mechanism"):
         sensitivity_summary.run({"sweep": SWEEP, "variant": {"settings": {"x": {}}, "run": ["x"], "seeds": [0, 1]}},
                                 inputs, tmp_path)
+
+
+def test_the_factors_pair_with_the_sweep_and_rerun_only_what_they_change(repo_root):
+    """config/factors.yaml on top of config/sweep.yaml: every factor runs on the sweep's first five
+    seeds, its base setting is the sweep's experiment (same keys), and factor (d) — refined models
+    initialised from the coarse set's depth only — shares everything up to the rollouts."""
+    cfg = load_config([repo_root / "config" / f for f in ("config.yaml", "sweep.yaml", "factors.yaml")])
+    jobs = plan(cfg)
+    seeds = cfg["sensitivity"]["seeds"]
+    assert len(seeds) >= 5 and set(seeds) <= set(cfg["sweep"]["seeds"])
+    assert {"refine_3x", "coverage_sun_90", "self_shadow", "captures_no_depth"} <= set(cfg["sensitivity"]["settings"])
+    for s in seeds:
+        assert jobs[f"table1_default_seed{s}"].key == jobs[f"table1_seed{s}"].key
+    base, d = (all_jobs({n: jobs[n]}) for n in ("table1_default_seed0", "table1_captures_no_depth_seed0"))
+
+    def keys(aj, stage):
+        return {k for (st, k) in aj if st == stage}
+
+    for stage in ("dataset", "coarse_gs", "control"):
+        assert keys(base, stage) == keys(d, stage), stage
+    # iteration 1 is shared (the coarse reward map, both policies, their rollouts); iteration 2
+    # reads splatrl-31's error map, which the factor changes, so it reruns with every refinement
+    for stage, shared, total in (("reward_model", 1, 2), ("train_policy", 2, 3), ("rollout", 2, 3)):
+        assert len(keys(base, stage) & keys(d, stage)) == shared and len(keys(d, stage)) == total, stage
+    assert keys(base, "refine").isdisjoint(keys(d, "refine")) and len(keys(d, "refine")) == len(keys(base, "refine")) == 4
+    assert cfg["sensitivity"]["settings"]["refine_3x"]["refine"]["iterations"] == 3 * cfg["gs"]["iterations"]

@@ -46,7 +46,7 @@ def test_sweep_dry_run_through_the_profile(tmp_path):
     env = dict(os.environ)
     env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
     cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(tmp_path), "-n",
-           "--profile", str(PROFILE), "sweep", "--configfile", "config/sweep.yaml"]  # fmt: skip
+           "--profile", str(PROFILE), "sweep", "--configfile", "config/quick.yaml"]  # fmt: skip
     p = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600, cwd=tmp_path)
     out = p.stdout + p.stderr
     assert p.returncode == 0, out[-4000:]
@@ -57,13 +57,13 @@ def test_sweep_dry_run_through_the_profile(tmp_path):
 
 
 def test_sensitivity_dry_run_through_the_profile(tmp_path):
-    """The whole sensitivity study (11 settings x 3 seeds at config/sweep.yaml's scale) resolves
+    """The whole sensitivity study (11 settings x 3 seeds at config/quick.yaml's scale) resolves
     through the profile; jobs that settings share appear once."""
     shutil.copytree(ROOT / "config", tmp_path / "config")
     env = dict(os.environ)
     env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
     cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(tmp_path), "-n",
-           "--profile", str(PROFILE), "sensitivity", "--configfile", "config/sweep.yaml",
+           "--profile", str(PROFILE), "sensitivity", "--configfile", "config/quick.yaml",
            "config/sensitivity.yaml"]  # fmt: skip
     p = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600, cwd=tmp_path)
     out = p.stdout + p.stderr

@@ -168,13 +168,17 @@ def test_errors_name_the_role_and_column(tmp_path):
 def test_sweep_config_and_plan(repo_root):
     from splatrl.pipeline import plan
 
+    default = load_config([repo_root / "config" / "config.yaml"])
     cfg = load_config([repo_root / "config" / "config.yaml", repo_root / "config" / "sweep.yaml"])
-    assert len(cfg["sweep"]["seeds"]) >= 5
+    # the sweep is Table 1's experiment: only the seeds differ from the default, and ten of them
+    assert len(cfg["sweep"]["seeds"]) >= 10 and {k: v for k, v in cfg.items() if k != "sweep"} == \
+        {k: v for k, v in default.items() if k != "sweep"}
+    quick = load_config([repo_root / "config" / "config.yaml", repo_root / "config" / "quick.yaml"])
+    assert len(quick["sweep"]["seeds"]) >= 5 and quick["dataset"]["width"] < default["dataset"]["width"]
     jobs = plan(cfg)
     roles = set(jobs["sweep_summary"].inputs)
     assert roles == {f"table1_seed{s}" for s in cfg["sweep"]["seeds"]}
     assert len({j.key for j in jobs["sweep_summary"].inputs.values()}) == len(roles)  # one experiment per seed
-    default = load_config([repo_root / "config" / "config.yaml"])
     assert default["sweep"]["seeds"] == [] and "sweep_summary" not in plan(default)
     with pytest.raises(ConfigError, match="sweep.seeds"):
         load_config([repo_root / "config" / "config.yaml"], {"sweep": {"seeds": [3]}})

@@ -1,7 +1,8 @@
 # Seed sweep: the experiment once per seed of `sweep.seeds` (splatrl.pipeline.plan adds them, each
 # seed's Table 1 is the job `table1_seed<s>`), its statistics (stage sweep_summary) and
 # results/sweep/, the published copy of the summary tables and figure.
-#   snakemake --cores 2 sweep --configfile config/sweep.yaml
+#   snakemake --cores 2 sweep --configfile config/sweep.yaml    # Table 1's experiment, 10 seeds
+#   snakemake --cores 2 sweep --configfile config/quick.yaml    # a quick look at reduced scale, 5 seeds
 
 
 localrules:
@@ -56,7 +57,7 @@ rule sweep:
 # Sensitivity study: per setting of `sensitivity.settings` its mechanism number (geometry only) and,
 # for the settings of `sensitivity.run`, the experiment at each of `sensitivity.seeds`; the study
 # (stage sensitivity_summary) and results/sensitivity/, its published copy.
-#   snakemake --cores 2 sensitivity --configfile config/sweep.yaml config/sensitivity.yaml
+#   snakemake --cores 2 sensitivity --configfile config/quick.yaml config/sensitivity.yaml
 
 
 rule mechanism_job:
@@ -106,7 +107,7 @@ def _sensitivity_summary_folder(wildcards):
     if "sensitivity_summary" not in JOBS:
         raise ValueError(
             "target 'sensitivity' needs sensitivity.settings: "
-            "snakemake --cores 2 sensitivity --configfile config/sweep.yaml config/sensitivity.yaml"
+            "snakemake --cores 2 sensitivity --configfile config/quick.yaml config/sensitivity.yaml"
         )
     return path_of("sensitivity_summary")
 

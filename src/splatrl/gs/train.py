@@ -444,7 +444,7 @@ def training_device(backend: str) -> torch.device:
 
 
 def train(views, cfg, seed: int, eval_views=None, progress: bool = True, checkpoint_dir=None,
-          checkpoint_interval: int | None = None):
+          checkpoint_interval: int | None = None, init_views=None):
     """Fit a Gaussian model to ``views`` (a :class:`splatrl.render.dataset.Views`).
 
     Args:
@@ -463,6 +463,8 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True, checkpo
             (:func:`checkpoint_digest`), training resumes after its iteration and, on CPU, ends with
             the same bytes as an uninterrupted run; a mismatching one is ignored with a note.
         checkpoint_interval: iterations between checkpoints (0: none); None: ``cfg.checkpoint_interval``.
+        init_views: the views whose depth maps seed the initial points (``gs.init: depth``); None:
+            ``views`` (e.g. a refinement whose captures carry no depth passes the coarse set).
 
     Returns:
         (model, curve) with curve a DataFrame of :data:`CURVE_COLUMNS`, one row per ``log_interval``.
@@ -485,7 +487,7 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True, checkpo
     with raster.render_threads(cfg.threads):  # see GSConfig.threads
         rng = np.random.default_rng(int(seed))
         gen = torch.Generator().manual_seed(int(seed))
-        model, extent = initial_model(views, cfg, rng)
+        model, extent = initial_model(views if init_views is None else init_views, cfg, rng)
         device = training_device(cfg.backend)
         model = model.to(device)
         model.active_sh_degree = 0
@@ -502,7 +504,7 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True, checkpo
         if checkpoint_dir is not None and interval > 0:
             ckpt_path = Path(checkpoint_dir) / CHECKPOINT_FILE
             Path(checkpoint_dir).mkdir(parents=True, exist_ok=True)
-            digest = checkpoint_digest(views, cfg, seed, eval_views)
+            digest = checkpoint_digest(views, cfg, seed, eval_views, init_views)
             state = load_checkpoint(ckpt_path, digest, "gs train")
             if state is not None:
                 _restore_model(model, state["params"], device)
@@ -588,9 +590,10 @@ def _views_digest(h, views) -> None:
         h.update(a.tobytes())
 
 
-def checkpoint_digest(views, cfg: GSConfig, seed: int, eval_views=None) -> str:
+def checkpoint_digest(views, cfg: GSConfig, seed: int, eval_views=None, init_views=None) -> str:
     """SHA-256 of what determines a training run: the config (without ``checkpoint_interval``,
-    which does not change the result), the seed, the training views and the evaluation views.
+    which does not change the result), the seed, the training views, the evaluation views and the
+    initialisation views when they are not the training views.
     A checkpoint is resumed only when its stored digest equals the run's."""
     h = hashlib.sha256()
     doc = {k: v for k, v in cfg.to_dict().items() if k != "checkpoint_interval"}
@@ -599,6 +602,9 @@ def checkpoint_digest(views, cfg: GSConfig, seed: int, eval_views=None) -> str:
     if eval_views is not None:
         h.update(b"eval")
         _views_digest(h, eval_views)
+    if init_views is not None:
+        h.update(b"init")
+        _views_digest(h, init_views)
     return h.hexdigest()
 
 

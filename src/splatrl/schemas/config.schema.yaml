@@ -203,9 +203,10 @@ properties:
     description: GS refinement on the coarse set plus policy captures; every other setting is the gs section's.
     type: object
     additionalProperties: false
-    required: [iterations]
+    required: [iterations, init_views]
     properties:
       iterations: {type: [integer, "null"], minimum: 1}
+      init_views: {enum: [all, coarse]}
   mesh:
     description: TSDF meshes of the GS models and the ground-truth floor (splatrl.recon.MeshConfig).
     type: object

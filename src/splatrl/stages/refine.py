@@ -1,7 +1,10 @@
 """Stage ``refine``: a GS model trained from scratch on the coarse training set plus one or two
 capture sets (``captures_1``, optional ``captures_2``), with the coarse settings (optimiser,
-learning rates, densification schedule, seed, renderer); only the iteration count has its own key,
-``refine.iterations`` (null: ``gs.iterations``), the same for every refined model.
+learning rates, densification schedule, seed, renderer); only the iteration count,
+``refine.iterations`` (null: ``gs.iterations``), and the views whose depth maps seed the initial
+points, ``refine.init_views`` (``all``: the coarse set and the captures; ``coarse``: the coarse
+set only, so the captures supervise by their images alone), are its own, the same for every
+refined model.
 ``variant["name"]`` labels the model (coverage-31, random-31, splatrl-31, splatrl-62).
 Outputs: as ``coarse_gs`` (model.pt, point_cloud.ply, train_curve.csv, metrics.json with PSNR
 inside/outside the withheld cone, depth_eval.png) and ``timings.json``.
@@ -30,6 +33,20 @@ def refine_config(cfg: dict) -> GSConfig:
     return gs if iterations is None else dataclasses.replace(gs, iterations=int(iterations))
 
 
+INIT_VIEWS = ("all", "coarse")
+
+
+def init_views_of(cfg: dict, coarse, views):
+    """The views whose ground-truth depth maps seed a refined model's initial points:
+    ``refine.init_views`` "all" (default: ``views``, the coarse set and the captures) or "coarse"
+    (the coarse set only). The coarse set's depth stands for the SfM points a real pipeline
+    starts from; a capture's depth is a sensor the chaser does not carry."""
+    mode = (cfg.get("refine") or {}).get("init_views", "all")
+    if mode not in INIT_VIEWS:
+        raise ValueError(f"refine.init_views must be one of {INIT_VIEWS}, got {mode!r}")
+    return views if mode == "all" else coarse
+
+
 def run(cfg: dict, inputs: dict[str, Path], out: Path, scratch: Path | None = None) -> None:
     """Stage refine; ``scratch`` is the job's checkpoint folder (every ``gs.checkpoint_interval``
     iterations; a rerun resumes from it), None for no checkpoints."""
@@ -42,13 +59,16 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path, scratch: Path | None = No
     if not sets:
         raise KeyError(f"refine[{name}] needs input 'captures_1', got {sorted(inputs)}")
     views = concat_views(coarse, *sets)
+    init_views = init_views_of(cfg, coarse, views)
     meta = json.loads((dataset / "meta.json").read_text())
     t0 = time.perf_counter()
-    model, curve = train(views, gs_cfg, seed, progress=True, checkpoint_dir=scratch)
+    model, curve = train(views, gs_cfg, seed, progress=True, checkpoint_dir=scratch,
+                         init_views=None if init_views is views else init_views)
     train_s = time.perf_counter() - t0
     extra = {"model": name, "iterations": gs_cfg.iterations, "appearance": gs_cfg.appearance, "seed": seed,
              "n_train_views": len(views), "n_captures": int(sum(len(s) for s in sets)),
-             "withheld_fraction": meta.get("withheld_fraction")}  # fmt: skip
+             "withheld_fraction": meta.get("withheld_fraction"),
+             "init_views": (cfg.get("refine") or {}).get("init_views", "all")}  # fmt: skip
     write_model_outputs(model, curve, load_views(dataset, "eval"), Path(out), extra,
                         title=f"{name} ({gs_cfg.iterations} it., {len(views)} views)")
     write_timings(out, {"train_s": train_s})

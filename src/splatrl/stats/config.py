@@ -18,7 +18,7 @@ class SweepConfig(Section):
 
     seeds: tuple[int, ...] = ()
     """Master seeds of the sweep, each a whole experiment; empty: no sweep (``config/sweep.yaml``
-    lists 0..4)."""
+    lists 0..9 at the default scale, ``config/quick.yaml`` 0..4 at a reduced one)."""
     bootstrap_reps: int = 2000
     """Bootstrap resamples per confidence interval."""
     confidence: float = 0.95

@@ -1,7 +1,7 @@
 # Snakemake profile for a SLURM cluster (snakemake-executor-plugin-slurm, in environment.lock).
 #   snakemake --profile workflow/profiles/slurm --configfile config/paper.yaml all
-#   snakemake --profile workflow/profiles/slurm sweep --configfile config/sweep.yaml   (seed sweep)
-#   snakemake --profile workflow/profiles/slurm sensitivity --configfile config/sweep.yaml config/sensitivity.yaml
+#   snakemake --profile workflow/profiles/slurm sweep --configfile config/quick.yaml   (seed sweep)
+#   snakemake --profile workflow/profiles/slurm sensitivity --configfile config/quick.yaml config/sensitivity.yaml
 # Set slurm_account/slurm_partition for your site here, or on the command line:
 #   --default-resources slurm_account=<acct> slurm_partition=<part>     (docs/cluster.md)
 # Every rule that runs a job is listed below with runtime [min], mem_mb [MB] and cpus_per_task,

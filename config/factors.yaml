@@ -1,0 +1,18 @@
+# Four factors, each paired with the base experiment on the same seeds (default science and scale):
+#   snakemake --cores 2 sensitivity --configfile config/factors.yaml
+# Overlay on config/config.yaml. Every setting is a config overlay merged onto the base and runs the
+# whole experiment at each seed; stages a setting does not change keep their content keys, so each
+# factor reruns only what it changes and shares the rest with the base (setting `default`, which is
+# config/sweep.yaml's experiment at these seeds). Each setting also gets its geometry-only mechanism
+# number (stage mechanism). The summary (results/sensitivity/) gives, per setting, the paired
+# Splat-RL - coverage difference with its interval beside that mechanism number.
+sensitivity:
+  seeds: [0, 1, 2, 3, 4]      # >= 5 paired seeds per factor (the base's first five)
+  run: null
+  settings:
+    default: {}                                         # the base experiment
+    refine_3x: {refine: {iterations: 9000}}             # (a) 3x the refinement iterations (3000 -> 9000)
+    coverage_sun_90: {coverage: {sun_angle_deg: 90.0}}  # (b) the coverage rule's Sun angle loosened from 60 deg
+    self_shadow: {target: {shade_dish_radius_m: 0.22}}  # (c) a boom-mounted dish shading the withheld wing near zenith Sun
+    captures_no_depth: {refine: {init_views: coarse}}   # (d) refined models initialised from the coarse set's depth only:
+                                                        #     the captures supervise by their images alone
