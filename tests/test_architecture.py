@@ -22,6 +22,7 @@ LAYERS = [
     ("plots",),  # figures
     ("stages",),  # one module per pipeline stage
     ("pipeline",),  # registry, content keys, atomic runs
+    ("record",),  # study records in the repository, recomputed by the summary stages
     ("cli",),  # the splatrl command
 ]
 LAYER = {pkg: i for i, names in enumerate(LAYERS) for pkg in names}

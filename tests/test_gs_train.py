@@ -150,3 +150,29 @@ def test_densifier_schedule_boundaries_match_3dgs(monkeypatch):
         if model.opacities.max() < 0.5:
             reset.append(it)
     assert densified == [4, 6, 8, 10] and reset == [6]
+
+
+def test_init_views_seed_the_initial_points_and_key_the_checkpoint(views, monkeypatch):
+    """``train(..., init_views=)`` back-projects only those views' depth (a refinement whose
+    captures carry no depth: ``refine.init_views: coarse``); the training views stay all of them,
+    and a checkpoint of the other initialisation is not resumed."""
+    import splatrl.gs.train as gt
+    from splatrl.stages.refine import init_views_of
+
+    first = views.subset(np.arange(len(views)) < 6)
+    seen = []
+    real = gt.initial_model
+    monkeypatch.setattr(gt, "initial_model", lambda v, cfg, rng: (seen.append(len(v)), real(v, cfg, rng))[1])
+    cfg = dict(CFG, iterations=2)
+    train(views, cfg, seed=3, progress=False)
+    train(views, cfg, seed=3, progress=False, init_views=first)
+    assert seen == [len(views), 6]
+    from splatrl.gs.config import GSConfig
+
+    g = GSConfig.from_dict(cfg)
+    assert gt.checkpoint_digest(views, g, 3) != gt.checkpoint_digest(views, g, 3, init_views=first)
+    assert init_views_of({"refine": {"init_views": "coarse"}}, first, views) is first
+    assert init_views_of({"refine": {"init_views": "all"}}, first, views) is views
+    assert init_views_of({}, first, views) is views
+    with pytest.raises(ValueError, match="init_views"):
+        init_views_of({"refine": {"init_views": "captures"}}, first, views)

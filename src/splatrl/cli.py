@@ -155,6 +155,44 @@ def _publish(args) -> int:
     return 0
 
 
+def _record(args) -> int:
+    """Record a study into the repository (splatrl.record): its finished inputs, its summary once
+    finished, the merged config and RECORD.json."""
+    from splatrl.record import record_study
+
+    paths = [args.base, *args.configfile]
+    cfg = load_config(paths, _parse_set(args.set))
+    command = "splatrl record " + " ".join([args.kind, *[f"--configfile {p}" for p in args.configfile],
+                                            *[f"--set {x}" for x in args.set]])  # fmt: skip
+    doc = record_study(args.kind, cfg, plan(cfg), args.results, args.to, command)
+    print(f"record {args.to}: {len(doc['roles'])} input folder(s) recorded, {len(doc['missing'])} still missing"
+          + (", summary recorded" if doc["summary"] else ", no summary yet") + f" (commit {doc['commit'][:10]})")
+    return 0
+
+
+def _record_check(args) -> int:
+    """Recompute each record's summary from its recorded inputs with the current code: report (or
+    with --rewrite, replace) a recorded summary that differs."""
+    import shutil
+    import tempfile
+
+    from splatrl.record import SUMMARY_DIR, check, resummarise
+
+    bad = 0
+    for dest in map(Path, args.records):
+        diffs = check(dest)
+        if diffs and args.rewrite:
+            with tempfile.TemporaryDirectory() as tmp:
+                fresh = resummarise(dest, Path(tmp) / SUMMARY_DIR)
+                shutil.rmtree(dest / SUMMARY_DIR)
+                shutil.copytree(fresh, dest / SUMMARY_DIR)
+            print(f"{dest}: summary rewritten by the current code ({len(diffs)} file(s) had changed)")
+            continue
+        bad += bool(diffs)
+        print(f"{dest}: " + ("the recorded summary matches the current code" if not diffs else "; ".join(diffs)))
+    return 1 if bad else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="splatrl", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True, metavar="<stage>|plan")
@@ -178,6 +216,15 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("plan", help="print every job's content key and folder")
     common(sp)
     sp.set_defaults(func=_plan)
+    sp = sub.add_parser("record", help="record a study's finished inputs and summary into a folder (docs/results/<study>)")
+    common(sp)
+    sp.add_argument("kind", choices=["sweep", "sensitivity"], help="which summary job's inputs to record")
+    sp.add_argument("--to", type=Path, required=True, help="the record folder (docs/results/<study>)")
+    sp.set_defaults(func=_record)
+    sp = sub.add_parser("record-check", help="recompute recorded summaries from their recorded inputs and compare")
+    sp.add_argument("records", nargs="+", help="record folders")
+    sp.add_argument("--rewrite", action="store_true", help="replace a differing summary by the recomputed one")
+    sp.set_defaults(func=_record_check)
     sp = sub.add_parser("publish", help="copy tables and figures of stage folders into one folder (results/paper)")
     sp.add_argument("folders", nargs="+", help="finished stage folders")
     sp.add_argument("--to", required=True, help="destination folder (replaced)")

@@ -2,8 +2,8 @@
 setting's geometric mechanism number (:mod:`splatrl.stats.mechanism`).
 
 Each setting that ran gives, per seed, one Table 1 (``table1.csv``); :func:`splatrl.stats.seeds.summarise`
-turns a setting's tables into its paired comparisons (A − B per seed, bootstrap interval of the
-mean difference, Wilcoxon p, win rate, probability of improvement). Here the comparisons of every
+turns a setting's tables into its paired comparisons (A − B per seed, Student-t interval of the
+mean difference, paired t-test and Wilcoxon p, win rate, probability of improvement). Here the comparisons of every
 setting are joined with its mechanism number, and, over the settings that ran, the rank
 correlation (``scipy.stats.spearmanr``) between the mechanism number and Splat-RL's advantage is
 computed where at least 3 settings ran. The paper's explanation predicts a negative correlation:
@@ -141,8 +141,8 @@ def markdown(settings_table: pd.DataFrame, comparisons: pd.DataFrame, corr: pd.D
              f"One factor at a time; each setting that ran is the whole experiment at seeds {seeds}. "
              "Mechanism number = of the (view, Sun) pairs that see the withheld wing lit (in range), the fraction "
              "the coverage rule admits (geometry only). Advantage = Splat-RL-31 − coverage-31 signed so that "
-             "positive favours Splat-RL; brackets: bootstrap interval of the mean over seeds; p: two-sided "
-             "Wilcoxon signed-rank; wins: seeds favouring Splat-RL.", "",
+             "positive favours Splat-RL; brackets: Student-t interval of the mean paired difference over seeds; p: "
+             "two-sided paired t-test (W: Wilcoxon signed-rank); wins: seeds favouring Splat-RL.", "",
              "## Settings and mechanism numbers", "",
              "| setting | overlay | ran (seeds) | mechanism | in cone | P(wing lit \\| admitted) | wing-lit pairs |",
              "|---|---|---|---|---|---|---|"]  # fmt: skip
@@ -165,7 +165,7 @@ def markdown(settings_table: pd.DataFrame, comparisons: pd.DataFrame, corr: pd.D
                     continue
                 r = r.iloc[0]
                 cells.append(f"{_f(r.advantage)} [{_f(r.advantage_ci_low)}, {_f(r.advantage_ci_high)}], "
-                             f"p {_f(r.wilcoxon_p)}, {int(r.wins)}/{int(r.n_seeds)}")  # fmt: skip
+                             f"p {_f(r.ttest_p)} (W {_f(r.wilcoxon_p)}), {int(r.wins)}/{int(r.n_seeds)}")  # fmt: skip
             lines.append(f"| {name} | {_f(g['mechanism'].iloc[0])} | " + " | ".join(cells) + " |")
         lines += ["", "### What each setting supports", ""]
         for r in prim[prim["metric"].isin(KEY_METRICS)].itertuples():
@@ -218,7 +218,7 @@ def plot(settings_table: pd.DataFrame, comparisons: pd.DataFrame, seed_diffs: pd
             a.scatter(d["mechanism"], d["advantage"], s=10, color="0.5", alpha=0.6, label="per seed")
             a.errorbar(g["mechanism"], g["advantage"], yerr=[g["advantage"] - g["advantage_ci_low"],
                        g["advantage_ci_high"] - g["advantage"]], fmt="o", color="tab:red", capsize=3,
-                       label="mean, bootstrap interval")  # fmt: skip
+                       label="mean, Student-t interval")  # fmt: skip
             for r in g.itertuples():
                 a.annotate(r.setting, (r.mechanism, r.advantage), fontsize=7, xytext=(4, 3), textcoords="offset points")
         else:

@@ -1,0 +1,143 @@
+"""Study records in the repository: what a sweep or a sensitivity study measured, kept beside the
+code that summarises it, so that its numbers survive the machine they were measured on.
+
+A record (``docs/results/<study>/``) mirrors the inputs of the study's summary stage: one folder per
+input role (``table1_seed<s>/`` with ``table1.csv``, ``table1.md`` and the capture-set tables for a
+sweep; ``table1_<setting>_seed<s>/`` and ``mechanism_<setting>/`` for a sensitivity study), the
+summary stage's outputs in ``summary/``, the exact merged config (``config.yaml``) and
+``RECORD.json`` (the commit, whether its tree had uncommitted changes, the command, the date, the
+summary job's config slice, and which roles are still missing). Because the layout is the summary
+stage's own input layout, :func:`resummarise` reruns that stage's ``run`` on the record with the
+current code, and :func:`check` compares the result with the recorded summary file by file: a
+record that drifts from the statistics code fails loudly instead of lying quietly.
+
+Recording is incremental: ``splatrl record`` copies whatever input folders are finished (a study
+can be committed seed by seed and resumed where its record stops) and the summary once it exists.
+"""
+
+from __future__ import annotations
+
+import datetime
+import importlib
+import json
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import yaml
+
+from splatrl.core.stagefiles import stage_state
+
+RECORD_FILE = "RECORD.json"
+SUMMARY_DIR = "summary"
+KINDS = {"sweep": "sweep_summary", "sensitivity": "sensitivity_summary"}
+"""Study kind -> the summary job (and stage) whose inputs and outputs a record keeps."""
+INPUT_FILES = ("table1.csv", "table1.md", "capture_sets.csv", "capture_sets.md", "capture_overlap.csv",
+               "ordering.json", "mechanism.json", "metrics.json")  # fmt: skip
+"""Files kept of each input folder (those it has): the tables and numbers, not models or images."""
+SUMMARY_SUFFIXES = (".csv", ".md", ".json", ".png")
+COMPARED_SUFFIXES = (".csv", ".md", ".json")
+"""Summary files :func:`check` compares byte for byte (figures are redrawn, not compared)."""
+
+
+def _git(root: Path, *args: str) -> str:
+    try:
+        return subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return ""
+
+
+def record_study(kind: str, cfg: dict, jobs: dict, results: Path, dest: Path, command: str,
+                 repo: Path | None = None) -> dict:  # fmt: skip
+    """Copy the finished inputs (and the summary, once finished) of ``jobs[KINDS[kind]]`` from
+    ``results`` into ``dest``; write ``config.yaml`` and ``RECORD.json``; return the record doc.
+    Folders already in ``dest`` are replaced by the current ones. Raises ValueError when the plan has
+    no such summary job or a folder is damaged (never records a partial folder)."""
+    if kind not in KINDS:
+        raise ValueError(f"record: study kind must be one of {sorted(KINDS)}, got {kind!r}")
+    name = KINDS[kind]
+    if name not in jobs:
+        raise ValueError(f"record: this configuration plans no {name} job (a {kind} study needs "
+                         f"{'sweep.seeds' if kind == 'sweep' else 'sensitivity.settings and seeds'})")  # fmt: skip
+    summary = jobs[name]
+    dest = Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    recorded, missing = [], []
+    for role, job in sorted(summary.inputs.items()):
+        src = job.path(results)
+        state = stage_state(src)
+        if state == "missing":
+            missing.append(role)
+            continue
+        if state != "complete":
+            raise ValueError(f"record: input {role!r} at {src} is {state}; rerun it before recording")
+        _replace(dest / role, [src / f for f in INPUT_FILES if (src / f).is_file()])
+        recorded.append(role)
+    src = summary.path(results)
+    state = stage_state(src)
+    if state not in ("missing", "complete"):
+        raise ValueError(f"record: the summary at {src} is {state}; rerun it before recording")
+    has_summary = state == "complete" and not missing
+    if has_summary:
+        _replace(dest / SUMMARY_DIR, [f for f in sorted(src.iterdir()) if f.suffix in SUMMARY_SUFFIXES
+                                      and f.name not in ("stage.json", "timings.json")])  # fmt: skip
+    elif (dest / SUMMARY_DIR).exists():
+        shutil.rmtree(dest / SUMMARY_DIR)  # a summary of other inputs would not match the record
+    root = Path(repo) if repo is not None else Path(__file__).resolve().parents[2]
+    doc = {
+        "kind": kind, "summary_stage": name, "summary_key": summary.key, "summary_cfg": summary.cfg,
+        "commit": _git(root, "rev-parse", "HEAD"), "uncommitted_changes": bool(_git(root, "status", "--porcelain", "src")),
+        "recorded_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "command": command, "roles": recorded, "missing": missing, "summary": has_summary,
+    }  # fmt: skip
+    (dest / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    (dest / RECORD_FILE).write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
+    return doc
+
+
+def _replace(folder: Path, files: list[Path]) -> None:
+    """``folder`` holding exactly copies of ``files`` (written aside, then renamed into place)."""
+    tmp = folder.with_name(f".tmp-{folder.name}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    for f in files:
+        shutil.copyfile(f, tmp / f.name)
+    shutil.rmtree(folder, ignore_errors=True)
+    tmp.rename(folder)
+
+
+def read_record(dest: Path) -> dict:
+    path = Path(dest) / RECORD_FILE
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} not found: {dest} is not a study record (splatrl record writes one)")
+    return json.loads(path.read_text())
+
+
+def resummarise(dest: Path, out: Path) -> Path:
+    """Run the record's summary stage with the current code on the recorded inputs into ``out``."""
+    doc = read_record(dest)
+    if doc["missing"]:
+        raise ValueError(f"record {dest}: inputs {doc['missing']} are not recorded yet; no summary can be made")
+    run = importlib.import_module(f"splatrl.stages.{doc['summary_stage']}").run
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    run(doc["summary_cfg"], {role: Path(dest) / role for role in doc["roles"]}, out)
+    return out
+
+
+def check(dest: Path) -> list[str]:
+    """Differences between the recorded summary and one recomputed from the recorded inputs by the
+    current code ([] when they agree): one line per summary file that differs, is missing or is new."""
+    doc = read_record(dest)
+    if not doc["summary"]:
+        return []
+    with tempfile.TemporaryDirectory() as tmp:
+        fresh = resummarise(dest, Path(tmp) / "summary")
+        old = {f.name: f for f in (Path(dest) / SUMMARY_DIR).iterdir() if f.suffix in COMPARED_SUFFIXES}
+        new = {f.name: f for f in fresh.iterdir() if f.suffix in COMPARED_SUFFIXES and f.name != "stage.json"}
+        diffs = [f"{n}: recorded but no longer written" for n in sorted(set(old) - set(new))]
+        diffs += [f"{n}: written by the current code but not recorded" for n in sorted(set(new) - set(old))]
+        diffs += [f"{n}: differs from the recomputed file" for n in sorted(set(old) & set(new))
+                  if old[n].read_bytes() != new[n].read_bytes()]  # fmt: skip
+    return diffs

@@ -1,0 +1,77 @@
+"""Study records (splatrl.record): recorded seed by seed, summarised by the summary stage's own code,
+and every record in docs/results/ recomputed from its recorded tables with the current code."""
+
+import json
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from splatrl.core.stagefiles import manifest
+from splatrl.pipeline import Job, run_spec
+from splatrl.record import RECORD_FILE, SUMMARY_DIR, check, read_record, record_study
+from test_stats import SWEEP, better_splatrl, write_table
+
+ROOT = Path(__file__).resolve().parents[1]
+RECORDS = sorted(p.parent for p in (ROOT / "docs" / "results").glob(f"*/{RECORD_FILE}"))
+
+
+def _finished_table(results: Path, seed: int) -> Job:
+    job = Job(stage="table1", cfg={}, key=f"table{seed:06d}")
+    folder = write_table(job.path(results), seed, better_splatrl(seed))
+    (folder / "stage.json").write_text(json.dumps({"manifest": manifest(folder)}))
+    return job
+
+
+def _sweep_jobs(results: Path, seeds, finished) -> dict:
+    inputs = {f"table1_seed{s}": (_finished_table(results, s) if s in finished else
+                                  Job(stage="table1", cfg={}, key=f"table{s:06d}")) for s in seeds}  # fmt: skip
+    cfg = {"sweep": {**SWEEP, "seeds": list(seeds)}}
+    return {"sweep_summary": Job(stage="sweep_summary", cfg=cfg, inputs=inputs, key="summary00001")}
+
+
+def test_a_sweep_is_recorded_seed_by_seed_and_its_summary_recomputed(tmp_path):
+    results, dest = tmp_path / "results", tmp_path / "docs" / "results" / "study"
+    jobs = _sweep_jobs(results, [0, 1, 2], finished={0, 1})
+    doc = record_study("sweep", {"seed": 0}, jobs, results, dest, "test", repo=ROOT)
+    assert doc["roles"] == ["table1_seed0", "table1_seed1"] and doc["missing"] == ["table1_seed2"]
+    assert not doc["summary"] and not (dest / SUMMARY_DIR).exists() and check(dest) == []
+    assert pd.read_csv(dest / "table1_seed1" / "table1.csv").equals(pd.read_csv(results / "table1" / "table000001" / "table1.csv"))
+    # the last seed finishes, then the summary job runs: the record now holds everything
+    _finished_table(results, 2)
+    summary = jobs["sweep_summary"]
+    run_spec(summary.spec(results))
+    doc = record_study("sweep", {"seed": 0}, jobs, results, dest, "test", repo=ROOT)
+    assert doc["missing"] == [] and doc["summary"] and read_record(dest)["summary_key"] == summary.key
+    recorded = {f.name for f in (dest / SUMMARY_DIR).iterdir()}
+    assert {"summary.md", "summary.csv", "comparisons.csv", "sweep_summary.png"} <= recorded
+    assert "stage.json" not in recorded and "timings.json" not in recorded
+    assert check(dest) == []
+    # a recorded table that no longer gives its recorded summary is reported, file by file
+    t = pd.read_csv(dest / "table1_seed1" / "table1.csv")
+    t.loc[t["row"] == "splatrl_31", "chamfer"] *= 1.5
+    t.to_csv(dest / "table1_seed1" / "table1.csv", index=False)
+    diffs = check(dest)
+    assert any(d.startswith("summary.csv") for d in diffs) and any(d.startswith("comparisons.csv") for d in diffs)
+    from splatrl.cli import main
+
+    assert main(["record-check", str(dest)]) == 1
+    assert main(["record-check", str(dest), "--rewrite"]) == 0 and check(dest) == []
+
+
+def test_recording_refuses_a_damaged_folder(tmp_path):
+    results = tmp_path / "results"
+    jobs = _sweep_jobs(results, [0, 1], finished={0, 1})
+    (results / "table1" / "table000001" / "table1.csv").write_text("altered")
+    with pytest.raises(ValueError, match="table1_seed1.*corrupt"):
+        record_study("sweep", {}, jobs, results, tmp_path / "rec", "test", repo=ROOT)
+    with pytest.raises(ValueError, match="plans no sensitivity_summary"):
+        record_study("sensitivity", {}, jobs, results, tmp_path / "rec", "test", repo=ROOT)
+
+
+@pytest.mark.parametrize("record", RECORDS, ids=[p.name for p in RECORDS])
+def test_every_recorded_summary_matches_the_current_code(record):
+    diffs = check(record)
+    assert not diffs, (f"{record}: the recorded summary drifted from the current statistics code: {diffs}; "
+                       f"`splatrl record-check --rewrite {record.relative_to(ROOT)}` recomputes it")  # fmt: skip
