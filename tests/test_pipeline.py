@@ -244,3 +244,23 @@ def test_completion_study_plans_every_seed_and_perturbation(base_config):
     base = plan(deep_update(base_config, {"completion": {"seeds": [0], "perturb_ulp": [0]}}))
     assert base["completion_summary"].inputs["rollout2_seed0_ulpp0"].key == base["rollout_splatrl_2"].key
     assert "completion_summary" not in plan(base_config)
+
+
+def test_critical_path_priorities_follow_the_longest_chain(base_config):
+    """The scheduling priorities (Snakemake `priority:`): every stage has a cost estimate, and
+    along the experiment's critical chain each job outranks the next and every job off it that
+    could compete for a core at that point."""
+    from splatrl.pipeline import EST_S, STAGES, all_jobs, critical_path, plan
+
+    assert set(EST_S) == set(STAGES)
+    jobs = plan(base_config)
+    pr = critical_path(all_jobs(jobs).values())
+    p = {n: pr[(j.stage, j.key)] for n, j in jobs.items()}
+    chain = ["coarse_gs", "psnr_grid", "reward_model", "train_policy_splatrl_1", "rollout_splatrl_1",
+             "refine_splatrl_31", "psnr_grid_splatrl_31", "reward_model_splatrl_31", "train_policy_splatrl_2",
+             "rollout_splatrl_2", "refine_splatrl_62", "mesh_splatrl_62", "metrics_splatrl_62", "table1"]  # fmt: skip
+    assert all(p[a] > p[b] for a, b in zip(chain, chain[1:])), [(n, p[n]) for n in chain]
+    # the coarse PSNR grid (first on the chain after the coarse model) beats every policy-free job
+    assert p["psnr_grid"] > max(p[n] for n in ("train_policy_coverage", "control_random", "mesh_coarse",
+                                                "refine_random_31", "mesh_gt_floor"))  # fmt: skip
+    assert p["table1"] == EST_S["table1"] and min(pr.values()) > 0

@@ -4,7 +4,7 @@ import os
 from pathlib import Path
 
 from splatrl.pipeline import validate as validate_config
-from splatrl.pipeline import STAGES, all_jobs, damaged_folders, plan
+from splatrl.pipeline import STAGES, all_jobs, critical_path, damaged_folders, plan
 
 # Stops the run before any job with a message naming the offending key.
 validate_config(config)
@@ -27,6 +27,14 @@ if _DAMAGED:
         + "\n".join(f"  rm -r {p}    # {state}" for p, state in _DAMAGED)
     )
 STAGE_NAMES = set(STAGES)
+# Critical path first: a job's priority is the estimated seconds from its start to the end of the
+# longest chain of jobs that depends on it (splatrl.pipeline.critical_path), so that with free
+# cores Snakemake starts the job that holds up the end of the run soonest.
+PRIORITY = critical_path(ALL_JOBS.values())
+
+
+def job_priority(stage):
+    return lambda w: PRIORITY.get((stage, w.key), 0)
 
 
 wildcard_constraints:

@@ -10,6 +10,7 @@ rule target_job:
         stage_log("target"),
     benchmark:
         stage_benchmark("target")
+    priority: job_priority("target")
     shell:
         "splatrl target --job {params.job:q} > {log} 2>&1"
 
@@ -39,6 +40,7 @@ rule dataset_job:
     resources:
         mem_mb=4000,
         runtime=30,
+    priority: job_priority("dataset")
     shell:
         "splatrl dataset --job {params.job:q} --threads {threads} > {log} 2>&1"
 

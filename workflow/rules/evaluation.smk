@@ -22,6 +22,7 @@ rule mesh_job:
     resources:
         mem_mb=4000,
         runtime=30,
+    priority: job_priority("mesh")
     shell:
         "splatrl mesh --job {params.job:q} --threads {threads} > {log} 2>&1"
 
@@ -46,6 +47,7 @@ rule metrics_job:
     resources:
         mem_mb=4000,
         runtime=20,
+    priority: job_priority("metrics")
     shell:
         "splatrl metrics --job {params.job:q} --threads {threads} > {log} 2>&1"
 
@@ -70,6 +72,7 @@ rule table1_job:
     resources:
         mem_mb=2000,
         runtime=10,
+    priority: job_priority("table1")
     shell:
         "splatrl table1 --job {params.job:q} --threads {threads} > {log} 2>&1"
 
@@ -94,6 +97,7 @@ rule figures_job:
     resources:
         mem_mb=2000,
         runtime=10,
+    priority: job_priority("figures")
     shell:
         "splatrl figures --job {params.job:q} --threads {threads} > {log} 2>&1"
 

@@ -22,6 +22,7 @@ rule train_policy_job:
     resources:
         mem_mb=3000,
         runtime=60,
+    priority: job_priority("train_policy")
     shell:
         "splatrl train_policy --job {params.job:q} --threads {threads} > {log} 2>&1"
 
@@ -41,6 +42,7 @@ rule rollout_job:
     resources:
         mem_mb=3000,
         runtime=20,
+    priority: job_priority("rollout")
     shell:
         "splatrl rollout --job {params.job:q} --threads {threads} > {log} 2>&1"
 
@@ -60,6 +62,7 @@ rule control_job:
     resources:
         mem_mb=2000,
         runtime=10,
+    priority: job_priority("control")
     shell:
         "splatrl control --job {params.job:q} --threads {threads} > {log} 2>&1"
 
@@ -84,6 +87,7 @@ rule refine_job:
     resources:
         mem_mb=8000,
         runtime=120,
+    priority: job_priority("refine")
     shell:
         "splatrl refine --job {params.job:q} --threads {threads} > {log} 2>&1"
 

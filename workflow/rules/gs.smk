@@ -21,6 +21,7 @@ rule coarse_gs_job:
     resources:
         mem_mb=8000,
         runtime=120,
+    priority: job_priority("coarse_gs")
     shell:
         "splatrl coarse_gs --job {params.job:q} --threads {threads} > {log} 2>&1"
 

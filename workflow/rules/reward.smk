@@ -16,6 +16,7 @@ rule psnr_grid_job:
     resources:
         mem_mb=4000,
         runtime=60,
+    priority: job_priority("psnr_grid")
     shell:
         "splatrl psnr_grid --job {params.job:q} --threads {threads} > {log} 2>&1"
 
@@ -45,6 +46,7 @@ rule reward_model_job:
     resources:
         mem_mb=2000,
         runtime=30,
+    priority: job_priority("reward_model")
     shell:
         "splatrl reward_model --job {params.job:q} --threads {threads} > {log} 2>&1"
 

@@ -30,6 +30,7 @@ rule sweep_summary_job:
     resources:
         mem_mb=2000,
         runtime=15,
+    priority: job_priority("sweep_summary")
     shell:
         "splatrl sweep_summary --job {params.job:q} --threads {threads} > {log} 2>&1"
 
@@ -75,6 +76,7 @@ rule mechanism_job:
     resources:
         mem_mb=2000,
         runtime=20,
+    priority: job_priority("mechanism")
     shell:
         "splatrl mechanism --job {params.job:q} --threads {threads} > {log} 2>&1"
 
@@ -99,6 +101,7 @@ rule sensitivity_summary_job:
     resources:
         mem_mb=2000,
         runtime=15,
+    priority: job_priority("sensitivity_summary")
     shell:
         "splatrl sensitivity_summary --job {params.job:q} --threads {threads} > {log} 2>&1"
 
@@ -148,6 +151,7 @@ rule completion_summary_job:
     resources:
         mem_mb=1000,
         runtime=5,
+    priority: job_priority("completion_summary")
     shell:
         "splatrl completion_summary --job {params.job:q} --threads {threads} > {log} 2>&1"
 
