@@ -13,6 +13,7 @@ ROOT = Path(splatrl.__file__).parent
 LAYERS = [
     ("core",),  # shared math: SH basis, image PSNR, JSON, guards, stage files
     ("config",),  # YAML, schema validation, typed sections
+    ("design",),  # the experiment's models, capture sets and comparisons (data only)
     ("orbit", "target"),  # HCW, Sun, eclipse; the spacecraft mesh
     ("render",),  # ground-truth ray tracer, cameras, datasets
     ("gs",),  # Gaussian model, rasterizer, trainer

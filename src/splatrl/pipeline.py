@@ -42,6 +42,7 @@ from splatrl import config
 from splatrl.config import ConfigError, canonical
 from splatrl.core.io import write_timings
 from splatrl.core.stagefiles import STAGE_FILE, manifest, verify_stage_folder
+from splatrl.design import MODELS, capture_roles, figure_roles, gs_models, rollout_roles, table1_models, table1_roles
 
 KEY_LENGTH = 12
 SOURCE_SUFFIXES = (".py", ".c", ".h", ".cpp")  # the schema only validates, so it is not here
@@ -91,8 +92,6 @@ class Stage:
         return "scratch" in inspect.signature(self.func).parameters
 
 
-MODELS = ("coarse", "coverage_31", "random_31", "splatrl_31", "splatrl_62")
-"""The GS models the experiment compares (job-name suffixes; refine variants are these with '-')."""
 
 STAGES: dict[str, Stage] = {
     s.name: s
@@ -174,16 +173,14 @@ STAGES: dict[str, Stage] = {
         Stage(
             "table1",
             reads=(),
-            inputs=(*(f"metrics_{m}" for m in MODELS + ("gt_floor",)), *(f"gs_{m}" for m in MODELS if m != "random_31"),
-                    "target", "dataset", "rollout_coverage", "rollout_splatrl_1", "rollout_splatrl_2", "control_random"),
+            inputs=table1_roles(),
             doc="the paper's Table 1 as measured, beside the published rows; Fig. 8 depth maps",
         ),
         Stage(
             "figures",
             reads=("env", "coverage"),
-            inputs=(*(f"psnr_grid_{m}" for m in MODELS if m != "random_31"), "rollout_coverage", "rollout_splatrl_1",
-                    "rollout_splatrl_2", "dataset"),
-            optional=("psnr_grid_random_31", "control_random"),
+            inputs=figure_roles()[0],
+            optional=figure_roles()[1],
             doc="the paper's Figures 3-7 (trajectories, captures, illumination, held-out PSNR change)",
         ),
         Stage("sweep_summary", reads=("sweep",), inputs=(), optional=("table1_seed*",), doc="statistics over seeds: IQM and bootstrap CIs per metric and model, paired differences"),
@@ -548,10 +545,7 @@ def experiment(cfg: dict, jobs: dict[str, Job]) -> None:
     # Upper reference: the 31 best lit, mutually novel views by the coarse model's measured reward.
     jobs["control_oracle"] = make_job("control", cfg, {"kind": "oracle"}, gs=jobs["coarse_gs"],
                                       psnr_grid=jobs["psnr_grid"], **common)
-    for name, caps in (("coverage_31", "rollout_coverage"), ("random_31", "control_random"),
-                       ("splatrl_31", "rollout_splatrl_1"), ("oracle_31", "control_oracle")):
-        jobs[f"refine_{name}"] = make_job("refine", cfg, {"name": name.replace("_", "-")},
-                                          dataset=jobs["dataset"], captures_1=jobs[caps])
+    refine_models(cfg, jobs)  # every model whose capture sets exist now (iteration 1's and the controls')
     # Second Splat-RL iteration: the error map of splatrl-31, a policy on it, a rollout that goes on.
     jobs["psnr_grid_splatrl_31"] = make_job("psnr_grid", cfg, gs=jobs["refine_splatrl_31"], **common)
     jobs["reward_model_splatrl_31"] = make_job("reward_model", cfg, psnr_grid=jobs["psnr_grid_splatrl_31"])
@@ -567,37 +561,45 @@ def experiment(cfg: dict, jobs: dict[str, Job]) -> None:
                                          policy=jobs["train_policy_splatrl_2"], gs=jobs["refine_splatrl_31"],
                                          reward_model=jobs["reward_model_splatrl_31"],
                                          previous=jobs["rollout_splatrl_1"], **common)
-    jobs["refine_splatrl_62"] = make_job("refine", cfg, {"name": "splatrl-62"}, dataset=jobs["dataset"],
-                                         captures_1=jobs["rollout_splatrl_1"], captures_2=jobs["rollout_splatrl_2"])
+    refine_models(cfg, jobs)  # the models that need the second iteration's captures
     # Per-direction PSNR of every refined model on the same lattice (Fig. 7).
-    for name in ("coverage_31", "random_31", "splatrl_62"):
-        jobs[f"psnr_grid_{name}"] = make_job("psnr_grid", cfg, gs=jobs[f"refine_{name}"], **common)
+    for name, m in MODELS.items():
+        if m.psnr_grid and m.kind == "refined" and f"psnr_grid_{name}" not in jobs:
+            jobs[f"psnr_grid_{name}"] = make_job("psnr_grid", cfg, gs=jobs[f"refine_{name}"], **common)
     evaluation(cfg, jobs)
 
 
+def refine_models(cfg: dict, jobs: dict[str, Job]) -> None:
+    """Add ``refine_<name>`` for every refined model of :data:`splatrl.design.MODELS` whose capture
+    sources are all planned and that is not planned yet: the coarse set plus its captures."""
+    for name, m in MODELS.items():
+        if m.kind == "refined" and f"refine_{name}" not in jobs and all(c in jobs for c in m.captures):
+            jobs[f"refine_{name}"] = make_job("refine", cfg, {"name": m.refine_name}, dataset=jobs["dataset"],
+                                              **{role: jobs[c] for role, c in capture_roles(m).items()})  # fmt: skip
+
+
 def evaluation(cfg: dict, jobs: dict[str, Job]) -> None:
-    """Add the evaluation to ``jobs``: a TSDF mesh and metrics per model and for the ground-truth
-    floor, Table 1 and the figures."""
+    """Add the evaluation to ``jobs``: a TSDF mesh and metrics per model of
+    :data:`splatrl.design.MODELS` (the ground-truth floor's from the ray tracer's depth), Table 1
+    and the figures."""
     common = {"target": jobs["target"], "dataset": jobs["dataset"]}
-    gs = {m: jobs["coarse_gs" if m == "coarse" else f"refine_{m}"] for m in MODELS}
-    grids = {m: jobs["psnr_grid" if m == "coarse" else f"psnr_grid_{m}"] for m in MODELS}
-    jobs["mesh_gt_floor"] = make_job("mesh", cfg, **common)
-    jobs["metrics_gt_floor"] = make_job("metrics", cfg, mesh=jobs["mesh_gt_floor"], **common)
-    for m in MODELS:
-        jobs[f"mesh_{m}"] = make_job("mesh", cfg, gs=gs[m], **common)
-        jobs[f"metrics_{m}"] = make_job("metrics", cfg, mesh=jobs[f"mesh_{m}"], gs=gs[m], **common)
-    # The oracle-31 upper reference is measured like every model but is not a row of Table 1.
-    jobs["mesh_oracle_31"] = make_job("mesh", cfg, gs=jobs["refine_oracle_31"], **common)
-    jobs["metrics_oracle_31"] = make_job("metrics", cfg, mesh=jobs["mesh_oracle_31"], gs=jobs["refine_oracle_31"],
-                                         **common)
-    rollouts = {r: jobs[r] for r in ("rollout_coverage", "rollout_splatrl_1", "rollout_splatrl_2", "control_random")}
+    gs = {n: jobs["coarse_gs" if m.kind == "coarse" else f"refine_{n}"] for n, m in gs_models().items()}
+    grids = {n: jobs["psnr_grid" if m.kind == "coarse" else f"psnr_grid_{n}"] for n, m in MODELS.items() if m.psnr_grid}
+    for n, m in MODELS.items():
+        if m.kind == "floor":
+            jobs[f"mesh_{n}"] = make_job("mesh", cfg, **common)
+            jobs[f"metrics_{n}"] = make_job("metrics", cfg, mesh=jobs[f"mesh_{n}"], **common)
+        else:
+            jobs[f"mesh_{n}"] = make_job("mesh", cfg, gs=gs[n], **common)
+            jobs[f"metrics_{n}"] = make_job("metrics", cfg, mesh=jobs[f"mesh_{n}"], gs=gs[n], **common)
+    rollouts = {r: jobs[r] for r in rollout_roles()}
     jobs["table1"] = make_job(
         "table1", cfg, **common, **rollouts,
-        **{f"metrics_{m}": jobs[f"metrics_{m}"] for m in MODELS + ("gt_floor",)},
-        **{f"gs_{m}": gs[m] for m in MODELS if m != "random_31"},
+        **{f"metrics_{n}": jobs[f"metrics_{n}"] for n in table1_models()},
+        **{f"gs_{n}": gs[n] for n, m in MODELS.items() if m.fig8},
     )  # fmt: skip
     jobs["figures"] = make_job("figures", cfg, dataset=jobs["dataset"], **rollouts,
-                               **{f"psnr_grid_{m}": grids[m] for m in MODELS})
+                               **{f"psnr_grid_{n}": g for n, g in grids.items()})
 
 
 def all_jobs(jobs: dict[str, Job]) -> dict[tuple[str, str], Job]:

@@ -32,6 +32,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from PIL import Image  # noqa: E402
 
+from splatrl.design import MODELS, is_control_model  # noqa: E402
 from splatrl.env.config import CoverageConfig  # noqa: E402
 from splatrl.env.coverage import inspected_by  # noqa: E402
 from splatrl.plots.reward import disk_xy, interpolate_on_sphere, polar_panel, polar_raster  # noqa: E402
@@ -529,14 +530,10 @@ def pick_contexts(lit_contexts: Sequence[int], n: int = 4) -> list[int]:
 
 # ------------------------------------------------------------------------------------ assembly
 
-GRID_NAMES = ("coverage_31", "splatrl_31", "splatrl_62", "random_31")
+GRID_NAMES = tuple(sorted((n for n, m in MODELS.items() if m.psnr_grid and m.captures),
+                          key=lambda n: is_control_model(MODELS[n])))  # fmt: skip
 """Refined models compared with the coarse one in Fig. 7 (random_31 is the control, optional)."""
-MODEL_LABELS = {
-    "coverage_31": "coverage, 31 images",
-    "splatrl_31": "Splat-RL, 31 images",
-    "splatrl_62": "Splat-RL, 62 images (2 trajectories)",
-    "random_31": "random, 31 images (control)",
-}
+MODEL_LABELS = {n: MODELS[n].short for n in GRID_NAMES}
 
 
 def _mean(values: np.ndarray, mask: np.ndarray) -> float | None:

@@ -11,23 +11,15 @@ import math
 
 import pandas as pd
 
-PAPER_SOURCE = "the paper's Table 1 (Chamfer / Hausdorff-95 / Hausdorff abs., normalized by the solar-panel span)"
-PAPER_TABLE1 = {
-    # row key: (paper's row label, Chamfer, HD95, HD), each ÷ the solar-panel span; source: PAPER_SOURCE
-    "coverage_31": ("Heuristic coverage", 0.0704, 0.1696, 0.3008),
-    "splatrl_31": ("Splat-RL one trajectory", 0.0394, 0.0789, 0.2073),
-    "splatrl_62": ("Splat-RL two trajectories", 0.0217, 0.0302, 0.1075),
-}
+from splatrl.design import table1_models
 
-ROWS = {
-    # row key -> label shown in the table, in table order
-    "coarse": "Coarse GS (no refinement)",
-    "coverage_31": "Heuristic coverage (31)",
-    "random_31": "Random control (31)",
-    "splatrl_31": "Splat-RL one trajectory (31)",
-    "splatrl_62": "Splat-RL two trajectories (62)",
-    "gt_floor": "Ground-truth depth floor",
-}
+PAPER_SOURCE = "the paper's Table 1 (Chamfer / Hausdorff-95 / Hausdorff abs., normalized by the solar-panel span)"
+PAPER_TABLE1 = {n: m.paper for n, m in table1_models().items() if m.paper}
+"""Row key -> (paper's row label, Chamfer, HD95, HD), each ÷ the solar-panel span (PAPER_SOURCE),
+from :data:`splatrl.design.MODELS`."""
+
+ROWS = {n: m.label for n, m in table1_models().items()}
+"""Row key -> label shown in the table, in table order (:data:`splatrl.design.MODELS`)."""
 
 METRIC_COLUMNS = {
     # column -> key in the metrics stage's metrics.json

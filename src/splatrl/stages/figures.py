@@ -6,18 +6,16 @@ import json
 from pathlib import Path
 
 from splatrl.core.io import write_json
+from splatrl.design import CAPTURE_SOURCES, MODELS, figure_roles, is_control_model
 from splatrl.env.config import CoverageConfig, EnvConfig
 
-GRID_ROLES = {
-    "coarse": "psnr_grid_coarse",
-    "coverage_31": "psnr_grid_coverage_31",
-    "splatrl_31": "psnr_grid_splatrl_31",
-    "splatrl_62": "psnr_grid_splatrl_62",
-    "random_31": "psnr_grid_random_31",
-}
-ROLLOUT_ROLES = {"coverage": "rollout_coverage", "splatrl_1": "rollout_splatrl_1", "splatrl_2": "rollout_splatrl_2"}
-OPTIONAL_ROLES = ("psnr_grid_random_31", "control_random")
-"""The random control may be left out; the figures then show the two policies only."""
+GRID_ROLES = {n: f"psnr_grid_{n}" for n, m in sorted(((n, m) for n, m in MODELS.items() if m.psnr_grid),
+                                                      key=lambda nm: is_control_model(nm[1]))}  # fmt: skip
+"""Models with a PSNR grid on the lattice -> input role (:data:`splatrl.design.MODELS`)."""
+ROLLOUT_ROLES = {s.figure: job for job, s in CAPTURE_SOURCES.items() if s.figure}
+"""Trajectories drawn in Figs. 3-6 -> input role."""
+OPTIONAL_ROLES = figure_roles()[1]
+"""The controls (and their models' grids) may be left out; the figures then show the policies only."""
 
 
 def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:

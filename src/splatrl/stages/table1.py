@@ -14,12 +14,12 @@ from pathlib import Path
 import numpy as np
 
 from splatrl.core.io import write_json, write_timings
+from splatrl.design import CAPTURE_SOURCES, MODELS, rollout_roles, table1_models
 from splatrl.recon.table import ROWS, build_table1, ordering_check, shortfall_note, table1_markdown
 
-GS_ROWS = {"coarse": "gs_coarse", "coverage_31": "gs_coverage_31", "splatrl_31": "gs_splatrl_31",
-           "splatrl_62": "gs_splatrl_62"}  # fmt: skip
-FIG8_LABELS = {"coarse": "Coarse", "coverage_31": "Coverage (31)", "splatrl_31": "Splat-RL (31)",
-               "splatrl_62": "Splat-RL (62)"}  # fmt: skip
+GS_ROWS = {n: f"gs_{n}" for n, m in MODELS.items() if m.fig8}
+"""Models drawn in Fig. 8 -> their GS input role."""
+FIG8_LABELS = {n: m.fig8 for n, m in MODELS.items() if m.fig8}
 FIG8_ALPHA = 0.5  # GS depth pixels with accumulated opacity below this are drawn as background
 
 
@@ -60,8 +60,21 @@ def fig8_views(target, meta: dict):
             ["withheld wing, front", "withheld wing, back", "beyond the withheld tip"])  # fmt: skip
 
 
-CAPTURE_SETS = {"coverage": "rollout_coverage", "splatrl-1": "rollout_splatrl_1", "splatrl-2": "rollout_splatrl_2",
-                "random (control)": "control_random"}  # fmt: skip
+CAPTURE_SETS = {s.label: job for job, s in CAPTURE_SOURCES.items() if s.compared}
+"""Capture-set comparison: label -> input role (:data:`splatrl.design.CAPTURE_SOURCES`)."""
+
+
+def model_captures(rollouts: dict[str, tuple[int, float, int]]) -> dict[str, tuple[int, float, int]]:
+    """Table 1 row -> (images, ΔV [m/s], budget) summed over the row's capture sources; the coarse
+    model has none (0, 0, 0); the ground-truth floor is left out (no images)."""
+    out = {}
+    for name, m in table1_models().items():
+        if m.kind == "coarse":
+            out[name] = (0, 0.0, 0)
+        elif m.captures:
+            parts = [rollouts[c] for c in m.captures]
+            out[name] = (sum(p[0] for p in parts), sum(p[1] for p in parts), sum(p[2] for p in parts))
+    return out
 
 
 def write_capture_comparison(inputs: dict[str, Path], meta: dict, out: Path) -> None:
@@ -87,25 +100,21 @@ def write_capture_comparison(inputs: dict[str, Path], meta: dict, out: Path) -> 
 
 def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     """Stage table1. ``inputs``: ``metrics_<row>`` for every row of :data:`ROWS`, ``gs_<row>`` for
-    coarse, coverage_31, splatrl_31, splatrl_62 (Fig. 8), ``target``, ``dataset``, and the rollout
-    folders ``rollout_coverage``, ``rollout_splatrl_1``, ``rollout_splatrl_2``, ``control_random``
-    (metrics.json with n_captures and delta_v_used [m/s])."""
+    the models of Fig. 8 (:data:`GS_ROWS`), ``target``, ``dataset``, and the capture folders of
+    :func:`splatrl.design.rollout_roles` (metrics.json with n_captures and delta_v_used [m/s])."""
     from splatrl.gs.model import MODEL_FILE, GaussianModel
     from splatrl.plots.recon import plot_fig8
     from splatrl.recon.tsdf import gs_depth_maps, gt_depth_maps
     from splatrl.target import load_target
 
     t_start = time.perf_counter()
-    rollouts = ["rollout_coverage", "rollout_splatrl_1", "rollout_splatrl_2", "control_random"]
+    rollouts = rollout_roles()
     need = [f"metrics_{k}" for k in ROWS] + list(GS_ROWS.values()) + ["target", "dataset", *rollouts]
     missing = [r for r in need if r not in inputs]
     if missing:
         raise KeyError(f"table1 needs inputs {missing}, got {sorted(inputs)}")
     metrics = {k: _read_json(inputs[f"metrics_{k}"], f"metrics_{k}") for k in ROWS}
-    cov, rl1, rl2 = (_rollout(inputs[r], r) for r in ("rollout_coverage", "rollout_splatrl_1", "rollout_splatrl_2"))
-    rnd = _rollout(inputs["control_random"], "control_random")
-    captures = {"coarse": (0, 0.0, 0), "coverage_31": cov, "random_31": rnd, "splatrl_31": rl1,
-                "splatrl_62": (rl1[0] + rl2[0], rl1[1] + rl2[1], rl1[2] + rl2[2])}  # fmt: skip
+    captures = model_captures({r: _rollout(inputs[r], r) for r in rollouts})
     table = build_table1(metrics, captures)
     holds, note = ordering_check(table)
     for line in filter(None, [shortfall_note(table)]):

@@ -35,6 +35,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from splatrl.design import comparisons, reference_comparisons
+
 TABLE_FILE = "table1.csv"
 """The per-seed input: the ``table1`` stage's table (columns ``row``, ``method`` and the metrics)."""
 
@@ -57,15 +59,11 @@ METRIC_LABELS = {
     "psnr_out_cone": "PSNR out of cone [dB]", "delta_v_mps": "ΔV [m/s]",
 }  # fmt: skip
 
-COMPARISONS = (
-    ("splatrl_31", "coverage_31"),  # the paper's claim: Splat-RL beats coverage at a matched budget
-    ("splatrl_62", "splatrl_31"),  # does the second iteration help?
-    ("coverage_31", "random_31"),  # does each policy beat 31 random views?
-    ("splatrl_31", "random_31"),
-    ("splatrl_62", "random_31"),
-)
-"""Paired comparisons (A, B): statistics of A − B per seed."""
-REFERENCE_COMPARISONS = (("splatrl_31", "oracle_31"), ("coverage_31", "oracle_31"))
+COMPARISONS = comparisons()
+"""Paired comparisons (A, B): statistics of A − B per seed (:func:`splatrl.design.comparisons`:
+the paper's claim Splat-RL-31 − coverage-31 first, then the second iteration, then each model
+against 31 random views)."""
+REFERENCE_COMPARISONS = reference_comparisons()
 """Comparisons with the upper reference, made when the tables carry an ``oracle_31`` row."""
 
 

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from splatrl.design import COMPARISON_ORDER
 from splatrl.stats.seeds import LOWER_IS_BETTER, METRIC_LABELS, fmt, read_seed_tables, summarise
 
 MECHANISM_FILE = "mechanism.json"
@@ -28,7 +29,7 @@ KEY_METRICS = ("wing_chamfer", "psnr_in_cone", "wing_completeness", "chamfer")
 """Metrics the summary table and figure show (every metric is in the CSV)."""
 MECH_KEYS = ("mechanism", "mechanism_in_cone", "precision", "wing_lit_share_of_pairs", "admitted_share")
 """Mechanism numbers (:func:`splatrl.stats.mechanism.mechanism_numbers`) carried into the tables."""
-PRIMARY = ("splatrl_31", "coverage_31")
+PRIMARY = COMPARISON_ORDER[0]
 """The comparison the study is about: Splat-RL-31 − coverage-31 at a matched budget."""
 
 _TABLE_ROLE = re.compile(r"^table1_(?P<name>.+)_seed(?P<seed>\d+)$")
