@@ -105,6 +105,14 @@ psnr_grid:                    # paper: "PSNR-Derived Reward", eqs. (9)-(10)
   width: null                 # null: the dataset's image size
   height: null
 
+geo_grid:                     # geometric error on the PSNR grid's lattice (beyond the paper: the reward of splatrl-geo);
+                              # error = share of the visible target that is lit under the Sun AND wrong in the GS model
+  depth_tol: 0.02             # x D: wrong where the GS median depth is off by more than this (36 mm, ~2 pixel footprints)
+  alpha_threshold: 0.5        # or where its opacity is below this (the mesh's threshold) on a ground-truth target pixel
+  error_low: 0.0              # reward 0 at or below this error
+  error_high: 0.5             # reward 1 at or above it (half the visible target lit and wrong)
+  median_bins: 16             # depth bins of the GS median depth (as mesh.median_bins)
+
 reward_model:                 # paper: "Spherical-Harmonics", eqs. (5)-(6)
   degree: 4                   # paper: L = 4, 25 coefficients
   hidden: 64                  # paper: 3 hidden layers of width 64, SiLU

@@ -172,6 +172,8 @@ def write_figure_inputs(root: Path) -> dict[str, Path]:
     roles["rollout_splatrl_2"] = root / "rollout_splatrl_2"
     t_end = float(tab["trajectory.csv"]["time_s"].iloc[-1]) + 10.0
     write_rollout(roles["rollout_splatrl_2"], "splatrl", seed=3, t0_s=t_end, amp_m=80.0, iteration=2)
+    roles["rollout_splatrl_geo"] = root / "rollout_splatrl_geo"
+    write_rollout(roles["rollout_splatrl_geo"], "splatrl", seed=5, amp_m=55.0)
     roles["control_random"] = root / "control_random"
     write_rollout(roles["control_random"], "random", seed=4, dynamics=False)
     roles["dataset"] = root / "dataset"

@@ -39,13 +39,16 @@ PROBE = textwrap.dedent('''
         "rows": list(ROWS), "comparisons": [list(c) for c in COMPARISONS], "grid_names": list(GRID_NAMES),
         "labels": MODEL_LABELS, "gs_rows": GS_ROWS, "fig8": FIG8_LABELS, "grid_roles": GRID_ROLES,
         "captures": model_captures({"rollout_coverage": (31, 2.0, 31), "rollout_splatrl_1": (31, 1.0, 31),
-                                    "rollout_splatrl_2": (29, 0.5, 31), "control_random": (31, 0.0, 31)}),
+                                    "rollout_splatrl_2": (29, 0.5, 31), "control_random": (31, 0.0, 31),
+                                    "rollout_splatrl_geo": (31, 1.2, 31)}),
     }))
 ''')
 
 
 def test_the_table_gives_todays_experiment():
-    assert list(MODELS) == ["coarse", "coverage_31", "random_31", "splatrl_31", "splatrl_62", "gt_floor", "oracle_31"]
+    assert list(MODELS) == ["coarse", "coverage_31", "random_31", "splatrl_31", "splatrl_62", "splatrl_geo_31",
+                            "gt_floor", "oracle_31"]  # fmt: skip
+    assert {("splatrl_geo_31", "coverage_31"), ("splatrl_geo_31", "splatrl_31")} <= set(comparisons())
     assert comparisons()[0] == ("splatrl_31", "coverage_31")  # the paper's claim is the primary comparison
     assert all(c in CAPTURE_SOURCES for m in MODELS.values() for c in m.captures)
     assert all(b in MODELS for m in MODELS.values() for b in m.compare_with + m.reference_for)
@@ -78,4 +81,4 @@ def test_a_model_added_as_one_row_reaches_every_consumer(tmp_path):
                         "--cores", "2", "all"], env=env, capture_output=True, text=True, cwd=wd)  # fmt: skip
     assert d.returncode == 0, (d.stdout + d.stderr)[-3000:]
     out = d.stdout + d.stderr
-    assert out.count("rule refine_job:") == 6 and out.count("rule mesh_job:") == 8  # 5 + 1 refinements, 7 + 1 meshes
+    assert out.count("rule refine_job:") == 7 and out.count("rule mesh_job:") == 9  # 6 + 1 refinements, 8 + 1 meshes

@@ -79,7 +79,7 @@ def test_table1_has_every_row_and_column(tiny_run):
     captures = dict(zip(table["row"], table["captures"]))
     assert captures["coarse"] == 0 and captures["splatrl_62"] == 2 * BUDGET
     assert (paper / "table1.md").read_text().count("\n|") >= 7
-    for fig in ("fig3_coverage", "fig4_splatrl_1", "fig5_splatrl_2", "fig6_illumination", "fig7_psnr_change", "fig8_depth"):
+    for fig in ("fig3_coverage", "fig4_splatrl_1", "fig4b_splatrl_geo", "fig5_splatrl_2", "fig6_illumination", "fig7_psnr_change", "fig8_depth"):
         assert_figure(paper / f"{fig}.png", 600, 400)
         assert (paper / f"{fig}.pdf").is_file(), fig
 

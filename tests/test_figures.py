@@ -13,7 +13,7 @@ from rollout_fixture import N_VIEWS, write_figure_inputs
 from splatrl.stages.figures import run
 from conftest import assert_figure
 
-FIGURES = ("fig3_coverage", "fig4_splatrl_1", "fig5_splatrl_2", "fig6_illumination", "fig7_psnr_change",
+FIGURES = ("fig3_coverage", "fig4_splatrl_1", "fig4b_splatrl_geo", "fig5_splatrl_2", "fig6_illumination", "fig7_psnr_change",
            "fig7_psnr_change_contexts")  # fmt: skip
 
 

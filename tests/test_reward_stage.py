@@ -9,6 +9,7 @@ import pytest
 from splatrl.orbit import in_eclipse, sun_direction_body
 from splatrl.render.camera import fibonacci_sphere
 from splatrl.reward.model import SunSHRewardMap, eclipse_sun_x
+from splatrl.reward.geo import GEO_COLUMNS, GEO_GRID_FILE
 from splatrl.reward.psnr import GRID_COLUMNS, psnr_reward
 from splatrl.reward.evaluate import GRID_META_FILE, grid_eclipse_gate, load_psnr_grid, split_grid
 from splatrl.stages.psnr_grid import run as run_psnr_grid
@@ -112,3 +113,16 @@ def test_run_psnr_grid_on_a_small_gs_model(tmp_path, target):
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["n_rendered"] == lit.sum() and metrics["width"] == 32 and metrics["height"] == 24
     assert json.loads((out / GRID_META_FILE).read_text())["orbit"]["altitude_m"] == ALTITUDE
+    # the geometric grid, from the same ground-truth renders: one row per (context, view)
+    geo = pd.read_csv(out / GEO_GRID_FILE)
+    assert list(geo.columns) == GEO_COLUMNS and len(geo) == len(table)
+    assert (geo[["context", "view"]].to_numpy() == table[["context", "view"]].to_numpy()).all()
+    glit = ~geo["eclipse"].astype(bool)
+    assert geo.loc[~glit, "error"].isna().all() and (geo.loc[~glit, "reward"] == 0).all()
+    e = geo.loc[glit, "error"]
+    assert e.between(0, 1).all() and (geo.loc[glit, "lit_wrong_px"] <= geo.loc[glit, ["lit_px", "wrong_px"]].min(axis=1)).all()
+    np.testing.assert_allclose(e, geo.loc[glit, "lit_wrong_px"] / geo.loc[glit, "target_px"])
+    np.testing.assert_allclose(geo.loc[glit, "reward"], np.clip(e / 0.5, 0, 1))  # default bounds 0 and 0.5
+    # W depends on the view only: every context sees the same wrong pixels of a view
+    assert (geo.groupby("view")["wrong_px"].nunique() == 1).all() and geo["wrong_px"].sum() > 0
+    assert geo.loc[glit, "lit_px"].sum() > 0 and metrics["mean_geo_error"] == pytest.approx(e.mean())

@@ -291,6 +291,12 @@ def _psnr_band(low, high):
     return f"must be below psnr_grid.psnr_high_db ({high})" if not low < high else None
 
 
+@cross_rule("geo_grid.error_low", "geo_grid.error_high")
+def _geo_band(low, high):
+    """geo_grid.error_low < geo_grid.error_high (reward 0 at low, 1 at high)"""
+    return f"must be below geo_grid.error_high ({high})" if not low < high else None
+
+
 @cross_rule("reward_model.val_contexts", "dataset.n_sun_contexts")
 def _val_contexts_in_range(val, n):
     """every reward_model.val_contexts index in 0..dataset.n_sun_contexts-1, and one context left to train"""

@@ -37,6 +37,7 @@ CAPTURE_SOURCES: dict[str, CaptureSource] = {
         CaptureSource("rollout_coverage", "coverage", figure="coverage"),
         CaptureSource("rollout_splatrl_1", "splatrl-1", figure="splatrl_1"),
         CaptureSource("rollout_splatrl_2", "splatrl-2", figure="splatrl_2"),
+        CaptureSource("rollout_splatrl_geo", "splatrl-geo", figure="splatrl_geo"),
         CaptureSource("control_random", "random (control)"),
         CaptureSource("control_oracle", "oracle (reference)", compared=False),
     ]
@@ -96,6 +97,8 @@ MODELS: dict[str, Model] = {
         Model("splatrl_62", "Splat-RL two trajectories (62)", "Splat-RL, 62 images (2 trajectories)",
               ("rollout_splatrl_1", "rollout_splatrl_2"), psnr_grid=True, fig8="Splat-RL (62)",
               paper=("Splat-RL two trajectories", 0.0217, 0.0302, 0.1075), compare_with=("splatrl_31", "random_31")),
+        Model("splatrl_geo_31", "Splat-RL geometric reward (31)", "Splat-RL geometric, 31 images",
+              ("rollout_splatrl_geo",), fig8="Splat-RL geo (31)", compare_with=("coverage_31", "splatrl_31")),
         Model("gt_floor", "Ground-truth depth floor", kind="floor"),
         Model("oracle_31", "Oracle reference (31)", captures=("control_oracle",), table1=False,
               reference_for=("splatrl_31", "coverage_31")),

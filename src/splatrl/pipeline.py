@@ -116,9 +116,9 @@ STAGES: dict[str, Stage] = {
         ),
         Stage(
             "psnr_grid",
-            reads=("psnr_grid", "render"),
+            reads=("psnr_grid", "geo_grid", "render"),
             inputs=("gs", "target", "dataset"),
-            doc="PSNR and reward of a GS model over Sun contexts x view directions",
+            doc="PSNR and reward of a GS model over Sun contexts x view directions, and its geometric error grid",
         ),
         Stage(
             "reward_model",
@@ -541,6 +541,13 @@ def experiment(cfg: dict, jobs: dict[str, Job]) -> None:
                                          reward_model=jobs["reward_model"], **common)
     jobs["rollout_coverage"] = make_job("rollout", cfg, {"kind": "coverage", "iteration": 1},
                                         policy=jobs["train_policy_coverage"], gs=jobs["coarse_gs"], **common)
+    # Geometry-aware Splat-RL (beyond the paper): the same PPO, dynamics, start, budget and seed on the
+    # reward map of the coarse model's geometric error grid (splatrl.reward.geo).
+    jobs["reward_model_geo"] = make_job("reward_model", cfg, {"field": "geometry"}, psnr_grid=jobs["psnr_grid"])
+    geo = {"kind": "splatrl", "iteration": 1, "reward": "geometry"}
+    jobs["train_policy_splatrl_geo"] = make_job("train_policy", cfg, geo, reward_model=jobs["reward_model_geo"])
+    jobs["rollout_splatrl_geo"] = make_job("rollout", cfg, geo, policy=jobs["train_policy_splatrl_geo"],
+                                           gs=jobs["coarse_gs"], reward_model=jobs["reward_model_geo"], **common)
     jobs["control_random"] = make_job("control", cfg, {"kind": "random"}, gs=jobs["coarse_gs"], **common)
     # Upper reference: the 31 best lit, mutually novel views by the coarse model's measured reward.
     jobs["control_oracle"] = make_job("control", cfg, {"kind": "oracle"}, gs=jobs["coarse_gs"],

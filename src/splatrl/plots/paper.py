@@ -578,7 +578,8 @@ def make_figures(
     Args:
         grids: PSNR-grid tables by name: ``coarse`` and those of :data:`GRID_NAMES`
             (``random_31`` optional).
-        rollouts: ``coverage``, ``splatrl_1``, ``splatrl_2`` (with trajectories) and optionally
+        rollouts: ``coverage``, ``splatrl_1``, ``splatrl_2`` (with trajectories), optionally
+            ``splatrl_geo`` (the geometry-aware policy: Fig. 4b and a series of Fig. 6) and
             ``random`` (the control, no trajectory).
         meta: the dataset's ``meta.json`` (cone_axis, cone_half_angle_deg).
         r_inspect_m: inspection-sphere radius [m].
@@ -595,6 +596,10 @@ def make_figures(
                                 f"Coverage policy ({len(cov_r.captures)} captures)", r_inspect_m)  # fmt: skip
     files += plot_policy_figure([sp1], [(*coarse_map, [0])], out / "fig4_splatrl_1",
                                 f"Splat-RL, one trajectory ({len(sp1.captures)} captures)", r_inspect_m)  # fmt: skip
+    if "splatrl_geo" in rollouts:
+        geo = rollouts["splatrl_geo"]
+        files += plot_policy_figure([geo], [(*coarse_map, [0])], out / "fig4b_splatrl_geo",
+                                    f"Splat-RL, geometric reward ({len(geo.captures)} captures)", r_inspect_m)  # fmt: skip
     sp31_dirs, sp31_psnr = mean_psnr_per_view(grids["splatrl_31"])
     files += plot_policy_figure(
         [sp1, sp2],
@@ -605,6 +610,8 @@ def make_figures(
 
     series = [("coverage", cov_r, 0, "tab:blue", "-"), ("Splat-RL, trajectory 1", sp1, 0, TRAJ_COLORS[0], "-"),
               ("Splat-RL, trajectory 2", sp2, len(sp1.captures), TRAJ_COLORS[1], "-")]  # fmt: skip
+    if "splatrl_geo" in rollouts:
+        series.append(("Splat-RL, geometric reward", rollouts["splatrl_geo"], 0, "tab:green", "-"))
     if "random" in rollouts:
         series.append(("random (control, ignores dynamics)", rollouts["random"], 0, "0.45", "--"))
     files += plot_illumination(series, out / "fig6_illumination")

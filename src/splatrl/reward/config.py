@@ -37,6 +37,28 @@ class PSNRGridConfig(Section):
     """Render height [px], >= 8; None uses the dataset's ``meta.json`` height."""
 
 @dataclass(frozen=True)
+class GeoGridConfig(Section):
+    """Config of the geometric error grid (:mod:`splatrl.reward.geo`), made by stage ``psnr_grid``
+    on its lattice: the reward of the geometry-aware policy ``splatrl-geo``."""
+
+    section: ClassVar[str] = "geo_grid"
+
+    depth_tol: float = 0.02
+    """A GS pixel is wrong when its median depth is off the ground truth's by more than this × D,
+    in (0, 1]. 0.02 D = 36 mm, about two 128-px pixel footprints at the target."""
+    alpha_threshold: float = 0.5
+    """... or when its accumulated opacity is below this where the ground truth sees the target
+    (the mesh's threshold: nothing would be fused there), in (0, 1)."""
+    error_low: float = 0.0
+    """Lit-and-wrong share of the visible target at or below which the reward is 0, in [0, 1)."""
+    error_high: float = 0.5
+    """... at or above which the reward is 1 (half the visible target lit and wrong), in (0, 1];
+    must exceed ``error_low``."""
+    median_bins: int = 16
+    """Depth bins of the GS median depth (as ``mesh.median_bins``), >= 2."""
+
+
+@dataclass(frozen=True)
 class RewardModelConfig(Section):
     """Config of stage ``reward_model``: the Sun-conditioned SH MLP of eqs. (5)–(6)."""
 

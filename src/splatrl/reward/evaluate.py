@@ -15,17 +15,19 @@ from splatrl.reward.model import SHRewardMap, eclipse_sun_x, fit_sun_sh_reward_m
 from splatrl.reward.psnr import GRID_COLUMNS, GRID_FILE, GRID_META_FILE
 
 
-def load_psnr_grid(path: Path) -> pd.DataFrame:
-    """Read a ``psnr_grid.csv`` (a file, or a ``psnr_grid`` stage folder); checks its columns."""
+def load_psnr_grid(path: Path, file: str = GRID_FILE, columns=GRID_COLUMNS) -> pd.DataFrame:
+    """Read a ``psnr_grid.csv`` (a file, or a ``psnr_grid`` stage folder; ``file``/``columns``:
+    another grid on the same lattice, e.g. :data:`splatrl.reward.geo.GEO_GRID_FILE` with
+    :data:`~splatrl.reward.geo.GEO_COLUMNS`); checks its columns and that lit rows have a reward."""
     path = Path(path)
     if path.is_dir():
-        path = path / GRID_FILE
-    expected = f"a PSNR-grid table (CSV with columns {', '.join(GRID_COLUMNS)})"
+        path = path / file
+    expected = f"a grid table (CSV with columns {', '.join(columns)})"
     try:
         table = pd.read_csv(path)
     except (OSError, ValueError, pd.errors.ParserError) as e:  # EmptyDataError is a ValueError
         raise stage_file_error(path, expected, e) from e
-    missing = [c for c in GRID_COLUMNS if c not in table.columns]
+    missing = [c for c in columns if c not in table.columns]
     if missing:
         raise stage_file_error(path, expected, f"missing column(s) {missing}")
     if table.empty:

@@ -76,6 +76,7 @@ def compute_psnr_grid(
     psnr_high_db: float = 35.0,
     progress: bool = False,
     measure: str = "image",
+    on_gt: Callable[[dict, int, dict | None], None] | None = None,
 ) -> tuple[pd.DataFrame, dict]:
     """Render prediction and ground truth per (Sun context, view direction) and score them.
 
@@ -92,6 +93,9 @@ def compute_psnr_grid(
         progress: show a tqdm progress bar over the rendered (context, view) pairs.
         measure: ``"image"`` (eq. 9 over the whole image) or ``"target"`` (target pixels only;
             ``render_gt`` must then return a dict with ``rgb`` and ``mask``).
+        on_gt: called as ``on_gt(ctx, view_index, gt_out)`` after each ground-truth render (the
+            renderer's whole output), and with ``gt_out=None`` for each eclipse pair (not rendered):
+            other grids on the same lattice reuse the render (:class:`splatrl.reward.geo.GeoGrid`).
 
     Returns:
         (table, timing): ``table`` has one row per (context, view) with :data:`GRID_COLUMNS`;
@@ -125,12 +129,16 @@ def compute_psnr_grid(
         for vi, (v, (viewmat, K)) in enumerate(zip(view_dirs, cams)):
             mse = p = np.nan
             reward = 0.0  # the paper's rule: no reward in eclipse
+            if eclipse and on_gt is not None:
+                on_gt(ctx, vi, None)
             if not eclipse:
                 t0 = time.perf_counter()
                 pred = _rgb_numpy(render_pred(viewmat, K, width, height, sun))
                 t1 = time.perf_counter()
                 gt_out = render_gt(viewmat, K, width, height, sun)
                 t2 = time.perf_counter()
+                if on_gt is not None:
+                    on_gt(ctx, vi, gt_out)
                 gt_mask = None
                 if isinstance(gt_out, dict):
                     gt_mask, gt_out = gt_out.get("mask"), gt_out["rgb"]

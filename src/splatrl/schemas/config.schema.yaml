@@ -152,6 +152,17 @@ properties:
       measure: {enum: [image, target]}
       width: {type: [integer, "null"], minimum: 8, maximum: 4096}
       height: {type: [integer, "null"], minimum: 8, maximum: 4096}
+  geo_grid:
+    description: Geometric error grid on the PSNR grid's lattice, the reward of splatrl-geo (splatrl.reward.GeoGridConfig).
+    type: object
+    additionalProperties: false
+    required: [depth_tol, alpha_threshold, error_low, error_high, median_bins]
+    properties:
+      depth_tol: {type: number, exclusiveMinimum: 0, maximum: 1}
+      alpha_threshold: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+      error_low: {type: number, minimum: 0, exclusiveMaximum: 1}
+      error_high: {type: number, exclusiveMinimum: 0, maximum: 1}
+      median_bins: {type: integer, minimum: 2, maximum: 64}
   reward_model:
     description: Sun-conditioned SH MLP, eqs. (5)-(6) (splatrl.reward.RewardModelConfig).
     type: object

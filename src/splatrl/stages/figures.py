@@ -25,7 +25,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     ``cfg["coverage"]`` (the waypoint rule, re-applied to the captures as a check). ``inputs``:
     the PSNR-grid folders of :data:`GRID_ROLES`, the rollout folders of :data:`ROLLOUT_ROLES`,
     ``control_random`` (a control folder) and ``dataset`` (``meta.json``: withheld cone).
-    Writes fig3_coverage, fig4_splatrl_1, fig5_splatrl_2, fig6_illumination, fig7_psnr_change and
+    Writes fig3_coverage, fig4_splatrl_1, fig4b_splatrl_geo, fig5_splatrl_2, fig6_illumination, fig7_psnr_change and
     fig7_psnr_change_contexts as .png and .pdf, and ``figures.json`` (the numbers behind them).
     """
     from splatrl.plots.paper import load_rollout, make_figures

@@ -1,5 +1,8 @@
 """Stage ``psnr_grid``: render a trained GS model and the ground truth over the dataset's Sun
-contexts × a Fibonacci lattice of full-sphere view directions; write ``psnr_grid.csv`` (eqs. 9–10)."""
+contexts × a Fibonacci lattice of full-sphere view directions; write ``psnr_grid.csv`` (eqs. 9–10)
+and, on the same lattice from the same ground-truth renders, the geometric error grid
+``geo_grid.csv`` (:mod:`splatrl.reward.geo`: the share of the visible target that is lit and wrong
+in the GS model; the GS median depth is rendered once per view, since geometry has no Sun)."""
 
 from __future__ import annotations
 
@@ -12,7 +15,8 @@ import numpy as np
 
 from splatrl.core.io import write_json, write_timings
 from splatrl.gs import raster
-from splatrl.reward.config import PSNRGridConfig
+from splatrl.reward.config import GeoGridConfig, PSNRGridConfig
+from splatrl.reward.geo import GEO_GRID_FILE, GeoGrid, wrong_pixels
 from splatrl.reward.psnr import GRID_FILE, GRID_META_FILE, compute_psnr_grid
 
 
@@ -40,35 +44,55 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     (its ``meta.json`` gives the Sun contexts, camera distance, target radius and image size).
     Writes ``psnr_grid.csv`` (:data:`GRID_COLUMNS`), ``grid_meta.json`` (the dataset's orbit, which
     the reward model's eclipse gate needs, and the grid's settings), ``metrics.json`` and
-    ``timings.json`` (render times).
+    ``timings.json`` (render times); ``geo_grid.csv`` (:data:`splatrl.reward.geo.GEO_COLUMNS`,
+    settings ``cfg["geo_grid"]``, :class:`GeoGridConfig`).
     """
     from splatrl.gs.model import GaussianModel
+    from splatrl.recon.tsdf import median_depth
     from splatrl.render import GroundTruthRenderer
     from splatrl.render.camera import fibonacci_sphere, look_at
     from splatrl.target import load_target
 
     t_start = time.perf_counter()
     gcfg = PSNRGridConfig.from_dict(cfg.get("psnr_grid"))
+    geo_cfg = GeoGridConfig.from_dict(cfg.get("geo_grid"))
     meta = json.loads((Path(inputs["dataset"]) / "meta.json").read_text())
     width = gcfg.width or int(meta["width"])
     height = gcfg.height or int(meta["height"])
-    gt = GroundTruthRenderer(load_target(inputs["target"]), **(cfg.get("render") or {}))
+    target = load_target(inputs["target"])
+    gt = GroundTruthRenderer(target, **(cfg.get("render") or {}))
     model = GaussianModel.load(Path(inputs["gs"]) / "model.pt", device="auto")  # CUDA if the job has it
 
     def render_gt(viewmat, K, w, h, sun_dir):
         o = gt.render(viewmat, K, w, h, sun_dir)
-        return {"rgb": o["rgb"], "mask": o["mask"]}
+        return {"rgb": o["rgb"], "mask": o["mask"], "lit": o["lit"]}
 
     camera = functools.partial(
         look_at, distance=float(meta["camera_distance"]), radius=float(meta["target_radius"]), width=width, height=height
     )
+    views = fibonacci_sphere(gcfg.n_views)
     with raster.render_threads():
+        t0 = time.perf_counter()
+        z_mid, r = float(meta["camera_distance"]), float(target.radius)
+        wrong, n_target = [], 0
+        for v in views:  # W per view: the GS geometry against the ground truth's depth (no Sun)
+            vm, K = camera(v)
+            gs_z, gs_a = median_depth(model, vm, K, width, height, z_mid - r, z_mid + r, geo_cfg.median_bins)
+            o = gt.render(vm, K, width, height, np.array([1.0, 0.0, 0.0]), eclipse=True)
+            wrong.append(wrong_pixels(gs_z, gs_a, o["depth"], o["mask"], geo_cfg.depth_tol * float(target.span),
+                                      geo_cfg.alpha_threshold))  # fmt: skip
+            n_target += int(o["mask"].sum())
+        geo_depth_s = time.perf_counter() - t0
+        geo = GeoGrid(wrong, views, geo_cfg.error_low, geo_cfg.error_high)
         table, timing = compute_psnr_grid(
-            gs_render_fn(model), render_gt, camera, meta["sun_contexts"], fibonacci_sphere(gcfg.n_views),
+            gs_render_fn(model), render_gt, camera, meta["sun_contexts"], views,
             width, height, gcfg.psnr_low_db, gcfg.psnr_high_db, progress=True, measure=gcfg.measure,
+            on_gt=lambda ctx, vi, o: geo.add_eclipse(ctx, vi) if o is None else geo.add(ctx, vi, o),
         )  # fmt: skip
     out = Path(out)
     table.to_csv(out / GRID_FILE, index=False, float_format="%.9g")
+    geo_table = geo.table()
+    geo_table.to_csv(out / GEO_GRID_FILE, index=False, float_format="%.9g")
     write_json(
         out / GRID_META_FILE,
         {
@@ -91,6 +115,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
             "render_gt_s": timing["render_gt_s"],
             "ms_per_pred_render": 1e3 * timing["render_pred_s"] / n,
             "ms_per_gt_render": 1e3 * timing["render_gt_s"] / n,
+            "geo_depth_s": geo_depth_s,
         },
     )
     write_json(
@@ -106,5 +131,8 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
             "mean_reward": float(table["reward"].mean()),
             "mean_psnr_db_per_context": {int(k): float(v) for k, v in per_ctx["psnr"].items()},
             "mean_reward_per_context": {int(k): float(v) for k, v in per_ctx["reward"].items()},
+            "mean_geo_error": float(geo_table["error"].mean()),  # lit contexts only
+            "mean_geo_reward": float(geo_table["reward"].mean()),
+            "geo_wrong_share_of_target": float(sum(int(w.sum()) for w in wrong) / max(1, n_target)),  # lit or not
         },
     )

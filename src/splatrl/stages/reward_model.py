@@ -10,7 +10,13 @@ from pathlib import Path
 from splatrl.core.io import write_json, write_timings
 from splatrl.reward.config import RewardModelConfig
 from splatrl.reward.evaluate import fit_models, grid_eclipse_gate, load_psnr_grid, score_fields, split_grid
+from splatrl.reward.geo import GEO_COLUMNS, GEO_GRID_FILE
 from splatrl.reward.model import REWARD_MAP_FILE
+from splatrl.reward.psnr import GRID_COLUMNS, GRID_FILE
+
+FIELDS = {"psnr": (GRID_FILE, GRID_COLUMNS), "geometry": (GEO_GRID_FILE, GEO_COLUMNS)}
+"""Which grid of the ``psnr_grid`` folder the reward model fits (``variant["field"]``; default
+``psnr``, the paper's eq. 10 reward; ``geometry``: the geometric error grid of splatrl-geo)."""
 
 
 
@@ -29,7 +35,10 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     t_start = time.perf_counter()
     mcfg = RewardModelConfig.from_dict(cfg.get("reward_model"))
     seed = int(cfg.get("seed", 0))
-    table = load_psnr_grid(inputs["psnr_grid"])
+    field = (cfg.get("variant") or {}).get("field", "psnr")
+    if field not in FIELDS:
+        raise ValueError(f"reward_model: variant field must be one of {sorted(FIELDS)}, got {field!r}")
+    table = load_psnr_grid(inputs["psnr_grid"], *FIELDS[field])
     gate = grid_eclipse_gate(inputs["psnr_grid"], table)
     train, val = split_grid(table, mcfg.val_contexts)
     fields, infos = fit_models(train, mcfg, seed, gate, val)
@@ -47,6 +56,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
             "config": vars(mcfg),
             "seed": seed,
             "saved_model": chosen,
+            "field": field,
             "eclipse_gate_sun_x": gate,
             "train_contexts": sorted(int(c) for c in train["context"].unique()),
             "val_contexts": mcfg.val_contexts,

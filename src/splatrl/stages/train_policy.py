@@ -51,9 +51,11 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path, scratch: Path | None = No
         "policy": evaluate(env, model, pcfg.eval_episodes, pcfg.eval_seed),
         "random": evaluate(env, random_policy(pcfg.eval_seed), pcfg.eval_episodes, pcfg.eval_seed, deterministic=False),
     }  # fmt: skip
+    if "reward" in cfg["variant"]:  # splatrl-geo: the same PPO on the geometric reward map
+        doc["reward"] = cfg["variant"]["reward"]
     if kind == "coverage":
         doc["waypoints_initial"] = float(np.mean(env.initial_inspected))
         doc["waypoints_reachable"] = float(np.mean(reachable_waypoints(cfg) | env.initial_inspected))
     write_json(out / "metrics.json", doc)
     write_timings(out, {"train_s": wall, "env_steps_per_s": pcfg.total_timesteps / wall})
-    plot_training_curve(curve, out / "train_curve.png", title=f"{kind} policy (iteration {doc['iteration']})")
+    plot_training_curve(curve, out / "train_curve.png", title=f"{kind}{' (' + doc['reward'] + ' reward)' if 'reward' in doc else ''} policy (iteration {doc['iteration']})")
