@@ -51,8 +51,8 @@ def test_complete_tree_schedules_nothing(tiny_run):
 
 def test_every_planned_job_completed_once(tiny_run):
     res = tiny_run / "results"
-    expect = {"target": 1, "dataset": 1, "coarse_gs": 1, "psnr_grid": 5, "reward_model": 2, "train_policy": 3,
-              "rollout": 3, "control": 2, "refine": 5, "mesh": 7, "metrics": 7, "table1": 1, "figures": 1}
+    expect = {"target": 1, "dataset": 1, "coarse_gs": 1, "psnr_grid": 5, "reward_model": 3, "train_policy": 4,
+              "rollout": 4, "control": 2, "refine": 6, "mesh": 8, "metrics": 8, "table1": 1, "figures": 1}
     for stage, n in expect.items():
         folders = [p for p in (res / stage).iterdir() if p.is_dir()]
         assert len(folders) == n, (stage, folders)
@@ -73,12 +73,14 @@ def test_rollouts_hold_the_budget_of_real_captures(tiny_run):
 def test_table1_has_every_row_and_column(tiny_run):
     paper = tiny_run / "results" / "paper"
     table = pd.read_csv(paper / "table1.csv")
-    assert len(table) == 6
+    assert len(table) == 7
     for col in ("chamfer", "hd95", "hd", "fscore"):
         assert col in table.columns and table[col].notna().all(), col
     captures = dict(zip(table["row"], table["captures"]))
-    assert captures["coarse"] == 0 and captures["splatrl_62"] == 2 * BUDGET
-    assert (paper / "table1.md").read_text().count("\n|") >= 7
+    assert captures["coarse"] == 0 and captures["splatrl_62"] == 2 * BUDGET and captures["splatrl_geo_31"] == BUDGET
+    assert (paper / "table1.md").read_text().count("\n|") >= 8
+    sets = pd.read_csv(paper / "capture_sets.csv")
+    assert "splatrl-geo" in set(sets["set"])
     for fig in ("fig3_coverage", "fig4_splatrl_1", "fig4b_splatrl_geo", "fig5_splatrl_2", "fig6_illumination", "fig7_psnr_change", "fig8_depth"):
         assert_figure(paper / f"{fig}.png", 600, 400)
         assert (paper / f"{fig}.pdf").is_file(), fig
@@ -87,7 +89,7 @@ def test_table1_has_every_row_and_column(tiny_run):
 def test_a_late_value_reruns_only_what_reads_it(tiny_run):
     (tiny_run / "later.yaml").write_text("metrics:\n  fscore_threshold: 0.03\n")
     dry = snakemake(tiny_run, "-n", "all", "--configfile", "config/tiny.yaml", "later.yaml")
-    assert scheduled(dry) == {"metrics_job": 7, "table1_job": 1, "paper": 1}
+    assert scheduled(dry) == {"metrics_job": 8, "table1_job": 1, "paper": 1}
     back = snakemake(tiny_run, "-n", "all", "--configfile", "config/tiny.yaml")  # set back: nothing to do
     assert scheduled(back) == {}
 

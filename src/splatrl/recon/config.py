@@ -15,8 +15,6 @@ from typing import ClassVar
 from splatrl.config import Section, cross_rule
 from splatrl.target.spacecraft import LABEL_NAMES
 
-DEPTH_MODES = ("median", "expected")
-
 
 @dataclass(frozen=True)
 class MeshConfig(Section):

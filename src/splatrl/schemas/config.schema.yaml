@@ -279,7 +279,7 @@ properties:
         minItems: 1
   sensitivity:
     description: >
-      One-factor-at-a-time sensitivity study (splatrl.stats.SensitivityConfig): per setting (a
+      One-factor-at-a-time sensitivity study (planned by splatrl.pipeline.sensitivity_jobs): per setting (a
       named config overlay), the experiment at each seed and the geometric mechanism number; stage
       sensitivity_summary. Empty settings: no study.
     type: object

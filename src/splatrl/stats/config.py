@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import ClassVar
 
 from splatrl.config import Section
@@ -47,26 +46,3 @@ class MechanismConfig:
     """A pair sees the withheld wing lit when its sunlit wing pixels are at least this share of the
     target's pixels."""
 
-
-@dataclass(frozen=True)
-class SensitivityConfig(Section):
-    """One-factor-at-a-time sensitivity study (``splatrl.pipeline.plan`` adds, per setting, the
-    experiment at each of ``seeds`` and the setting's mechanism number; stage
-    ``sensitivity_summary`` compares them). ``settings`` maps a name to a config overlay (nested
-    dict merged onto the base config); ``run`` names the settings to run (None: all)."""
-
-    section: ClassVar[str] = "sensitivity"
-
-    seeds: tuple[int, ...] = ()
-    """Seeds of every setting (each a whole experiment per setting)."""
-    settings: dict = field(default_factory=dict)
-    """Setting name -> config overlay (nested mapping), e.g. ``{"coverage": {"sun_angle_deg": 90}}``."""
-    run: tuple[str, ...] | None = None
-    """Settings to run (None: all of ``settings``)."""
-    mechanism: dict = field(default_factory=lambda: dataclasses.asdict(MechanismConfig()))
-    """:class:`MechanismConfig` as a mapping."""
-
-    def selected(self) -> dict:
-        """The settings to run, name -> overlay, in ``settings`` order."""
-        names = list(self.settings) if self.run is None else list(self.run)
-        return {n: self.settings[n] for n in names}
