@@ -30,13 +30,16 @@ def test_every_job_of_every_multi_job_stage_is_selectable(default_plan):
     assert {"refine", "rollout", "train_policy", "control", "mesh", "metrics", "psnr_grid", "reward_model"} <= multi
     for stage in multi:
         mine = stage_jobs(default_plan, stage)
-        assert select_jobs(default_plan, stage, None) == list(mine.values())
+        # as Snakemake's target of the stage's name: its own-named job, else all of its jobs
+        assert select_jobs(default_plan, stage, None) == ([mine[stage]] if stage in mine else list(mine.values()))
         for name, job in mine.items():
             assert select_jobs(default_plan, stage, name) == [job]
             if name != stage:
                 short = name[len(stage) + 1:]
                 assert select_jobs(default_plan, stage, short) == [job]
                 assert select_jobs(default_plan, stage, short.replace("_", "-")) == [job]
+    assert select_jobs(default_plan, "psnr_grid", None) == [default_plan["psnr_grid"]]  # the coarse model's
+    assert len(select_jobs(default_plan, "refine", None)) == len(stage_jobs(default_plan, "refine")) > 1
     with pytest.raises(ConfigError, match="refine_splatrl_31"):  # the message lists the stage's jobs
         select_jobs(default_plan, "refine", "splatrl_99")
 

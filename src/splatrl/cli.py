@@ -5,7 +5,7 @@ Standalone use (no Snakemake)::
     splatrl dataset                                   # default config, runs missing upstream stages
     splatrl coarse_gs --configfile config/tiny.yaml   # overlays merge onto config/config.yaml
     splatrl refine --variant splatrl_31               # one job of a multi-job stage (its upstream too)
-    splatrl refine -n                                 # every job of the stage: list them, run nothing
+    splatrl refine -n                                 # every refine job (no job is named 'refine'): list, run nothing
     splatrl dataset --set dataset.withheld_fraction=0
     splatrl plan                                      # every job's key and folder
 
@@ -60,14 +60,16 @@ def stage_jobs(jobs: dict, stage: str) -> dict:
 
 
 def select_jobs(jobs: dict, stage: str, variant: str | None) -> list:
-    """The job(s) ``splatrl <stage> [--variant V]`` builds: every job of ``stage`` without a
-    variant; with one, the job named ``V`` or ``<stage>_V`` ('-' read as '_', so ``splatrl-31``
-    and ``splatrl_31`` both work). Raises ConfigError listing the stage's job names otherwise."""
+    """The job(s) ``splatrl <stage> [--variant V]`` builds, as Snakemake's target of the same name:
+    without a variant, the job named ``<stage>`` where there is one (``psnr_grid``,
+    ``reward_model``: the coarse model's), else every job of the stage (``refine``, ``rollout``,
+    ...); with one, the job named ``V`` or ``<stage>_V`` ('-' read as '_', so ``splatrl-31`` and
+    ``splatrl_31`` both work). Raises ConfigError listing the stage's job names otherwise."""
     mine = stage_jobs(jobs, stage)
     if not mine:
         raise ConfigError(f"stage {stage!r} has no job in this configuration's plan")
     if variant is None:
-        return list(mine.values())
+        return [mine[stage]] if stage in mine else list(mine.values())
     v = variant.replace("-", "_")
     for name in (v, f"{stage}_{v}"):
         if name in mine:
@@ -208,7 +210,8 @@ def build_parser() -> argparse.ArgumentParser:
         common(sp)
         sp.add_argument("--job", help="JSON job spec (how Snakemake calls a stage)")
         sp.add_argument("--variant", metavar="NAME", help="one job of the stage: its job name or the part after "
-                        f"'{name}_' (e.g. refine --variant splatrl_31); default: every job of the stage")
+                        f"'{name}_' (e.g. refine --variant splatrl_31); default: the job named '{name}' if there "
+                        "is one, else every job of the stage")
         sp.add_argument("--no-deps", action="store_true", help="fail instead of running missing upstream stages")
         sp.add_argument("--dry-run", "-n", action="store_true", help="list the jobs it would build and their state")
         sp.add_argument("--threads", type=int, default=None, help="torch/OpenMP threads")

@@ -22,7 +22,8 @@ def load_psnr_grid(path: Path, file: str = GRID_FILE, columns=GRID_COLUMNS) -> p
     path = Path(path)
     if path.is_dir():
         path = path / file
-    expected = f"a grid table (CSV with columns {', '.join(columns)})"
+    kind = "PSNR-grid" if file == GRID_FILE else "geometric-grid" if file == "geo_grid.csv" else "grid"
+    expected = f"a {kind} table (CSV with columns {', '.join(columns)})"
     try:
         table = pd.read_csv(path)
     except (OSError, ValueError, pd.errors.ParserError) as e:  # EmptyDataError is a ValueError
