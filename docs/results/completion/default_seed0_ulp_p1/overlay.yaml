@@ -1,0 +1,2 @@
+gs:
+  init_perturb_ulp: 1
