@@ -48,7 +48,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     settings ``cfg["geo_grid"]``, :class:`GeoGridConfig`).
     """
     from splatrl.gs.model import GaussianModel
-    from splatrl.recon.tsdf import median_depth
+    from splatrl.recon.tsdf import gs_depth_maps, gt_depth_maps
     from splatrl.render import GroundTruthRenderer
     from splatrl.render.camera import fibonacci_sphere, look_at
     from splatrl.target import load_target
@@ -73,15 +73,18 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     views = fibonacci_sphere(gcfg.n_views)
     with raster.render_threads():
         t0 = time.perf_counter()
+        # W per view: the GS geometry against the ground truth's depth (no Sun), with the mesh
+        # stage's depth renderers (median GS depth, pixels below the opacity threshold left out)
         z_mid, r = float(meta["camera_distance"]), float(target.radius)
-        wrong, n_target = [], 0
-        for v in views:  # W per view: the GS geometry against the ground truth's depth (no Sun)
-            vm, K = camera(v)
-            gs_z, gs_a = median_depth(model, vm, K, width, height, z_mid - r, z_mid + r, geo_cfg.median_bins)
-            o = gt.render(vm, K, width, height, np.array([1.0, 0.0, 0.0]), eclipse=True)
-            wrong.append(wrong_pixels(gs_z, gs_a, o["depth"], o["mask"], geo_cfg.depth_tol * float(target.span),
-                                      geo_cfg.alpha_threshold))  # fmt: skip
-            n_target += int(o["mask"].sum())
+        cams = [camera(v) for v in views]
+        vms, Ks = np.stack([c[0] for c in cams]), np.stack([c[1] for c in cams])
+        gs_z, gs_a = gs_depth_maps(model, vms, Ks, width, height, "median", geo_cfg.alpha_threshold,
+                                   (z_mid - r, z_mid + r), geo_cfg.median_bins)  # fmt: skip
+        gt_z = gt_depth_maps(target, vms, Ks, width, height)
+        tol = geo_cfg.depth_tol * float(target.span)
+        wrong = [wrong_pixels(gs_z[i], gs_a[i], gt_z[i], gt_z[i] > 0, tol, geo_cfg.alpha_threshold)
+                 for i in range(len(views))]  # fmt: skip
+        n_target = int((gt_z > 0).sum())
         geo_depth_s = time.perf_counter() - t0
         geo = GeoGrid(wrong, views, geo_cfg.error_low, geo_cfg.error_high)
         table, timing = compute_psnr_grid(
