@@ -1,6 +1,6 @@
 # splatrl: reconstruction-driven RL for satellite inspection. All logic lives in the package;
 # rules call one `splatrl <stage>` subcommand each. Stage folders are content-hashed:
-# results/<stage>/<key>/ (see src/splatrl/pipeline.py).
+# results/<stage>/<key>/ (see src/splatrl/pipeline/).
 from snakemake.utils import min_version
 
 min_version("9.0")

@@ -1,0 +1,228 @@
+"""Content keys: a job's config slice, the digest of the source it runs, its key; the job graph.
+
+A key is a short SHA-256 of the config values the stage reads, the keys of its input jobs (by
+role) and :func:`source_digest` of the stage's module (see :mod:`splatrl.pipeline`)."""
+
+from __future__ import annotations
+
+import ast
+import copy
+import hashlib
+import json
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import splatrl
+from splatrl.config import ConfigError, canonical
+from splatrl.pipeline.registry import STAGES, Stage
+
+KEY_LENGTH = 12
+SOURCE_SUFFIXES = (".py", ".c", ".h", ".cpp")  # the schema only validates, so it is not here
+
+
+@dataclass
+class Job:
+    """One stage instance: its config slice, its input jobs by role, and its content key."""
+
+    stage: str
+    cfg: dict
+    inputs: dict[str, "Job"] = field(default_factory=dict)
+    key: str = ""
+
+    def path(self, results: Path) -> Path:
+        return Path(results) / self.stage / self.key
+
+    def spec(self, results: Path) -> dict:
+        """What a runner needs: stage, key, config slice, input folders, output folder."""
+        return {
+            "stage": self.stage,
+            "key": self.key,
+            "cfg": self.cfg,
+            "inputs": {role: str(j.path(results)) for role, j in self.inputs.items()},
+            "out": str(self.path(results)),
+        }
+
+
+def config_value(cfg: dict, dotted: str):
+    """The value at dotted key ``dotted`` of ``cfg``; a missing one is a :class:`ConfigError` naming it."""
+    cur = cfg
+    for part in dotted.split("."):
+        if not isinstance(cur, dict) or part not in cur:
+            raise ConfigError(f"config key '{dotted}' is required by a stage but missing")
+        cur = cur[part]
+    return cur
+
+
+def config_slice(stage: Stage, cfg: dict, variant: dict | None = None) -> dict:
+    """The part of ``cfg`` a stage (job of ``variant``) reads, nested as in the config (top-level
+    names kept), in :func:`splatrl.config.canonical` form: equal numbers have one spelling, hence
+    one key."""
+    out: dict = {}
+    for dotted in stage.reads_for(variant):
+        parts = dotted.split(".")
+        cur = out
+        for p in parts[:-1]:
+            cur = cur.setdefault(p, {})
+        cur[parts[-1]] = copy.deepcopy(config_value(cfg, dotted))
+    return canonical(out)
+
+
+def _module_file(root: Path, mod: str) -> Path | None:
+    """Source file of ``splatrl.<...>`` module ``mod`` (package ``__init__`` or ``.py``), or None."""
+    rel = Path(*mod.split(".")[1:]) if "." in mod else Path()
+    base = root / rel
+    if (base / "__init__.py").exists():
+        return base / "__init__.py"
+    if base.with_suffix(".py").exists():
+        return base.with_suffix(".py")
+    return None
+
+
+def _imports(path: Path) -> set[str]:
+    """``splatrl`` modules named by the import statements of ``path`` (anywhere in the file)."""
+    names: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            names.update(a.name for a in node.names if a.name.split(".")[0] == "splatrl")
+        elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "splatrl":
+            names.add(node.module)
+            # ``from splatrl.x import y`` may name submodule x.y
+            names.update(f"{node.module}.{a.name}" for a in node.names)
+    return names
+
+
+def _in_subpackage(path: Path, pkg_dir: Path) -> bool:
+    """True when ``path`` lies in a sub-package of ``pkg_dir`` (a folder with an ``__init__.py``)."""
+    d = path.parent
+    while d != pkg_dir:
+        if (d / "__init__.py").exists():
+            return True
+        d = d.parent
+    return False
+
+
+@lru_cache(maxsize=None)
+def source_files(module: str, root: Path | None = None) -> tuple[Path, ...]:
+    """Every source file the stage module ``module`` runs: its transitive ``splatrl`` imports,
+    the ``__init__`` of each package on the way, and the non-Python sources (C) in those
+    packages' folders outside sub-packages. ``root`` is the ``splatrl`` package folder."""
+    root = Path(root or Path(splatrl.__file__).parent)
+    if _module_file(root, module) is None:
+        raise FileNotFoundError(f"module {module} not found under {root}")
+    seen: set[str] = set()
+    files: set[Path] = set()
+    todo = [module]
+    while todo:
+        mod = todo.pop()
+        if mod in seen:
+            continue
+        seen.add(mod)
+        f = _module_file(root, mod)
+        if f is None:  # ``from splatrl.x import name`` where name is not a module
+            continue
+        files.add(f)
+        parts = mod.split(".")
+        todo.extend(".".join(parts[:i]) for i in range(1, len(parts)))  # parent packages run first
+        todo.extend(_imports(f))
+    for pkg_init in [f for f in files if f.name == "__init__.py"]:
+        pkg = pkg_init.parent
+        for extra in pkg.rglob("*"):
+            if extra.suffix in SOURCE_SUFFIXES and extra.suffix != ".py" and not _in_subpackage(extra, pkg):
+                files.add(extra)
+    return tuple(sorted(files))
+
+
+def source_digest(module: str, root: Path | None = None) -> str:
+    """SHA-256 over the relative paths and bytes of :func:`source_files` of ``module``
+    (memoised per file list, modification time and size, so planning thousands of jobs reads each
+    source once)."""
+    root = Path(root or Path(splatrl.__file__).parent)
+    files = source_files(module, root)
+    stamp = tuple((str(f), st.st_mtime_ns, st.st_size) for f in files for st in [f.stat()])
+    return _digest(stamp, root)
+
+
+@lru_cache(maxsize=None)
+def _digest(stamp: tuple, root: Path) -> str:
+    h = hashlib.sha256()
+    for name, _, _ in stamp:
+        f = Path(name)
+        h.update(str(f.relative_to(root)).encode())
+        h.update(b"\0")
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def job_key(stage: Stage, cfg_slice: dict, inputs: dict[str, Job]) -> str:
+    doc = {
+        "stage": stage.name,
+        "cfg": cfg_slice,
+        "inputs": {role: j.key for role, j in sorted(inputs.items())},
+        "source": source_digest(stage.module),
+    }
+    blob = json.dumps(doc, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:KEY_LENGTH]
+
+
+def make_job(stage_name: str, cfg: dict, variant: dict | None = None, **inputs: Job) -> Job:
+    """A job of ``stage_name`` reading ``cfg`` with the given input jobs (by role).
+
+    ``variant`` holds what tells repeated jobs of one stage apart (e.g. ``{"kind": "coverage"}`` of
+    ``train_policy``); it enters the config slice as ``cfg["variant"]`` and so the key.
+    """
+    stage = STAGES[stage_name]
+    missing = set(stage.inputs) - set(inputs)
+    extra = {r for r in inputs if not stage.allows(r)}
+    if missing or extra:
+        raise ValueError(
+            f"stage {stage_name}: inputs {sorted(inputs)} do not match roles {list(stage.inputs)}"
+            f" (optional {list(stage.optional)})"
+        )
+    sl = config_slice(stage, cfg, variant)
+    if variant:
+        sl["variant"] = copy.deepcopy(variant)
+    return Job(stage_name, sl, dict(inputs), job_key(stage, sl, inputs))
+
+
+def all_jobs(jobs: dict[str, Job]) -> dict[tuple[str, str], Job]:
+    """Every job reachable from ``jobs`` (inputs included), by (stage, key)."""
+    out: dict[tuple[str, str], Job] = {}
+    stack = list(jobs.values())
+    while stack:
+        j = stack.pop()
+        if (j.stage, j.key) not in out:
+            out[(j.stage, j.key)] = j
+            stack.extend(j.inputs.values())
+    return out
+
+
+def ordered(job: Job) -> list[Job]:
+    """``job`` and its upstream jobs in dependency order (each once)."""
+    seen: dict[tuple[str, str], Job] = {}
+
+    def visit(j: Job):
+        for dep in j.inputs.values():
+            visit(dep)
+        seen.setdefault((j.stage, j.key), j)
+
+    visit(job)
+    return list(seen.values())
+
+
+def damaged_folders(jobs, results: Path, deep: bool = False) -> list[tuple[Path, str]]:
+    """(folder, state) of every job in ``jobs`` whose folder exists but is not a complete stage
+    folder (:func:`splatrl.core.stagefiles.stage_state`; ``deep=False`` compares sizes only, fast
+    enough for every Snakemake start)."""
+    from splatrl.core.stagefiles import stage_state
+
+    out = []
+    for job in jobs:
+        path = job.path(results)
+        if path.exists():
+            state = stage_state(path, deep)
+            if state != "complete":
+                out.append((path, state))
+    return out
+
+
