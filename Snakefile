@@ -1,5 +1,5 @@
 # splatrl: reconstruction-driven RL for satellite inspection. All logic lives in the package;
-# rules call one `splatrl <stage>` subcommand each. Stage folders are content-hashed:
+# rules call one `splatrl <stage>` subcommand each (generated from workflow/stages.yaml). Stage folders are content-hashed:
 # results/<stage>/<key>/ (see src/splatrl/pipeline/).
 from snakemake.utils import min_version
 
@@ -13,13 +13,9 @@ report: "workflow/report/workflow.rst"
 
 
 include: "workflow/rules/common.smk"
-include: "workflow/rules/data.smk"
-include: "workflow/rules/gs.smk"
-include: "workflow/rules/reward.smk"
-include: "workflow/rules/experiment.smk"
-include: "workflow/rules/evaluation.smk"
+include: "workflow/rules/stages.smk"
 include: "workflow/rules/variants.smk"
-include: "workflow/rules/sweep.smk"
+include: "workflow/rules/publish.smk"
 
 
 rule all:

@@ -3,6 +3,8 @@ import json
 import os
 from pathlib import Path
 
+import yaml
+
 from splatrl.pipeline import validate as validate_config
 from splatrl.pipeline import STAGES, all_jobs, critical_path, damaged_folders, plan
 
@@ -27,6 +29,21 @@ if _DAMAGED:
         + "\n".join(f"  rm -r {p}    # {state}" for p, state in _DAMAGED)
     )
 STAGE_NAMES = set(STAGES)
+# Per stage its rule's threads and resources, its cluster sizes and its report entry
+# (workflow/stages.yaml); rows in the registry's order. workflow/rules/stages.smk makes the rules.
+STAGE_TABLE_FILE = Path(workflow.basedir) / "workflow" / "stages.yaml"
+_ROWS = yaml.safe_load(STAGE_TABLE_FILE.read_text())["stages"]
+if set(_ROWS) != STAGE_NAMES:
+    raise ValueError(
+        f"{STAGE_TABLE_FILE}: stages without a row: {sorted(STAGE_NAMES - set(_ROWS))}; "
+        f"rows without a stage: {sorted(set(_ROWS) - STAGE_NAMES)}"
+    )
+for _s, _r in _ROWS.items():
+    _t = (_r or {}).get("threads")
+    if not (_t == "cores" or isinstance(_t, int) and _t >= 1) or not {"mem_mb", "runtime"} <= set((_r or {}).get("local") or {}):
+        raise ValueError(f"{STAGE_TABLE_FILE}: row {_s!r}: needs threads (cores or a number >= 1) and local: "
+                         f"{{mem_mb, runtime}}, got {_r!r}")
+STAGE_TABLE = {s: _ROWS[s] for s in STAGES}
 # Critical path first: a job's priority is the estimated seconds from its start to the end of the
 # longest chain of jobs that depends on it (splatrl.pipeline.critical_path), so that with free
 # cores Snakemake starts the job that holds up the end of the run soonest.

@@ -1,3 +1,20 @@
+# The published copies: results/paper/ (Table 1 and every paper figure), and the studies' tables
+# and figures: results/sweep/, results/sensitivity/, results/completion/. Each copies a summary
+# stage's folder (`splatrl publish`); a study's target tells how to plan it when the config does not.
+
+
+rule paper:
+    input:
+        table1=path_of("table1"),
+        figures=path_of("figures"),
+    output:
+        directory("results/paper"),
+    log:
+        "results/logs/paper.log",
+    shell:
+        "splatrl publish {input.table1} {input.figures} --to {output} > {log} 2>&1"
+
+
 # Seed sweep: the experiment once per seed of `sweep.seeds` (splatrl.pipeline.plan adds them, each
 # seed's Table 1 is the job `table1_seed<s>`), its statistics (stage sweep_summary) and
 # results/sweep/, the published copy of the summary tables and figure.
@@ -8,31 +25,7 @@
 localrules:
     sweep,
     sensitivity,
-
-
-rule sweep_summary_job:
-    input:
-        unpack(job_inputs("sweep_summary")),
-    output:
-        report(
-            directory("results/sweep_summary/{key}"),
-            patterns=["{name,[^/]+}.png"],
-            caption="../report/sweep_summary.rst",
-            category="Seed sweep",
-        ),
-    params:
-        job=job_spec("sweep_summary"),
-    log:
-        stage_log("sweep_summary"),
-    benchmark:
-        stage_benchmark("sweep_summary")
-    threads: 1
-    resources:
-        mem_mb=2000,
-        runtime=15,
-    priority: job_priority("sweep_summary")
-    shell:
-        "splatrl sweep_summary --job {params.job:q} --threads {threads} > {log} 2>&1"
+    completion,
 
 
 def _sweep_summary_folder(wildcards):
@@ -61,51 +54,6 @@ rule sweep:
 #   snakemake --cores 2 sensitivity --configfile config/quick.yaml config/sensitivity.yaml
 
 
-rule mechanism_job:
-    input:
-        unpack(job_inputs("mechanism")),
-    output:
-        directory("results/mechanism/{key}"),
-    params:
-        job=job_spec("mechanism"),
-    log:
-        stage_log("mechanism"),
-    benchmark:
-        stage_benchmark("mechanism")
-    threads: JOB_THREADS
-    resources:
-        mem_mb=2000,
-        runtime=20,
-    priority: job_priority("mechanism")
-    shell:
-        "splatrl mechanism --job {params.job:q} --threads {threads} > {log} 2>&1"
-
-
-rule sensitivity_summary_job:
-    input:
-        unpack(job_inputs("sensitivity_summary")),
-    output:
-        report(
-            directory("results/sensitivity_summary/{key}"),
-            patterns=["{name,[^/]+}.png"],
-            caption="../report/sensitivity_summary.rst",
-            category="Sensitivity study",
-        ),
-    params:
-        job=job_spec("sensitivity_summary"),
-    log:
-        stage_log("sensitivity_summary"),
-    benchmark:
-        stage_benchmark("sensitivity_summary")
-    threads: 1
-    resources:
-        mem_mb=2000,
-        runtime=15,
-    priority: job_priority("sensitivity_summary")
-    shell:
-        "splatrl sensitivity_summary --job {params.job:q} --threads {threads} > {log} 2>&1"
-
-
 def _sensitivity_summary_folder(wildcards):
     if "sensitivity_summary" not in JOBS:
         raise ValueError(
@@ -130,30 +78,6 @@ rule sensitivity:
 # float-level perturbation of `completion.perturb_ulp`; its table (stage completion_summary) and
 # results/completion/, the published copy.
 #   snakemake --cores 2 completion --configfile config/completion.yaml
-
-
-localrules:
-    completion,
-
-
-rule completion_summary_job:
-    input:
-        unpack(job_inputs("completion_summary")),
-    output:
-        directory("results/completion_summary/{key}"),
-    params:
-        job=job_spec("completion_summary"),
-    log:
-        stage_log("completion_summary"),
-    benchmark:
-        stage_benchmark("completion_summary")
-    threads: 1
-    resources:
-        mem_mb=1000,
-        runtime=5,
-    priority: job_priority("completion_summary")
-    shell:
-        "splatrl completion_summary --job {params.job:q} --threads {threads} > {log} 2>&1"
 
 
 def _completion_summary_folder(wildcards):

@@ -1,0 +1,98 @@
+# One row per stage of the registry (src/splatrl/pipeline/registry.py): the resources of its
+# `<stage>_job` rule, which workflow/rules/stages.smk generates from this table, and its sizes on a
+# SLURM cluster, from which workflow/scripts/slurm_profile.py writes the `set-resources` and
+# `set-threads` of workflow/profiles/slurm/config.yaml (tests/test_slurm_profile.py checks that the
+# profile is what this table gives, and that every stage has a row).
+#
+#   threads: cores (this machine's cores, lowered by Snakemake to --cores) or a number
+#   local:   mem_mb, runtime [min] of a job at the default config (config/config.yaml)
+#   cluster: runtime [min], mem_mb, cpus_per_task, gpu (asks SLURM for one GPU: --gres=gpu:1), sized
+#            for the paper's scale (config/paper.yaml: 30,000 GS iterations, 256 px, up to 200k
+#            Gaussians); the smaller configs fit in them. Threads follow cpus_per_task there.
+#   report:  category (and file patterns: default every PNG) of the stage folder in
+#            `snakemake --report`; its caption is workflow/report/<stage>.rst. No report: none.
+stages:
+  target:                 # the procedural mesh: seconds
+    threads: 1
+    local: {mem_mb: 1000, runtime: 5}
+    cluster: {runtime: 10, mem_mb: 2000, cpus_per_task: 1}
+  dataset:                # 720 + eval ray-traced images at 256 px, one thread
+    threads: 1
+    local: {mem_mb: 4000, runtime: 30}
+    cluster: {runtime: 60, mem_mb: 8000, cpus_per_task: 1}
+    report: {category: Dataset}
+  coarse_gs:              # 30,000 iterations, up to 200k Gaussians
+    threads: cores
+    local: {mem_mb: 8000, runtime: 120}
+    cluster: {runtime: 240, mem_mb: 32000, cpus_per_task: 8, gpu: true}
+    report: {category: Coarse GS}
+  psnr_grid:              # 24 contexts x 200 views: GS on the GPU, ground truth ray traced on the CPUs
+    threads: cores
+    local: {mem_mb: 4000, runtime: 60}
+    cluster: {runtime: 60, mem_mb: 16000, cpus_per_task: 8, gpu: true}
+  reward_model:           # SH-MLP fit, 5000 epochs on 4800 samples
+    threads: cores
+    local: {mem_mb: 2000, runtime: 30}
+    cluster: {runtime: 30, mem_mb: 4000, cpus_per_task: 2}
+    report: {category: Reward model}
+  train_policy:           # PPO on small MLPs: one thread is fastest
+    threads: 1
+    local: {mem_mb: 3000, runtime: 60}
+    cluster: {runtime: 120, mem_mb: 4000, cpus_per_task: 1}
+    report: {category: Policies}
+  rollout:                # one episode, 31 captures ray traced
+    threads: 1
+    local: {mem_mb: 3000, runtime: 20}
+    cluster: {runtime: 30, mem_mb: 4000, cpus_per_task: 1}
+  control:                # 31 captures ray traced (random or oracle)
+    threads: 1
+    local: {mem_mb: 2000, runtime: 10}
+    cluster: {runtime: 20, mem_mb: 4000, cpus_per_task: 1}
+  refine:                 # the same training on the coarse set plus 31 or 62 captures
+    threads: cores
+    local: {mem_mb: 8000, runtime: 120}
+    cluster: {runtime: 240, mem_mb: 32000, cpus_per_task: 8, gpu: true}
+    report: {category: Refined GS}
+  mesh:                   # GS depth at 96 views + TSDF fusion
+    threads: cores
+    local: {mem_mb: 4000, runtime: 30}
+    cluster: {runtime: 60, mem_mb: 16000, cpus_per_task: 4, gpu: true}
+    report: {category: Meshes}
+  metrics:                # point sampling and nearest-neighbour distances
+    threads: 1
+    local: {mem_mb: 4000, runtime: 20}
+    cluster: {runtime: 30, mem_mb: 8000, cpus_per_task: 1}
+    report: {category: Metrics}
+  table1:                 # Table 1, Fig. 8 depth maps
+    threads: 1
+    local: {mem_mb: 2000, runtime: 10}
+    cluster: {runtime: 20, mem_mb: 8000, cpus_per_task: 1}
+    report: {category: Table 1, patterns: ["{name,[^/]+}.png", "{name,table1}.csv", "{name,capture_sets}.csv"]}
+  figures:
+    threads: 1
+    local: {mem_mb: 2000, runtime: 10}
+    cluster: {runtime: 20, mem_mb: 4000, cpus_per_task: 1}
+    report: {category: Figures}
+  sweep_summary:          # bootstrap statistics over the seeds: seconds
+    threads: 1
+    local: {mem_mb: 2000, runtime: 15}
+    cluster: {runtime: 15, mem_mb: 2000, cpus_per_task: 1}
+    report: {category: Seed sweep}
+  completion_summary:     # reads the runs' metrics.json: seconds
+    threads: 1
+    local: {mem_mb: 1000, runtime: 5}
+    cluster: {runtime: 5, mem_mb: 1000, cpus_per_task: 1}
+  mechanism:              # 24 Sun positions x 300 views ray traced at 64 px: a few minutes on 4 CPUs
+    threads: cores
+    local: {mem_mb: 2000, runtime: 20}
+    cluster: {runtime: 30, mem_mb: 2000, cpus_per_task: 4}
+  sensitivity_summary:    # bootstrap statistics per setting: seconds
+    threads: 1
+    local: {mem_mb: 2000, runtime: 15}
+    cluster: {runtime: 15, mem_mb: 2000, cpus_per_task: 1}
+    report: {category: Sensitivity study}
+
+# Rules that run a command but are not stages (workflow/rules/publish.smk): their cluster sizes.
+rules:
+  paper:                  # copies files (a local rule would need the Snakefile; it is quick)
+    cluster: {runtime: 5, mem_mb: 1000, cpus_per_task: 1}
