@@ -197,6 +197,21 @@ class InspectionEnv(gym.Env):
         d = nu - self._sun_lon
         self._sun = (self._sun_cb * math.cos(d), -self._sun_cb * math.sin(d), self._sun_sb)
 
+    def capture_conditions(self, positions, true_anomaly) -> dict[str, np.ndarray]:
+        """The validity tests of eq. 15 at many states at once, as :meth:`step` applies them to a
+        capture: ``in_range`` (r_coll < range ≤ r_insp) and ``eclipse`` (the true anomaly inside
+        the eclipse arc), bool arrays over the rows of ``positions`` [N, 3] (LVLH, m) and
+        ``true_anomaly`` [N] (rad). Novelty depends on the captures so far and is not included."""
+        pos = np.asarray(positions, dtype=float).reshape(-1, 3)
+        nu = np.asarray(true_anomaly, dtype=float).reshape(-1)
+        if len(nu) != len(pos):
+            raise ValueError(f"capture_conditions: {len(pos)} positions but {len(nu)} true anomalies")
+        r = np.linalg.norm(pos, axis=1)
+        return {
+            "in_range": (r > self.cfg.r_collision_m) & (r <= self.cfg.r_inspect_m),
+            "eclipse": np.cos(nu - self._ecl_centre) > self._cos_ecl_half,
+        }
+
     def _obs(self) -> np.ndarray:
         x, y, z, vx, vy, vz = self._state
         p, v = self._pos_scale, self._vel_scale
