@@ -1,6 +1,6 @@
 """Build of the C kernels of splatrl.gs (src/splatrl/gs/csrc: rasterizer, appearance, loss, Adam).
 
-It is compiled as a plain shared library (no Python C API) that ``splatrl.gs.raster`` loads with
+It is compiled as a plain shared library (no Python C API) that ``splatrl.gs.native`` loads with
 ctypes, so the build needs only setuptools and a C compiler: no torch or numpy headers. Flags are
 portable x86-64 (AVX2 + FMA, OpenMP), not -march=native, so a built wheel runs on any AVX2 CPU.
 -fno-wrapv undoes the -fwrapv of Python's own CFLAGS (which setuptools puts first): with wrapping

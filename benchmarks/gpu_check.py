@@ -98,14 +98,15 @@ def paper_gs_config(**overrides) -> dict:
 
 def time_training(views, iterations: int, backend: str) -> None:
     from splatrl.gs.config import GSConfig
-    from splatrl.gs.train import train, training_device
+    from splatrl.gs.raster import resolve_device
+    from splatrl.gs.train import train
 
     overrides = {"iterations": iterations, "backend": backend, "log_interval": max(iterations // 10, 1),
                  "eval_interval": 0}
     if "checkpoint_interval" in GSConfig.__dataclass_fields__:
         overrides["checkpoint_interval"] = 0  # time the training alone
     cfg = GSConfig.from_dict(paper_gs_config(**overrides))
-    device = training_device(backend)
+    device = resolve_device(backend, strict=True, setting="gs.backend")  # as train() resolves it
     _, curve = train(views, cfg, seed=0, progress=False)
     half = curve[curve["iteration"] >= iterations // 2]
     if len(half) >= 2:
@@ -125,8 +126,8 @@ def main() -> int:
     ap.add_argument("--iterations", type=int, default=1000, help="training iterations on CUDA")
     ap.add_argument("--cpu-iterations", type=int, default=0, help="training iterations with the C backend (0: skip)")
     args = ap.parse_args()
-    if not torch.cuda.is_available() or not raster._gsplat_available():
-        print(f"gpu_check needs CUDA and gsplat: cuda={torch.cuda.is_available()}, gsplat={raster._gsplat_available()}")
+    if not torch.cuda.is_available() or not raster.gsplat_available():
+        print(f"gpu_check needs CUDA and gsplat: cuda={torch.cuda.is_available()}, gsplat={raster.gsplat_available()}")
         return 2
     import gsplat
 

@@ -128,3 +128,44 @@ def test_editing_an_unimported_module_leaves_the_key(tmp_path, monkeypatch):
     assert after["coarse_gs"] == before["coarse_gs"]
     assert after["psnr_grid"] == before["psnr_grid"]
     assert after["reward_model"] != before["reward_model"]
+
+
+def private_crossings(source: str) -> list[str]:
+    """Private names (``_x``, not dunders) of another splatrl module that ``source`` imports
+    (``from splatrl.a import _x``) or reads through an imported name (``mod._x``, ``Cls._x``)."""
+    tree = ast.parse(source)
+    imported: set[str] = set()
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "splatrl":
+            for a in node.names:
+                if a.name.startswith("_") and not a.name.startswith("__"):
+                    found.append(f"line {node.lineno}: from {node.module} import {a.name}")
+                imported.add(a.asname or a.name)
+        elif isinstance(node, ast.Import):
+            imported.update(a.asname or a.name.split(".")[0] for a in node.names if a.name.split(".")[0] == "splatrl")
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__"):
+            root = node.value
+            while isinstance(root, ast.Attribute):
+                root = root.value
+            if isinstance(root, ast.Name) and root.id in imported:
+                found.append(f"line {node.lineno}: {ast.unparse(node)}")
+    return found
+
+
+@pytest.mark.parametrize("snippet, hits", [
+    ("from splatrl.gs.raster import _lib, rasterize", 1),
+    ("from splatrl.gs import raster\nraster._threads()", 1),
+    ("import splatrl.gs.raster\nsplatrl.gs.raster._lib()", 1),
+    ("from splatrl.gs.train import Densifier\nDensifier._reset_stats", 1),
+    ("from splatrl.gs import native\nnative.lib(); self._x; native.__name__", 0),
+])
+def test_private_crossings_finds_both_forms(snippet, hits):
+    assert len(private_crossings(snippet)) == hits
+
+
+def test_no_module_reaches_into_another_modules_private_names():
+    """A module uses the public names of the others (e.g. splatrl.gs.native for the C library)."""
+    bad = [f"{f.relative_to(ROOT)} {hit}" for f in sorted(ROOT.rglob("*.py")) for hit in private_crossings(f.read_text())]
+    assert not bad, "\n".join(bad)

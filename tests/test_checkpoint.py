@@ -18,10 +18,16 @@ import torch
 
 import splatrl.gs.train as gs_train
 import splatrl.rl.train as rl_train
+from splatrl.core.checkpoint import load_checkpoint
 from splatrl.gs.config import GSConfig
 from splatrl.pipeline import SCRATCH_PREFIX, scratch_path
 from splatrl.rl.config import PPOConfig
 from tests.synthetic_gs import teacher_views
+
+
+# the layout of a GS checkpoint file (TrainingState.save); a checkpoint of an earlier commit resumes
+CHECKPOINT_KEYS = ["digest", "iteration", "active_sh_degree", "params", "optimizer", "densifier", "numpy_rng",
+                   "torch_rng", "order", "rows", "acc", "elapsed_s"]
 
 
 class _Interrupt(Exception):
@@ -67,6 +73,8 @@ def test_gs_resumed_run_equals_uninterrupted(views, tmp_path, monkeypatch, capsy
     with pytest.raises(_Interrupt):
         gs_train.train(views, cfg, 3, progress=False, checkpoint_dir=tmp_path, checkpoint_interval=20)
     assert saved == [20, 40] and (tmp_path / gs_train.CHECKPOINT_FILE).is_file()
+    doc = load_checkpoint(tmp_path / gs_train.CHECKPOINT_FILE, gs_train.checkpoint_digest(views, cfg, 3), "test")
+    assert list(doc) == CHECKPOINT_KEYS and doc["iteration"] == 40 and set(doc["densifier"]) == set(gs_train.Densifier.STATE)
     monkeypatch.setattr(gs_train, "save_checkpoint", save)
     capsys.readouterr()
     model, curve = gs_train.train(views, cfg, 3, progress=False, checkpoint_dir=tmp_path, checkpoint_interval=20)

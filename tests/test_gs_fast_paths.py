@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from splatrl.gs import raster
-from splatrl.gs.raster import _lib, _tile_lists, _tile_lists_reference, rasterize
+from splatrl.gs.native import lib as native_lib
+from splatrl.gs.raster import _tile_lists, _tile_lists_reference, rasterize
 from splatrl.gs.train import FusedAdam, _replace, photometric_loss, train
 from synthetic_gs import teacher_views
 from test_gs_raster import H, W, _scene
@@ -199,7 +200,7 @@ def test_training_through_the_fast_paths_learns_exactly_what_the_references_lear
 
 
 def test_c_library_exports_the_fast_path_entry_points():
-    lib = _lib()
+    lib = native_lib()
     for name in ("gs_adam_step", "gs_tile_lists", "gs_project_state_floats"):
         assert hasattr(lib, name)
     assert lib.gs_project_state_floats() > 0

@@ -10,8 +10,8 @@ import torch
 
 from splatrl.gs import raster
 from splatrl.gs.config import GSConfig
-from splatrl.gs.model import GaussianModel, render_device
-from splatrl.gs.train import Densifier, training_device
+from splatrl.gs.model import GaussianModel
+from splatrl.gs.train import Densifier
 
 W, H = 40, 32
 
@@ -230,7 +230,7 @@ def test_unknown_backend_is_rejected():
 
 @pytest.mark.parametrize("gsplat", [True, False])
 def test_resolve_backend(monkeypatch, gsplat):
-    monkeypatch.setattr(raster, "_gsplat_available", lambda: gsplat)
+    monkeypatch.setattr(raster, "gsplat_available", lambda: gsplat)
     for pref in ("auto", "cpu", "gsplat"):
         assert raster.resolve_backend(pref, "cpu") == "cpu"
     assert raster.resolve_backend("torch", "cpu") == "torch"
@@ -249,16 +249,30 @@ def test_resolve_backend(monkeypatch, gsplat):
 @pytest.mark.parametrize("gsplat", [True, False])
 def test_training_and_render_device(monkeypatch, cuda, gsplat):
     monkeypatch.setattr(torch.cuda, "is_available", lambda: cuda)
-    monkeypatch.setattr(raster, "_gsplat_available", lambda: gsplat)
+    monkeypatch.setattr(raster, "gsplat_available", lambda: gsplat)
     want = "cuda" if cuda else "cpu"
-    assert training_device("auto").type == want  # with gsplat, or the torch backend on CUDA
-    assert training_device("cpu").type == "cpu" and training_device("torch").type == "cpu"
+    for strict in (True, False):  # training (strict) and rendering a saved model
+        assert raster.resolve_device("auto", strict).type == want  # with gsplat, or the torch backend on CUDA
+        assert raster.resolve_device("cpu", strict).type == "cpu" and raster.resolve_device("torch", strict).type == "cpu"
     if cuda and gsplat:
-        assert training_device("gsplat").type == "cuda"
+        assert raster.resolve_device("gsplat", strict=True).type == "cuda"
     else:
-        with pytest.raises(RuntimeError, match="needs CUDA and the gsplat package"):
-            training_device("gsplat")
+        missing = " and ".join(w for w, ok in (("CUDA", cuda), ("the gsplat package", gsplat)) if not ok)
+        with pytest.raises(RuntimeError, match=f"gs.backend 'gsplat' needs CUDA and the gsplat package; missing: {missing}$"):
+            raster.resolve_device("gsplat", strict=True, setting="gs.backend")
     with pytest.raises(ValueError, match="gs.backend must be one of"):
-        training_device("cuda")
-    assert render_device("auto").type == want and render_device("gsplat").type == want
-    assert render_device("cpu").type == "cpu" and render_device("torch").type == "cpu"
+        raster.resolve_device("cuda", strict=True, setting="gs.backend")
+    with pytest.raises(ValueError, match="^backend must be one of"):
+        raster.resolve_device("cuda")
+    assert raster.resolve_device("gsplat").type == want  # a gsplat model renders on CPU without CUDA
+
+
+def test_training_refuses_gsplat_without_cuda(monkeypatch):
+    """train() resolves its device strictly, naming the config's setting."""
+    from splatrl.gs.train import train
+    from synthetic_gs import teacher_views
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    views = teacher_views(n_views=2, size=16, n_gaussians=10, seed=0)
+    with pytest.raises(RuntimeError, match="gs.backend 'gsplat' needs CUDA and the gsplat package; missing: CUDA"):
+        train(views, dict(iterations=1, init_points=20, backend="gsplat"), seed=0, progress=False)

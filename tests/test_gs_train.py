@@ -176,3 +176,26 @@ def test_init_views_seed_the_initial_points_and_key_the_checkpoint(views, monkey
     assert init_views_of({}, first, views) is views
     with pytest.raises(ValueError, match="init_views"):
         init_views_of({"refine": {"init_views": "captures"}}, first, views)
+
+
+def test_densifier_state_dict_round_trip():
+    """state_dict holds every statistic the densifier keeps (CPU copies, not views of its tensors);
+    load_state_dict restores them exactly, including a number of Gaussians other than its own."""
+    from splatrl.gs.config import GSConfig
+    from splatrl.gs.train import Densifier
+
+    g = torch.Generator().manual_seed(0)
+    src = Densifier(GSConfig(), 1.0, 7)
+    for name in Densifier.STATE:
+        setattr(src, name, torch.rand(7, generator=g))
+    tensors = {k for k, v in vars(src).items() if torch.is_tensor(v)}
+    assert tensors == set(Densifier.STATE) == {"grad_sum", "count", "max_radius"}
+    state = src.state_dict()
+    assert set(state) == set(Densifier.STATE)
+    dst = Densifier(GSConfig(), 1.0, 3)
+    dst.load_state_dict(state)
+    for name in Densifier.STATE:
+        assert torch.equal(getattr(dst, name), getattr(src, name)) and getattr(dst, name).device == dst.device
+    src.grad_sum += 1.0  # the saved state is a copy
+    dst.count += 1.0
+    assert torch.equal(state["grad_sum"] + 1.0, src.grad_sum) and torch.equal(state["count"] + 1.0, dst.count)

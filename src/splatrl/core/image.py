@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 # MSE floor: identical images would give PSNR = +inf, which CSV and the mean per context cannot
@@ -25,6 +27,12 @@ def psnr(pred, target) -> float:
     return float(10.0 * np.log10(1.0 / max(mse, MSE_FLOOR)))
 
 
-def psnr_from_mse(mse) -> np.ndarray:
-    """PSNR [dB] of mean squared error(s) ``mse`` (scalar or array), with the :data:`MSE_FLOOR`."""
+def psnr_from_mse(mse, scalar: bool = False) -> np.ndarray | float:
+    """PSNR [dB] of mean squared error(s) ``mse`` (scalar or array), with the :data:`MSE_FLOOR`.
+
+    ``scalar``: ``mse`` is one Python number and the result a Python float computed with
+    ``math.log10`` (the C math library's), as GS training's running ``psnr_train`` has always
+    been; numpy's log10 (its own SIMD code on some CPUs) may differ from it in the last bit."""
+    if scalar:
+        return 10 * math.log10(1 / max(mse, MSE_FLOOR))
     return 10.0 * np.log10(1.0 / np.maximum(np.asarray(mse, dtype=np.float64), MSE_FLOOR))

@@ -27,7 +27,8 @@ import numpy as np
 import torch
 
 from splatrl.core.sh import n_basis, real_sh_basis
-from splatrl.gs.raster import BACKENDS, _lib as _raster_lib, _threads as _raster_threads, rasterize, resolve_backend
+from splatrl.gs import native
+from splatrl.gs.raster import check_backend, rasterize, resolve_backend, resolve_device
 
 MODEL_FILE = "model.pt"  # file name of a saved model in a GS stage folder
 
@@ -86,7 +87,7 @@ class _SunColorsCPU(torch.autograd.Function):
                 vis_basis, deg, exponent):
         if not 0 <= deg <= 3 or (deg + 1) ** 2 - 1 > sh_rest.shape[1]:
             raise ValueError(f"active SH degree {deg} needs 0..3 and {(deg + 1) ** 2 - 1} sh_rest rows")
-        lib = _raster_lib()
+        lib = native.lib()
         m, nrm, alb, spec, vis, vb, rest, cam, sun = (
             t.detach().float().contiguous()
             for t in (means, normals, albedo_logits, specular_logits, sun_vis, vis_basis, sh_rest, cam_center, sun_dir))
@@ -96,7 +97,7 @@ class _SunColorsCPU(torch.autograd.Function):
         lib.gs_sun_colors_forward(n, m.data_ptr(), nrm.data_ptr(), alb.data_ptr(), spec.data_ptr(), vis.data_ptr(),
                                   vis.shape[1], vb.data_ptr(), rest.data_ptr(), rest.shape[1], int(deg),
                                   cam.data_ptr(), sun.data_ptr(), float(exponent), colors.data_ptr(),
-                                  state.data_ptr(), _raster_threads())
+                                  state.data_ptr(), native.threads())
         ctx.save_for_backward(vb, rest, sun, state)
         ctx.deg, ctx.exponent, ctx.n_vis = int(deg), float(exponent), vis.shape[1]
         return colors
@@ -108,9 +109,9 @@ class _SunColorsCPU(torch.autograd.Function):
         grads = [torch.empty(n, 3), torch.empty(n, 3), torch.empty(n, 3), torch.empty(n), torch.empty(n, ctx.n_vis),
                  torch.empty_like(rest)]
         gc = g_colors.float().contiguous()
-        _raster_lib().gs_sun_colors_backward(n, ctx.n_vis, vb.data_ptr(), rest.data_ptr(), rest.shape[1], ctx.deg,
+        native.lib().gs_sun_colors_backward(n, ctx.n_vis, vb.data_ptr(), rest.data_ptr(), rest.shape[1], ctx.deg,
                                              sun.data_ptr(), ctx.exponent, state.data_ptr(), gc.data_ptr(),
-                                             *(g.data_ptr() for g in grads), _raster_threads())
+                                             *(g.data_ptr() for g in grads), native.threads())
         # At degree 0 the reference never touches sh_rest: no gradient at all (not zeros), so that
         # Adam skips it as it does there instead of decaying its moments.
         return (*grads[:5], grads[5] if ctx.deg > 0 else None, None, None, None, None, None)
@@ -146,8 +147,7 @@ class GaussianModel(torch.nn.Module):
         extra = sorted(set(params) - set(PARAM_NAMES[appearance]))
         if missing or extra:
             raise ValueError(f"parameters for appearance {appearance!r}: missing {missing}, unexpected {extra}")
-        if backend not in BACKENDS:
-            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        check_backend(backend)
         self.appearance = appearance
         self.sh_degree = int(sh_degree)
         self.sun_vis_degree = int(sun_vis_degree)
@@ -296,10 +296,10 @@ class GaussianModel(torch.nn.Module):
 
     @classmethod
     def load(cls, path, backend: str | None = None, device="cpu") -> "GaussianModel":
-        """Read a model written by :meth:`save` onto ``device`` ("auto": :func:`render_device` of
-        its backend; default CPU). The stored backend (the one it was trained with) is kept as the
-        preference, resolved at each render for the device (:attr:`render_backend`); ``backend``
-        overrides it."""
+        """Read a model written by :meth:`save` onto ``device`` ("auto": the device its backend
+        runs on, :func:`splatrl.gs.raster.resolve_device`; default CPU). The stored backend (the
+        one it was trained with) is kept as the preference, resolved at each render for the device
+        (:attr:`render_backend`); ``backend`` overrides it."""
         from splatrl.core.stagefiles import stage_file_error
 
         path = Path(path)
@@ -317,7 +317,7 @@ class GaussianModel(torch.nn.Module):
             model = cls(doc["params"], **meta)
         except (KeyError, TypeError, ValueError) as e:  # mis-shaped parameters
             raise stage_file_error(path, expected, e) from e
-        dev = render_device(model.backend) if device == "auto" else torch.device(device)
+        dev = resolve_device(model.backend) if device == "auto" else torch.device(device)
         return model if dev.type == "cpu" else model.to(dev)
 
     def save_ply(self, path) -> None:
@@ -350,15 +350,6 @@ class GaussianModel(torch.nn.Module):
             for name, v in cols:
                 data[name] = v.detach().cpu().numpy()
         PlyData([PlyElement.describe(data, "vertex")]).write(str(Path(path)))
-
-
-def render_device(backend: str) -> torch.device:
-    """Where a stage renders a model with backend preference ``backend``: CUDA when
-    ``torch.cuda.is_available()`` and the preference may run there ("auto", "gsplat": gsplat if
-    installed, else the torch backend on CUDA), else CPU ("cpu", "torch", or no CUDA)."""
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    return torch.device("cuda") if backend in ("auto", "gsplat") and torch.cuda.is_available() else torch.device("cpu")
 
 
 def knn_scale(points: np.ndarray, k: int = 3) -> np.ndarray:

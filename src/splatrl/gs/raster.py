@@ -3,9 +3,9 @@
 ``rasterize`` is the one entry point. The projection of 3D Gaussians to screen-space ellipses and the
 compositing of the depth-sorted ellipses have three interchangeable backends:
 
-- ``"cpu"``: the compiled C library ``_raster_c`` (csrc/raster.c): EWA projection, 16x16 tile
-  binning and compositing, each with a hand-written backward, parallel with OpenMP (threads:
-  :func:`set_num_threads`, by default ``torch.get_num_threads()``).
+- ``"cpu"``: the compiled C library (:mod:`splatrl.gs.native`, csrc/raster.c): EWA projection,
+  16x16 tile binning and compositing, each with a hand-written backward, parallel with OpenMP
+  (threads: :func:`set_num_threads`, by default ``torch.get_num_threads()``).
 - ``"torch"``: a pure-PyTorch reference (:func:`project` with autograd, dense compositing per tile),
   which the tests compare ``cpu`` against.
 - ``"gsplat"``: gsplat's CUDA rasterizer (CUDA tensors, gsplat installed).
@@ -21,13 +21,11 @@ Gaussian that would take its transmittance below 1e-4.
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
-import glob
-import os
-
 import numpy as np
 import torch
+
+from splatrl.gs import native
+from splatrl.gs.native import num_threads, render_threads, set_num_threads  # re-exported: raster's thread API
 
 TILE = 16
 NEAR_PLANE = 0.01  # [m] Gaussians closer to (or behind) the camera are culled
@@ -37,89 +35,6 @@ ALPHA_MAX = 0.999
 T_MIN = 1e-4
 MAX_CHANNELS = 15  # the C library blends at most 16 channels, one of which carries depth
 BACKENDS = ("auto", "cpu", "torch", "gsplat")
-
-_LIB = None
-_THREADS = 0  # 0: follow torch.get_num_threads()
-
-
-def set_num_threads(n: int) -> int:
-    """Set the threads of the C rasterizer (0: follow ``torch.get_num_threads()``, the default);
-    returns the previous setting."""
-    global _THREADS
-    if isinstance(n, bool) or not isinstance(n, int) or n < 0:
-        raise ValueError(f"set_num_threads needs an integer >= 0, got {n!r}")
-    old, _THREADS = _THREADS, n
-    return old
-
-
-@contextlib.contextmanager
-def render_threads(n: int = 0):
-    """Inside the block torch's own ops run on one thread and the C rasterizer on ``n`` threads
-    (0: an explicit :func:`set_num_threads` setting, else the count torch had); both are restored
-    on exit. Why: per-image tensors are small, so torch's OpenMP regions cost more than they gain,
-    and far more on a shared 2-core machine (80 training iterations at 128 px: 3.3 s with one torch
-    thread, 8.7-29 s with two; a 5000-Gaussian render 14 vs 177 ms), while the rasterizer scales.
-    Used by training and by every stage that renders GS models.
-    """
-    old_torch = torch.get_num_threads()
-    old_raster = set_num_threads(n or _THREADS or old_torch)
-    torch.set_num_threads(1)
-    try:
-        yield _THREADS
-    finally:
-        torch.set_num_threads(old_torch)
-        set_num_threads(old_raster)
-
-
-def _threads() -> int:
-    return _THREADS or torch.get_num_threads()
-
-
-def _lib() -> ctypes.CDLL:
-    """The compiled C library (built by setup.py into this package's folder)."""
-    global _LIB
-    if _LIB is None:
-        here = os.path.dirname(os.path.abspath(__file__))
-        found = sorted(glob.glob(os.path.join(here, "_raster_c*.so")) + glob.glob(os.path.join(here, "_raster_c*.pyd")))
-        if not found:
-            raise ImportError(
-                f"the compiled rasterizer _raster_c is missing from {here}; build it with "
-                "`pip install --no-build-isolation -e .`"
-            )
-        lib = ctypes.CDLL(found[0])
-        p, i64, i32 = ctypes.c_void_p, ctypes.c_int64, ctypes.c_int
-        lib.gs_bin.argtypes = [i64, p, p, p, i32, i32, p, p]
-        lib.gs_bin.restype = i64
-        lib.gs_forward.argtypes = [i64, i32, p, p, p, p, p, p, p, i32, i32, p, p, p, i32]
-        lib.gs_forward.restype = i32
-        lib.gs_backward.argtypes = [i64, i32, p, p, p, p, p, p, p, i32, i32, p, p, p, p, p, p, p, p, i32]
-        lib.gs_backward.restype = i32
-        lib.gs_project_state_floats.argtypes = []
-        lib.gs_project_state_floats.restype = i32
-        lib.gs_project_forward.argtypes = [i64, p, p, p, p, p, p, p, p, p, p, i32]
-        lib.gs_project_forward.restype = None
-        lib.gs_project_backward.argtypes = [i64, p, p, p, p, p, p, p, p, p, p, p, i32]
-        lib.gs_project_backward.restype = None
-        lib.gs_tile_lists.argtypes = [i64, p, p, p, i32, i32, p, p, i64]
-        lib.gs_tile_lists.restype = i64
-        lib.gs_depth_order.argtypes = [i64, p, p, p]
-        lib.gs_depth_order.restype = i64
-        f32 = ctypes.c_float
-        lib.gs_sun_state_floats.argtypes = []
-        lib.gs_sun_state_floats.restype = i32
-        lib.gs_sun_colors_forward.argtypes = [i64, p, p, p, p, p, i32, p, p, i32, i32, p, p, f32, p, p, i32]
-        lib.gs_sun_colors_forward.restype = None
-        lib.gs_sun_colors_backward.argtypes = [i64, i32, p, p, i32, i32, p, f32, p, p, p, p, p, p, p, p, i32]
-        lib.gs_sun_colors_backward.restype = None
-        lib.gs_photometric_loss.argtypes = [i32, i32, p, p, p, i32, f32, p, p, p, i32]
-        lib.gs_photometric_loss.restype = i32
-        lib.gs_adam_step.argtypes = [i32, p, p, p, p, p, p, p, ctypes.c_double, ctypes.c_double, ctypes.c_double, i32]
-        lib.gs_adam_step.restype = None
-        lib.gs_num_threads.argtypes = []
-        lib.gs_num_threads.restype = i32
-        _LIB = lib
-    return _LIB
-
 
 def _rotation_basis() -> torch.Tensor:
     """[16, 9]: maps the outer product q qᵀ (flattened, index 4a+b over w,x,y,z) of a unit
@@ -216,7 +131,7 @@ class _ProjectCPU(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, means, quats, scales, opacities, cam):
-        lib = _lib()
+        lib = native.lib()
         n = means.shape[0]
         m, q, s, o = (v.detach().float().contiguous() for v in (means, quats, scales, opacities))
         means2d, conics, depths, radii = torch.empty(n, 2), torch.empty(n, 3), torch.empty(n), torch.empty(n, 2)
@@ -224,14 +139,14 @@ class _ProjectCPU(torch.autograd.Function):
         state = torch.empty(n, lib.gs_project_state_floats()) if keep else None
         lib.gs_project_forward(n, cam.data_ptr(), m.data_ptr(), q.data_ptr(), s.data_ptr(), o.data_ptr(),
                                means2d.data_ptr(), conics.data_ptr(), depths.data_ptr(), radii.data_ptr(),
-                               state.data_ptr() if keep else None, _threads())
+                               state.data_ptr() if keep else None, native.threads())
         ctx.save_for_backward(m, q, s, cam, state)
         ctx.mark_non_differentiable(radii)
         return means2d, conics, depths, radii
 
     @staticmethod
     def backward(ctx, g_means2d, g_conics, g_depths, _g_radii):
-        lib = _lib()
+        lib = native.lib()
         m, q, s, cam, state = ctx.saved_tensors
         n = m.shape[0]
         gm2, gc, gd = (torch.zeros(shape) if g is None else g.float().contiguous()
@@ -239,7 +154,7 @@ class _ProjectCPU(torch.autograd.Function):
         g_means, g_quats, g_scales = torch.empty(n, 3), torch.empty(n, 4), torch.empty(n, 3)
         lib.gs_project_backward(n, cam.data_ptr(), m.data_ptr(), q.data_ptr(), s.data_ptr(),
                                 None if state is None else state.data_ptr(), gm2.data_ptr(), gc.data_ptr(),
-                                gd.data_ptr(), g_means.data_ptr(), g_quats.data_ptr(), g_scales.data_ptr(), _threads())
+                                gd.data_ptr(), g_means.data_ptr(), g_quats.data_ptr(), g_scales.data_ptr(), native.threads())
         return g_means, g_quats, g_scales, None, None
 
 
@@ -249,7 +164,7 @@ def depth_order(radii: torch.Tensor, depths: torch.Tensor) -> torch.Tensor:
     rr = radii.detach().float().contiguous()
     dp = depths.detach().float().contiguous()
     order = torch.empty(rr.shape[0], dtype=torch.int64)
-    m = _lib().gs_depth_order(rr.shape[0], dp.data_ptr(), rr.data_ptr(), order.data_ptr())
+    m = native.lib().gs_depth_order(rr.shape[0], dp.data_ptr(), rr.data_ptr(), order.data_ptr())
     if m < 0:
         raise MemoryError("gs_depth_order: out of memory")
     return order[:m]
@@ -263,7 +178,7 @@ def _tile_lists(means2d: torch.Tensor, radii: torch.Tensor, depths: torch.Tensor
 
     One C call (gs_tile_lists: depth order, tile ranges once, count and scatter); the same lists as
     :func:`_tile_lists_reference`, the step-by-step path, which the tests compare it with."""
-    lib = _lib()
+    lib = native.lib()
     m2 = means2d.detach().float().contiguous()
     rr = radii.float().contiguous()
     dp = depths.detach().float().contiguous()
@@ -285,7 +200,7 @@ def _tile_lists(means2d: torch.Tensor, radii: torch.Tensor, depths: torch.Tensor
 
 def _tile_lists_reference(means2d: torch.Tensor, radii: torch.Tensor, depths: torch.Tensor, width: int, height: int):
     """:func:`_tile_lists` step by step: :func:`depth_order`, then gs_bin's counting and filling passes."""
-    lib = _lib()
+    lib = native.lib()
     order = depth_order(radii, depths)
     m2 = means2d.detach().float().contiguous()
     rr = radii.float().contiguous()
@@ -303,7 +218,7 @@ class _CompositeCPU(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, means2d, conics, opacities, colors, radii, offsets, ids, width, height):
-        lib = _lib()
+        lib = native.lib()
         n, C = colors.shape
         m2, cn, op, col, rr = (v.detach().float().contiguous() for v in (means2d, conics, opacities, colors, radii))
         img = torch.empty(height, width, C, dtype=torch.float32)
@@ -311,7 +226,7 @@ class _CompositeCPU(torch.autograd.Function):
         last = torch.empty(height, width, dtype=torch.int32)
         rc = lib.gs_forward(n, C, m2.data_ptr(), rr.data_ptr(), cn.data_ptr(), op.data_ptr(), col.data_ptr(),
                             offsets.data_ptr(), ids.data_ptr(), width, height, img.data_ptr(), T.data_ptr(),
-                            last.data_ptr(), _threads())
+                            last.data_ptr(), native.threads())
         if rc != 0:
             raise MemoryError("gs_forward failed (out of memory)")
         ctx.save_for_backward(m2, rr, cn, op, col, offsets, ids, T, last)
@@ -321,7 +236,7 @@ class _CompositeCPU(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, grad_img, grad_alpha):
-        lib = _lib()
+        lib = native.lib()
         m2, rr, cn, op, col, offsets, ids, T, last = ctx.saved_tensors
         width, height = ctx.size
         n, C = col.shape
@@ -331,7 +246,7 @@ class _CompositeCPU(torch.autograd.Function):
         g_op, g_col = torch.empty(n), torch.empty(n, C)
         rc = lib.gs_backward(n, C, m2.data_ptr(), rr.data_ptr(), cn.data_ptr(), op.data_ptr(), col.data_ptr(),
                              offsets.data_ptr(), ids.data_ptr(), width, height, T.data_ptr(), last.data_ptr(), gi.data_ptr(), ga.data_ptr(),
-                             g_m2.data_ptr(), g_cn.data_ptr(), g_op.data_ptr(), g_col.data_ptr(), _threads())
+                             g_m2.data_ptr(), g_cn.data_ptr(), g_op.data_ptr(), g_col.data_ptr(), native.threads())
         if rc != 0:
             raise MemoryError("gs_backward failed (out of memory)")
         return g_m2, g_cn, g_op, g_col, None, None, None, None, None
@@ -422,8 +337,7 @@ def rasterize(means, quats, scales, opacities, colors, viewmat, K, width: int, h
         [1,N,2] and [1,N,2] (gsplat < 1.5: [1,N]) unpacked, see :func:`_rasterize_gsplat`;
         gaussian_ids: None, or for gsplat's packed layout the [nnz] ids of the rows of means2d/radii.
     """
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    check_backend(backend)
     width, height = int(width), int(height)
     if width < 1 or height < 1:
         raise ValueError(f"image size must be positive, got width={width}, height={height}")
@@ -480,13 +394,39 @@ def rasterize(means, quats, scales, opacities, colors, viewmat, K, width: int, h
             "gaussian_ids": None}
 
 
-def _gsplat_available() -> bool:
+def gsplat_available() -> bool:
     """Whether the gsplat package can be imported (it needs CUDA only when it rasterizes)."""
     try:
         import gsplat  # noqa: F401
     except ImportError:
         return False
     return True
+
+
+def check_backend(preference: str, setting: str = "backend") -> None:
+    """ValueError unless ``preference`` is one of :data:`BACKENDS` (``setting`` names it)."""
+    if preference not in BACKENDS:
+        raise ValueError(f"{setting} must be one of {BACKENDS}, got {preference!r}")
+
+
+def resolve_device(preference: str, strict: bool = False, setting: str = "backend") -> torch.device:
+    """The device that runs a model with backend ``preference`` (one of :data:`BACKENDS`),
+    chosen at run time; :func:`resolve_backend` then picks the rasterizer for it.
+
+    CUDA when ``torch.cuda.is_available()`` and the preference may run there ("auto", "gsplat":
+    gsplat if installed, else the torch backend on CUDA), else CPU ("cpu" and "torch": the C library
+    and the PyTorch reference the tests compare it with; or no CUDA).
+    ``strict`` (training): "gsplat" must get what it names, so it raises RuntimeError when CUDA or
+    the gsplat package is missing; without it (a stage rendering a saved model) a "gsplat" model
+    renders with the C library on CPU. ``setting`` names the preference in the ValueError of an
+    unknown one.
+    """
+    check_backend(preference, setting)
+    cuda = torch.cuda.is_available()
+    if strict and preference == "gsplat" and not (cuda and gsplat_available()):
+        missing = " and ".join(w for w, ok in (("CUDA", cuda), ("the gsplat package", gsplat_available())) if not ok)
+        raise RuntimeError(f"{setting} 'gsplat' needs CUDA and the gsplat package; missing: {missing}")
+    return torch.device("cuda") if preference in ("auto", "gsplat") and cuda else torch.device("cpu")
 
 
 def resolve_backend(preference: str, device) -> str:
@@ -497,15 +437,14 @@ def resolve_backend(preference: str, device) -> str:
     - CUDA: "auto" and "gsplat" give "gsplat" when gsplat is installed, else "torch"; "torch"
       stays "torch"; "cpu" raises ValueError (the C library cannot read CUDA tensors).
     """
-    if preference not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {preference!r}")
+    check_backend(preference)
     if torch.device(device).type != "cuda":
         return "torch" if preference == "torch" else "cpu"
     if preference == "cpu":
         raise ValueError("backend 'cpu' (the C library) runs on CPU tensors; use 'gsplat', 'torch' or 'auto' for CUDA")
     if preference == "torch":
         return "torch"
-    return "gsplat" if _gsplat_available() else "torch"
+    return "gsplat" if gsplat_available() else "torch"
 
 
 def _gsplat_rasterization():
@@ -559,9 +498,4 @@ def _rasterize_gsplat(means, quats, scales, opacities, colors, viewmat, K, width
             "means2d": meta["means2d"], "radii": meta["radii"], "gaussian_ids": gaussian_ids}
 
 
-def num_threads() -> int:
-    """OpenMP threads the C library would use by default (its runtime's max threads)."""
-    return int(_lib().gs_num_threads())
-
-
-__all__ = ["rasterize", "resolve_backend", "project", "quat_to_rotmat", "num_threads", "set_num_threads", "render_threads", "BACKENDS"]
+__all__ = ["rasterize", "resolve_backend", "resolve_device", "gsplat_available", "check_backend", "project", "quat_to_rotmat", "num_threads", "set_num_threads", "render_threads", "BACKENDS"]

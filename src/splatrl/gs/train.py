@@ -14,6 +14,7 @@ import hashlib
 import json
 import math
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -21,11 +22,11 @@ import pandas as pd
 import torch
 
 from splatrl.core.checkpoint import load_checkpoint, save_checkpoint
+from splatrl.core.image import psnr, psnr_from_mse
+from splatrl.gs import native, raster
 from splatrl.gs.config import GSConfig
 from splatrl.gs.model import GaussianModel, SH_C0
-from splatrl.gs import raster
 from splatrl.gs.raster import quat_to_rotmat
-from splatrl.core.image import psnr
 
 CURVE_COLUMNS = ("iteration", "loss", "l1", "psnr_train", "psnr_eval", "n_gaussians", "elapsed_s")
 
@@ -74,9 +75,9 @@ class _PhotometricLossCPU(torch.autograd.Function):
         want = ctx.needs_input_grad[0]
         g_loss, g_l1 = (torch.empty_like(p), torch.empty_like(p)) if want else (None, None)
         win = _window()
-        rc = raster._lib().gs_photometric_loss(
+        rc = native.lib().gs_photometric_loss(
             H, W, p.data_ptr(), t.data_ptr(), win.data_ptr(), win.numel() // 2, float(ssim_lambda), out.data_ptr(),
-            g_loss.data_ptr() if want else None, g_l1.data_ptr() if want else None, raster._threads())
+            g_loss.data_ptr() if want else None, g_l1.data_ptr() if want else None, native.threads())
         if rc != 0:
             raise MemoryError("gs_photometric_loss: out of memory")
         ctx.save_for_backward(g_loss, g_l1)
@@ -245,7 +246,7 @@ class FusedAdam(torch.optim.Adam):
             return None
         torch._foreach_add_(steps, 1)  # as torch: the count is incremented before the update
         cols["step"] = [float(s) for s in steps]
-        lib = raster._lib()
+        lib = native.lib()
         # one call per run of tensors that share betas and eps (in training: all of them)
         i = 0
         while i < len(steps):
@@ -256,7 +257,7 @@ class FusedAdam(torch.optim.Adam):
             ints = np.array([cols[k][i:j] for k in ("numel", "p", "g", "m", "v")], dtype=np.int64)
             dbls = np.array([cols["lr"][i:j], cols["step"][i:j]], dtype=np.float64)
             lib.gs_adam_step(j - i, *(ints[r].ctypes.data for r in range(5)), dbls[0].ctypes.data,
-                             dbls[1].ctypes.data, *key, raster._threads())
+                             dbls[1].ctypes.data, *key, native.threads())
             i = j
         return None
 
@@ -292,16 +293,31 @@ def _replace(model: GaussianModel, opt: torch.optim.Adam, edit) -> None:
 
 
 class Densifier:
-    """The 3DGS growth policy: accumulate view-space gradients, clone/split, prune, reset opacity."""
+    """The 3DGS growth policy: accumulate view-space gradients, clone/split, prune, reset opacity.
+
+    Its state is :data:`STATE`, per-Gaussian statistics [N] since the last densification:
+    ``grad_sum`` (summed view-space gradient norms), ``count`` (views that saw the Gaussian) and
+    ``max_radius`` (largest screen radius, px)."""
+
+    STATE = ("grad_sum", "count", "max_radius")
 
     def __init__(self, cfg: GSConfig, extent: float, n: int, device: torch.device | str = "cpu"):
         self.cfg, self.extent, self.device = cfg, extent, torch.device(device)
         self._reset_stats(n)
 
     def _reset_stats(self, n: int) -> None:
-        self.grad_sum = torch.zeros(n, device=self.device)
-        self.count = torch.zeros(n, device=self.device)
-        self.max_radius = torch.zeros(n, device=self.device)
+        for name in self.STATE:
+            setattr(self, name, torch.zeros(n, device=self.device))
+
+    def state_dict(self) -> dict:
+        """The statistics of :data:`STATE` as CPU copies (a checkpoint's ``densifier`` entry)."""
+        return {name: getattr(self, name).cpu().clone() for name in self.STATE}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Set the statistics to copies of a :meth:`state_dict`'s, on this densifier's device
+        (:meth:`observe` updates them in place)."""
+        for name in self.STATE:
+            setattr(self, name, state[name].to(self.device, copy=True))
 
     def observe(self, out: dict, width: int, height: int) -> None:
         """Accumulate after backward: |∂L/∂means2d| in NDC units (× W/2, H/2) of visible Gaussians
@@ -421,26 +437,89 @@ def evaluate(model: GaussianModel, views) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------- training
-def training_device(backend: str) -> torch.device:
-    """The device training runs on for ``gs.backend``, chosen at run time.
+def _zero_acc() -> dict:
+    """The running sums of a curve row (loss, L1, train PSNR over ``k`` iterations), empty."""
+    return {"loss": 0.0, "l1": 0.0, "psnr": 0.0, "k": 0}
 
-    "auto": CUDA when ``torch.cuda.is_available()`` (rendering with gsplat if it is installed,
-    else the torch backend on CUDA: :func:`splatrl.gs.raster.resolve_backend`), else CPU.
-    "gsplat": CUDA; RuntimeError when CUDA or the gsplat package is missing.
-    "cpu" and "torch": CPU (the C library, and the PyTorch reference the tests compare it with).
-    """
-    if backend not in raster.BACKENDS:
-        raise ValueError(f"gs.backend must be one of {raster.BACKENDS}, got {backend!r}")
-    cuda = torch.cuda.is_available()
-    if backend == "gsplat":
-        if not (cuda and raster._gsplat_available()):
-            missing = " and ".join(w for w, ok in (("CUDA", cuda), ("the gsplat package", raster._gsplat_available()))
-                                   if not ok)
-            raise RuntimeError(f"gs.backend 'gsplat' needs CUDA and the gsplat package; missing: {missing}")
-        return torch.device("cuda")
-    if backend == "auto" and cuda:
-        return torch.device("cuda")
-    return torch.device("cpu")
+
+@dataclass(eq=False)
+class TrainingState:
+    """Everything a training run carries from one iteration to the next, and what a checkpoint
+    (:data:`CHECKPOINT_FILE`) holds of it: the model's parameters, the Adam state, the densifier's
+    statistics, the last finished ``iteration``, the active SH degree, the remaining image
+    ``order`` of the current pass, the numpy (image order) and torch (splits) generator states, the
+    curve ``rows`` so far, the running sums ``acc`` of the next row and the elapsed time.
+    ``cfg`` and ``extent`` are the run's constants (the checkpoint's digest covers them)."""
+
+    cfg: GSConfig
+    extent: float
+    model: GaussianModel
+    opt: FusedAdam
+    densifier: Densifier
+    rng: np.random.Generator
+    gen: torch.Generator
+    iteration: int = 0
+    order: list = field(default_factory=list)
+    rows: list = field(default_factory=list)
+    acc: dict = field(default_factory=_zero_acc)
+    t0: float = field(default_factory=time.perf_counter)  # perf_counter() at 0 s of training
+
+    @classmethod
+    def start(cls, init_views, cfg: GSConfig, seed: int) -> "TrainingState":
+        """Iteration 0 of a run: the generators seeded with ``seed``, the initial model from
+        ``init_views`` (:func:`initial_model`) with SH degree 0 on the training device, its
+        optimizer and an empty densifier. The device is :func:`splatrl.gs.raster.resolve_device`
+        of ``cfg.backend``, strict: "gsplat" raises RuntimeError without CUDA and gsplat."""
+        rng = np.random.default_rng(int(seed))
+        gen = torch.Generator().manual_seed(int(seed))
+        model, extent = initial_model(init_views, cfg, rng)
+        device = raster.resolve_device(cfg.backend, strict=True, setting="gs.backend")
+        model = model.to(device)
+        model.active_sh_degree = 0
+        opt = make_optimizer(model, cfg, extent)
+        return cls(cfg, extent, model, opt, Densifier(cfg, extent, model.num_gaussians, device), rng, gen)
+
+    @property
+    def device(self) -> torch.device:
+        """The training device."""
+        return self.densifier.device
+
+    def elapsed_s(self) -> float:
+        """Seconds of training so far (resumed runs include the time before the checkpoint)."""
+        return time.perf_counter() - self.t0
+
+    def save(self, path: Path, digest: str) -> None:
+        """Write the state to the checkpoint ``path`` atomically, tagged with the run's ``digest``."""
+        save_checkpoint(path, {
+            "digest": digest, "iteration": self.iteration, "active_sh_degree": self.model.active_sh_degree,
+            "params": {n: p.detach().cpu().clone() for n, p in self.model.named_parameters()},
+            "optimizer": self.opt.state_dict(),
+            "densifier": self.densifier.state_dict(),
+            "numpy_rng": self.rng.bit_generator.state, "torch_rng": self.gen.get_state(),
+            "order": [int(j) for j in self.order], "rows": list(self.rows), "acc": dict(self.acc),
+            "elapsed_s": self.elapsed_s(),
+        })
+
+    def load(self, path: Path, digest: str) -> bool:
+        """Continue from the checkpoint at ``path`` if it belongs to this run (``digest``,
+        :func:`splatrl.core.checkpoint.load_checkpoint`); False (state unchanged) otherwise.
+        The parameters replace the model's (the number of Gaussians may differ from the initial
+        model's after densification) and the optimizer is rebuilt around them."""
+        doc = load_checkpoint(path, digest, "gs train")
+        if doc is None:
+            return False
+        for name, _ in list(self.model.named_parameters()):
+            setattr(self.model, name, torch.nn.Parameter(doc["params"][name].to(self.device)))
+        self.model.active_sh_degree = doc["active_sh_degree"]
+        self.opt = make_optimizer(self.model, self.cfg, self.extent)
+        self.opt.load_state_dict(doc["optimizer"])
+        self.densifier.load_state_dict(doc["densifier"])
+        self.rng.bit_generator.state = doc["numpy_rng"]
+        self.gen.set_state(doc["torch_rng"])
+        self.order, self.rows, self.acc = list(doc["order"]), list(doc["rows"]), dict(doc["acc"])
+        self.t0 -= doc["elapsed_s"]
+        self.iteration = doc["iteration"]
+        return True
 
 
 def train(views, cfg, seed: int, eval_views=None, progress: bool = True, checkpoint_dir=None,
@@ -456,11 +535,9 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True, checkpo
         eval_views: optional views for the curve's ``psnr_eval`` (mean per-view PSNR of the lit ones).
         progress: show a tqdm progress bar.
         checkpoint_dir: folder for the run's checkpoint (:data:`CHECKPOINT_FILE`), or None (no
-            checkpoints). Every ``checkpoint_interval`` iterations the whole training state is
-            written there atomically: parameters, Adam state, densifier statistics, the iteration,
-            the active SH degree, the remaining image order, the numpy and torch generator states and
-            the curve rows so far. When the folder holds a checkpoint of the same run
-            (:func:`checkpoint_digest`), training resumes after its iteration and, on CPU, ends with
+            checkpoints). Every ``checkpoint_interval`` iterations the whole training state
+            (:class:`TrainingState`) is written there atomically. When the folder holds a
+            checkpoint of the same run (:func:`checkpoint_digest`), training resumes after its iteration and, on CPU, ends with
             the same bytes as an uninterrupted run; a mismatching one is ignored with a note.
         checkpoint_interval: iterations between checkpoints (0: none); None: ``cfg.checkpoint_interval``.
         init_views: the views whose depth maps seed the initial points (``gs.init: depth``); None:
@@ -485,47 +562,25 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True, checkpo
     if eval_views is not None:
         eval_lit = eval_views.subset(~np.asarray(eval_views.eclipse, dtype=bool))
     with raster.render_threads(cfg.threads):  # see GSConfig.threads
-        rng = np.random.default_rng(int(seed))
-        gen = torch.Generator().manual_seed(int(seed))
-        model, extent = initial_model(views if init_views is None else init_views, cfg, rng)
-        device = training_device(cfg.backend)
-        model = model.to(device)
-        model.active_sh_degree = 0
-        opt = make_optimizer(model, cfg, extent)
-        densifier = Densifier(cfg, extent, model.num_gaussians, device)
+        state = TrainingState.start(views if init_views is None else init_views, cfg, seed)
         images = torch.as_tensor(views.images)
         W, H = views.width, views.height
-        rows, acc = [], {"loss": 0.0, "l1": 0.0, "psnr": 0.0, "k": 0}
-        t0 = time.perf_counter()
-        order: list[int] = []
         interval = cfg.checkpoint_interval if checkpoint_interval is None else int(checkpoint_interval)
         ckpt_path = digest = None
-        start = 1
         if checkpoint_dir is not None and interval > 0:
             ckpt_path = Path(checkpoint_dir) / CHECKPOINT_FILE
             Path(checkpoint_dir).mkdir(parents=True, exist_ok=True)
             digest = checkpoint_digest(views, cfg, seed, eval_views, init_views)
-            state = load_checkpoint(ckpt_path, digest, "gs train")
-            if state is not None:
-                _restore_model(model, state["params"], device)
-                model.active_sh_degree = state["active_sh_degree"]
-                opt = make_optimizer(model, cfg, extent)
-                opt.load_state_dict(state["optimizer"])
-                for name in ("grad_sum", "count", "max_radius"):
-                    setattr(densifier, name, state["densifier"][name].to(device))
-                rng.bit_generator.state = state["numpy_rng"]
-                gen.set_state(state["torch_rng"])
-                order, rows, acc = list(state["order"]), list(state["rows"]), dict(state["acc"])
-                t0 -= state["elapsed_s"]
-                start = state["iteration"] + 1
-                print(f"gs train: resumed from checkpoint {ckpt_path} at iteration {state['iteration']} "
-                      f"of {cfg.iterations} ({model.num_gaussians} Gaussians)", flush=True)
-        bar = tqdm(range(start, cfg.iterations + 1), desc="gs train", disable=not progress, mininterval=1.0,
-                   initial=start - 1, total=cfg.iterations)
+            if state.load(ckpt_path, digest):
+                print(f"gs train: resumed from checkpoint {ckpt_path} at iteration {state.iteration} "
+                      f"of {cfg.iterations} ({state.model.num_gaussians} Gaussians)", flush=True)
+        model, opt, densifier, extent, gen = state.model, state.opt, state.densifier, state.extent, state.gen
+        bar = tqdm(range(state.iteration + 1, cfg.iterations + 1), desc="gs train", disable=not progress,
+                   mininterval=1.0, initial=state.iteration, total=cfg.iterations)
         for it in bar:
-            if not order:
-                order = list(rng.permutation(lit))
-            i = int(order.pop())
+            if not state.order:
+                state.order = list(state.rng.permutation(lit))
+            i = int(state.order.pop())
             for group in opt.param_groups:
                 if group["name"] == "means":
                     group["lr"] = means_lr(cfg, extent, it)
@@ -534,7 +589,7 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True, checkpo
             out = model.render(views.viewmats[i], views.Ks[i], W, H, views.sun_dirs[i], depth=False)
             if out["means2d"] is not None:
                 out["means2d"].retain_grad()
-            target = images[i].to(device)
+            target = images[i].to(state.device)
             loss, l1 = photometric_loss(out["rgb"], target, cfg.ssim_lambda)
             if not bool(torch.isfinite(loss)):
                 raise FloatingPointError(
@@ -548,34 +603,28 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True, checkpo
             densifier.step(model, opt, it, gen)
             with torch.no_grad():
                 mse = float(((out["rgb"].detach().clamp(0, 1) - target) ** 2).mean())
+            acc = state.acc
             acc["loss"] += float(loss.detach())
             acc["l1"] += float(l1.detach())
-            acc["psnr"] += 10 * math.log10(1 / max(mse, 1e-10))
+            acc["psnr"] += psnr_from_mse(mse, scalar=True)
             acc["k"] += 1
             last = it == cfg.iterations
             if it % cfg.log_interval == 0 or last:
                 do_eval = eval_lit is not None and len(eval_lit) > 0 and (
                     last or (cfg.eval_interval > 0 and it % cfg.eval_interval == 0))
                 k = acc["k"]
-                rows.append({
+                state.rows.append({
                     "iteration": it, "loss": acc["loss"] / k, "l1": acc["l1"] / k, "psnr_train": acc["psnr"] / k,
                     "psnr_eval": float(evaluate(model, eval_lit).mean()) if do_eval else float("nan"),
-                    "n_gaussians": model.num_gaussians, "elapsed_s": time.perf_counter() - t0,
+                    "n_gaussians": model.num_gaussians, "elapsed_s": state.elapsed_s(),
                 })
-                acc = {"loss": 0.0, "l1": 0.0, "psnr": 0.0, "k": 0}
-                bar.set_postfix(n=model.num_gaussians, psnr=f"{rows[-1]['psnr_train']:.1f}")
+                state.acc = _zero_acc()
+                bar.set_postfix(n=model.num_gaussians, psnr=f"{state.rows[-1]['psnr_train']:.1f}")
+            state.iteration = it
             if ckpt_path is not None and it % interval == 0:
-                save_checkpoint(ckpt_path, {
-                    "digest": digest, "iteration": it, "active_sh_degree": model.active_sh_degree,
-                    "params": {n: p.detach().cpu().clone() for n, p in model.named_parameters()},
-                    "optimizer": opt.state_dict(),
-                    "densifier": {n: getattr(densifier, n).cpu().clone() for n in ("grad_sum", "count", "max_radius")},
-                    "numpy_rng": rng.bit_generator.state, "torch_rng": gen.get_state(),
-                    "order": [int(j) for j in order], "rows": list(rows), "acc": dict(acc),
-                    "elapsed_s": time.perf_counter() - t0,
-                })
+                state.save(ckpt_path, digest)
         bar.close()
-    return model, pd.DataFrame(rows, columns=list(CURVE_COLUMNS))
+    return model, pd.DataFrame(state.rows, columns=list(CURVE_COLUMNS))
 
 
 # ---------------------------------------------------------------------------------------- checkpoints
@@ -608,12 +657,5 @@ def checkpoint_digest(views, cfg: GSConfig, seed: int, eval_views=None, init_vie
     return h.hexdigest()
 
 
-def _restore_model(model: GaussianModel, params: dict, device) -> None:
-    """Replace every parameter of ``model`` by the checkpoint's tensor of that name (the number of
-    Gaussians may differ from the initial model's after densification)."""
-    for name, _ in list(model.named_parameters()):
-        setattr(model, name, torch.nn.Parameter(params[name].to(device)))
-
-
-__all__ = ["train", "evaluate", "FusedAdam", "CHECKPOINT_FILE", "checkpoint_digest", "ssim", "photometric_loss", "photometric_loss_reference", "backproject_depths", "initial_model", "Densifier",
+__all__ = ["train", "TrainingState", "evaluate", "FusedAdam", "CHECKPOINT_FILE", "checkpoint_digest", "ssim", "photometric_loss", "photometric_loss_reference", "backproject_depths", "initial_model", "Densifier",
            "make_optimizer", "means_lr", "CURVE_COLUMNS", "SH_C0"]
