@@ -122,7 +122,7 @@ def write_rollout(
         "sun_x": sun[:, 0], "sun_y": sun[:, 1], "sun_z": sun[:, 2],
         "reward_seen": rng.uniform(0, 1, n_captures),
         "delta_v_used": np.cumsum(rng.uniform(0, 0.05, n_captures)) if dynamics else 0.0,
-        "psnr_pre": rng.uniform(18, 30, n_captures), "lit_fraction": lit, "mean_brightness": bright,
+        "forced": 0, "psnr_pre": rng.uniform(18, 30, n_captures), "lit_fraction": lit, "mean_brightness": bright,
         "wing_fraction": rng.uniform(0, 0.3, n_captures), "wing_lit_fraction": rng.uniform(0, 1, n_captures),
         "waypoints_new": rng.integers(0, 3, n_captures) if kind == "coverage" else 0, "image": images,
     })  # fmt: skip

@@ -1,6 +1,8 @@
-"""The package graph: layers, lowest first; a package imports only packages of lower layers."""
+"""The package graph: layers, lowest first; a package imports only packages of lower layers. And the
+file names stages pass each other are named once, as module constants."""
 
 import ast
+import re
 from collections import defaultdict
 from pathlib import Path
 
@@ -128,3 +130,30 @@ def test_editing_an_unimported_module_leaves_the_key(tmp_path, monkeypatch):
     assert after["coarse_gs"] == before["coarse_gs"]
     assert after["psnr_grid"] == before["psnr_grid"]
     assert after["reward_model"] != before["reward_model"]
+
+
+FILE_NAME = re.compile(r"^[\w-][\w.-]*\.(csv|json|npz|npy|md|ply|glb|zip|pt|pkl)$")
+
+
+def file_name_literals(path: Path) -> list[tuple[int, str]]:
+    """(line, string) of every string constant of ``path`` that is a stage file's name, except the
+    value of a module-level constant (``NAME = "x.csv"``, where a file name is defined)."""
+    tree = ast.parse(path.read_text(), str(path))
+    defined = {id(node.value) for node in tree.body if isinstance(node, (ast.Assign, ast.AnnAssign))
+               and isinstance(node.value, ast.Constant)}  # fmt: skip
+    return [(node.lineno, node.value) for node in ast.walk(tree) if isinstance(node, ast.Constant)
+            and isinstance(node.value, str) and FILE_NAME.match(node.value) and id(node) not in defined]  # fmt: skip
+
+
+def test_stage_file_names_are_read_through_their_constants():
+    """A file one stage writes and another reads is named once, beside its writer (or in
+    splatrl.core.stagefiles); code elsewhere uses the constant, never the literal."""
+    found = [f"{f.relative_to(ROOT)}:{line}: {value!r}" for f in sorted(ROOT.rglob("*.py"))
+             for line, value in file_name_literals(f)]  # fmt: skip
+    assert not found, "\n".join(found)
+
+
+def test_the_file_name_check_finds_a_literal(tmp_path):
+    f = tmp_path / "m.py"
+    f.write_text('NAME = "metrics.json"\n\ndef read(d):\n    return d / "metrics.json", d / NAME, "a.png"\n')
+    assert file_name_literals(f) == [(4, "metrics.json")]

@@ -26,7 +26,7 @@ PROBE = textwrap.dedent('''
     from splatrl.pipeline import load_config, plan
     from splatrl.recon.table import ROWS
     from splatrl.stats.seeds import COMPARISONS
-    from splatrl.plots.paper import GRID_NAMES, MODEL_LABELS
+    from splatrl.stages.figures import GRID_NAMES, MODEL_LABELS
     from splatrl.stages.table1 import GS_ROWS, FIG8_LABELS, model_captures
     from splatrl.stages.figures import GRID_ROLES
     jobs = plan(load_config(["config/config.yaml"]))

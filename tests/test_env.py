@@ -265,7 +265,7 @@ def test_run_episode_records_captures_and_trajectory():
                         dense_dt_s=20.0)  # fmt: skip
     assert res.event == "time_limit"
     assert len(res.decisions) >= 8 and res.decisions["tau"].sum() >= 0.2 * env.period_s
-    assert set(E.rollout.CAPTURE_COLUMNS) <= set(res.captures.columns)
+    assert set(E.rollout.ATTEMPT_COLUMNS) <= set(res.captures.columns)
     assert res.n_captures == int(res.captures["success"].sum()) > 0
     assert res.total_reward == pytest.approx(res.captures["reward"].sum())
     first = res.decisions.iloc[0]

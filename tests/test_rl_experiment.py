@@ -14,7 +14,7 @@ from splatrl.orbit.sun import in_eclipse
 from splatrl.rl.captures import angular_overlap, image_measures
 from splatrl.rl.config import PPOConfig
 from splatrl.rl.train import evaluate, make_env_factory, random_policy, reachable_waypoints, train_policy
-from splatrl.stages.control import random_views
+from splatrl.rl.controls import random_views
 from splatrl.stages.rollout import _policy_with_completion_rule, check_budget
 
 

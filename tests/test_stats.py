@@ -207,7 +207,7 @@ def synthetic_grid(n_views: int = 60, contexts=(0, 1, 2), eclipse=(2,), seed: in
 
 
 def test_oracle_is_greedy_by_reward_novel_and_lit():
-    from splatrl.stages.control import oracle_views
+    from splatrl.rl.controls import oracle_views
 
     grid = synthetic_grid()
     chosen = oracle_views(grid, 10, novelty_deg=25.0)
@@ -238,7 +238,7 @@ def test_oracle_is_greedy_by_reward_novel_and_lit():
 
 def test_oracle_breaks_saturated_ties_by_the_larger_error():
     """Rewards saturate at 1 below 20 dB: among equal rewards the lower PSNR goes first."""
-    from splatrl.stages.control import oracle_views
+    from splatrl.rl.controls import oracle_views
 
     grid = synthetic_grid(n_views=20, contexts=(0, 1), eclipse=())
     grid["reward"] = 1.0
@@ -250,7 +250,7 @@ def test_oracle_breaks_saturated_ties_by_the_larger_error():
 
 
 def test_oracle_names_a_shortfall():
-    from splatrl.stages.control import oracle_views
+    from splatrl.rl.controls import oracle_views
 
     with pytest.raises(RuntimeError, match="only .* of 40 mutually novel lit views"):
         oracle_views(synthetic_grid(n_views=30), 40, novelty_deg=10.0)

@@ -24,7 +24,7 @@ from pathlib import Path
 import yaml
 
 from splatrl.config import ConfigError, deep_update
-from splatrl.core.stagefiles import StageFileError, stage_state
+from splatrl.core.stagefiles import STAGE_FILE, UNMANIFESTED, StageFileError, stage_state
 from splatrl.pipeline import STAGES, load_config, ordered, plan, run_spec
 
 DEFAULT_BASE = Path("config/config.yaml")
@@ -128,6 +128,7 @@ def _plan(args) -> int:
 
 
 PUBLISHED_SUFFIXES = (".png", ".pdf", ".csv", ".md", ".json")
+SOURCES_FILE = "sources.json"  # in a published folder: which stage folder each file came from
 
 
 def _publish(args) -> int:
@@ -142,15 +143,15 @@ def _publish(args) -> int:
     tmp.mkdir(parents=True)
     sources: dict[str, str] = {}
     for folder in map(Path, args.folders):
-        if not (folder / "stage.json").is_file():
-            raise FileNotFoundError(f"publish: {folder} is not a finished stage folder (no stage.json)")
+        if not (folder / STAGE_FILE).is_file():
+            raise FileNotFoundError(f"publish: {folder} is not a finished stage folder (no {STAGE_FILE})")
         for f in sorted(folder.iterdir()):
-            if f.is_file() and f.suffix in PUBLISHED_SUFFIXES and f.name not in ("stage.json", "timings.json"):
+            if f.is_file() and f.suffix in PUBLISHED_SUFFIXES and f.name not in UNMANIFESTED:
                 if f.name in sources:
                     raise ValueError(f"publish: {f.name} comes from both {sources[f.name]} and {folder}")
                 shutil.copyfile(f, tmp / f.name)
                 sources[f.name] = str(folder)
-    (tmp / "sources.json").write_text(json.dumps(sources, indent=2, sort_keys=True))
+    (tmp / SOURCES_FILE).write_text(json.dumps(sources, indent=2, sort_keys=True))
     shutil.rmtree(out, ignore_errors=True)
     os.replace(tmp, out)
     print(out)

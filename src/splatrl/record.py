@@ -27,18 +27,25 @@ from pathlib import Path
 
 import yaml
 
-from splatrl.core.stagefiles import stage_state
+from splatrl.core.stagefiles import MECHANISM_FILE, METRICS_FILE, STAGE_FILE, TABLE1_FILE, UNMANIFESTED, stage_state
 
 RECORD_FILE = "RECORD.json"
+CONFIG_FILE = "config.yaml"  # the exact merged config of the study
 SUMMARY_DIR = "summary"
 KINDS = {"sweep": "sweep_summary", "sensitivity": "sensitivity_summary"}
 """Study kind -> the summary job (and stage) whose inputs and outputs a record keeps."""
-INPUT_FILES = ("table1.csv", "table1.md", "capture_sets.csv", "capture_sets.md", "capture_overlap.csv",
-               "ordering.json", "mechanism.json", "metrics.json")  # fmt: skip
-"""Files kept of each input folder (those it has): the tables and numbers, not models or images."""
 SUMMARY_SUFFIXES = (".csv", ".md", ".json", ".png")
 COMPARED_SUFFIXES = (".csv", ".md", ".json")
 """Summary files :func:`check` compares byte for byte (figures are redrawn, not compared)."""
+
+
+def input_files() -> tuple[str, ...]:
+    """Files kept of each input folder (those it has): the tables and numbers, not models or images
+    (imported here: the ``table1`` stage module loads the reconstruction code)."""
+    from splatrl.stages.table1 import CAPTURE_OVERLAP_FILE, CAPTURE_SETS_FILE, CAPTURE_SETS_MD, ORDERING_FILE, TABLE1_MD
+
+    return (TABLE1_FILE, TABLE1_MD, CAPTURE_SETS_FILE, CAPTURE_SETS_MD, CAPTURE_OVERLAP_FILE, ORDERING_FILE,
+            MECHANISM_FILE, METRICS_FILE)  # fmt: skip
 
 
 def _git(root: Path, *args: str) -> str:
@@ -64,6 +71,7 @@ def record_study(kind: str, cfg: dict, jobs: dict, results: Path, dest: Path, co
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     recorded, missing = [], []
+    kept = input_files()
     for role, job in sorted(summary.inputs.items()):
         src = job.path(results)
         state = stage_state(src)
@@ -72,7 +80,7 @@ def record_study(kind: str, cfg: dict, jobs: dict, results: Path, dest: Path, co
             continue
         if state != "complete":
             raise ValueError(f"record: input {role!r} at {src} is {state}; rerun it before recording")
-        _replace(dest / role, [src / f for f in INPUT_FILES if (src / f).is_file()])
+        _replace(dest / role, [src / f for f in kept if (src / f).is_file()])
         recorded.append(role)
     src = summary.path(results)
     state = stage_state(src)
@@ -81,7 +89,7 @@ def record_study(kind: str, cfg: dict, jobs: dict, results: Path, dest: Path, co
     has_summary = state == "complete" and not missing
     if has_summary:
         _replace(dest / SUMMARY_DIR, [f for f in sorted(src.iterdir()) if f.suffix in SUMMARY_SUFFIXES
-                                      and f.name not in ("stage.json", "timings.json")])  # fmt: skip
+                                      and f.name not in UNMANIFESTED])  # fmt: skip
     elif (dest / SUMMARY_DIR).exists():
         shutil.rmtree(dest / SUMMARY_DIR)  # a summary of other inputs would not match the record
     root = Path(repo) if repo is not None else Path(__file__).resolve().parents[2]
@@ -91,7 +99,7 @@ def record_study(kind: str, cfg: dict, jobs: dict, results: Path, dest: Path, co
         "recorded_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "command": command, "roles": recorded, "missing": missing, "summary": has_summary,
     }  # fmt: skip
-    (dest / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    (dest / CONFIG_FILE).write_text(yaml.safe_dump(cfg, sort_keys=False))
     (dest / RECORD_FILE).write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
     return doc
 
@@ -135,7 +143,7 @@ def check(dest: Path) -> list[str]:
     with tempfile.TemporaryDirectory() as tmp:
         fresh = resummarise(dest, Path(tmp) / "summary")
         old = {f.name: f for f in (Path(dest) / SUMMARY_DIR).iterdir() if f.suffix in COMPARED_SUFFIXES}
-        new = {f.name: f for f in fresh.iterdir() if f.suffix in COMPARED_SUFFIXES and f.name != "stage.json"}
+        new = {f.name: f for f in fresh.iterdir() if f.suffix in COMPARED_SUFFIXES and f.name != STAGE_FILE}
         diffs = [f"{n}: recorded but no longer written" for n in sorted(set(old) - set(new))]
         diffs += [f"{n}: written by the current code but not recorded" for n in sorted(set(new) - set(old))]
         diffs += [f"{n}: differs from the recomputed file" for n in sorted(set(old) & set(new))

@@ -15,9 +15,20 @@ import json
 import re
 from pathlib import Path
 
+from splatrl.core.io import TIMINGS_FILE
+
 STAGE_FILE = "stage.json"
-UNMANIFESTED = ("stage.json", "timings.json")
+UNMANIFESTED = (STAGE_FILE, TIMINGS_FILE)
 """Files of a stage folder outside the manifest: the record itself and the run's timings."""
+METRICS_FILE = "metrics.json"
+"""The numbers a stage reports (every stage but ``target``, ``dataset``, ``table1``, ``figures``
+and ``mechanism`` writes one; later stages read those of rollouts, controls, GS models and meshes)."""
+TABLE1_FILE = "table1.csv"
+"""Table 1 of stage ``table1`` (:func:`splatrl.recon.table.build_table1`), here because the seed
+statistics (:mod:`splatrl.stats.seeds`) read it from a layer that cannot import :mod:`splatrl.recon`."""
+MECHANISM_FILE = "mechanism.json"
+"""The numbers of stage ``mechanism`` (:func:`splatrl.stats.mechanism.mechanism_numbers`), here
+because the sensitivity statistics and the study records read them without the ray tracer."""
 KEY_RE = re.compile(r"^(?:\.tmp-)?([0-9a-f]{12})(?:-.*)?$")
 
 

@@ -11,17 +11,18 @@ import pandas as pd
 
 from splatrl.orbit.hcw import propagate
 
-CAPTURE_COLUMNS = [
+ATTEMPT_COLUMNS = [
     "step", "time_s", "true_anomaly", "x", "y", "z", "view_x", "view_y", "view_z",
     "sun_x", "sun_y", "sun_z", "valid", "novel", "success", "reward",
 ]  # fmt: skip
+"""Per capture request of an episode (successful or not; a rollout folder's ``attempts.csv``)."""
 
 
 @dataclass
 class EpisodeResult:
     """One episode of an inspection env.
 
-    captures: one row per requested capture, columns :data:`CAPTURE_COLUMNS` (+ ``waypoints_new``
+    captures: one row per requested capture, columns :data:`ATTEMPT_COLUMNS` (+ ``waypoints_new``
         in the coverage env); positions in m, directions unit body-frame, angles in rad.
     decisions: one row per step: step, time_s and true_anomaly at the decision, state x..vz
         (m, m/s) before the manoeuvre, dv_x..dv_z (m/s), tau (s), reward, event.
@@ -99,7 +100,7 @@ def run_episode(
         if max_steps is not None and step >= max_steps:
             event = "max_steps"
             break
-    cap_df = pd.DataFrame(captures, columns=None if captures else CAPTURE_COLUMNS)
+    cap_df = pd.DataFrame(captures, columns=None if captures else ATTEMPT_COLUMNS)
     return EpisodeResult(
         captures=cap_df,
         decisions=pd.DataFrame(decisions),

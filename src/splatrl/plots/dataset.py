@@ -14,6 +14,7 @@ from PIL import Image  # noqa: E402
 
 from splatrl.orbit import R_EARTH, orbit_radius  # noqa: E402
 from splatrl.orbit.sun import eclipse_intervals  # noqa: E402
+from splatrl.render.dataset import transforms_file  # noqa: E402
 
 
 def plot_orbit_contexts(meta: dict, path: Path) -> None:
@@ -68,7 +69,7 @@ def plot_orbit_contexts(meta: dict, path: Path) -> None:
 def plot_contact_sheet(dataset_dir: Path, path: Path, split: str = "train", n: int = 24, cols: int = 6) -> None:
     """A grid of ``n`` images of one split, evenly picked, labelled with context and cone flag."""
     dataset_dir = Path(dataset_dir)
-    frames = json.loads((dataset_dir / f"transforms_{split}.json").read_text())["frames"]
+    frames = json.loads((dataset_dir / transforms_file(split)).read_text())["frames"]
     pick = np.linspace(0, len(frames) - 1, min(n, len(frames))).round().astype(int)
     rows = int(np.ceil(len(pick) / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(1.6 * cols, 1.75 * rows))

@@ -13,15 +13,15 @@ images, and the change in held-out PSNR per view direction.
   diverging colour scale.
 
 Heat maps are interpolated from the sampled view directions for display only; every number in
-``figures.json`` comes from the samples themselves. Each figure is saved as PNG and PDF.
+``figures.json`` comes from the samples themselves (:mod:`splatrl.reward.psnr_change`,
+:mod:`splatrl.rl.rollouts`), and the functions here only draw what they are given (the stage
+``figures`` computes and loads it). Each figure is saved as PNG and PDF.
 """
 
 from __future__ import annotations
 
-import json
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import matplotlib
 
@@ -30,20 +30,9 @@ import matplotlib.patheffects as pe  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
-from PIL import Image  # noqa: E402
 
-from splatrl.design import MODELS, is_control_model  # noqa: E402
-from splatrl.env.config import CoverageConfig  # noqa: E402
-from splatrl.env.coverage import inspected_by  # noqa: E402
 from splatrl.plots.reward import disk_xy, interpolate_on_sphere, polar_panel, polar_raster  # noqa: E402
-
-CAPTURE_COLUMNS = (
-    "index", "time_s", "x", "y", "z", "view_x", "view_y", "view_z", "sun_x", "sun_y", "sun_z",
-    "lit_fraction", "mean_brightness", "image",
-)  # fmt: skip
-"""Columns of a rollout folder's ``captures.csv`` the figures read."""
-TRAJECTORY_COLUMNS = ("time_s", "x", "y", "z")
-WAYPOINT_COLUMNS = ("x", "y", "z", "initial", "final")
+from splatrl.rl.rollouts import Rollout, vectors  # noqa: E402
 
 PSNR_CMAP = "viridis"
 DELTA_CMAP = "RdBu"
@@ -55,144 +44,6 @@ WAYPOINT_STYLES = (  # class → (label, colour); class k+1 = first inspected by
     ("newly inspected by trajectory 2", "tab:purple"),
 )
 DPI = 130
-
-
-# ----------------------------------------------------------------------------------------- data
-
-
-@dataclass
-class Rollout:
-    """The tables of one rollout (or control) folder.
-
-    captures: one row per successful capture (:data:`CAPTURE_COLUMNS` at least), positions [m]
-        LVLH = body frame, directions unit body frame.  waypoints: [W] rows of unit normals x, y, z
-        and 0/1 flags initial, final.  trajectory: dense LVLH samples time_s [s], x, y, z [m]
-        (None for a control, which has no dynamics).  metrics: the folder's ``metrics.json``.
-    """
-
-    label: str
-    folder: Path
-    captures: pd.DataFrame
-    waypoints: pd.DataFrame
-    trajectory: pd.DataFrame | None
-    metrics: dict
-
-    def image(self, row: int) -> np.ndarray:
-        """The captured image of capture row ``row`` as an RGB(A) array [H, W, C]."""
-        path = self.folder / str(self.captures["image"].iloc[row])
-        if not path.exists():
-            raise FileNotFoundError(f"{path} (captures.csv row {row}, column image) not found")
-        return np.asarray(Image.open(path))
-
-
-def read_table(path: Path, columns: Sequence[str]) -> pd.DataFrame:
-    """Read a CSV and check that it has ``columns``; errors name the file and the missing columns."""
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"{path} not found")
-    table = pd.read_csv(path)
-    missing = [c for c in columns if c not in table.columns]
-    if missing:
-        raise ValueError(f"{path}: missing column(s) {missing}")
-    return table
-
-
-def load_rollout(folder: Path, label: str, dynamics: bool = True) -> Rollout:
-    """Load a rollout folder (``dynamics``: with ``trajectory.csv``) or a control folder (without)."""
-    folder = Path(folder)
-    metrics_path = folder / "metrics.json"
-    if not metrics_path.exists():
-        raise FileNotFoundError(f"{metrics_path} not found: {folder} is not a finished rollout/control folder")
-    captures = read_table(folder / "captures.csv", CAPTURE_COLUMNS).sort_values("index").reset_index(drop=True)
-    trajectory = read_table(folder / "trajectory.csv", TRAJECTORY_COLUMNS) if dynamics else None
-    return Rollout(
-        label=label,
-        folder=folder,
-        captures=captures,
-        waypoints=read_table(folder / "waypoints.csv", WAYPOINT_COLUMNS),
-        trajectory=trajectory,
-        metrics=json.loads(metrics_path.read_text()),
-    )
-
-
-def _dirs(table: pd.DataFrame, prefix: str) -> np.ndarray:
-    """Columns ``<prefix>_x/y/z`` (or x/y/z for ``prefix=""``) as float [N, 3]."""
-    names = [f"{prefix}_{a}" if prefix else a for a in "xyz"]
-    return table[names].to_numpy(float)
-
-
-def mean_psnr_per_view(grid: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
-    """Per view direction, the mean PSNR [dB] over the lit Sun contexts of a PSNR-grid table.
-
-    Returns (dirs [V, 3] unit body frame, psnr [V]) sorted by view index.
-    """
-    lit = grid[~grid["eclipse"].astype(bool)]
-    if lit.empty:
-        raise ValueError("PSNR grid has no lit Sun context")
-    g = lit.groupby("view", sort=True)
-    return g[["view_x", "view_y", "view_z"]].first().to_numpy(float), g["psnr"].mean().to_numpy(float)
-
-
-def delta_psnr(model: pd.DataFrame, coarse: pd.DataFrame, name: str = "model") -> pd.DataFrame:
-    """PSNR_model − PSNR_coarse [dB] per lit (context, view) of two grids on the same lattice.
-
-    Returns columns context, view, view_x, view_y, view_z, sun_x, sun_y, sun_z, dpsnr. Raises if
-    the grids differ in their (context, view) pairs, view directions or eclipse flags.
-    """
-    keys = ["context", "view"]
-    m = model.merge(coarse, on=keys, how="outer", suffixes=("", "_coarse"), indicator=True)
-    if (m["_merge"] != "both").any() or len(m) != len(model):
-        raise ValueError(f"PSNR grids of {name} and the coarse model cover different (context, view) pairs")
-    if np.abs(_dirs(m, "view") - m[["view_x_coarse", "view_y_coarse", "view_z_coarse"]].to_numpy(float)).max() > 1e-6:
-        raise ValueError(f"PSNR grids of {name} and the coarse model use different view lattices")
-    if (m["eclipse"].astype(bool) != m["eclipse_coarse"].astype(bool)).any():
-        raise ValueError(f"PSNR grids of {name} and the coarse model disagree on eclipse contexts")
-    m = m[~m["eclipse"].astype(bool)]
-    out = m[keys + ["view_x", "view_y", "view_z", "sun_x", "sun_y", "sun_z"]].copy()
-    out["dpsnr"] = m["psnr"].to_numpy(float) - m["psnr_coarse"].to_numpy(float)
-    return out.sort_values(keys).reset_index(drop=True)
-
-
-def per_view_mean(table: pd.DataFrame, column: str) -> tuple[np.ndarray, np.ndarray]:
-    """(dirs [V, 3], mean of ``column`` over the rows of each view [V]), sorted by view index."""
-    g = table.groupby("view", sort=True)
-    return g[["view_x", "view_y", "view_z"]].first().to_numpy(float), g[column].mean().to_numpy(float)
-
-
-def in_cone(dirs: np.ndarray, axis: Sequence[float], half_angle_deg: float) -> np.ndarray:
-    """bool [N]: unit ``dirs`` [N, 3] within ``half_angle_deg`` of ``axis`` [3] (boundary included)."""
-    a = np.asarray(axis, float)
-    a = a / np.linalg.norm(a)
-    ang = np.degrees(np.arccos(np.clip(np.asarray(dirs, float) @ a, -1.0, 1.0)))
-    return ang <= half_angle_deg + 1e-9
-
-
-def waypoint_classes(rollouts: Sequence[Rollout]) -> np.ndarray:
-    """Class per waypoint, int [W]: 0 not inspected, 1 initially, k + 2 first by ``rollouts[k]``.
-
-    Uses each folder's ``final`` flags; the initial flags are the first rollout's.
-    """
-    wp0 = rollouts[0].waypoints
-    cls = np.where(wp0["initial"].to_numpy(bool), 1, 0)
-    for k, r in enumerate(rollouts):
-        if len(r.waypoints) != len(wp0):
-            raise ValueError(
-                f"{r.folder}/waypoints.csv has {len(r.waypoints)} waypoints, {rollouts[0].folder}/waypoints.csv {len(wp0)}"
-            )
-        cls = np.where((cls == 0) & r.waypoints["final"].to_numpy(bool), k + 2, cls)
-    return cls
-
-
-def rule_inspected(rollout: Rollout, cfg: CoverageConfig) -> np.ndarray:
-    """bool [W]: waypoints inspected initially or by the rollout's captures under the coverage rule."""
-    normals = _dirs(rollout.waypoints, "")
-    if len(normals) != cfg.n_waypoints:
-        raise ValueError(
-            f"{rollout.folder}/waypoints.csv has {len(normals)} waypoints, coverage.n_waypoints is {cfg.n_waypoints}"
-        )
-    caps = rollout.captures
-    hits = inspected_by(_dirs(caps, "view"), _dirs(caps, "sun"), normals, cfg).any(axis=0)
-    return rollout.waypoints["initial"].to_numpy(bool) | hits
 
 
 # ------------------------------------------------------------------------------------- drawing
@@ -229,7 +80,7 @@ def _polar_path(ax, dirs, color, label, z=3):
 
 
 def _capture_marks_polar(ax, rollout, color):
-    px, py = disk_xy(_dirs(rollout.captures, "view"))
+    px, py = disk_xy(vectors(rollout.captures, "view"))
     ax.scatter(px, py, s=16, c=color, edgecolors="white", linewidths=0.6, zorder=5)
 
 
@@ -260,7 +111,7 @@ def _waypoint_panel(ax, rollouts, classes):
     eye = np.array([np.cos(np.radians(elev)) * np.cos(np.radians(azim)),
                     np.cos(np.radians(elev)) * np.sin(np.radians(azim)), np.sin(np.radians(elev))])  # fmt: skip
     _unit_sphere_wire(ax, 1.0, alpha=0.2)
-    normals = _dirs(rollouts[0].waypoints, "")
+    normals = vectors(rollouts[0].waypoints, "")
     front = normals @ eye >= 0
     for k, (label, color) in enumerate(WAYPOINT_STYLES[: len(rollouts) + 2]):
         sel = classes == k
@@ -270,7 +121,7 @@ def _waypoint_panel(ax, rollouts, classes):
             ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=16, c=color, alpha=alpha, edgecolors="k", linewidths=0.3,
                        depthshade=False, label=f"{label} ({n_k})" if alpha == 1.0 else None)  # fmt: skip
     for k, r in enumerate(rollouts):
-        v = 1.3 * _dirs(r.captures, "view")
+        v = 1.3 * vectors(r.captures, "view")
         tag = f"capture directions, trajectory {k + 1}" if len(rollouts) > 1 else "capture directions"
         ax.scatter(v[:, 0], v[:, 1], v[:, 2], marker="x", s=14, c=TRAJ_COLORS[k], depthshade=False, label=tag)
     for a, lab in enumerate(("x", "y", "z")):
@@ -296,8 +147,8 @@ def _lvlh_panel(ax, rollouts, r_inspect_m):
     _unit_sphere_wire(ax, r_inspect_m, alpha=0.25)
     extent = r_inspect_m
     for k, r in enumerate(rollouts):
-        p = _dirs(r.trajectory, "")
-        c = _dirs(r.captures, "")
+        p = vectors(r.trajectory, "")
+        c = vectors(r.captures, "")
         extent = max(extent, float(np.abs(p).max()))
         tag = f"trajectory {k + 1}" if len(rollouts) > 1 else "trajectory"
         ax.plot(p[:, 0], p[:, 1], p[:, 2], color=TRAJ_COLORS[k], lw=1.0, label=tag)
@@ -328,6 +179,7 @@ def psnr_limits(values: Sequence[np.ndarray]) -> tuple[float, float]:
 
 def plot_policy_figure(
     rollouts: Sequence[Rollout],
+    classes: np.ndarray,
     maps: Sequence[tuple[str, np.ndarray, np.ndarray, Sequence[int]]],
     stem: Path,
     title: str,
@@ -337,6 +189,8 @@ def plot_policy_figure(
 
     Args:
         rollouts: one or two rollouts with trajectories (two: the second continues the first).
+        classes: per waypoint of ``rollouts[0]``, int [W], when it was first inspected
+            (:func:`splatrl.rl.rollouts.waypoint_classes`; the index into :data:`WAYPOINT_STYLES`).
         maps: per polar panel (title, dirs [V, 3], mean PSNR [V] in dB, indices of ``rollouts``
             drawn on it); all maps share one colour scale.
         stem: output path without suffix (PNG and PDF are written).
@@ -348,7 +202,7 @@ def plot_policy_figure(
     fig = plt.figure(figsize=(4.0 * (n_maps + 2), 5.2))
     gs = fig.add_gridspec(1, n_maps + 2, left=0.01, right=0.99, bottom=0.2, top=0.86, wspace=0.12)
     ax_a = fig.add_subplot(gs[0, 0], projection="3d")
-    _waypoint_panel(ax_a, rollouts, waypoint_classes(rollouts))
+    _waypoint_panel(ax_a, rollouts, classes)
     ax_a.set_title("(a) coverage waypoints (unit normals)\nand capture view directions", fontsize=8)
     vmin, vmax = psnr_limits([m[2] for m in maps])
     im, polar_axes = None, []
@@ -360,10 +214,10 @@ def plot_policy_figure(
         for k in which:
             r = rollouts[k]
             tag = f"trajectory {k + 1}" if len(rollouts) > 1 else "view direction"
-            _polar_path(ax, _dirs(r.trajectory, ""), TRAJ_COLORS[k], tag)
+            _polar_path(ax, vectors(r.trajectory, ""), TRAJ_COLORS[k], tag)
             _capture_marks_polar(ax, r, TRAJ_COLORS[k])
             for row, marker in ((0, "^"), (-1, "s")):
-                px, py = disk_xy(_dirs(r.trajectory.iloc[[row]], ""))
+                px, py = disk_xy(vectors(r.trajectory.iloc[[row]], ""))
                 ax.plot(px, py, marker=marker, ms=6 if marker == "^" else 5, mfc="k", mec="white", ls="none", zorder=6)
         ax.plot([], [], marker="o", ms=4, mfc="0.5", mec="white", ls="none", label="captures")
         ax.plot([], [], marker="^", ms=5, mfc="k", mec="white", ls="none", label="start")
@@ -387,18 +241,26 @@ def plot_policy_figure(
     return save(fig, stem)
 
 
-def best_capture(rollout: Rollout) -> int | None:
-    """Row of the capture with the highest lit fraction (the first one on ties); None without captures."""
-    lit = rollout.captures["lit_fraction"].to_numpy(float)
-    return int(np.nanargmax(lit)) if np.isfinite(lit).any() else None
+class Series(NamedTuple):
+    """One curve of Fig. 6 and its best-lit capture."""
+
+    label: str
+    rollout: Rollout
+    offset: int
+    """Added to the capture indices: places a second iteration's captures after the first's."""
+    color: str
+    ls: str
+    best: int | None
+    """Capture row shown (:func:`splatrl.rl.rollouts.best_capture`); None: no captures."""
+    image: np.ndarray | None
+    """That capture's image [H, W, C] (:meth:`splatrl.rl.rollouts.Rollout.image`)."""
 
 
-def plot_illumination(series: Sequence[tuple[str, Rollout, int, str, str]], stem: Path) -> list[str]:
+def plot_illumination(series: Sequence[Series], stem: Path) -> list[str]:
     """Fig. 6: lit fraction and mean brightness of the target pixels per capture, best-lit images.
 
     Args:
-        series: per curve (label, rollout, capture-index offset, colour, line style); the offset
-            places a second iteration's captures after the first's.
+        series: per curve its rollout, label, style and best-lit capture (:class:`Series`).
         stem: output path without suffix.
     """
     n = len(series)
@@ -411,7 +273,7 @@ def plot_illumination(series: Sequence[tuple[str, Rollout, int, str, str]], stem
     half = n_rows // 2
     ax_lit = fig.add_subplot(gs[:half, 0])
     ax_b = fig.add_subplot(gs[half:, 0], sharex=ax_lit)
-    for label, r, offset, color, ls in series:
+    for label, r, offset, color, ls, _, _ in series:
         idx = r.captures["index"].to_numpy(int) + offset
         ax_lit.plot(idx, r.captures["lit_fraction"], color=color, ls=ls, marker="o", ms=3, lw=1, label=label)
         ax_b.plot(idx, r.captures["mean_brightness"], color=color, ls=ls, marker="o", ms=3, lw=1, label=label)
@@ -423,14 +285,13 @@ def plot_illumination(series: Sequence[tuple[str, Rollout, int, str, str]], stem
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
     ax_lit.legend(fontsize=7, loc="best")
-    for k, (label, r, offset, color, ls) in enumerate(series):
-        row = best_capture(r)
+    for k, (label, r, offset, color, ls, row, image) in enumerate(series):
         ax = fig.add_subplot(gs[k // n_img_cols, 2 + k % n_img_cols])
         if row is None:
             ax.text(0.5, 0.5, "no captures", ha="center", va="center", transform=ax.transAxes)
             ax.set_title(label, fontsize=7, color=color)
         else:
-            ax.imshow(r.image(row))
+            ax.imshow(image)
             c = r.captures.iloc[row]
             ax.set_title(f"{label}\ncapture {int(c['index']) + offset}, lit {c['lit_fraction']:.2f}, "
                          f"brightness {c['mean_brightness']:.2f}", fontsize=7, color=color)  # fmt: skip
@@ -494,7 +355,7 @@ def plot_psnr_change_contexts(
 ) -> list[str]:
     """Fig. 7 per Sun context: rows = ``contexts``, columns = models, ΔPSNR [dB] maps, Sun marked.
 
-    ``deltas`` maps the column title to a :func:`delta_psnr` table.
+    ``deltas`` maps the column title to a :func:`splatrl.reward.psnr_change.delta_psnr` table.
     """
     names = list(deltas)
     fig, axes = plt.subplots(len(contexts), len(names), figsize=(2.5 * len(names) + 1.0, 2.6 * len(contexts) + 0.7),
@@ -507,8 +368,8 @@ def plot_psnr_change_contexts(
             sub = deltas[name][deltas[name]["context"] == ctx].sort_values("view")
             if sub.empty:
                 raise ValueError(f"Sun context {ctx} is not a lit context of the {name} grid")
-            sun = _dirs(sub.iloc[[0]], "sun")[0]
-            im = _polar_map(axes[i, j], _dirs(sub, "view"), sub["dpsnr"].to_numpy(float),
+            sun = vectors(sub.iloc[[0]], "sun")[0]
+            im = _polar_map(axes[i, j], vectors(sub, "view"), sub["dpsnr"].to_numpy(float),
                             f"{name}, Sun context {ctx}\nmean {sub['dpsnr'].mean():+.2f} dB", DELTA_CMAP, -vlim, vlim,
                             sun_dir=sun, grid_color="0.45")  # fmt: skip
             if cone is not None:
@@ -526,139 +387,3 @@ def pick_contexts(lit_contexts: Sequence[int], n: int = 4) -> list[int]:
     if len(lit) <= n:
         return lit
     return [lit[i] for i in np.linspace(0, len(lit) - 1, n).round().astype(int)]
-
-
-# ------------------------------------------------------------------------------------ assembly
-
-GRID_NAMES = tuple(sorted((n for n, m in MODELS.items() if m.psnr_grid and m.captures),
-                          key=lambda n: is_control_model(MODELS[n])))  # fmt: skip
-"""Refined models compared with the coarse one in Fig. 7 (random_31 is the control, optional)."""
-MODEL_LABELS = {n: MODELS[n].short for n in GRID_NAMES}
-
-
-def _mean(values: np.ndarray, mask: np.ndarray) -> float | None:
-    """Mean of ``values[mask]``; None when the mask selects nothing."""
-    return float(values[mask].mean()) if mask.any() else None
-
-
-def _rollout_summary(r: Rollout, cov: CoverageConfig) -> dict:
-    caps = r.captures
-    row = best_capture(r)
-    doc = {
-        "n_captures": int(len(caps)),
-        "mean_lit_fraction": float(caps["lit_fraction"].mean()),
-        "mean_brightness": float(caps["mean_brightness"].mean()),
-        "best_capture_index": None if row is None else int(caps["index"].iloc[row]),
-        "best_lit_fraction": None if row is None else float(caps["lit_fraction"].iloc[row]),
-        "best_image": None if row is None else str(caps["image"].iloc[row]),
-        "waypoints_initial": int(r.waypoints["initial"].sum()),
-        "waypoints_final": int(r.waypoints["final"].sum()),
-        "waypoints_final_by_rule": int(rule_inspected(r, cov).sum()),
-        "delta_v_used_mps": r.metrics.get("delta_v_used"),
-        "duration_s": r.metrics.get("duration_s"),
-    }
-    if "waypoints_new" in caps.columns:
-        doc["waypoints_new_sum"] = int(caps["waypoints_new"].fillna(0).sum())  # should equal final − initial
-    if r.trajectory is not None:
-        rng_m = np.linalg.norm(_dirs(r.trajectory, ""), axis=1)
-        doc |= {"range_min_m": float(rng_m.min()), "range_max_m": float(rng_m.max())}
-    return doc
-
-
-def make_figures(
-    grids: dict[str, pd.DataFrame],
-    rollouts: dict[str, Rollout],
-    meta: dict,
-    r_inspect_m: float,
-    cov: CoverageConfig,
-    out: Path,
-) -> dict:
-    """Draw Figs. 3–7 into ``out`` and return the numbers behind them (the ``figures.json`` document).
-
-    Args:
-        grids: PSNR-grid tables by name: ``coarse`` and those of :data:`GRID_NAMES`
-            (``random_31`` optional).
-        rollouts: ``coverage``, ``splatrl_1``, ``splatrl_2`` (with trajectories), optionally
-            ``splatrl_geo`` (the geometry-aware policy: Fig. 4b and a series of Fig. 6) and
-            ``random`` (the control, no trajectory).
-        meta: the dataset's ``meta.json`` (cone_axis, cone_half_angle_deg).
-        r_inspect_m: inspection-sphere radius [m].
-        cov: the coverage waypoint rule.
-        out: output folder.
-    """
-    out = Path(out)
-    files: list[str] = []
-    cone = (np.asarray(meta["cone_axis"], float), float(meta["cone_half_angle_deg"]))
-    coarse_dirs, coarse_psnr = mean_psnr_per_view(grids["coarse"])
-    coarse_map = ("the coarse model's PSNR map", coarse_dirs, coarse_psnr)
-    cov_r, sp1, sp2 = rollouts["coverage"], rollouts["splatrl_1"], rollouts["splatrl_2"]
-    files += plot_policy_figure([cov_r], [(*coarse_map, [0])], out / "fig3_coverage",
-                                f"Coverage policy ({len(cov_r.captures)} captures)", r_inspect_m)  # fmt: skip
-    files += plot_policy_figure([sp1], [(*coarse_map, [0])], out / "fig4_splatrl_1",
-                                f"Splat-RL, one trajectory ({len(sp1.captures)} captures)", r_inspect_m)  # fmt: skip
-    if "splatrl_geo" in rollouts:
-        geo = rollouts["splatrl_geo"]
-        files += plot_policy_figure([geo], [(*coarse_map, [0])], out / "fig4b_splatrl_geo",
-                                    f"Splat-RL, geometric reward ({len(geo.captures)} captures)", r_inspect_m)  # fmt: skip
-    sp31_dirs, sp31_psnr = mean_psnr_per_view(grids["splatrl_31"])
-    files += plot_policy_figure(
-        [sp1, sp2],
-        [(*coarse_map, [0, 1]),
-         ("the Splat-RL-31 model's PSNR map\n(the second trajectory's reward)", sp31_dirs, sp31_psnr, [1])],
-        out / "fig5_splatrl_2", f"Splat-RL, two trajectories ({len(sp1.captures)} + {len(sp2.captures)} captures)", r_inspect_m,
-    )  # fmt: skip
-
-    series = [("coverage", cov_r, 0, "tab:blue", "-"), ("Splat-RL, trajectory 1", sp1, 0, TRAJ_COLORS[0], "-"),
-              ("Splat-RL, trajectory 2", sp2, len(sp1.captures), TRAJ_COLORS[1], "-")]  # fmt: skip
-    if "splatrl_geo" in rollouts:
-        series.append(("Splat-RL, geometric reward", rollouts["splatrl_geo"], 0, "tab:green", "-"))
-    if "random" in rollouts:
-        series.append(("random (control, ignores dynamics)", rollouts["random"], 0, "0.45", "--"))
-    files += plot_illumination(series, out / "fig6_illumination")
-
-    names = [n for n in GRID_NAMES if n in grids]
-    per_ctx = {n: delta_psnr(grids[n], grids["coarse"], n) for n in names}
-    mean_maps = {MODEL_LABELS[n]: per_view_mean(per_ctx[n], "dpsnr") for n in names}
-    vlim = delta_limit([d for _, d in mean_maps.values()])
-    files += plot_psnr_change(mean_maps, out / "fig7_psnr_change", vlim, cone)
-    contexts = pick_contexts(per_ctx[names[0]]["context"].unique())
-    ctx_tables = {MODEL_LABELS[n].replace(" (2 trajectories)", ""): per_ctx[n] for n in names}
-    vlim_ctx = delta_limit([t["dpsnr"].to_numpy() for t in per_ctx.values()])
-    files += plot_psnr_change_contexts(ctx_tables, contexts, out / "fig7_psnr_change_contexts", vlim_ctx, cone)
-
-    inside = in_cone(coarse_dirs, *cone)
-    psnr_doc = {"coarse": {"mean_psnr_db": float(coarse_psnr.mean()), "mean_psnr_db_in_cone": _mean(coarse_psnr, inside),
-                           "mean_psnr_db_outside_cone": _mean(coarse_psnr, ~inside)}}  # fmt: skip
-    for n in names:
-        dirs, d = mean_maps[MODEL_LABELS[n]]
-        _, p = mean_psnr_per_view(grids[n])
-        m = in_cone(dirs, *cone)
-        psnr_doc[n] = {
-            "mean_psnr_db": float(p.mean()),
-            "mean_delta_psnr_db": float(d.mean()),
-            "mean_delta_psnr_db_in_cone": _mean(d, m),
-            "mean_delta_psnr_db_outside_cone": _mean(d, ~m),
-            "fraction_of_views_improved": float((d > 0).mean()),
-            "mean_delta_psnr_db_per_context": {
-                int(c): float(v) for c, v in per_ctx[n].groupby("context")["dpsnr"].mean().items()
-            },
-        }  # fmt: skip
-    return {
-        "files": files,
-        "psnr": psnr_doc,
-        "policies": {k: _rollout_summary(r, cov) for k, r in rollouts.items()},
-        "n_views": int(len(coarse_dirs)),
-        "n_views_in_cone": int(inside.sum()),
-        "cone_axis": cone[0].tolist(),
-        "cone_half_angle_deg": cone[1],
-        "lit_contexts": sorted(int(c) for c in per_ctx[names[0]]["context"].unique()),
-        "fig7_contexts": contexts,
-        "delta_psnr_color_limit_db": vlim,
-        "delta_psnr_color_limit_per_context_db": vlim_ctx,
-        "psnr_color_limits_db": list(psnr_limits([coarse_psnr])),
-        "note": "ΔPSNR = PSNR_model − PSNR_coarse [dB] per (lit Sun context, view); per view the mean over "
-        "lit contexts; sphere/cone means are means over the lattice's view directions (equal-area). "
-        "In cone: angle to cone_axis <= cone_half_angle_deg. Lit fraction and brightness are of the "
-        "target pixels of each captured image; waypoints_final_by_rule re-applies the coverage rule "
-        "to the captures (initial included) as a check of waypoints.csv's final flags.",
-    }

@@ -17,6 +17,8 @@ import trimesh
 
 from splatrl.render.camera import fibonacci_sphere, look_at
 
+MESH_FILE = "mesh.ply"
+"""The fused TSDF mesh in a ``mesh`` stage folder (the stage exports :func:`fuse_tsdf`'s mesh to it)."""
 BLOCK_RESOLUTION = 8  # voxels per block edge of the VoxelBlockGrid
 INITIAL_BLOCKS = 4096  # initial hash-map capacity; open3d grows it as blocks are touched
 MAX_CHANNELS = 15  # channels one rasterizer pass composites (splatrl.gs.raster.MAX_CHANNELS)

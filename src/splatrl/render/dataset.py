@@ -36,6 +36,9 @@ from splatrl.render.camera import fibonacci_sphere, look_at
 from splatrl.render.raytrace import GroundTruthRenderer
 from splatrl.target.spacecraft import TargetConfig, build_target
 
+META_FILE = "meta.json"
+"""A dataset folder's record (cone, Sun contexts, camera range, image size, counts): written by stage
+``dataset``, read with :func:`read_meta`."""
 DEPTH_SCALE = 1e-3  # metres per 16-bit depth unit; ranges up to 65 m
 # OpenCV (x right, y down, z forward) -> OpenGL/nerfstudio (x right, y up, z back) camera axes.
 CV_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -152,6 +155,18 @@ def spread_directions(n: int, rng: np.random.Generator, axis: np.ndarray, half_a
         m *= 2
 
 
+def transforms_file(split: str) -> str:
+    """The camera record of a split, ``transforms_<split>.json`` (nerfstudio-like frames)."""
+    return f"transforms_{split}.json"
+
+
+def read_meta(dataset_dir: Path) -> dict:
+    """The :data:`META_FILE` of a dataset folder; a missing or unreadable file raises
+    :func:`~splatrl.core.stagefiles.stage_file_error` naming it and the dataset stage."""
+    return read_stage_json(Path(dataset_dir) / META_FILE, "the dataset record (JSON with cone, Sun contexts, "
+                           "camera range and image size)")
+
+
 def write_split(out: Path, split: str, frames: list, renderer: GroundTruthRenderer, cfg: DatasetConfig,
                 on_render=None) -> None:
     """Render ``frames`` and write them as images/<split>/, depth/<split>/ and transforms_<split>.json.
@@ -197,7 +212,7 @@ def write_split(out: Path, split: str, frames: list, renderer: GroundTruthRender
         "depth_scale": DEPTH_SCALE,
         "frames": records,
     }
-    (out / f"transforms_{split}.json").write_text(json.dumps(doc))
+    (out / transforms_file(split)).write_text(json.dumps(doc))
 
 
 def build_frames(cfg: DatasetConfig, orbit: OrbitConfig, radius: float, axis: np.ndarray, seed: int):
@@ -253,7 +268,7 @@ def view_geometry(dataset_dir: Path, split: str) -> tuple[np.ndarray, np.ndarray
     """View directions [N,3], body-frame Sun directions [N,3] and eclipse flags [N] of a split,
     read from its ``transforms_<split>.json`` alone (no image is decoded): what the coverage rule
     needs of the coarse training views."""
-    path = Path(dataset_dir) / f"transforms_{split}.json"
+    path = Path(dataset_dir) / transforms_file(split)
     doc = read_stage_json(path, f"the {split} split's camera record (JSON with frames)", ("frames",))
     frames = doc["frames"]
     return (np.array([f["view_dir"] for f in frames], dtype=np.float64).reshape(-1, 3),
@@ -266,7 +281,7 @@ def load_views(dataset_dir: Path, split: str) -> Views:
     dataset_dir = Path(dataset_dir)
     if split not in ("train", "eval"):
         raise ValueError(f"split must be 'train' or 'eval', got {split!r}")
-    path = dataset_dir / f"transforms_{split}.json"
+    path = dataset_dir / transforms_file(split)
     expected = f"the {split} split's camera record (JSON with w, h, depth_scale, frames)"
     doc = read_stage_json(path, expected, ("frames", "w", "h", "depth_scale"))
     frames = doc["frames"]

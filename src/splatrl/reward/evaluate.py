@@ -11,6 +11,7 @@ import pandas as pd
 from splatrl.core.stagefiles import read_stage_json, stage_file_error
 from splatrl.reward.baselines import InterpolatedSH, StaticSH
 from splatrl.reward.config import RewardModelConfig
+from splatrl.reward.geo import GEO_GRID_FILE
 from splatrl.reward.model import SHRewardMap, eclipse_sun_x, fit_sun_sh_reward_map, training_samples
 from splatrl.reward.psnr import GRID_COLUMNS, GRID_FILE, GRID_META_FILE
 
@@ -22,7 +23,7 @@ def load_psnr_grid(path: Path, file: str = GRID_FILE, columns=GRID_COLUMNS) -> p
     path = Path(path)
     if path.is_dir():
         path = path / file
-    kind = "PSNR-grid" if file == GRID_FILE else "geometric-grid" if file == "geo_grid.csv" else "grid"
+    kind = "PSNR-grid" if file == GRID_FILE else "geometric-grid" if file == GEO_GRID_FILE else "grid"
     expected = f"a {kind} table (CSV with columns {', '.join(columns)})"
     try:
         table = pd.read_csv(path)

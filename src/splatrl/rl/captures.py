@@ -6,9 +6,10 @@ A capture set folder holds ``images/train/*.png``, ``depth/train/*.png`` and
 reads it and a GS stage trains on it as on the coarse set), plus
 
 * ``captures.csv`` (:data:`CAPTURE_COLUMNS`), one row per successful capture in order, and
-* ``waypoints.csv``: the coverage waypoints (x, y, z unit normals), ``initial`` (inspected by the
-  coarse training views) and ``final`` (inspected once this set's captures are added), under the
-  coverage rule, for every kind of capture set, so all are compared on the same waypoints.
+* ``waypoints.csv`` (:data:`WAYPOINT_COLUMNS`): the coverage waypoints (x, y, z unit normals),
+  ``initial`` (inspected by the coarse training views) and ``final`` (inspected once this set's
+  captures are added), under the coverage rule, for every kind of capture set, so all are
+  compared on the same waypoints.
 
 Images are ray traced at the dataset's resolution and zoom framing under the Sun direction of the
 capture (range only decides validity, not the image).
@@ -16,7 +17,6 @@ capture (range only decides validity, not the image).
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -27,11 +27,13 @@ from splatrl.core.image import psnr
 from splatrl.env.config import CoverageConfig
 from splatrl.env.coverage import fibonacci_waypoints, initial_coverage, inspected_by
 from splatrl.render.camera import look_at
-from splatrl.render.dataset import DatasetConfig, view_geometry, write_split
+from splatrl.render.dataset import DatasetConfig, read_meta, view_geometry, write_split
 from splatrl.render.raytrace import GroundTruthRenderer
 
 CAPTURES_FILE = "captures.csv"
 WAYPOINTS_FILE = "waypoints.csv"
+WAYPOINT_COLUMNS = ("x", "y", "z", "initial", "final")
+"""Per coverage waypoint of ``waypoints.csv``: unit normal x, y, z and 0/1 flags ``initial`` and ``final``."""
 BUDGET_SPLIT = "train"  # the split name the capture images are written under (dataset format)
 
 CAPTURE_COLUMNS = [
@@ -55,14 +57,14 @@ WITHHELD_PART = "wing_pos"  # the target part the withheld cone is centred on
 
 def dataset_config(dataset_dir: Path) -> DatasetConfig:
     """The :class:`DatasetConfig` a dataset folder was made with (its ``meta.json``)."""
-    meta = json.loads((Path(dataset_dir) / "meta.json").read_text())
+    meta = read_meta(dataset_dir)
     return DatasetConfig.from_dict(meta["config"])
 
 
 def capture_frames(view_dirs: np.ndarray, sun_dirs: np.ndarray, true_anomaly: np.ndarray, dataset_dir: Path) -> list[dict]:
     """Frames (camera, Sun, labels) of captures [K] in the dataset's framing; ``in_cone`` uses the
     dataset's withheld cone; ``context`` is -1 (not one of the dataset's Sun contexts)."""
-    meta = json.loads((Path(dataset_dir) / "meta.json").read_text())
+    meta = read_meta(dataset_dir)
     axis, half = np.asarray(meta["cone_axis"], float), np.radians(meta["cone_half_angle_deg"])
     frames = []
     for v, s, nu in zip(np.asarray(view_dirs, float), np.asarray(sun_dirs, float), np.asarray(true_anomaly, float)):
@@ -127,8 +129,8 @@ def write_capture_set(out: Path, captures: pd.DataFrame, target, render_cfg: dic
             table[col] = np.nan if col not in ("forced",) else 0
     table = table[CAPTURE_COLUMNS]
     table.to_csv(out / CAPTURES_FILE, index=False, float_format="%.9g")
-    pd.DataFrame({"x": normals[:, 0], "y": normals[:, 1], "z": normals[:, 2], "initial": initial.astype(int),
-                  "final": inspected.astype(int)}).to_csv(out / WAYPOINTS_FILE, index=False, float_format="%.9g")
+    values = (normals[:, 0], normals[:, 1], normals[:, 2], initial.astype(int), inspected.astype(int))
+    pd.DataFrame(dict(zip(WAYPOINT_COLUMNS, values))).to_csv(out / WAYPOINTS_FILE, index=False, float_format="%.9g")
     return table
 
 

@@ -25,6 +25,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from splatrl.core.checkpoint import load_checkpoint, save_checkpoint
 from splatrl.core.guards import check_step
+from splatrl.core.stagefiles import METRICS_FILE
 from splatrl.env.config import CoverageConfig
 from splatrl.env.coverage import fibonacci_waypoints, initial_coverage
 from splatrl.env.inspection import EVENTS, InspectionEnv, make_inspection_env
@@ -38,6 +39,7 @@ from splatrl.rl.smdp import SMDPPPO
 from splatrl.rl.vec_env import SerialVecEnv
 
 POLICY_FILE = "policy.zip"  # the SB3 model in a train_policy stage folder
+POLICY_CURVE_FILE = "train_curve.csv"  # the curve (:data:`CURVE_COLUMNS` less wall_s) in a train_policy stage folder
 CURVE_COLUMNS = ["timesteps", "episodes", "return", "captures", "delta_v", "orbits", "wall_s",
                  *[f"event_{e}" for e in EVENTS if e]]  # fmt: skip
 
@@ -336,7 +338,7 @@ def with_start(make_env: Callable[[], InspectionEnv], state, true_anomaly: float
 
 def previous_end(rollout_dir: Path) -> tuple[np.ndarray, float]:
     """(final state [6], final true anomaly [rad]) of a rollout stage folder: where it ended."""
-    path = Path(rollout_dir) / "metrics.json"
+    path = Path(rollout_dir) / METRICS_FILE
     doc = json.loads(path.read_text())
     missing = [k for k in ("final_state", "final_true_anomaly") if k not in doc]
     if missing:

@@ -15,10 +15,11 @@ from pathlib import Path
 import torch
 
 from splatrl.core.io import write_timings
+from splatrl.core.stagefiles import METRICS_FILE
 from splatrl.gs.config import GSConfig
 from splatrl.gs.train import train
-from splatrl.render.dataset import load_views
-from splatrl.stages.gs_outputs import METRICS_FILE, write_model_outputs
+from splatrl.render.dataset import load_views, read_meta
+from splatrl.stages.gs_outputs import write_model_outputs
 
 
 def run(cfg: dict, inputs: dict[str, Path], out: Path, scratch: Path | None = None) -> None:
@@ -35,7 +36,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path, scratch: Path | None = No
         raise KeyError(f"coarse_gs needs inputs['dataset'], got inputs {sorted(inputs)}")
     dataset = Path(inputs["dataset"])
     train_views, eval_views = load_views(dataset, "train"), load_views(dataset, "eval")
-    meta = json.loads((dataset / "meta.json").read_text())
+    meta = read_meta(dataset)
     t0 = time.perf_counter()
     model, curve = train(train_views, gs_cfg, seed, progress=True, checkpoint_dir=scratch)
     train_s = time.perf_counter() - t0

@@ -25,7 +25,11 @@ from pathlib import Path
 import pandas as pd
 
 from splatrl.core.io import write_json
+from splatrl.core.stagefiles import METRICS_FILE
 
+COMPLETION_FILE = "completion.csv"
+"""One row per run (:data:`COLUMNS`)."""
+COMPLETION_MD = "completion.md"
 RUN_RE = re.compile(r"^(gs|rollout1|rollout2)_seed(\d+)_ulp([pm])(\d+)$")
 COLUMNS = ["seed", "perturb_ulp", "coarse_model_sha256", "coarse_psnr_in_cone", "coarse_psnr_out_cone",
            "captures_1", "captures_2", "captures_total", "budget_total", "complete", "event_2",
@@ -56,7 +60,7 @@ def _runs(inputs: dict[str, Path]) -> dict[tuple[int, int], dict[str, Path]]:
 
 
 def _json(folder: Path) -> dict:
-    path = Path(folder) / "metrics.json"
+    path = Path(folder) / METRICS_FILE
     if not path.is_file():
         raise FileNotFoundError(f"{path} not found: {folder} is not a finished stage folder")
     return json.loads(path.read_text())
@@ -64,11 +68,13 @@ def _json(folder: Path) -> dict:
 
 def completion_table(inputs: dict[str, Path]) -> pd.DataFrame:
     """One row per run (:data:`COLUMNS`), ordered by seed and perturbation."""
+    from splatrl.gs.model import MODEL_FILE
+
     rows = []
     for (seed, ulp), parts in sorted(_runs(inputs).items()):
         gs = _json(parts["gs"])
         r1, r2 = _json(parts["rollout1"]), _json(parts["rollout2"])
-        digest = hashlib.sha256((parts["gs"] / "model.pt").read_bytes()).hexdigest()[:16]
+        digest = hashlib.sha256((parts["gs"] / MODEL_FILE).read_bytes()).hexdigest()[:16]
         total, budget = int(r1["n_captures"]) + int(r2["n_captures"]), int(r1["budget"]) + int(r2["budget"])
         rows.append({"seed": seed, "perturb_ulp": ulp, "coarse_model_sha256": digest,
                      "coarse_psnr_in_cone": gs.get("psnr_in_cone"), "coarse_psnr_out_cone": gs.get("psnr_out_cone"),
@@ -104,7 +110,7 @@ def completion_markdown(table: pd.DataFrame) -> str:
 
 
 RECORD_GLOB = "seed*.csv"
-RECORD_SUMMARY = "completion.md"
+RECORD_SUMMARY = COMPLETION_MD  # a record folder's summary, as the stage's
 
 
 def read_record(folder: Path) -> pd.DataFrame:
@@ -133,8 +139,8 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     """Stage completion_summary (see the module docstring)."""
     table = completion_table(inputs)
     out = Path(out)
-    table.to_csv(out / "completion.csv", index=False, float_format="%.6g")
-    (out / "completion.md").write_text(completion_markdown(table))
-    write_json(out / "metrics.json", {"runs": int(len(table)), "complete": int(table["complete"].sum()),
-                                      "budget_total": int(table["budget_total"].max()),
-                                      "captures_total": table["captures_total"].tolist()})  # fmt: skip
+    table.to_csv(out / COMPLETION_FILE, index=False, float_format="%.6g")
+    (out / COMPLETION_MD).write_text(completion_markdown(table))
+    write_json(out / METRICS_FILE, {"runs": int(len(table)), "complete": int(table["complete"].sum()),
+                                    "budget_total": int(table["budget_total"].max()),
+                                    "captures_total": table["captures_total"].tolist()})  # fmt: skip

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from splatrl.orbit import OrbitConfig
-from splatrl.render.dataset import DatasetConfig, write_split, build_frames, cone_half_angle
+from splatrl.render.dataset import META_FILE, DatasetConfig, write_split, build_frames, cone_half_angle
 from splatrl.render.raytrace import GroundTruthRenderer
 from splatrl.target import load_target
 
@@ -44,7 +44,7 @@ def run(cfg: dict, inputs: dict, out: Path) -> None:
         "n_eval_in_cone": int(sum(f["in_cone"] for f in evals)),
         "n_train_in_cone": int(sum(f["in_cone"] for f in train)),
     }
-    (out / "meta.json").write_text(json.dumps(meta, indent=2))
+    (out / META_FILE).write_text(json.dumps(meta, indent=2))
     from splatrl.plots.dataset import plot_contact_sheet, plot_orbit_contexts
 
     plot_orbit_contexts(meta, out / "fig2_orbit_contexts.png")

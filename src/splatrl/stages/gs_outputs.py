@@ -13,12 +13,12 @@ import torch
 
 from splatrl.core.image import psnr_from_mse
 from splatrl.core.io import write_timings
+from splatrl.core.stagefiles import METRICS_FILE
 from splatrl.gs.model import MODEL_FILE
 from splatrl.gs.train import evaluate
 
 PLY_FILE = "point_cloud.ply"
 CURVE_FILE = "train_curve.csv"
-METRICS_FILE = "metrics.json"
 DEPTH_FIGURE = "depth_eval.png"
 TIMING_COLUMNS = ("elapsed_s",)
 """Columns of the training curve that measure time: written to timings.json, not train_curve.csv."""

@@ -11,11 +11,12 @@ import time
 from pathlib import Path
 
 from splatrl.core.io import write_json, write_timings
+from splatrl.core.stagefiles import MECHANISM_FILE
 from splatrl.env.config import CoverageConfig
 from splatrl.orbit.config import OrbitConfig
 from splatrl.render.dataset import DatasetConfig, cone_half_angle
 from splatrl.stats.config import MechanismConfig
-from splatrl.stats.mechanism import mechanism_numbers, pair_table
+from splatrl.stats.mechanism import PAIRS_FILE, mechanism_numbers, pair_table
 from splatrl.target import load_target
 
 
@@ -35,8 +36,8 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
         render_cfg=cfg.get("render") or {},
     )  # fmt: skip
     out = Path(out)
-    pairs.to_csv(out / "pairs.csv", index=False, float_format="%.7g")
+    pairs.to_csv(out / PAIRS_FILE, index=False, float_format="%.7g")
     numbers = mechanism_numbers(pairs)
-    write_json(out / "mechanism.json", {**numbers, "cone_half_angle_deg": half, "settings": dataclasses.asdict(mcfg),
-                                        "coverage": cfg["coverage"], "orbit": cfg["orbit"]})  # fmt: skip
+    write_json(out / MECHANISM_FILE, {**numbers, "cone_half_angle_deg": half, "settings": dataclasses.asdict(mcfg),
+                                      "coverage": cfg["coverage"], "orbit": cfg["orbit"]})  # fmt: skip
     write_timings(out, {"total_s": time.perf_counter() - t0, "n_pairs": numbers["n_pairs"]})

@@ -19,17 +19,18 @@ from pathlib import Path
 import numpy as np
 
 from splatrl.core.io import write_json, write_timings
+from splatrl.core.stagefiles import METRICS_FILE
 from splatrl.recon.config import MeshConfig
-from splatrl.recon.tsdf import fuse_tsdf, gs_depth_maps, gt_depth_maps, mesh_views
+from splatrl.recon.tsdf import MESH_FILE, fuse_tsdf, gs_depth_maps, gt_depth_maps, mesh_views
+from splatrl.render.dataset import META_FILE
 from splatrl.target import load_target
 
-MESH_FILE = "mesh.ply"
 SHEET_VIEWS = 12
 
 
 def read_dataset_meta(dataset: Path) -> dict:
     """The dataset's ``meta.json`` (camera range, target radius, image size), checked."""
-    path = Path(dataset) / "meta.json"
+    path = Path(dataset) / META_FILE
     if not path.exists():
         raise FileNotFoundError(f"{path} not found: {dataset} is not a finished dataset stage folder")
     meta = json.loads(path.read_text())
@@ -76,7 +77,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     n = min(SHEET_VIEWS, len(depths))
     plot_depth_sheet(depths[:n], [f"view {i}" for i in range(n)], out / "fused_depth.png",
                      suptitle=f"fused depth ({depth_mode}), {source}, first {n} of {len(depths)} views")  # fmt: skip
-    write_json(out / "metrics.json", {
+    write_json(out / METRICS_FILE, {
         "source": "gs" if inputs.get("gs") is not None else "ground_truth",
         "depth_mode": depth_mode,
         "n_views": mcfg.n_views, "width": width, "height": height,

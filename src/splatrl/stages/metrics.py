@@ -21,14 +21,16 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from splatrl.core.io import write_json
+from splatrl.core.io import TIMINGS_FILE, write_json
+from splatrl.core.stagefiles import METRICS_FILE
 from splatrl.recon.config import MetricsConfig
 from splatrl.recon.metrics import evaluate_surface, sample_surface
 from splatrl.recon.shade import mesh_distance_image, wing_view_dirs
+from splatrl.recon.tsdf import MESH_FILE
 from splatrl.render.camera import look_at
+from splatrl.render.dataset import read_meta
 from splatrl.target import load_target
 
-TIMINGS_FILE = "timings.json"
 PHOTOMETRIC_PREFIXES = ("psnr_", "n_eval_lit", "n_in_cone", "n_out_cone")
 FIGURE_VMAX = 5.0  # colour-scale top of the distance figure, in F-score thresholds
 FIGURE_PX = 256
@@ -36,7 +38,7 @@ FIGURE_PX = 256
 
 def load_mesh(folder: Path) -> trimesh.Trimesh:
     """``mesh.ply`` of a mesh stage folder (checked non-empty)."""
-    path = Path(folder) / "mesh.ply"
+    path = Path(folder) / MESH_FILE
     if not path.exists():
         raise FileNotFoundError(f"{path} not found: {folder} is not a finished mesh stage folder")
     mesh = trimesh.load(path, process=False, force="mesh")
@@ -47,7 +49,7 @@ def load_mesh(folder: Path) -> trimesh.Trimesh:
 
 def photometric_fields(gs: Path) -> dict:
     """The PSNR fields (``psnr_*`` and view counts) of a GS stage folder's metrics.json."""
-    path = Path(gs) / "metrics.json"
+    path = Path(gs) / METRICS_FILE
     if not path.exists():
         raise FileNotFoundError(f"{path} not found: {gs} is not a finished GS stage folder")
     doc = json.loads(path.read_text())
@@ -84,17 +86,17 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     doc = evaluate_surface(pred_pts, gt_pts, target.face_labels[gt_faces], part_id, mcfg.fscore_threshold * span, span)
     distance_s = time.perf_counter() - t0
     doc = {"span_D_m": span, "withheld_part": mcfg.withheld_part, "seed": seed, **doc}
-    mesh_meta = Path(inputs["mesh"]) / "metrics.json"
+    mesh_meta = Path(inputs["mesh"]) / METRICS_FILE
     if mesh_meta.exists():
         m = json.loads(mesh_meta.read_text())
         doc["mesh"] = {k: m[k] for k in ("source", "depth_mode", "n_vertices", "n_triangles") if k in m}
     if inputs.get("gs") is not None:
         doc.update(photometric_fields(inputs["gs"]))
     out = Path(out)
-    write_json(out / "metrics.json", doc)
+    write_json(out / METRICS_FILE, doc)
 
     t0 = time.perf_counter()
-    meta = json.loads((Path(inputs["dataset"]) / "meta.json").read_text())
+    meta = read_meta(inputs["dataset"])
     dirs = wing_view_dirs(target)
     images = []
     for d in dirs:

@@ -7,16 +7,17 @@ in the GS model; the GS median depth is rendered once per view, since geometry h
 from __future__ import annotations
 
 import functools
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 
 from splatrl.core.io import write_json, write_timings
+from splatrl.core.stagefiles import METRICS_FILE
 from splatrl.gs import raster
 from splatrl.reward.config import GeoGridConfig, PSNRGridConfig
 from splatrl.reward.geo import GEO_GRID_FILE, GeoGrid, wrong_pixels
+from splatrl.render.dataset import read_meta
 from splatrl.reward.psnr import GRID_FILE, GRID_META_FILE, compute_psnr_grid
 
 
@@ -47,7 +48,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     ``timings.json`` (render times); ``geo_grid.csv`` (:data:`splatrl.reward.geo.GEO_COLUMNS`,
     settings ``cfg["geo_grid"]``, :class:`GeoGridConfig`).
     """
-    from splatrl.gs.model import GaussianModel
+    from splatrl.gs.model import MODEL_FILE, GaussianModel
     from splatrl.recon.tsdf import gs_depth_maps, gt_depth_maps
     from splatrl.render import GroundTruthRenderer
     from splatrl.render.camera import fibonacci_sphere, look_at
@@ -56,12 +57,12 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     t_start = time.perf_counter()
     gcfg = PSNRGridConfig.from_dict(cfg.get("psnr_grid"))
     geo_cfg = GeoGridConfig.from_dict(cfg.get("geo_grid"))
-    meta = json.loads((Path(inputs["dataset"]) / "meta.json").read_text())
+    meta = read_meta(inputs["dataset"])
     width = gcfg.width or int(meta["width"])
     height = gcfg.height or int(meta["height"])
     target = load_target(inputs["target"])
     gt = GroundTruthRenderer(target, **(cfg.get("render") or {}))
-    model = GaussianModel.load(Path(inputs["gs"]) / "model.pt", device="auto")  # CUDA if the job has it
+    model = GaussianModel.load(Path(inputs["gs"]) / MODEL_FILE, device="auto")  # CUDA if the job has it
 
     def render_gt(viewmat, K, w, h, sun_dir):
         o = gt.render(viewmat, K, w, h, sun_dir)
@@ -122,7 +123,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
         },
     )
     write_json(
-        out / "metrics.json",
+        out / METRICS_FILE,
         {
             "n_rendered": timing["n_rendered"],
             "n_contexts": int(per_ctx.shape[0]),

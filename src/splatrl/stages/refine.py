@@ -13,14 +13,13 @@ inside/outside the withheld cone, depth_eval.png) and ``timings.json``.
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
 from pathlib import Path
 
 from splatrl.core.io import write_timings
 from splatrl.gs.config import GSConfig
 from splatrl.gs.train import train
-from splatrl.render.dataset import concat_views, load_views
+from splatrl.render.dataset import concat_views, load_views, read_meta
 from splatrl.stages.gs_outputs import write_model_outputs
 
 CAPTURE_ROLES = ("captures_1", "captures_2")
@@ -60,7 +59,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path, scratch: Path | None = No
         raise KeyError(f"refine[{name}] needs input 'captures_1', got {sorted(inputs)}")
     views = concat_views(coarse, *sets)
     init_views = init_views_of(cfg, coarse, views)
-    meta = json.loads((dataset / "meta.json").read_text())
+    meta = read_meta(dataset)
     t0 = time.perf_counter()
     model, curve = train(views, gs_cfg, seed, progress=True, checkpoint_dir=scratch,
                          init_views=None if init_views is views else init_views)

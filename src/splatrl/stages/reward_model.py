@@ -8,12 +8,18 @@ import time
 from pathlib import Path
 
 from splatrl.core.io import write_json, write_timings
+from splatrl.core.stagefiles import METRICS_FILE
 from splatrl.reward.config import RewardModelConfig
 from splatrl.reward.evaluate import fit_models, grid_eclipse_gate, load_psnr_grid, score_fields, split_grid
 from splatrl.reward.geo import GEO_COLUMNS, GEO_GRID_FILE
 from splatrl.reward.model import REWARD_MAP_FILE
 from splatrl.reward.psnr import GRID_COLUMNS, GRID_FILE
 
+FIT_REPORT_FILE = "fit_report.csv"
+"""MSE and R² per method and split (:func:`splatrl.reward.evaluate.score_fields`)."""
+FIT_REPORT_CONTEXT_FILE = "fit_report_per_context.csv"
+FIT_REPORT_JSON = "fit_report.json"
+"""The fit's settings, scores and training histories."""
 FIELDS = {"psnr": (GRID_FILE, GRID_COLUMNS), "geometry": (GEO_GRID_FILE, GEO_COLUMNS)}
 """Which grid of the ``psnr_grid`` folder the reward model fits (``variant["field"]``; default
 ``psnr``, the paper's eq. 10 reward; ``geometry``: the geometric error grid of splatrl-geo)."""
@@ -46,12 +52,12 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     out = Path(out)
     fields[chosen].save(out / REWARD_MAP_FILE)
     summary, per_ctx = score_fields(fields, {"train": train, "val": val})
-    summary.to_csv(out / "fit_report.csv", index=False, float_format="%.6g")
-    per_ctx.to_csv(out / "fit_report_per_context.csv", index=False, float_format="%.6g")
+    summary.to_csv(out / FIT_REPORT_FILE, index=False, float_format="%.6g")
+    per_ctx.to_csv(out / FIT_REPORT_CONTEXT_FILE, index=False, float_format="%.6g")
     scores = {f"{row.method}/{row.split}": {"mse": row.mse, "r2": row.r2, "n": row.n} for row in summary.itertuples()}
     fit_s = {k: info["fit_s"] for k, info in infos.items()}
     write_json(
-        out / "fit_report.json",
+        out / FIT_REPORT_JSON,
         {
             "config": vars(mcfg),
             "seed": seed,
@@ -78,4 +84,4 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     plot_reward_polar(table, contexts, {chosen: fields[chosen]}, out / "reward_polar_all_contexts.png",
                       title=f"Reward per Sun context: measured vs {chosen}")  # fmt: skip
     write_timings(out, {"fit_s": fit_s, "total_s": time.perf_counter() - t_start})
-    write_json(out / "metrics.json", {"epochs": mcfg.epochs, "saved_model": chosen, "scores": scores})
+    write_json(out / METRICS_FILE, {"epochs": mcfg.epochs, "saved_model": chosen, "scores": scores})

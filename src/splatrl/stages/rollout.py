@@ -27,11 +27,13 @@ import numpy as np
 import pandas as pd
 
 from splatrl.core.io import write_json
+from splatrl.core.stagefiles import METRICS_FILE
 from splatrl.env.config import CoverageConfig, EnvConfig
 from splatrl.rl.captures import WAYPOINTS_FILE, capture_set_summary, write_capture_set
 from splatrl.rl.config import RolloutConfig
+from splatrl.rl.rollouts import ATTEMPTS_FILE, DECISIONS_FILE, TRAJECTORY_COLUMNS, TRAJECTORY_FILE
 
-VEL = ("vx", "vy", "vz")
+VEL = TRAJECTORY_COLUMNS[-3:]  # ("vx", "vy", "vz")
 
 
 def _policy_with_completion_rule(model, env, time_limit_s: float, sampled: bool = False):
@@ -82,7 +84,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     if iteration > 1:
         if "previous" not in inputs:
             raise KeyError(f"rollout iteration {iteration} needs input 'previous' (the earlier rollout)")
-        prev = json.loads((Path(inputs["previous"]) / "metrics.json").read_text())
+        prev = json.loads((Path(inputs["previous"]) / METRICS_FILE).read_text())
         # policy_env_factory gave the env the previous rollout's views (input "previous") as the
         # novelty buffer every episode starts with; the episode continues from its final state.
         options = {"state": prev["final_state"], "true_anomaly": prev["final_true_anomaly"]}
@@ -119,13 +121,13 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     table = write_capture_set(out, captures, load_target(inputs["target"]), cfg.get("render") or {}, Path(inputs["dataset"]),
                               gs, CoverageConfig.from_dict(cfg.get("coverage")))  # fmt: skip
     dec = dec.assign(time_s=dec["time_s"] + t_offset)
-    dec.to_csv(out / "decisions.csv", index=False, float_format="%.9g")
-    traj = pd.DataFrame(res.dense, columns=["time_s", "x", "y", "z", *VEL])
-    traj.assign(time_s=traj["time_s"] + t_offset).to_csv(out / "trajectory.csv", index=False, float_format="%.9g")
-    attempts.assign(time_s=attempts["time_s"] + t_offset).to_csv(out / "attempts.csv", index=False, float_format="%.9g")
+    dec.to_csv(out / DECISIONS_FILE, index=False, float_format="%.9g")
+    traj = pd.DataFrame(res.dense, columns=list(TRAJECTORY_COLUMNS))
+    traj.assign(time_s=traj["time_s"] + t_offset).to_csv(out / TRAJECTORY_FILE, index=False, float_format="%.9g")
+    attempts.assign(time_s=attempts["time_s"] + t_offset).to_csv(out / ATTEMPTS_FILE, index=False, float_format="%.9g")
     end_s = float(dec["time_s"].iloc[-1] + dec["tau"].iloc[-1])
     first = dec.iloc[0]
-    write_json(out / "metrics.json", {
+    write_json(out / METRICS_FILE, {
         "kind": kind, "iteration": iteration, "seed": seed, "event": res.event,
         "n_captures": int(len(table)), "budget": int(ecfg.budget), "shortfall": int(ecfg.budget - len(table)),
         "n_requests": int(len(attempts)), "n_decisions": int(len(dec)),

@@ -9,14 +9,25 @@ from __future__ import annotations
 from pathlib import Path
 
 from splatrl.core.io import write_json
+from splatrl.core.stagefiles import METRICS_FILE
 from splatrl.stats.config import SweepConfig
-from splatrl.stats.sensitivity import markdown, plot, setting_inputs, study
+from splatrl.stats.sensitivity import markdown, setting_inputs, study
+
+SETTINGS_FILE = "settings.csv"
+COMPARISONS_FILE = "comparisons.csv"
+SEED_DIFFERENCES_FILE = "seed_differences.csv"
+CORRELATIONS_FILE = "correlations.csv"
+SENSITIVITY_MD = "sensitivity.md"
+FIGURE_FILE = "sensitivity.png"
+"""The figure (:func:`splatrl.plots.stats.plot_sensitivity`; a PDF beside it)."""
 
 
 def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     """Stage ``sensitivity_summary``. ``cfg["variant"]``: ``settings`` (name -> overlay), ``run``
     and ``seeds`` as planned; ``cfg["sweep"]``: the bootstrap settings; ``inputs``:
     ``table1_<name>_seed<s>`` and ``mechanism_<name>`` folders."""
+    from splatrl.plots.stats import plot_sensitivity
+
     scfg = SweepConfig.from_dict(cfg.get("sweep"))
     variant = cfg["variant"]
     tables, mechs = setting_inputs(inputs)
@@ -26,12 +37,12 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     settings_table, comps, diffs, corr = study(tables, mechs, variant["settings"], scfg.bootstrap_reps,
                                                scfg.confidence, scfg.bootstrap_seed, scfg.significance)  # fmt: skip
     out = Path(out)
-    settings_table.to_csv(out / "settings.csv", index=False, float_format="%.6g")
-    comps.to_csv(out / "comparisons.csv", index=False, float_format="%.6g")
-    diffs.to_csv(out / "seed_differences.csv", index=False, float_format="%.9g")
-    corr.to_csv(out / "correlations.csv", index=False, float_format="%.6g")
-    (out / "sensitivity.md").write_text(markdown(settings_table, comps, corr, list(variant["seeds"]),
-                                                 scfg.significance))  # fmt: skip
-    plot(settings_table, comps, diffs, out / "sensitivity.png")
-    write_json(out / "metrics.json", {"settings": list(variant["settings"]), "ran": sorted(tables),
-                                      "seeds": list(variant["seeds"])})  # fmt: skip
+    settings_table.to_csv(out / SETTINGS_FILE, index=False, float_format="%.6g")
+    comps.to_csv(out / COMPARISONS_FILE, index=False, float_format="%.6g")
+    diffs.to_csv(out / SEED_DIFFERENCES_FILE, index=False, float_format="%.9g")
+    corr.to_csv(out / CORRELATIONS_FILE, index=False, float_format="%.6g")
+    (out / SENSITIVITY_MD).write_text(markdown(settings_table, comps, corr, list(variant["seeds"]),
+                                               scfg.significance))  # fmt: skip
+    plot_sensitivity(settings_table, comps, diffs, out / FIGURE_FILE)
+    write_json(out / METRICS_FILE, {"settings": list(variant["settings"]), "ran": sorted(tables),
+                                    "seeds": list(variant["seeds"])})  # fmt: skip

@@ -11,23 +11,32 @@ Inputs: ``table1_seed<s>`` for every seed ``s`` of ``sweep.seeds`` (at least 2),
 * ``paired_differences.csv``: the per-seed values and differences behind each comparison;
 * ``seed_values.csv``: every seed's value of every (model, metric), long format;
 * ``summary.md``: the tables a reader can quote and one sentence per comparison;
-* ``sweep_summary.png`` / ``.pdf``: per-seed points with IQM and interval, per metric and model.
+* ``sweep_summary.png`` / ``.pdf``: per-seed points with IQM and interval, per metric and model
+  (:func:`splatrl.plots.stats.plot_sweep`).
 """
 
 from __future__ import annotations
 
-import math
 import re
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from splatrl.core.io import write_json
+from splatrl.core.stagefiles import METRICS_FILE, TABLE1_FILE
 from splatrl.stats.config import SweepConfig
 from splatrl.stats.seeds import (METRIC_LABELS, METRICS, fmt, read_seed_tables, smallest_wilcoxon_p, summarise,
                                  unmatched)
 
+SUMMARY_FILE = "summary.csv"
+COMPARISONS_FILE = "comparisons.csv"
+PAIRED_FILE = "paired_differences.csv"
+SEED_VALUES_FILE = "seed_values.csv"
+CAPTURE_COUNTS_FILE = "captures.csv"
+"""Captures per Table 1 row and seed (:func:`capture_counts`; not a capture set's ``captures.csv``)."""
+SUMMARY_MD = "summary.md"
+FIGURE_FILE = "sweep_summary.png"
+"""The figure (:func:`splatrl.plots.stats.plot_sweep`; a PDF beside it)."""
 ROLE_RE = re.compile(r"^table1_seed(\d+)$")
 
 
@@ -54,7 +63,7 @@ def capture_counts(folders: dict[int, Path]) -> pd.DataFrame:
     without captures (coarse, ground-truth floor) are left out."""
     cols = {}
     for seed, folder in sorted(folders.items()):
-        t = pd.read_csv(Path(folder) / "table1.csv").set_index("row")
+        t = pd.read_csv(Path(folder) / TABLE1_FILE).set_index("row")
         cols[seed] = t["captures"]
     counts = pd.DataFrame(cols)
     return counts[(counts.fillna(0) > 0).any(axis=1)]
@@ -150,72 +159,24 @@ def summary_markdown(models: pd.DataFrame, comps: pd.DataFrame, seeds: list[int]
     return "\n".join(lines)
 
 
-def plot_sweep(long: pd.DataFrame, models: pd.DataFrame, path: Path, confidence: float) -> None:
-    """``sweep_summary.png`` and ``.pdf``: one panel per metric; per model the seeds' values as
-    points (one colour per seed, the same in every panel) and the IQM with its bootstrap interval."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    metrics = [m for m in METRICS if m in set(models["metric"])]
-    rows = list(dict.fromkeys(long["row"]))
-    seeds = sorted(long["seed"].unique())
-    colours = plt.get_cmap("tab10")
-    ncol = 3
-    nrow = math.ceil(len(metrics) / ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4.6 * ncol, 3.3 * nrow), squeeze=False)
-    offsets = np.linspace(-0.18, 0.18, len(seeds)) if len(seeds) > 1 else np.zeros(1)
-    for ax, metric in zip(axes.flat, metrics):
-        sub = models[models["metric"] == metric].set_index("row")
-        shown = [r for r in rows if r in sub.index]
-        vals = long[long["metric"] == metric]
-        for i, row in enumerate(shown):
-            for j, s in enumerate(seeds):
-                v = vals[(vals["row"] == row) & (vals["seed"] == s)]["value"]
-                if len(v) and np.isfinite(v.iloc[0]):
-                    ax.plot(i + offsets[j], v.iloc[0], "o", ms=4, color=colours(j % 10), alpha=0.8,
-                            label=f"seed {s}" if i == 0 else None)  # fmt: skip
-            r = sub.loc[row]
-            if np.isfinite(r["iqm_ci_low"]):
-                ax.errorbar(i + 0.32, r["iqm"], yerr=[[r["iqm"] - r["iqm_ci_low"]], [r["iqm_ci_high"] - r["iqm"]]],
-                            fmt="D", color="black", ms=5, capsize=3, label="IQM, CI" if i == 0 else None)  # fmt: skip
-            else:
-                ax.plot(i + 0.32, r["iqm"], "D", color="black", ms=5)
-        lower = bool(sub["lower_is_better"].iloc[0])
-        ax.set_title(f"{METRIC_LABELS[metric]} ({'lower' if lower else 'higher'} is better)", fontsize=10)
-        ax.set_xticks(range(len(shown)))
-        ax.set_xticklabels([r.replace("_", "-") for r in shown], rotation=30, ha="right", fontsize=8)
-        ax.grid(axis="y", alpha=0.3)
-    for ax in list(axes.flat)[len(metrics):]:
-        ax.axis("off")
-    handles, labels = axes.flat[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
-    fig.suptitle(f"Table 1 over {len(seeds)} seeds: per-seed values (dots), IQM with {100 * confidence:g}% "
-                 "bootstrap interval (diamond)", fontsize=11)  # fmt: skip
-    fig.tight_layout(rect=(0, 0.05, 1, 0.96))
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    fig.savefig(path.with_suffix(".pdf"), metadata={"CreationDate": None})  # no timestamp: reruns give the same bytes
-    plt.close(fig)
-
-
 def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     """Stage ``sweep_summary`` (see the module docstring)."""
+    from splatrl.plots.stats import plot_sweep
+
     scfg = SweepConfig.from_dict(cfg.get("sweep"))
     folders, roles = seed_inputs(inputs)
     long = read_seed_tables(folders, roles)
     models, comps, paired = summarise(long, scfg.bootstrap_reps, scfg.confidence, scfg.bootstrap_seed,
                                       scfg.significance, scfg.primary_metric)  # fmt: skip
     out = Path(out)
-    long.to_csv(out / "seed_values.csv", index=False, float_format="%.9g")
-    models.to_csv(out / "summary.csv", index=False, float_format="%.6g")
-    comps.to_csv(out / "comparisons.csv", index=False, float_format="%.6g")
-    paired.to_csv(out / "paired_differences.csv", index=False, float_format="%.9g")
+    long.to_csv(out / SEED_VALUES_FILE, index=False, float_format="%.9g")
+    models.to_csv(out / SUMMARY_FILE, index=False, float_format="%.6g")
+    comps.to_csv(out / COMPARISONS_FILE, index=False, float_format="%.6g")
+    paired.to_csv(out / PAIRED_FILE, index=False, float_format="%.9g")
     seeds = sorted(folders)
     counts = capture_counts(folders)
-    counts.to_csv(out / "captures.csv", float_format="%.0f")
-    (out / "summary.md").write_text(summary_markdown(models, comps, seeds, scfg, counts, unmatched(long)))
-    plot_sweep(long, models, out / "sweep_summary.png", scfg.confidence)
-    write_json(out / "metrics.json", {"seeds": seeds, "n_seeds": len(seeds), "n_comparisons": int(len(comps)),
-                                      "smallest_wilcoxon_p": smallest_wilcoxon_p(len(seeds))})  # fmt: skip
+    counts.to_csv(out / CAPTURE_COUNTS_FILE, float_format="%.0f")
+    (out / SUMMARY_MD).write_text(summary_markdown(models, comps, seeds, scfg, counts, unmatched(long)))
+    plot_sweep(long, models, out / FIGURE_FILE, scfg.confidence)
+    write_json(out / METRICS_FILE, {"seeds": seeds, "n_seeds": len(seeds), "n_comparisons": int(len(comps)),
+                                    "smallest_wilcoxon_p": smallest_wilcoxon_p(len(seeds))})  # fmt: skip

@@ -14,8 +14,20 @@ from pathlib import Path
 import numpy as np
 
 from splatrl.core.io import write_json, write_timings
+from splatrl.core.stagefiles import METRICS_FILE, TABLE1_FILE
 from splatrl.design import CAPTURE_SOURCES, MODELS, rollout_roles, table1_models
 from splatrl.recon.table import ROWS, build_table1, ordering_check, shortfall_note, table1_markdown
+from splatrl.render.dataset import read_meta
+
+TABLE1_MD = "table1.md"
+"""Table 1 as Markdown with the paper's ordering check (the CSV is :data:`splatrl.core.stagefiles.TABLE1_FILE`)."""
+ORDERING_FILE = "ordering.json"
+"""Whether the paper's ordering of the rows holds, and the sentence saying so."""
+CAPTURE_SETS_FILE = "capture_sets.csv"
+"""Per capture set: :func:`splatrl.rl.captures.compare_capture_sets`'s summary."""
+CAPTURE_SETS_MD = "capture_sets.md"
+CAPTURE_OVERLAP_FILE = "capture_overlap.csv"
+"""Share of one capture set's captures within 15° of another's (rows and columns: the sets)."""
 
 GS_ROWS = {n: f"gs_{n}" for n, m in MODELS.items() if m.fig8}
 """Models drawn in Fig. 8 -> their GS input role."""
@@ -24,7 +36,7 @@ FIG8_ALPHA = 0.5  # GS depth pixels with accumulated opacity below this are draw
 
 
 def _read_json(folder: Path, role: str) -> dict:
-    path = Path(folder) / "metrics.json"
+    path = Path(folder) / METRICS_FILE
     if not path.exists():
         raise FileNotFoundError(f"{path} not found: inputs[{role!r}] = {folder} is not a finished stage folder")
     return json.loads(path.read_text())
@@ -35,13 +47,13 @@ def _rollout(folder: Path, role: str) -> tuple[int, float, int]:
     doc = _read_json(folder, role)
     for key in ("n_captures", "delta_v_used"):
         if key not in doc:
-            raise KeyError(f"{Path(folder) / 'metrics.json'} (inputs[{role!r}]) lacks {key!r}")
+            raise KeyError(f"{Path(folder) / METRICS_FILE} (inputs[{role!r}]) lacks {key!r}")
     n, dv = doc["n_captures"], doc["delta_v_used"]
     if isinstance(n, bool) or not isinstance(n, int) or n < 0:
-        raise ValueError(f"{Path(folder) / 'metrics.json'}: n_captures must be an integer >= 0, got {n!r}")
+        raise ValueError(f"{Path(folder) / METRICS_FILE}: n_captures must be an integer >= 0, got {n!r}")
     budget = doc.get("budget", n)
     if isinstance(budget, bool) or not isinstance(budget, int) or budget < 0:
-        raise ValueError(f"{Path(folder) / 'metrics.json'}: budget must be an integer >= 0, got {budget!r}")
+        raise ValueError(f"{Path(folder) / METRICS_FILE}: budget must be an integer >= 0, got {budget!r}")
     return n, float(dv), budget
 
 
@@ -84,8 +96,8 @@ def write_capture_comparison(inputs: dict[str, Path], meta: dict, out: Path) -> 
 
     summary, overlap = compare_capture_sets({k: inputs[r] for k, r in CAPTURE_SETS.items()}, meta["cone_axis"],
                                             float(meta["cone_half_angle_deg"]))  # fmt: skip
-    summary.to_csv(out / "capture_sets.csv", index=False, float_format="%.6g")
-    overlap.to_csv(out / "capture_overlap.csv", float_format="%.4g")
+    summary.to_csv(out / CAPTURE_SETS_FILE, index=False, float_format="%.6g")
+    overlap.to_csv(out / CAPTURE_OVERLAP_FILE, float_format="%.4g")
     cols = ["set", "n_captures", "n_forced", "in_cone_fraction", "mean_lit_fraction", "mean_brightness",
             "mean_wing_fraction", "mean_wing_lit_fraction", "mean_psnr_pre", "waypoints_final"]  # fmt: skip
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
@@ -95,7 +107,7 @@ def write_capture_comparison(inputs: dict[str, Path], meta: dict, out: Path) -> 
               "| | " + " | ".join(overlap.columns) + " |", "|" + "---|" * (len(overlap.columns) + 1)]
     for name, row in overlap.iterrows():
         lines.append(f"| {name} | " + " | ".join(f"{v:.2f}" for v in row) + " |")
-    (out / "capture_sets.md").write_text("\n".join(lines) + "\n")
+    (out / CAPTURE_SETS_MD).write_text("\n".join(lines) + "\n")
 
 
 def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
@@ -120,12 +132,12 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     for line in filter(None, [shortfall_note(table)]):
         print(f"warning: {line}", flush=True)
     out = Path(out)
-    table.to_csv(out / "table1.csv", index=False, float_format="%.6g")
-    (out / "table1.md").write_text(table1_markdown(table, note))
+    table.to_csv(out / TABLE1_FILE, index=False, float_format="%.6g")
+    (out / TABLE1_MD).write_text(table1_markdown(table, note))
 
     t0 = time.perf_counter()
     target = load_target(inputs["target"])
-    meta = json.loads((Path(inputs["dataset"]) / "meta.json").read_text())
+    meta = read_meta(inputs["dataset"])
     viewmats, Ks, titles = fig8_views(target, meta)
     w, h = int(meta["width"]), int(meta["height"])
     rows = {}
@@ -135,6 +147,6 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     rows["Ground truth"] = gt_depth_maps(target, viewmats, Ks, w, h)
     plot_fig8(rows, titles, out / "fig8_depth.png",
               suptitle="Fig. 8: expected depth (α ≥ 0.5) around the withheld panel")  # fmt: skip
-    write_json(out / "ordering.json", {"paper_ordering_holds": holds, "note": note})
+    write_json(out / ORDERING_FILE, {"paper_ordering_holds": holds, "note": note})
     write_capture_comparison(inputs, meta, out)
     write_timings(out, {"fig8_s": time.perf_counter() - t0, "stage_s": time.perf_counter() - t_start})

@@ -9,10 +9,12 @@ from pathlib import Path
 
 from splatrl.target.spacecraft import TargetConfig, build_target, save_target
 
+CONFIG_FILE = "config.json"  # the target settings it was built with
+
 
 def run(cfg: dict, inputs: dict, out: Path) -> None:
     """Stage ``target``: build the spacecraft from ``cfg["target"]`` and write it to ``out``."""
     tcfg = TargetConfig.from_dict(cfg["target"])
     target = build_target(tcfg)
     save_target(target, Path(out))
-    (Path(out) / "config.json").write_text(json.dumps(dataclasses.asdict(tcfg), indent=2))
+    (Path(out) / CONFIG_FILE).write_text(json.dumps(dataclasses.asdict(tcfg), indent=2))

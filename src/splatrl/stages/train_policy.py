@@ -18,8 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from splatrl.core.io import write_json, write_timings
+from splatrl.core.stagefiles import METRICS_FILE
 from splatrl.rl.config import PPOConfig
-from splatrl.rl.train import POLICY_FILE, evaluate, policy_env_factory, random_policy, reachable_waypoints, save_policy, train_policy
+from splatrl.rl.train import POLICY_CURVE_FILE, POLICY_FILE, evaluate, policy_env_factory, random_policy, reachable_waypoints, save_policy, train_policy
 
 KINDS = ("splatrl", "coverage")
 
@@ -43,7 +44,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path, scratch: Path | None = No
     model, curve, wall = train_policy(make_env, pcfg, seed, tensorboard_dir=out / "tensorboard", init_from=init,
                                       checkpoint_dir=scratch)
     save_policy(model, out / POLICY_FILE)
-    curve.drop(columns=["wall_s"]).to_csv(out / "train_curve.csv", index=False, float_format="%.6g")
+    curve.drop(columns=["wall_s"]).to_csv(out / POLICY_CURVE_FILE, index=False, float_format="%.6g")
     env = make_env()
     doc = {
         "kind": kind, "iteration": cfg["variant"].get("iteration", 1), "seed": seed,
@@ -56,6 +57,6 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path, scratch: Path | None = No
     if kind == "coverage":
         doc["waypoints_initial"] = float(np.mean(env.initial_inspected))
         doc["waypoints_reachable"] = float(np.mean(reachable_waypoints(cfg) | env.initial_inspected))
-    write_json(out / "metrics.json", doc)
+    write_json(out / METRICS_FILE, doc)
     write_timings(out, {"train_s": wall, "env_steps_per_s": pcfg.total_timesteps / wall})
     plot_training_curve(curve, out / "train_curve.png", title=f"{kind}{' (' + doc['reward'] + ' reward)' if 'reward' in doc else ''} policy (iteration {doc['iteration']})")

@@ -37,6 +37,8 @@ from splatrl.render.camera import fibonacci_sphere, look_at
 from splatrl.render.dataset import sun_contexts
 from splatrl.render.raytrace import GroundTruthRenderer
 
+PAIRS_FILE = "pairs.csv"
+"""A ``mechanism`` stage folder's pair table (:data:`PAIR_COLUMNS`, :func:`pair_table`)."""
 PAIR_COLUMNS = ["context", "true_anomaly", "view", "view_x", "view_y", "view_z", "sun_x", "sun_y", "sun_z",
                 "in_cone", "target_px", "wing_lit_share", "wing_lit", "admitted"]  # fmt: skip
 

@@ -35,10 +35,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from splatrl.core.stagefiles import TABLE1_FILE
 from splatrl.design import comparisons, reference_comparisons
-
-TABLE_FILE = "table1.csv"
-"""The per-seed input: the ``table1`` stage's table (columns ``row``, ``method`` and the metrics)."""
 
 LOWER_IS_BETTER = {
     # table1.csv column -> True when a lower value is better
@@ -82,7 +80,7 @@ def read_seed_tables(tables: dict[int, Path], roles: dict[int, str] | None = Non
     records, rows_of = [], {}
     for seed in sorted(tables):
         path = Path(tables[seed])
-        path = path / TABLE_FILE if path.is_dir() else path
+        path = path / TABLE1_FILE if path.is_dir() else path
         if not path.is_file():
             raise FileNotFoundError(f"{path} not found: input {roles[seed]!r} is not a finished table1 stage folder")
         table = pd.read_csv(path)

@@ -9,6 +9,7 @@ correlation (``scipy.stats.spearmanr``) between the mechanism number and Splat-R
 computed where at least 3 settings ran. The paper's explanation predicts a negative correlation:
 the less of the useful (lit withheld-wing) geometry the coverage rule admits, the larger Splat-RL's
 advantage. Advantage is signed so that positive favours Splat-RL whatever the metric's direction.
+:func:`splatrl.plots.stats.plot_sensitivity` draws the study.
 """
 
 from __future__ import annotations
@@ -21,10 +22,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from splatrl.core.stagefiles import MECHANISM_FILE
 from splatrl.design import COMPARISON_ORDER
 from splatrl.stats.seeds import LOWER_IS_BETTER, METRIC_LABELS, fmt, read_seed_tables, summarise
 
-MECHANISM_FILE = "mechanism.json"
 KEY_METRICS = ("wing_chamfer", "psnr_in_cone", "wing_completeness", "chamfer")
 """Metrics the summary table and figure show (every metric is in the CSV)."""
 MECH_KEYS = ("mechanism", "mechanism_in_cone", "precision", "wing_lit_share_of_pairs", "admitted_share")
@@ -181,55 +182,3 @@ def markdown(settings_table: pd.DataFrame, comparisons: pd.DataFrame, corr: pd.D
                 lines.append(f"- {METRIC_LABELS.get(r.metric, r.metric)}: {r.n_settings} setting(s) ran with a "
                              "varying mechanism number; a rank correlation needs at least 3.")  # fmt: skip
     return "\n".join(lines) + "\n"
-
-
-def plot(settings_table: pd.DataFrame, comparisons: pd.DataFrame, seed_diffs: pd.DataFrame, path: Path) -> None:
-    """``sensitivity.png``/``.pdf``: left, the mechanism number of every setting (bar per setting,
-    all vs in-cone); right, per key metric, Splat-RL's advantage (mean and interval, per-seed dots)
-    against the mechanism number for the settings that ran."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig = plt.figure(figsize=(15, 6.5), layout="constrained")
-    grid = fig.add_gridspec(2, 3, width_ratios=[1.3, 1, 1])
-    ax = fig.add_subplot(grid[:, 0])
-    y = np.arange(len(settings_table))
-    h = 0.27
-    ax.barh(y - h, settings_table["mechanism"], height=h, label="P(admitted | wing lit), all views", color="tab:blue")
-    ax.barh(y, settings_table["mechanism_in_cone"], height=h, label="the same, views in the withheld cone",
-            color="tab:orange")  # fmt: skip
-    ax.barh(y + h, settings_table["precision"], height=h, label="P(wing lit | admitted)", color="0.6")
-    ax.set_yticks(y, [f"{n}{'' if ran else ' (not run)'}" for n, ran in zip(settings_table["setting"],
-                                                                             settings_table["ran"])])  # fmt: skip
-    ax.invert_yaxis()
-    ax.set_xlim(0, 1)
-    ax.set_xlabel("share of (view, Sun) pairs")
-    ax.set_title("Mechanism number per setting (geometry only)")
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=2, fontsize=8, frameon=False)
-    prim = (comparisons[(comparisons["a"] == PRIMARY[0]) & (comparisons["b"] == PRIMARY[1])]
-            if not comparisons.empty else comparisons)  # fmt: skip
-    for i, metric in enumerate(KEY_METRICS):
-        a = fig.add_subplot(grid[i // 2, 1 + i % 2])
-        a.axhline(0.0, color="0.6", lw=0.8)
-        if not prim.empty:
-            g = prim[prim["metric"] == metric]
-            d = seed_diffs[seed_diffs["metric"] == metric]
-            a.scatter(d["mechanism"], d["advantage"], s=10, color="0.5", alpha=0.6, label="per seed")
-            a.errorbar(g["mechanism"], g["advantage"], yerr=[g["advantage"] - g["advantage_ci_low"],
-                       g["advantage_ci_high"] - g["advantage"]], fmt="o", color="tab:red", capsize=3,
-                       label="mean, Student-t interval")  # fmt: skip
-            for r in g.itertuples():
-                a.annotate(r.setting, (r.mechanism, r.advantage), fontsize=7, xytext=(4, 3), textcoords="offset points")
-        else:
-            a.text(0.5, 0.5, "no setting ran", ha="center", va="center", transform=a.transAxes)
-        a.set_xlabel("mechanism number")
-        a.set_ylabel(f"advantage, {METRIC_LABELS[metric]}")
-        a.set_title(f"Splat-RL-31 vs coverage-31: {METRIC_LABELS[metric]}", fontsize=9)
-        if i == 0 and not prim.empty:
-            a.legend(fontsize=7)
-    fig.suptitle("Sensitivity study: where Splat-RL's advantage holds (positive = Splat-RL better)")
-    fig.savefig(path, dpi=120)
-    fig.savefig(Path(path).with_suffix(".pdf"), metadata={"CreationDate": None})
-    plt.close(fig)

@@ -171,6 +171,15 @@ def build_target(cfg: TargetConfig = TargetConfig()) -> Target:
     )
 
 
+TARGET_FILE = "target.json"
+"""A target folder's record: part labels, radius, span D, wing axis (read by :func:`load_target`)."""
+TARGET_MESH_FILE = "mesh.ply"
+"""A target folder's triangle mesh (with per-face colours)."""
+TARGET_GLB_FILE = "mesh.glb"  # the same mesh as glTF, for viewers
+FACES_FILE = "faces.npz"
+"""A target folder's per-face labels, albedo and specular weights."""
+
+
 def save_target(target: Target, out: Path) -> None:
     """Write ``mesh.ply`` (with per-face colours), ``mesh.glb``, ``faces.npz`` and ``target.json``."""
     out = Path(out)
@@ -178,9 +187,9 @@ def save_target(target: Target, out: Path) -> None:
     mesh.visual.face_colors = np.concatenate(
         [np.clip(target.albedo * 255, 0, 255).astype(np.uint8), np.full((len(mesh.faces), 1), 255, np.uint8)], axis=1
     )
-    mesh.export(out / "mesh.ply")
-    mesh.export(out / "mesh.glb")
-    np.savez(out / "faces.npz", face_labels=target.face_labels, albedo=target.albedo, specular=target.specular)
+    mesh.export(out / TARGET_MESH_FILE)
+    mesh.export(out / TARGET_GLB_FILE)
+    np.savez(out / FACES_FILE, face_labels=target.face_labels, albedo=target.albedo, specular=target.specular)
     meta = {
         "label_names": target.label_names,
         "radius": target.radius,
@@ -195,7 +204,7 @@ def save_target(target: Target, out: Path) -> None:
         },
         "bounds_m": target.mesh.bounds.tolist(),
     }
-    (out / "target.json").write_text(json.dumps(meta, indent=2))
+    (out / TARGET_FILE).write_text(json.dumps(meta, indent=2))
 
 
 def load_target(target_dir: Path) -> Target:
@@ -203,9 +212,9 @@ def load_target(target_dir: Path) -> Target:
     import zipfile
 
     target_dir = Path(target_dir)
-    meta = read_stage_json(target_dir / "target.json", "the target record (JSON with label_names, radius, span, "
+    meta = read_stage_json(target_dir / TARGET_FILE, "the target record (JSON with label_names, radius, span, "
                            "wing_axis_vector)", ("label_names", "radius", "span", "wing_axis_vector"))
-    mesh_path, faces_path = target_dir / "mesh.ply", target_dir / "faces.npz"
+    mesh_path, faces_path = target_dir / TARGET_MESH_FILE, target_dir / FACES_FILE
     try:
         mesh = trimesh.load(mesh_path, process=False, force="mesh")
     except Exception as e:  # trimesh raises many types for a damaged PLY
