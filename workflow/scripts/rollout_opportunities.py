@@ -17,12 +17,15 @@ from pathlib import Path
 
 import pandas as pd
 
+from splatrl.core.stagefiles import METRICS_FILE, STAGE_FILE
 from splatrl.env.inspection import make_inspection_env
+from splatrl.rl.captures import CAPTURES_FILE
 from splatrl.rl.opportunities import capture_opportunities
+from splatrl.rl.rollouts import DECISIONS_FILE
 
 
 def _stage(results: Path, ref: str) -> dict:
-    return json.loads((results / ref / "stage.json").read_text())
+    return json.loads((results / ref / STAGE_FILE).read_text())
 
 
 def perturb_ulp(results: Path, rollout: dict) -> int:
@@ -35,18 +38,18 @@ def perturb_ulp(results: Path, rollout: dict) -> int:
 
 def rows(results: Path, short_only: bool = False):
     for folder in sorted((results / "rollout").glob("[0-9a-f]*")):
-        if not (folder / "stage.json").is_file():
+        if not (folder / STAGE_FILE).is_file():
             continue
-        st = json.loads((folder / "stage.json").read_text())
-        m = json.loads((folder / "metrics.json").read_text())
+        st = json.loads((folder / STAGE_FILE).read_text())
+        m = json.loads((folder / METRICS_FILE).read_text())
         if short_only and m["n_captures"] >= m["budget"]:
             continue
         cfg, variant = st["cfg"], st["cfg"].get("variant") or {}
         env = make_inspection_env(cfg, "splatrl" if variant.get("kind") == "splatrl" else "coverage")
         prior = None
         if "previous" in st["inputs"]:
-            prior = pd.read_csv(results / st["inputs"]["previous"] / "captures.csv")[["view_x", "view_y", "view_z"]].to_numpy()
-        opp = capture_opportunities(env, pd.read_csv(folder / "decisions.csv"), pd.read_csv(folder / "captures.csv"), prior)
+            prior = pd.read_csv(results / st["inputs"]["previous"] / CAPTURES_FILE)[["view_x", "view_y", "view_z"]].to_numpy()
+        opp = capture_opportunities(env, pd.read_csv(folder / DECISIONS_FILE), pd.read_csv(folder / CAPTURES_FILE), prior)
         yield {"folder": folder.name, "kind": variant.get("kind"), "iteration": variant.get("iteration"),
                "reward": variant.get("reward", "psnr"), "seed": cfg.get("seed"), "perturb_ulp": perturb_ulp(results, st),
                "captures": m["n_captures"], "budget": m["budget"], "event": m["event"], **opp}  # fmt: skip
