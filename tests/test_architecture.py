@@ -84,10 +84,20 @@ def test_the_package_graph_has_no_cycle():
 
 
 def test_every_stage_lives_in_its_own_module():
+    """Each registered stage's ``run(cfg, inputs, out)`` is defined in its own module of stages/
+    (not imported from elsewhere), and every module of stages/ that defines a ``run`` is a
+    registered stage (the rest, such as gs_outputs, are helpers of stages)."""
+    import importlib
+    import inspect
+
     for name, stage in STAGES.items():
-        assert stage.module == f"splatrl.stages.{name}"
-        assert (ROOT / "stages" / f"{name}.py").is_file(), name
-        assert callable(stage.func)
+        func = stage.func
+        assert func.__module__ == f"splatrl.stages.{name}", (name, func.__module__)
+        assert Path(inspect.getsourcefile(func)) == ROOT / "stages" / f"{name}.py", name
+        assert list(inspect.signature(func).parameters)[:3] == ["cfg", "inputs", "out"], name
+    with_run = {f.stem for f in (ROOT / "stages").glob("*.py") if f.stem != "__init__"
+                and "run" in vars(importlib.import_module(f"splatrl.stages.{f.stem}"))}
+    assert with_run == set(STAGES), f"stage modules not registered: {with_run - set(STAGES)}"
 
 
 def rel_sources(stage: str) -> set[str]:

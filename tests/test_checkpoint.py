@@ -5,12 +5,12 @@ from its scratch folder on rerun, and the scratch folder goes once the job is co
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -97,6 +97,7 @@ def test_gs_mismatching_checkpoint_is_ignored(views, tmp_path, capsys):
     _assert_same_model(ref, model)
 
 
+@pytest.mark.slow
 def test_ppo_resumed_run_equals_uninterrupted(tmp_path, monkeypatch, capsys):
     """PPO on the Splat-RL env (synthetic reward map) stopped after its checkpoint at 2048 of
     4096 timesteps and rerun: identical final weights (bit for bit) and training curve."""
@@ -147,31 +148,40 @@ def test_ppo_mismatching_checkpoint_is_ignored(tmp_path, capsys):
     assert "ignoring checkpoint" in out and "resumed" not in out
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="needs SIGKILL")
 def test_killed_coarse_gs_job_resumes_from_its_scratch_folder(tmp_path, repo_root):
     """``splatrl coarse_gs`` (tiny config: 150 iterations, a checkpoint every 50) SIGKILLed once a
     checkpoint exists: the rerun says it resumed and from which iteration, completes, and leaves
-    no scratch folder; the key is the same as without the kill (scratch is not in it)."""
+    no scratch folder; the key is the same as without the kill (scratch is not in it). The kill
+    waits on the checkpoint file (written atomically), not on a guessed duration."""
+    from process_helpers import SAFETY_S, wait_until
+
+    from splatrl.core.stagefiles import verify_stage_folder
+    from splatrl.gs.model import GaussianModel
+
     results = tmp_path / "results"
     args = [sys.executable, "-m", "splatrl.cli", "coarse_gs", "--configfile", str(repo_root / "config" / "tiny.yaml"),
             "--results", str(results)]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    subprocess.run([*args[:3], "dataset", *args[4:]], check=True, cwd=repo_root, env=env, capture_output=True)
+    subprocess.run([*args[:3], "dataset", *args[4:]], check=True, cwd=repo_root, env=env, capture_output=True,
+                   timeout=SAFETY_S)
     proc = subprocess.Popen(args, cwd=repo_root, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        deadline = time.monotonic() + 120
-        while not list((results / "coarse_gs").glob(f"{SCRATCH_PREFIX}*/{gs_train.CHECKPOINT_FILE}")):
-            assert proc.poll() is None, "coarse_gs ended before its first checkpoint"
-            assert time.monotonic() < deadline, "no checkpoint within 120 s"
-            time.sleep(0.05)
+        wait_until(lambda: list((results / "coarse_gs").glob(f"{SCRATCH_PREFIX}*/{gs_train.CHECKPOINT_FILE}")),
+                   "coarse_gs's first checkpoint", proc)
     finally:
         proc.send_signal(signal.SIGKILL)
-        proc.wait()
+        proc.wait(timeout=SAFETY_S)
+    assert proc.returncode == -signal.SIGKILL  # killed mid-training, not ended on its own
     scratch = next((results / "coarse_gs").glob(f"{SCRATCH_PREFIX}*"))
-    done = subprocess.run(args, cwd=repo_root, env=env, capture_output=True, text=True)
+    done = subprocess.run(args, cwd=repo_root, env=env, capture_output=True, text=True, timeout=SAFETY_S)
     assert done.returncode == 0, done.stderr[-2000:]
     m = re.search(r"resumed from checkpoint .* at iteration (\d+) of 150", done.stdout + done.stderr)
     assert m and int(m.group(1)) % 50 == 0 and 50 <= int(m.group(1)) < 150, done.stdout[-2000:]
     out = Path(done.stdout.strip().splitlines()[-1])
-    assert (out / "model.pt").is_file() and scratch_path(out) == scratch and not scratch.exists()
+    assert scratch_path(out) == scratch and not scratch.exists()
+    assert verify_stage_folder(out)["stage"] == "coarse_gs"
+    n = json.loads((out / "metrics.json").read_text())["n_gaussians"]
+    assert GaussianModel.load(out / "model.pt").num_gaussians == n > 0
     assert not list((results / "coarse_gs").glob(".tmp-*"))

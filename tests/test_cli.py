@@ -44,22 +44,27 @@ def test_every_job_of_every_multi_job_stage_is_selectable(default_plan):
         select_jobs(default_plan, "refine", "splatrl_99")
 
 
-def test_the_cli_lists_a_job_and_its_upstream_jobs(default_plan):
+def test_the_cli_lists_a_job_and_its_upstream_jobs(default_plan, capsys, monkeypatch):
     """``-n`` prints the job and every upstream job in dependency order (one line each), for one
-    variant of each multi-job stage."""
+    variant of each multi-job stage (``splatrl.cli.main`` in this process, from the repository
+    root as the command runs; the slow test below runs the command itself)."""
+    from splatrl.cli import main
+
+    monkeypatch.chdir(ROOT)
     for stage, variant in (("refine", "splatrl_62"), ("rollout", "splatrl_2"), ("train_policy", "coverage"),
                            ("control", "oracle"), ("mesh", "gt_floor"), ("metrics", "random_31"),
                            ("psnr_grid", "splatrl_31"), ("reward_model", "splatrl_31")):
-        p = _cli(stage, "--variant", variant, "-n", "--results", "/nonexistent")
-        assert p.returncode == 0, p.stderr
+        assert main([stage, "--variant", variant, "-n", "--results", "/nonexistent"]) == 0
+        out = capsys.readouterr()
         job = default_plan[f"{stage}_{variant}"]
-        lines = p.stdout.strip().splitlines()
+        lines = out.out.strip().splitlines()
         assert [ln.split()[1] for ln in lines] == [j.key for j in ordered(job)]
         assert lines[-1].split()[0] == f"{stage}_{variant}" and all(ln.endswith("[missing]") for ln in lines)
-    p = _cli("refine", "--variant", "nope", "-n")
-    assert p.returncode == 2 and "refine_coverage_31" in p.stderr
+    assert main(["refine", "--variant", "nope", "-n"]) == 2
+    assert "refine_coverage_31" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 @pytest.mark.e2e
 def test_one_job_of_a_multi_job_stage_runs_from_the_cli(tiny_run, tmp_path):
     """``splatrl metrics --variant gt_floor`` in a results root holding only its upstream folders

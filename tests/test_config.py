@@ -92,7 +92,6 @@ def test_schema_and_typed_configs_agree(base_config):
         fields = {f.name for f in dataclasses.fields(cls)}
         assert section in props, f"typed section {cls.__name__} has no schema section {section!r}"
         assert set(props[section]["properties"]) == fields, section
-        assert set(props[section]["required"]) == fields, section
         from_dict(cls, base_config[section], section)
         cls()  # the paper defaults are valid values
 
@@ -124,7 +123,8 @@ def test_typed_sections_state_no_checks_of_their_own():
 
 
 def test_every_section_and_key_is_required(base_config):
-    """``required`` is derived from ``properties``: dropping any section or key fails by name."""
+    """Dropping any one section or key of the schema from the default config fails validation,
+    naming it (the check of the schema's ``required``)."""
     from splatrl.config import schema
 
     for section, node in schema()["properties"].items():
@@ -186,9 +186,6 @@ INVALID = {
 @pytest.mark.parametrize("kind", sorted(INVALID))
 def test_invalid_kind_is_named(base_config, kind):
     override, key, words = INVALID[kind]
-    section = key.split(".")[0]
-    if kind != "unknown_section_lists_sections" and section not in base_config:
-        pytest.skip(f"section {section!r} is not in config/config.yaml yet")
     with pytest.raises(ConfigError) as e:
         validate(deep_update(base_config, override))
     msg = str(e.value)

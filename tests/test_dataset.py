@@ -104,6 +104,6 @@ def test_dataset_stage_writes_images_and_cameras(tmp_path):
     np.testing.assert_array_equal(ecl, v.eclipse)
     both = concat_views(v, e)
     assert len(both) == len(v) + len(e)
-    assert_figure(tmp_path / "d" / "fig2_orbit_contexts.png")
+    assert_figure(tmp_path / "d" / "fig2_orbit_contexts.png", pdf=False)
     with pytest.raises(ValueError, match="split"):
         load_views(tmp_path / "d", "test")

@@ -9,6 +9,8 @@ import sys
 import textwrap
 from pathlib import Path
 
+import pytest
+
 import splatrl
 from splatrl.design import CAPTURE_SOURCES, MODELS, comparisons, figure_roles, table1_roles
 
@@ -57,11 +59,22 @@ def test_the_table_gives_todays_experiment():
     assert "metrics_oracle_31" not in table1_roles() and "metrics_gt_floor" in table1_roles()
 
 
-def test_a_model_added_as_one_row_reaches_every_consumer(tmp_path):
-    copy = tmp_path / "splatrl"
+@pytest.fixture(scope="module")
+def dummy_row(tmp_path_factory) -> Path:
+    """A copy of the package whose design.py holds one more row (and nothing else edited); the
+    folder to put on PYTHONPATH."""
+    root = tmp_path_factory.mktemp("dummy_row")
+    copy = root / "splatrl"
     shutil.copytree(PKG, copy, ignore=shutil.ignore_patterns("__pycache__"))
     (copy / "design.py").write_text((copy / "design.py").read_text() + DUMMY)
-    env = {**os.environ, "PYTHONPATH": str(tmp_path)}
+    return root
+
+
+@pytest.mark.slow
+def test_a_model_added_as_one_row_reaches_every_consumer(dummy_row):
+    """The plan, Table 1, the figures, the sweep's comparisons and the labels of a package copy with
+    one more row, read in a fresh interpreter (slow: it imports the copy and plans from scratch)."""
+    env = {**os.environ, "PYTHONPATH": str(dummy_row)}
     p = subprocess.run([sys.executable, "-c", PROBE], cwd=ROOT, env=env, capture_output=True, text=True)
     assert p.returncode == 0, p.stderr[-3000:]
     got = json.loads(p.stdout)
@@ -74,7 +87,12 @@ def test_a_model_added_as_one_row_reaches_every_consumer(tmp_path):
     assert got["gs_rows"]["mixed_62"] == "gs_mixed_62" and got["fig8"]["mixed_62"] == "Mixed (62)"
     assert got["grid_roles"]["mixed_62"] == "psnr_grid_mixed_62"
     assert got["captures"]["mixed_62"] == [62, 2.0, 62] and got["captures"]["splatrl_62"] == [60, 1.5, 62]
-    # and Snakemake schedules its jobs from the plan, with no rule edited
+
+
+@pytest.mark.slow
+def test_snakemake_schedules_the_added_row_with_no_rule_edited(dummy_row, tmp_path):
+    """A dry run of the whole default DAG (slow): Snakemake schedules the row's jobs from the plan."""
+    env = {**os.environ, "PYTHONPATH": str(dummy_row)}
     wd = tmp_path / "wd"
     shutil.copytree(ROOT / "config", wd / "config")
     d = subprocess.run([sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(wd), "-n",

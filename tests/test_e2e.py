@@ -10,11 +10,12 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import yaml
+from PIL import Image
 from conftest import assert_figure
 from e2e_helpers import new_workdir, scheduled, snakemake
 
 ROOT = Path(__file__).resolve().parents[1]
-pytestmark = pytest.mark.e2e
+pytestmark = [pytest.mark.slow, pytest.mark.e2e]
 TINY = yaml.safe_load((ROOT / "config" / "tiny.yaml").read_text())
 BUDGET = TINY["env"]["budget"]
 
@@ -64,7 +65,10 @@ def test_rollouts_hold_the_budget_of_real_captures(tiny_run):
     for folder in [*(tiny_run / "results" / "rollout").iterdir(), *(tiny_run / "results" / "control").iterdir()]:
         caps = pd.read_csv(folder / "captures.csv")
         assert len(caps) == BUDGET
-        assert all((folder / p).is_file() for p in caps["image"])
+        size = (TINY["dataset"]["width"], TINY["dataset"]["height"])
+        for p in caps["image"]:  # each capture an RGB image of the dataset's size
+            with Image.open(folder / p) as img:
+                assert (img.mode, img.size) == ("RGB", size), (folder / p, img.mode, img.size)
         frames = json.loads((folder / "transforms_train.json").read_text())["frames"]
         assert len(frames) == BUDGET
         assert caps["psnr_pre"].between(5, 101).all() and caps["lit_fraction"].between(0, 1).all()
@@ -82,8 +86,7 @@ def test_table1_has_every_row_and_column(tiny_run):
     sets = pd.read_csv(paper / "capture_sets.csv")
     assert "splatrl-geo" in set(sets["set"])
     for fig in ("fig3_coverage", "fig4_splatrl_1", "fig4b_splatrl_geo", "fig5_splatrl_2", "fig6_illumination", "fig7_psnr_change", "fig8_depth"):
-        assert_figure(paper / f"{fig}.png", 600, 400)
-        assert (paper / f"{fig}.pdf").is_file(), fig
+        assert_figure(paper / f"{fig}.png", 600, 400, pdf=True)
 
 
 def test_a_late_value_reruns_only_what_reads_it(tiny_run):

@@ -11,20 +11,28 @@ import pytest
 
 from rollout_fixture import N_VIEWS, write_figure_inputs
 from splatrl.stages.figures import run
-from conftest import assert_figure
+from conftest import assert_figure, no_figure_files
 
 FIGURES = ("fig3_coverage", "fig4_splatrl_1", "fig4b_splatrl_geo", "fig5_splatrl_2", "fig6_illumination", "fig7_psnr_change",
            "fig7_psnr_change_contexts")  # fmt: skip
 
 
-@pytest.fixture(scope="module")
-def figures_run(tmp_path_factory):
-    root = tmp_path_factory.mktemp("figures")
+CFG = {"env": {"r_inspect_m": 250.0}, "coverage": {"view_angle_deg": 30.0, "sun_angle_deg": 60.0}}
+
+
+def _run_figures(root):
     roles = write_figure_inputs(root / "in")
     out = root / "out"
     out.mkdir()
-    run({"env": {"r_inspect_m": 250.0}, "coverage": {"view_angle_deg": 30.0, "sun_angle_deg": 60.0}}, roles, out)
+    run(CFG, roles, out)
     return roles, out, json.loads((out / "figures.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def figures_run(tmp_path_factory):
+    """The stage on the synthetic folders, figures not written (the numbers tests read figures.json)."""
+    with no_figure_files():
+        return _run_figures(tmp_path_factory.mktemp("figures"))
 
 
 def _psnr_matrix(folder):
@@ -34,13 +42,12 @@ def _psnr_matrix(folder):
     return t["psnr"].to_numpy().reshape(-1, N_VIEWS), t[t["context"] == t["context"].iloc[0]]["view_z"].to_numpy()
 
 
-def test_figure_files_exist(figures_run):
-    _, out, doc = figures_run
+@pytest.mark.slow
+def test_every_figure_is_a_png_and_a_one_page_pdf(tmp_path):
+    _, out, doc = _run_figures(tmp_path)
     for stem in FIGURES:
-        for ext in ("png", "pdf"):
-            if ext == "png":
-                assert_figure(out / f"{stem}.png")
-            assert f"{stem}.{ext}" in doc["files"]
+        assert_figure(out / f"{stem}.png", pdf=True)
+    assert sorted(doc["files"]) == sorted(f"{stem}.{ext}" for stem in FIGURES for ext in ("png", "pdf"))
 
 
 def test_psnr_change_numbers(figures_run):

@@ -114,9 +114,15 @@ def test_coarse_gs_stage_writes_its_outputs(tmp_path):
     run_coarse_gs({"gs": gs, "seed": 0}, {"dataset": tmp_path / "d", "target": tmp_path / "t"}, tmp_path / "gs")
     out = tmp_path / "gs"
     metrics = json.loads((out / "metrics.json").read_text())
-    for key in ("psnr_eval_lit", "psnr_in_cone", "psnr_out_cone", "psnr_pooled_eval_lit", "iterations",
-                "n_gaussians"):
-        assert key in metrics, key
+    # the lit evaluation views (2 per lit Sun context), split by the withheld cone: the mean PSNR
+    # of all of them is the views-weighted mean of the two groups', the pooled one lies between
+    meta = json.loads((tmp_path / "d" / "meta.json").read_text())
+    n_in, n_out = metrics["n_in_cone"], metrics["n_out_cone"]
+    assert metrics["n_eval_lit"] == n_in + n_out == 2 * sum(not c["eclipse"] for c in meta["sun_contexts"])
+    assert metrics["psnr_eval_lit"] == pytest.approx((n_in * metrics["psnr_in_cone"] + n_out * metrics["psnr_out_cone"])
+                                                     / (n_in + n_out))  # fmt: skip
+    pooled = sorted((metrics["psnr_pooled_in_cone"], metrics["psnr_pooled_out_cone"]))
+    assert pooled[0] - 1e-9 <= metrics["psnr_pooled_eval_lit"] <= pooled[1] + 1e-9
     timings = json.loads((out / "timings.json").read_text())  # times live apart from the results
     assert {"train_time_s", "wall_time_s", "train_curve_elapsed_s"} <= set(timings)
     assert "elapsed_s" not in pd.read_csv(out / "train_curve.csv").columns
@@ -125,7 +131,7 @@ def test_coarse_gs_stage_writes_its_outputs(tmp_path):
     assert GaussianModel.load(out / "model.pt").num_gaussians == metrics["n_gaussians"]
     assert PlyData.read(str(out / "point_cloud.ply"))["vertex"].count == metrics["n_gaussians"]
     assert len(pd.read_csv(out / "train_curve.csv")) == 2
-    assert_figure(out / "depth_eval.png")
+    assert_figure(out / "depth_eval.png", pdf=False)
     with pytest.raises(ValueError, match="seed"):
         run_coarse_gs({"gs": gs, "seed": "zero"}, {"dataset": tmp_path / "d"}, tmp_path / "gs")
 

@@ -116,11 +116,6 @@ def test_missing_input_is_a_clear_error(tmp_path, base_config):
         run_spec(spec)
 
 
-def test_every_stage_names_an_importable_function():
-    for s in STAGES.values():
-        assert callable(s.func), s.name
-
-
 def test_plan_of_a_config_without_a_read_key_is_a_config_error(base_config):
     """A stage reading a key the config lacks fails with ConfigError naming it (not a KeyError)."""
     from splatrl.config import ConfigError

@@ -6,7 +6,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from PIL import Image
+import trimesh
+from conftest import assert_figure, no_figure_files
 
 from splatrl.recon.table import COLUMNS, PAPER_TABLE1, ROWS
 
@@ -53,16 +54,24 @@ def meshed(folders):
     return out
 
 
-def test_mesh_stage_outputs(meshed):
+def test_mesh_stage_outputs(meshed, target):
     for name, source in (("floor", "ground_truth"), ("gsmesh", "gs")):
         o = meshed[name]
         m = json.loads((o / "metrics.json").read_text())
         assert m["source"] == source and m["n_views"] == 16 and m["n_triangles"] > 1000
         assert m["voxel_size_m"] == pytest.approx(0.01 * 1.78, rel=1e-3)
-        assert (o / "mesh.ply").exists() and (o / "fused_depth.pdf").exists()
+        # mesh.ply is the mesh metrics.json describes, and it spans the target's bounding box: the
+        # floor's within 2 voxels, the GS model's (blobs of 1.2 cm Gaussians) within 2 TSDF bands
+        ply = trimesh.load(o / "mesh.ply", process=False)
+        assert (len(ply.vertices), len(ply.faces)) == (m["n_vertices"], m["n_triangles"])
+        assert ply.area == pytest.approx(m["surface_area_m2"], rel=1e-6)
+        lo, hi = target.mesh.bounds
+        margin = 2 * (m["voxel_size_m"] if source == "ground_truth" else m["truncation_m"])
+        assert (ply.bounds[0] >= lo - margin).all() and (ply.bounds[1] <= hi + margin).all(), (ply.bounds, lo, hi)
+        assert (ply.extents > 0.9 * (hi - lo)).all()
         assert "fuse_s" in json.loads((o / "timings.json").read_text())
         assert "fuse_s" not in m
-        assert Image.open(o / "fused_depth.png").size[0] > 400
+        assert_figure(o / "fused_depth.png", 400, pdf=True)
     assert json.loads((meshed["gsmesh"] / "metrics.json").read_text())["depth_mode"] == "median"
 
 
@@ -76,12 +85,12 @@ def test_metrics_stage_scores_floor_and_gs_mesh(folders, meshed):
         inputs = {"mesh": meshed[name], "target": folders / "target", "dataset": folders / "dataset", **extra}
         metrics.run({"metrics": METRICS_CFG, "seed": 0}, inputs, o)
         docs[name] = json.loads((o / "metrics.json").read_text())
-        assert Image.open(o / "mesh_distance.png").size[0] > 600
-        assert (o / "mesh_distance.pdf").exists()
-        # reruns give byte-identical results
+        assert_figure(o / "mesh_distance.png", 600, pdf=True)
+        # reruns give byte-identical results (the rerun's figure is not written)
         o2 = folders / f"metrics_{name}_again"
         o2.mkdir()
-        metrics.run({"metrics": METRICS_CFG, "seed": 0}, inputs, o2)
+        with no_figure_files():
+            metrics.run({"metrics": METRICS_CFG, "seed": 0}, inputs, o2)
         assert (o / "metrics.json").read_bytes() == (o2 / "metrics.json").read_bytes()
     floor, gs = docs["floor"], docs["gsmesh"]
     for k in ("chamfer", "hd95", "hd", "wing_chamfer", "wing_hd95", "wing_completeness", "fscore", "precision",
@@ -171,14 +180,13 @@ def test_table1_rows_columns_paper_values_and_ordering(folders, tmp_path):
     assert sets.loc["splatrl-2", "n_captures"] == 30 and sets.loc["coverage", "waypoints_final"] == 0.5
     overlap = pd.read_csv(tmp_path / "out" / "capture_overlap.csv", index_col=0)
     assert overlap.loc["splatrl-1", "splatrl-2"] == 1.0 and overlap.loc["splatrl-1", "coverage"] == 0.0
-    img = Image.open(tmp_path / "out" / "fig8_depth.png")
-    assert img.size[0] > 500 and img.size[1] > 800  # 5 rows x 3 views
-    assert (tmp_path / "out" / "fig8_depth.pdf").exists()
+    assert_figure(tmp_path / "out" / "fig8_depth.png", 500, 800, pdf=True)  # 5 rows x 3 views
 
     bad = {**good, "splatrl_62": 0.035}
     (tmp_path / "in2").mkdir()
     (tmp_path / "out2").mkdir()
-    table1.run({}, _table_inputs(folders, tmp_path / "in2", bad), tmp_path / "out2")
+    with no_figure_files():  # this run's table only
+        table1.run({}, _table_inputs(folders, tmp_path / "in2", bad), tmp_path / "out2")
     md = (tmp_path / "out2" / "table1.md").read_text()
     assert "does not hold in this run on chamfer (0.0350 / 0.0300 / 0.0400)" in md
 

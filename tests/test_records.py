@@ -31,6 +31,7 @@ def _sweep_jobs(results: Path, seeds, finished) -> dict:
     return {"sweep_summary": Job(stage="sweep_summary", cfg=cfg, inputs=inputs, key="summary00001")}
 
 
+@pytest.mark.slow
 def test_a_sweep_is_recorded_seed_by_seed_and_its_summary_recomputed(tmp_path):
     results, dest = tmp_path / "results", tmp_path / "docs" / "results" / "study"
     jobs = _sweep_jobs(results, [0, 1, 2], finished={0, 1})

@@ -1,6 +1,7 @@
 """Reliability: recovery after kills, stale temporary folders, racing runners, stage manifests,
 loaders that name damaged files and their stage, numerical guards (README "Reliability")."""
 
+import hashlib
 import json
 import os
 import shutil
@@ -8,7 +9,6 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +25,8 @@ from splatrl.core.stagefiles import (
     verify_stage_folder,
 )
 from splatrl.pipeline import clean_stale_tmp, plan, run_spec
+
+from process_helpers import SAFETY_S, tail, tmp_owner, wait_for_exit, wait_until
 
 ROOT = Path(__file__).resolve().parents[1]
 SPLATRL = str(Path(sys.executable).parent / "splatrl")
@@ -49,54 +51,61 @@ def target_job(tmp_path, base_config):
 
 
 # -- recovery ----------------------------------------------------------------------------------------
+# The kill tests wait on events (the job's temporary folder holding images, a process ending), never
+# on a guessed duration: process_helpers.SAFETY_S only stops a hung test.
 
 
-def _start_dataset(results: Path) -> subprocess.Popen:
-    return subprocess.Popen([SPLATRL, "dataset", *SLOW_DATASET, "--results", str(results)], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+def _start_dataset(results: Path, log: Path) -> subprocess.Popen:
+    with open(log, "wb") as f:  # a file, not a pipe nobody reads (a full pipe would stall the job)
+        return subprocess.Popen([SPLATRL, "dataset", *SLOW_DATASET, "--results", str(results)], cwd=ROOT,
+                                stdout=f, stderr=subprocess.STDOUT)
 
 
-def _wait_for_rendering(results: Path, proc: subprocess.Popen, timeout: float = 120) -> Path:
-    """The dataset job's temporary folder, once it holds a few training images."""
-    t0 = time.time()
-    while time.time() - t0 < timeout:
-        tmps = list((results / "dataset").glob(".tmp-*")) if (results / "dataset").exists() else []
-        if tmps and len(list((tmps[0] / "images" / "train").glob("*.png"))) >= 3:
-            return tmps[0]
-        assert proc.poll() is None, proc.stdout.read().decode()
-        time.sleep(0.05)
-    raise AssertionError("dataset stage did not start rendering")
+def _rendering_tmp(results: Path) -> Path | None:
+    """The dataset job's temporary folder once it holds 3 training images (of 400), else None."""
+    for tmp in (results / "dataset").glob(".tmp-*"):
+        if len(list((tmp / "images" / "train").glob("*.png"))) >= 3:
+            return tmp
+    return None
 
 
+def _wait_for_rendering(results: Path, proc: subprocess.Popen, log: Path) -> Path:
+    """The dataset job's temporary folder, as soon as it holds a few training images."""
+    return wait_until(lambda: _rendering_tmp(results), "the dataset job's temporary folder with 3 images", proc, log)
+
+
+@pytest.mark.slow
 def test_sigkill_mid_stage_then_rerun_recovers(tmp_path):
     """SIGKILL during ``splatrl dataset``: no folder at the key, the temporary folder stays; the
     same command run again removes it, finishes the stage and the folder verifies."""
-    results = tmp_path / "results"
-    proc = _start_dataset(results)
-    tmp = _wait_for_rendering(results, proc)
+    results, log = tmp_path / "results", tmp_path / "dataset.log"
+    proc = _start_dataset(results, log)
+    tmp = _wait_for_rendering(results, proc, log)
+    assert tmp_owner(tmp) == proc.pid
     proc.send_signal(signal.SIGKILL)
-    proc.wait(timeout=30)
+    assert proc.wait(timeout=SAFETY_S) == -signal.SIGKILL
     keys = [d for d in (results / "dataset").iterdir() if not d.name.startswith(".")]
     assert keys == [] and tmp.exists()  # killed: nothing marked complete, the partial folder left
     rerun = subprocess.run([SPLATRL, "dataset", *SLOW_DATASET, "--results", str(results)], cwd=ROOT,
-                           capture_output=True, text=True, timeout=600)
+                           capture_output=True, text=True, timeout=SAFETY_S)
     assert rerun.returncode == 0, rerun.stdout + rerun.stderr
     assert not tmp.exists() and not list((results / "dataset").glob(".tmp-*"))
     (folder,) = [d for d in (results / "dataset").iterdir()]
     doc = verify_stage_folder(folder)
     assert doc["stage"] == "dataset" and len(list((folder / "images" / "train").glob("*.png"))) == 400
     state = subprocess.run([SPLATRL, "plan", *SLOW_DATASET, "--results", str(results)], cwd=ROOT,
-                           capture_output=True, text=True)
+                           capture_output=True, text=True, timeout=SAFETY_S)
     assert f"{folder}  [complete]" in state.stdout
 
 
+@pytest.mark.slow
 def test_sigterm_mid_stage_removes_its_temporary_folder(tmp_path):
     """SIGTERM (what Snakemake sends its jobs on Ctrl-C) cleans up like a failure."""
-    results = tmp_path / "results"
-    proc = _start_dataset(results)
-    tmp = _wait_for_rendering(results, proc)
+    results, log = tmp_path / "results", tmp_path / "dataset.log"
+    proc = _start_dataset(results, log)
+    tmp = _wait_for_rendering(results, proc, log)
     proc.send_signal(signal.SIGTERM)
-    assert proc.wait(timeout=60) != 0
+    assert proc.wait(timeout=SAFETY_S) == 128 + signal.SIGTERM, tail(log)  # SystemExit(128 + SIGTERM)
     assert not tmp.exists() and list((results / "dataset").iterdir()) == []
 
 
@@ -114,28 +123,31 @@ def test_stale_temporary_folders_of_dead_jobs_are_removed(tmp_path):
     assert not dead.exists() and not old_style.exists() and alive.exists() and other_host.exists()
 
 
+@pytest.mark.slow
 def test_snakemake_unlock_works_without_cores(tmp_path):
     """``snakemake --unlock`` (what Snakemake's lock message suggests) needs no --cores."""
     shutil.copytree(ROOT / "config", tmp_path / "config")
     env = dict(os.environ, PATH=str(Path(sys.executable).parent) + os.pathsep + os.environ.get("PATH", ""))
     p = subprocess.run([sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(tmp_path),
-                        "--unlock"], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
+                        "--unlock"], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=SAFETY_S)
     assert p.returncode == 0, p.stdout + p.stderr
     assert "Unlocked" in p.stdout + p.stderr
 
 
+@pytest.mark.slow
 def test_snakemake_dry_run_stops_on_a_cross_field_rule(tmp_path):
     shutil.copytree(ROOT / "config", tmp_path / "config")
     (tmp_path / "bad.yaml").write_text("gs:\n  densify_from: 3000\n  densify_until: 2000\n")
     env = dict(os.environ, PATH=str(Path(sys.executable).parent) + os.pathsep + os.environ.get("PATH", ""))
     p = subprocess.run([sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(tmp_path),
                         "-n", "all", "--configfile", "bad.yaml"], capture_output=True, text=True, env=env,
-                       cwd=tmp_path, timeout=300)
+                       cwd=tmp_path, timeout=SAFETY_S)
     assert p.returncode != 0
     assert "config key 'gs.densify_from'" in p.stdout + p.stderr and "gs.densify_until" in p.stdout + p.stderr
     assert not (tmp_path / "results").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", ["SIGKILL", "SIGTERM"])
 def test_snakemake_killed_mid_stage_then_documented_recovery(tmp_path, sig):
     """Snakemake and its job killed mid-stage. SIGKILL: the rerun stops on Snakemake's lock and the
@@ -147,28 +159,29 @@ def test_snakemake_killed_mid_stage_then_documented_recovery(tmp_path, sig):
     sm = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(tmp_path)]
     (tmp_path / "slow.yaml").write_text("dataset: {n_train: 400, width: 64, height: 64}\n")  # caught mid-stage
     run = [*sm, "--cores", "2", "dataset", "--configfile", "config/tiny.yaml", "slow.yaml"]
-    proc = subprocess.Popen(run, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            start_new_session=True)
-    tmp = _wait_for_rendering(tmp_path / "results", proc, timeout=300)
+    log = tmp_path / "snakemake.log"
+    with open(log, "wb") as f:
+        proc = subprocess.Popen(run, cwd=tmp_path, env=env, stdout=f, stderr=subprocess.STDOUT, start_new_session=True)
+    tmp = _wait_for_rendering(tmp_path / "results", proc, log)
     os.killpg(proc.pid, getattr(signal, sig))  # Snakemake and the job it runs
-    proc.wait(timeout=60)
+    proc.wait(timeout=SAFETY_S)
+    wait_for_exit(tmp_owner(tmp), "the dataset job")  # the job's own end (after its SIGTERM cleanup)
     if sig == "SIGKILL":
-        locked = subprocess.run(run, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+        assert tmp.exists()
+        locked = subprocess.run(run, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=SAFETY_S)
         assert locked.returncode != 0 and "--unlock" in locked.stdout + locked.stderr
         unlock = subprocess.run([*sm, "--unlock"], cwd=tmp_path, env=env, capture_output=True, text=True,
-                                timeout=300)
+                                timeout=SAFETY_S)
         assert unlock.returncode == 0, unlock.stdout + unlock.stderr
     else:
-        t0 = time.time()
-        while tmp.exists() and time.time() - t0 < 60:  # the job's SIGTERM cleanup
-            time.sleep(0.1)
-        assert not tmp.exists()
-    again = subprocess.run(run, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+        assert not tmp.exists(), tail(log)
+    again = subprocess.run(run, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=SAFETY_S)
     assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
     (folder,) = list((tmp_path / "results" / "dataset").iterdir())
     assert not tmp.exists() and verify_stage_folder(folder)["stage"] == "dataset"
 
 
+@pytest.mark.slow
 def test_snakemake_stops_on_an_empty_folder_at_a_key(tmp_path, base_config):
     """An empty folder at a planned key does not count as done: the dry run names it."""
     shutil.copytree(ROOT / "config", tmp_path / "config")
@@ -176,7 +189,7 @@ def test_snakemake_stops_on_an_empty_folder_at_a_key(tmp_path, base_config):
     folder.mkdir(parents=True)
     env = dict(os.environ, PATH=str(Path(sys.executable).parent) + os.pathsep + os.environ.get("PATH", ""))
     p = subprocess.run([sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(tmp_path),
-                        "-n", "all"], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
+                        "-n", "all"], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=SAFETY_S)
     assert p.returncode != 0
     assert f"rm -r results/dataset/{folder.name}    # corrupt: stage.json" in p.stdout + p.stderr
 
@@ -201,7 +214,7 @@ def test_second_runner_of_a_job_returns_the_first_ones_folder(tmp_path, base_con
 
     monkeypatch.setattr(tgt, "run", slow_twin)
     out = run_spec(spec)
-    assert out == Path(spec["out"]) and (out / "target.json").exists()
+    assert out == Path(spec["out"]) and verify_stage_folder(out)["stage"] == "target"
     assert not list(out.parent.glob(".tmp-*"))
 
 
@@ -211,9 +224,14 @@ def test_second_runner_of_a_job_returns_the_first_ones_folder(tmp_path, base_con
 def test_stage_json_records_a_manifest_and_relative_inputs(target_job, tmp_path, base_config):
     job, folder = target_job
     doc = json.loads((folder / "stage.json").read_text())
-    assert set(doc["manifest"]) >= {"target.json", "mesh.ply", "faces.npz"}
-    assert "timings.json" not in doc["manifest"] and (folder / "timings.json").exists()
-    assert all(len(m["sha256"]) == 64 and m["size"] > 0 for m in doc["manifest"].values())
+    files = {p.relative_to(folder).as_posix(): p for p in folder.rglob("*") if p.is_file()}
+    # every file but the record itself and the timings, each with its size and digest
+    assert set(doc["manifest"]) == set(files) - {"stage.json", "timings.json"}
+    assert {"target.json", "mesh.ply", "faces.npz"} <= set(doc["manifest"])
+    for name, m in doc["manifest"].items():
+        data = files[name].read_bytes()
+        assert m == {"sha256": hashlib.sha256(data).hexdigest(), "size": len(data)}, name
+    assert "stage_wall_s" in json.loads((folder / "timings.json").read_text())
     ds = plan(base_config)["dataset"]
     assert ds.spec(tmp_path / "results")["inputs"]["target"] == str(folder)
     assert "wall_s" not in doc  # timings live in timings.json
@@ -276,20 +294,22 @@ def test_stage_file_error_names_file_stage_and_recovery(tmp_path):
     assert stage_folder(tmp_path) == (None, None)
 
 
+def _five_stages(root: Path) -> Path:
+    """``splatrl reward_model`` (target ... reward_model) on a very small config into ``root``."""
+    p = subprocess.run(
+        [SPLATRL, "reward_model", "--configfile", "config/tiny.yaml", "--set", "gs.iterations=40",
+         "--set", "psnr_grid.n_views=8", "--set", "reward_model.epochs=50", "--results", str(root)],
+        cwd=ROOT, capture_output=True, text=True, timeout=SAFETY_S,
+    )
+    assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
+    return root
+
+
 @pytest.fixture(scope="module")
-def tiny_runs(tmp_path_factory):
-    """Two runs of the five stages on a very small config, in separate results folders."""
-    roots = []
-    for name in ("a", "b"):
-        root = tmp_path_factory.mktemp(f"run_{name}")
-        p = subprocess.run(
-            [SPLATRL, "reward_model", "--configfile", "config/tiny.yaml", "--set", "gs.iterations=40",
-             "--set", "psnr_grid.n_views=8", "--set", "reward_model.epochs=50", "--results", str(root)],
-            cwd=ROOT, capture_output=True, text=True, timeout=900,
-        )
-        assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
-        roots.append(root)
-    return roots
+def tiny_results(tmp_path_factory) -> Path:
+    """One run of the five stages (the damaged-file tests damage copies of its folders; slow, as
+    the run takes tens of seconds)."""
+    return _five_stages(tmp_path_factory.mktemp("run_a"))
 
 
 def _folder(root: Path, stage: str) -> Path:
@@ -297,9 +317,10 @@ def _folder(root: Path, stage: str) -> Path:
     return folder
 
 
-def test_two_runs_are_byte_identical_except_timings(tiny_runs):
+@pytest.mark.slow
+def test_two_runs_are_byte_identical_except_timings(tiny_results, tmp_path_factory):
     """Same seed, same machine: every file of every stage equal, timings.json aside."""
-    a, b = tiny_runs
+    a, b = tiny_results, _five_stages(tmp_path_factory.mktemp("run_b"))
     for stage in ("target", "dataset", "coarse_gs", "psnr_grid", "reward_model"):
         fa, fb = _folder(a, stage), _folder(b, stage)
         assert fa.name == fb.name, f"{stage}: keys differ (was the package's source edited between the runs?)"
@@ -312,17 +333,18 @@ def test_two_runs_are_byte_identical_except_timings(tiny_runs):
     assert {"stage_wall_s", "train_time_s", "train_curve_elapsed_s"} <= set(timings)
 
 
-def _copy_stage(tiny_runs, tmp_path, stage) -> Path:
-    src = _folder(tiny_runs[0], stage)
+def _copy_stage(tiny_results, tmp_path, stage) -> Path:
+    src = _folder(tiny_results, stage)
     dst = tmp_path / "results" / stage / src.name
     shutil.copytree(src, dst)
     return dst
 
 
-def test_truncated_png_names_file_and_dataset_stage(tiny_runs, tmp_path):
+@pytest.mark.slow
+def test_truncated_png_names_file_and_dataset_stage(tiny_results, tmp_path):
     from splatrl.render.dataset import load_views
 
-    ds = _copy_stage(tiny_runs, tmp_path, "dataset")
+    ds = _copy_stage(tiny_results, tmp_path, "dataset")
     png = ds / "images" / "train" / "0003.png"
     _truncate(png)
     with pytest.raises(StageFileError) as e:
@@ -333,12 +355,13 @@ def test_truncated_png_names_file_and_dataset_stage(tiny_runs, tmp_path):
         load_views(ds, "train")
 
 
-def test_misshaped_png_and_camera_record_are_named(tiny_runs, tmp_path):
+@pytest.mark.slow
+def test_misshaped_png_and_camera_record_are_named(tiny_results, tmp_path):
     from PIL import Image
 
     from splatrl.render.dataset import load_views
 
-    ds = _copy_stage(tiny_runs, tmp_path, "dataset")
+    ds = _copy_stage(tiny_results, tmp_path, "dataset")
     Image.fromarray(np.zeros((10, 10, 3), np.uint8)).save(ds / "images" / "eval" / "0000.png")
     with pytest.raises(StageFileError, match=r"0000\.png is not an RGB image PNG of shape \(48, 48, 3\)"):
         load_views(ds, "eval")
@@ -347,10 +370,11 @@ def test_misshaped_png_and_camera_record_are_named(tiny_runs, tmp_path):
         load_views(ds, "train")
 
 
-def test_truncated_gaussian_model_names_file_and_stage(tiny_runs, tmp_path):
+@pytest.mark.slow
+def test_truncated_gaussian_model_names_file_and_stage(tiny_results, tmp_path):
     from splatrl.gs.model import GaussianModel
 
-    gs = _copy_stage(tiny_runs, tmp_path, "coarse_gs")
+    gs = _copy_stage(tiny_results, tmp_path, "coarse_gs")
     _truncate(gs / "model.pt")
     with pytest.raises(StageFileError, match=r"model\.pt is not a splatrl GaussianModel file.*stage 'coarse_gs'"):
         GaussianModel.load(gs / "model.pt")
@@ -362,11 +386,12 @@ def test_truncated_gaussian_model_names_file_and_stage(tiny_runs, tmp_path):
         GaussianModel.load(gs / "model.pt")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("damage", ["truncate", "garbage", "empty", "wrong_arrays", "nan_weights"])
-def test_damaged_reward_model_names_file_and_stage(tiny_runs, tmp_path, damage):
+def test_damaged_reward_model_names_file_and_stage(tiny_results, tmp_path, damage):
     from splatrl.reward.model import MODEL_FORMAT, SunSHRewardMap
 
-    rm = _copy_stage(tiny_runs, tmp_path, "reward_model")
+    rm = _copy_stage(tiny_results, tmp_path, "reward_model")
     path = rm / "reward_model.npz"
     if damage == "truncate":
         _truncate(path, 0.6)
@@ -386,11 +411,12 @@ def test_damaged_reward_model_names_file_and_stage(tiny_runs, tmp_path, damage):
     assert str(path) in str(e.value) and "stage 'reward_model'" in str(e.value)
 
 
-def test_damaged_psnr_grid_and_target_name_file_and_stage(tiny_runs, tmp_path):
+@pytest.mark.slow
+def test_damaged_psnr_grid_and_target_name_file_and_stage(tiny_results, tmp_path):
     from splatrl.reward.evaluate import grid_eclipse_gate, load_psnr_grid
     from splatrl.target import load_target
 
-    grid = _copy_stage(tiny_runs, tmp_path, "psnr_grid")
+    grid = _copy_stage(tiny_results, tmp_path, "psnr_grid")
     import pandas as pd
 
     table = pd.read_csv(grid / "psnr_grid.csv")
@@ -407,7 +433,7 @@ def test_damaged_psnr_grid_and_target_name_file_and_stage(tiny_runs, tmp_path):
     _truncate(grid / "grid_meta.json")
     with pytest.raises(StageFileError, match=r"grid_meta\.json.*stage 'psnr_grid'"):
         grid_eclipse_gate(grid, None)
-    tgt = _copy_stage(tiny_runs, tmp_path, "target")
+    tgt = _copy_stage(tiny_results, tmp_path, "target")
     _truncate(tgt / "faces.npz")
     with pytest.raises(StageFileError, match=r"faces\.npz.*stage 'target'"):
         load_target(tgt)

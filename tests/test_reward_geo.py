@@ -49,7 +49,7 @@ def test_grid_rows_count_lit_and_wrong_pixels_per_sun():
         g.add(ctx[0], 1, {"mask": np.zeros((1, 4), bool), "lit": np.zeros((1, 4), bool)})
 
 
-def test_a_reward_model_fits_the_geometric_grid(tmp_path):
+def test_a_reward_model_fits_the_geometric_grid(tmp_path, without_figure_files):
     """A geo grid whose error grows towards +z: the reward_model stage with variant field
     "geometry" reads geo_grid.csv (not psnr_grid.csv), says so, and its map follows the field."""
     folder = _write_grid(tmp_path / "grid", n_ctx=12, n_views=60)

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import assert_figure
 
 from splatrl.orbit import in_eclipse, sun_direction_body
 from splatrl.render.camera import fibonacci_sphere
@@ -46,9 +47,6 @@ def test_run_reward_model_writes_model_report_and_figures(tmp_path):
     out = tmp_path / "out"
     out.mkdir()
     run_reward_model({"reward_model": {"epochs": 300, "val_contexts": [0, 3, 6]}, "seed": 1}, {"psnr_grid": grid}, out)
-    for name in (MODEL_FILE, "fit_report.json", "fit_report.csv", "fit_report_per_context.csv", "metrics.json",
-                 "reward_polar_heldout.png", "reward_polar_all_contexts.png"):  # fmt: skip
-        assert (out / name).stat().st_size > 0, name
     report = json.loads((out / "fit_report.json").read_text())  # standard JSON: no NaN
     assert report["saved_model"] == "sun_mlp+gate" and report["val_contexts"] == [0, 3, 6]
     assert report["train_contexts"] == [1, 2, 4, 5, 7, 8, 9, 10, 11]
@@ -65,6 +63,19 @@ def test_run_reward_model_writes_model_report_and_figures(tmp_path):
     mse = np.mean((model.reward(s, v) - val["reward"].to_numpy()) ** 2)
     assert mse == pytest.approx(report["scores"]["sun_mlp+gate/val"]["mse"], rel=1e-9)
     assert report["scores"]["sun_mlp+gate/train"]["r2"] > 0.8
+    assert json.loads((out / "metrics.json").read_text()) == {"epochs": 300, "saved_model": "sun_mlp+gate",
+                                                              "scores": report["scores"]}  # fmt: skip
+    # per context: every context of each split once per method, adding up to the split's scores
+    per = pd.read_csv(out / "fit_report_per_context.csv")
+    for (method, split), part in per.groupby(["method", "split"]):
+        want = report["train_contexts"] if split == "train" else report["val_contexts"]
+        assert sorted(part["context"]) == want, (method, split)
+        total = report["scores"][f"{method}/{split}"]
+        assert part["n"].sum() == total["n"] == 60 * len(want)
+        assert (part["mse"] * part["n"]).sum() / part["n"].sum() == pytest.approx(total["mse"], rel=1e-4)
+    assert set(per["method"]) == set(table["method"])
+    for name in ("reward_polar_heldout.png", "reward_polar_all_contexts.png"):
+        assert_figure(out / name, pdf=False)
 
 
 def test_reward_model_checks_its_inputs(tmp_path):

@@ -98,6 +98,7 @@ def test_training_stops_on_a_non_finite_reward():
         train_policy(_NaNEnv, cfg, seed=0, progress_bar=False)
 
 
+@pytest.mark.slow
 def test_a_short_training_beats_random_on_the_splatrl_env():
     make_env = make_env_factory({}, "splatrl")  # the built-in synthetic reward map
     cfg = PPOConfig.from_dict({"total_timesteps": 16384, "eval_episodes": 4})

@@ -3,6 +3,7 @@ target-pixel error measure, the plan's per-setting jobs (shared keys) and the su
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -153,6 +154,7 @@ def test_plan_shares_what_a_setting_does_not_change(repo_root):
     assert jobs["mechanism_coverage_sun_90"].key != jobs["mechanism_default"].key
 
 
+@pytest.mark.slow
 def test_plan_runs_a_subset_and_names_bad_settings(repo_root):
     cfg = _cfg(repo_root, {"sensitivity": {"run": ["default"]}})
     jobs = plan(cfg)
@@ -174,12 +176,15 @@ def _mechanism_folder(path, mechanism):
     return path
 
 
-def test_summary_signs_the_advantage_and_lists_every_setting(tmp_path):
-    seeds = [0, 1, 2]
+SEEDS = [0, 1, 2]
+GAINS = {"low": 0.6, "high": 0.95}  # Splat-RL's wing Chamfer as a share of coverage's
+
+
+def _two_settings_summary(tmp_path) -> Path:
+    """The summary stage on settings "low" and "high" (3 seeds each) and "idle" (not run)."""
     inputs = {}
-    gains = {"low": 0.6, "high": 0.95}  # Splat-RL's wing Chamfer as a share of coverage's
-    for name, share in gains.items():
-        for s in seeds:
+    for name, share in GAINS.items():
+        for s in SEEDS:
             wing = base_values(s)["wing_chamfer"] * share
             inputs[f"table1_{name}_seed{s}"] = write_table(tmp_path / f"{name}{s}", s, {"wing_chamfer": wing})
     mech = {"low": 0.4, "high": 0.9, "idle": 0.7}
@@ -187,8 +192,14 @@ def test_summary_signs_the_advantage_and_lists_every_setting(tmp_path):
         inputs[f"mechanism_{name}"] = _mechanism_folder(tmp_path / f"m_{name}", m)
     out = tmp_path / "out"
     out.mkdir()
-    variant = {"settings": {"low": {"a": 1}, "high": {"b": 2}, "idle": {"c": 3}}, "run": ["low", "high"], "seeds": seeds}
+    variant = {"settings": {"low": {"a": 1}, "high": {"b": 2}, "idle": {"c": 3}}, "run": ["low", "high"], "seeds": SEEDS}
     sensitivity_summary.run({"sweep": SWEEP, "variant": variant}, inputs, out)
+    return out
+
+
+def test_summary_signs_the_advantage_and_lists_every_setting(tmp_path, without_figure_files):
+    seeds, gains = SEEDS, GAINS
+    out = _two_settings_summary(tmp_path)
     comps = pd.read_csv(out / "comparisons.csv")
     prim = comps[(comps["comparison"] == "splatrl_31 - coverage_31") & (comps["metric"] == "wing_chamfer")]
     adv = dict(zip(prim["setting"], prim["advantage"]))
@@ -204,10 +215,14 @@ def test_summary_signs_the_advantage_and_lists_every_setting(tmp_path):
     assert "| idle |" in md and "no (0)" in md and "a rank correlation needs at least 3" in md
     corr = pd.read_csv(out / "correlations.csv")
     assert corr["spearman_rho"].isna().all()  # 2 settings ran
-    assert_figure(out / "sensitivity.png")
 
 
-def test_summary_correlation_with_three_settings(tmp_path):
+@pytest.mark.slow
+def test_summary_figure(tmp_path):
+    assert_figure(_two_settings_summary(tmp_path) / "sensitivity.png", pdf=True)
+
+
+def test_summary_correlation_with_three_settings(tmp_path, without_figure_files):
     seeds = [0, 1, 2]
     inputs = {}
     for name, share, m in (("a", 0.5, 0.3), ("b", 0.7, 0.5), ("c", 0.9, 0.8)):

@@ -1,5 +1,6 @@
 """The SLURM profile: every rule that runs a job has resources, and a dry run of the seed sweep
-through the profile resolves without a cluster (no sbatch is called in a dry run)."""
+through the profile resolves without a cluster (no sbatch is called in a dry run; the dry runs are
+slow: Snakemake resolves the whole sweep)."""
 
 import os
 import re
@@ -8,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,6 +43,7 @@ def test_every_job_rule_has_resources_and_gpu_rules_ask_for_one():
         assert prof["set-threads"][r] == res[r]["cpus_per_task"], r
 
 
+@pytest.mark.slow
 def test_sweep_dry_run_through_the_profile(tmp_path):
     shutil.copytree(ROOT / "config", tmp_path / "config")
     env = dict(os.environ)
@@ -56,6 +59,7 @@ def test_sweep_dry_run_through_the_profile(tmp_path):
     assert not (tmp_path / "results").exists()  # a dry run writes nothing
 
 
+@pytest.mark.slow
 def test_sensitivity_dry_run_through_the_profile(tmp_path):
     """The whole sensitivity study (11 settings x 3 seeds at config/quick.yaml's scale) resolves
     through the profile; jobs that settings share appear once."""

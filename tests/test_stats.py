@@ -12,7 +12,7 @@ from splatrl.config import ConfigError, load_config
 from splatrl.recon.table import COLUMNS, METRIC_COLUMNS, ROWS
 from splatrl.stages import sweep_summary
 from splatrl.stats.seeds import LOWER_IS_BETTER, read_seed_tables
-from conftest import assert_figure
+from conftest import assert_figure, no_figure_files
 
 SWEEP = {"seeds": [0, 1, 2, 3, 4], "bootstrap_reps": 300, "confidence": 0.95, "bootstrap_seed": 0, "significance": 0.05}
 
@@ -61,8 +61,15 @@ def test_every_table1_metric_has_a_direction():
     assert not LOWER_IS_BETTER["fscore"] and not LOWER_IS_BETTER["psnr_in_cone"] and LOWER_IS_BETTER["hd95"]
 
 
-def test_better_in_every_seed_gives_win_rate_1_and_the_smallest_p(tmp_path):
-    out = run_stage(tmp_path, range(5), better_splatrl)
+@pytest.fixture(scope="module")
+def better_run(tmp_path_factory):
+    """The stage on 5 seeds where Splat-RL (31) is better everywhere (figures not written)."""
+    with no_figure_files():
+        return run_stage(tmp_path_factory.mktemp("better"), range(5), better_splatrl)
+
+
+def test_better_in_every_seed_gives_win_rate_1_and_the_smallest_p(better_run):
+    out = better_run
     comps = pd.read_csv(out / "comparisons.csv")
     main = comps[comps["comparison"] == "splatrl_31 - coverage_31"].set_index("metric")
     assert set(main.index) == set(LOWER_IS_BETTER)
@@ -86,8 +93,8 @@ def test_better_in_every_seed_gives_win_rate_1_and_the_smallest_p(tmp_path):
     assert (second["win_rate"] == 0.0).all() and np.allclose(second["poi"], 0.0)
 
 
-def test_per_model_mean_and_iqm_match_numpy(tmp_path):
-    out = run_stage(tmp_path, range(5), better_splatrl)
+def test_per_model_mean_and_iqm_match_numpy(better_run):
+    out = better_run
     summary = pd.read_csv(out / "summary.csv").set_index(["metric", "row"])
     for metric in ("chamfer", "psnr_in_cone"):
         x = np.array([better_splatrl(s)[metric] for s in range(5)])
@@ -104,7 +111,7 @@ def test_per_model_mean_and_iqm_match_numpy(tmp_path):
     assert np.allclose(p["difference"], expect, rtol=1e-6) and (p["favours"] == "a").all()
 
 
-def test_no_difference(tmp_path):
+def test_no_difference(tmp_path, without_figure_files):
     out = run_stage(tmp_path, range(5))  # every model at the same values in every seed
     comps = pd.read_csv(out / "comparisons.csv")
     assert (comps["win_rate"] == 0).all() and (comps["ties"] == 5).all()
@@ -112,7 +119,7 @@ def test_no_difference(tmp_path):
     assert comps["verdict"].str.contains("no difference in any of the 5 seeds").all()
 
 
-def test_six_consistent_seeds_can_be_significant(tmp_path):
+def test_six_consistent_seeds_can_be_significant(tmp_path, without_figure_files):
     out = run_stage(tmp_path, range(6), better_splatrl)
     main = pd.read_csv(out / "comparisons.csv").query("comparison == 'splatrl_31 - coverage_31'")
     assert np.allclose(main["wilcoxon_p"], 2 / 2**6)
@@ -121,7 +128,7 @@ def test_six_consistent_seeds_can_be_significant(tmp_path):
     assert "smallest two-sided exact Wilcoxon signed-rank p" not in (out / "summary.md").read_text()
 
 
-def test_mixed_signs_are_not_a_win(tmp_path):
+def test_mixed_signs_are_not_a_win(tmp_path, without_figure_files):
     """Splat-RL better in 3 of 5 seeds only: win rate 0.6, p from the exact test."""
     from scipy import stats
 
@@ -136,10 +143,10 @@ def test_mixed_signs_are_not_a_win(tmp_path):
     assert "not significant" in r["verdict"].item()
 
 
+@pytest.mark.slow
 def test_figure_and_outputs(tmp_path):
     out = run_stage(tmp_path, range(5), better_splatrl)
-    assert_figure(out / "sweep_summary.png", 800, 400)
-    assert (out / "sweep_summary.pdf").is_file()
+    assert_figure(out / "sweep_summary.png", 800, 400, pdf=True)
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["seeds"] == [0, 1, 2, 3, 4] and doc["smallest_wilcoxon_p"] == pytest.approx(0.0625)
 
@@ -270,7 +277,7 @@ def test_batch_statistics_equal_rliables():
     assert poi_along(y, y)[0] == pytest.approx(0.5)
 
 
-def test_summary_lists_captures_per_seed_and_names_shortfalls(tmp_path):
+def test_summary_lists_captures_per_seed_and_names_shortfalls(tmp_path, without_figure_files):
     inputs = {f"table1_seed{s}": write_table(tmp_path / f"t{s}", s) for s in (0, 1, 2)}
     for s, n in ((0, 55), (1, 62), (2, 62)):
         t = pd.read_csv(inputs[f"table1_seed{s}"] / "table1.csv")
@@ -285,7 +292,7 @@ def test_summary_lists_captures_per_seed_and_names_shortfalls(tmp_path):
     assert counts.loc["splatrl_62", "0"] == 55 and counts.loc["coverage_31", "1"] == 31
 
 
-def test_a_model_short_of_its_budget_is_left_out_of_its_comparisons(tmp_path):
+def test_a_model_short_of_its_budget_is_left_out_of_its_comparisons(tmp_path, without_figure_files):
     """Seed 0's splatrl-62 had 55 of 62 images: it leaves that model's statistics and every
     comparison it enters at seed 0 (never compared as if matched); the others keep all seeds."""
     seeds = (0, 1, 2, 3)
