@@ -1,14 +1,14 @@
 """The SLURM profile: every rule that runs a job has resources, and a dry run of the seed sweep
-through the profile resolves without a cluster (no sbatch is called in a dry run)."""
+through the profile resolves without a cluster (no sbatch is called in a dry run; the dry runs are
+slow: Snakemake resolves the whole sweep)."""
 
+import importlib.util
 import os
 import re
 import shutil
 import subprocess
 import sys
 from pathlib import Path
-
-import importlib.util
 
 import pytest
 import yaml
@@ -66,6 +66,7 @@ def test_the_profile_is_what_the_stage_table_gives(tmp_path):
         mod.profile_text(table, current)
 
 
+@pytest.mark.slow
 def test_sweep_dry_run_through_the_profile(tmp_path):
     shutil.copytree(ROOT / "config", tmp_path / "config")
     env = dict(os.environ)
@@ -81,6 +82,7 @@ def test_sweep_dry_run_through_the_profile(tmp_path):
     assert not (tmp_path / "results").exists()  # a dry run writes nothing
 
 
+@pytest.mark.slow
 def test_sensitivity_dry_run_through_the_profile(tmp_path):
     """The whole sensitivity study (11 settings x 3 seeds at config/quick.yaml's scale) resolves
     through the profile; jobs that settings share appear once."""
