@@ -72,7 +72,7 @@ def main(argv=None) -> int:
     p.add_argument("--results", type=Path, default=Path("results"), help="results root (default: results)")
     p.add_argument("--jobs", action="store_true", help="also list every job")
     args = p.parse_args(argv)
-    from splatrl.config import load_config
+    from splatrl.validation import load_config
 
     cfg = load_config([args.base, *args.configfile])
     jobs = collect(cfg, args.results)

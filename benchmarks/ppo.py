@@ -19,7 +19,7 @@ import hashlib
 import time
 from pathlib import Path
 
-from splatrl.config import load_config
+from splatrl.validation import load_config
 from splatrl.rl.config import PPOConfig
 from splatrl.rl.train import make_env_factory, train_policy
 

@@ -18,7 +18,7 @@ from splatrl.gs.model import GaussianModel
 from splatrl.recon import MeshConfig, MetricsConfig
 from splatrl.recon.metrics import evaluate_surface, sample_surface
 from splatrl.recon.tsdf import fuse_tsdf, gs_depth_maps, gt_depth_maps, mesh_views
-from splatrl.target import build_target
+from splatrl.target import TargetConfig, build_target
 
 
 def _timed(fn):
@@ -30,13 +30,13 @@ def _timed(fn):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--gs", type=Path, default=None, help="a GS stage folder (model.pt); default: synthetic 20k")
-    ap.add_argument("--views", type=int, default=MeshConfig.n_views)
+    ap.add_argument("--views", type=int, default=MeshConfig.default().n_views)
     ap.add_argument("--size", type=int, default=128)
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    mcfg, qcfg = MeshConfig(), MetricsConfig()
-    target = build_target()
+    mcfg, qcfg = MeshConfig.default(), MetricsConfig.default()  # config/config.yaml's
+    target = build_target(TargetConfig.default())
     D, r, dist = target.span, target.radius, 20.0
     if args.gs is not None:
         model = GaussianModel.load(args.gs / "model.pt")

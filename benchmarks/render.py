@@ -8,8 +8,9 @@ import time
 
 import numpy as np
 
+from splatrl.config import default_config
 from splatrl.render import GroundTruthRenderer, fibonacci_sphere, look_at
-from splatrl.target import build_target
+from splatrl.target import TargetConfig, build_target
 
 
 def main():
@@ -18,8 +19,8 @@ def main():
     ap.add_argument("--n", type=int, default=300)
     ap.add_argument("--threads", type=int, default=1, help="open3d ray-casting threads (0 = all cores)")
     args = ap.parse_args()
-    target = build_target()
-    r = GroundTruthRenderer(target, threads=args.threads)
+    target = build_target(TargetConfig.default())
+    r = GroundTruthRenderer(target, threads=args.threads, **default_config()["render"])
     dirs = fibonacci_sphere(args.n)
     cams = [look_at(d, 20.0, target.radius, args.size, args.size) for d in dirs]
     sun = np.array([0.6, 0.8, 0.0])

@@ -65,10 +65,10 @@ def bench_fit() -> None:
 
     nu = 2 * np.pi * np.arange(24) / 24
     keep = ~np.isin(np.arange(24), [0, 6, 12, 18])
-    suns, views = sun_direction_body(nu[keep]), fibonacci_sphere(200)
+    suns, views = sun_direction_body(nu[keep], 0.0, 0.0), fibonacci_sphere(200)
     s, v = np.repeat(suns, 200, 0), np.tile(views, (len(suns), 1))
     r = np.clip(0.5 - 0.4 * np.sum(s * v, -1) + 0.3 * v[:, 2] ** 2, 0, 1)
-    cfg = RewardModelConfig()
+    cfg = RewardModelConfig.default()  # config/config.yaml's
     t0 = time.perf_counter()
     _, info = fit_sun_sh_reward_map(s, v, r, cfg, seed=0)
     total = time.perf_counter() - t0
@@ -83,6 +83,7 @@ def bench_grid(n_gaussians: int, size: int, n_views: int) -> None:
 
     import trimesh
 
+    from splatrl.config import default_config
     from splatrl.gs.model import GaussianModel
     from splatrl.orbit import in_eclipse, sun_direction_body
     from splatrl.render import GroundTruthRenderer
@@ -90,14 +91,16 @@ def bench_grid(n_gaussians: int, size: int, n_views: int) -> None:
     from splatrl.reward.psnr import compute_psnr_grid
     from splatrl.gs.raster import render_threads
     from splatrl.stages.psnr_grid import gs_render_fn
-    from splatrl.target import build_target
+    from splatrl.reward.config import PSNRGridConfig
+    from splatrl.target import TargetConfig, build_target
 
-    target = build_target()
+    cfg = default_config()
+    target = build_target(TargetConfig.from_config(cfg))
     pts, faces = trimesh.sample.sample_surface(target.mesh, n_gaussians, seed=0)
     gs = GaussianModel.from_points(pts, np.asarray(target.albedo)[faces], normals=target.mesh.face_normals[faces])
-    gt = GroundTruthRenderer(target)
+    gt = GroundTruthRenderer(target, **cfg["render"])
     nu = 2 * np.pi * np.arange(24) / 24
-    suns, ecl = sun_direction_body(nu), in_eclipse(nu)
+    suns, ecl = sun_direction_body(nu, 0.0, 0.0), in_eclipse(nu, 400e3, 0.0, 0.0)
     contexts = [{"index": i, "true_anomaly": nu[i], "sun_dir": suns[i], "eclipse": bool(ecl[i])} for i in range(24)]
     camera = functools.partial(look_at, distance=20.0, radius=target.radius, width=size, height=size)
 
@@ -107,7 +110,9 @@ def bench_grid(n_gaussians: int, size: int, n_views: int) -> None:
     views = fibonacci_sphere(200)[:: max(1, 200 // n_views)][:n_views]  # spread subset of the 200
     t0 = time.perf_counter()
     with render_threads():  # as run_psnr_grid renders
-        table, timing = compute_psnr_grid(gs_render_fn(gs), render_gt, camera, contexts, views, size, size)
+        g = PSNRGridConfig.from_config(cfg)
+        table, timing = compute_psnr_grid(gs_render_fn(gs), render_gt, camera, contexts, views, size, size,
+                                          g.psnr_low_db, g.psnr_high_db, measure=g.measure)
     total = time.perf_counter() - t0
     n = timing["n_rendered"]
     scaled = f" (x{200 / len(views):.1f}: {total * 200 / len(views):.0f} s at 200 views)" if len(views) < 200 else ""

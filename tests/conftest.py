@@ -33,9 +33,9 @@ def tiny_run(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def target():
-    from splatrl.target import build_target
+    from splatrl.target import TargetConfig, build_target
 
-    return build_target()
+    return build_target(TargetConfig.default())
 
 
 def assert_figure(path: Path, min_width: int = 300, min_height: int = 200) -> None:

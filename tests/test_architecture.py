@@ -12,7 +12,7 @@ from splatrl.pipeline import STAGES, source_files
 ROOT = Path(splatrl.__file__).parent
 LAYERS = [
     ("core",),  # shared math: SH basis, image PSNR, JSON, guards, stage files
-    ("config",),  # YAML, schema validation, typed sections
+    ("config",),  # YAML, the schema, the rules between plain values, typed sections
     ("design",),  # the experiment's models, capture sets and comparisons (data only)
     ("orbit", "target"),  # HCW, Sun, eclipse; the spacecraft mesh
     ("render",),  # ground-truth ray tracer, cameras, datasets
@@ -20,6 +20,7 @@ LAYERS = [
     ("reward",),  # PSNR grid, Sun-conditioned SH maps
     ("env",),  # Gymnasium inspection sMDPs
     ("rl", "recon", "stats"),  # sMDP PPO, rollouts, capture sets; TSDF meshes and surface metrics; seed statistics
+    ("validation",),  # the one check of a whole config: the schema and every rule between values
     ("plots",),  # figures
     ("stages",),  # one module per pipeline stage
     ("pipeline",),  # registry, content keys, atomic runs

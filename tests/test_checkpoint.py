@@ -18,6 +18,7 @@ import torch
 
 import splatrl.gs.train as gs_train
 import splatrl.rl.train as rl_train
+from splatrl.config import default_config
 from splatrl.gs.config import GSConfig
 from splatrl.pipeline import SCRATCH_PREFIX, scratch_path
 from splatrl.rl.config import PPOConfig
@@ -32,7 +33,7 @@ def _gs_cfg(**kw) -> GSConfig:
     base = dict(iterations=60, init_points=200, sh_degree_interval=20, densify_from=10, densify_until=50,
                 densify_interval=10, opacity_reset_interval=30, log_interval=10, backend="cpu", threads=1,
                 checkpoint_interval=0)
-    return GSConfig(**{**base, **kw})
+    return GSConfig.default(**{**base, **kw})
 
 
 def _assert_same_model(a, b) -> None:
@@ -100,8 +101,8 @@ def test_gs_mismatching_checkpoint_is_ignored(views, tmp_path, capsys):
 def test_ppo_resumed_run_equals_uninterrupted(tmp_path, monkeypatch, capsys):
     """PPO on the Splat-RL env (synthetic reward map) stopped after its checkpoint at 2048 of
     4096 timesteps and rerun: identical final weights (bit for bit) and training curve."""
-    make_env = rl_train.make_env_factory({}, "splatrl")
-    cfg = PPOConfig.from_dict({"total_timesteps": 4096, "n_envs": 2, "n_steps": 256, "batch_size": 256,
+    make_env = rl_train.make_env_factory(default_config(), "splatrl")
+    cfg = PPOConfig.default(**{"total_timesteps": 4096, "n_envs": 2, "n_steps": 256, "batch_size": 256,
                                "n_epochs": 2, "checkpoint_interval": 1024})
     ref, ref_curve, _ = rl_train.train_policy(make_env, cfg, 0, progress_bar=False)
     save = rl_train.PolicyCheckpoint._on_rollout_start
@@ -135,13 +136,13 @@ def test_ppo_resumed_run_equals_uninterrupted(tmp_path, monkeypatch, capsys):
 
 def test_ppo_mismatching_checkpoint_is_ignored(tmp_path, capsys):
     """A checkpoint of other PPO settings is not resumed."""
-    make_env = rl_train.make_env_factory({}, "splatrl")
+    make_env = rl_train.make_env_factory(default_config(), "splatrl")
     small = {"total_timesteps": 1024, "n_envs": 2, "n_steps": 128, "batch_size": 128, "n_epochs": 1,
              "checkpoint_interval": 256}
-    rl_train.train_policy(make_env, PPOConfig.from_dict(small), 0, progress_bar=False, checkpoint_dir=tmp_path)
+    rl_train.train_policy(make_env, PPOConfig.default(**small), 0, progress_bar=False, checkpoint_dir=tmp_path)
     assert (tmp_path / rl_train.CHECKPOINT_FILE).is_file()
     capsys.readouterr()
-    rl_train.train_policy(make_env, PPOConfig.from_dict({**small, "learning_rate": 1e-3}), 0, progress_bar=False,
+    rl_train.train_policy(make_env, PPOConfig.default(**{**small, "learning_rate": 1e-3}), 0, progress_bar=False,
                           checkpoint_dir=tmp_path)
     out = capsys.readouterr().out
     assert "ignoring checkpoint" in out and "resumed" not in out

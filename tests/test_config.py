@@ -1,9 +1,9 @@
-from pathlib import Path
+import re
 
 import pytest
 
-from splatrl.config import ConfigError, deep_update
-from splatrl.pipeline import load_config, validate  # every cross rule registered
+from splatrl.config import ConfigError, deep_update, schema
+from splatrl.validation import load_config, validate
 
 
 def test_default_tiny_paper_configs_validate(repo_root):
@@ -29,13 +29,6 @@ def test_bad_values_name_the_key(base_config, override, key, words):
         validate(deep_update(base_config, override))
     msg = str(e.value)
     assert f"'{key}'" in msg and words in msg, msg
-
-
-def test_missing_key_is_named(base_config):
-    cfg = deep_update(base_config, {})
-    del cfg["dataset"]["n_train"]
-    with pytest.raises(ConfigError, match=r"'dataset.n_train': missing key"):
-        validate(cfg)
 
 
 def test_missing_and_invalid_files(tmp_path):
@@ -79,11 +72,11 @@ def _section_classes():
 
 
 def test_schema_and_typed_configs_agree(base_config):
-    """Every typed section has a schema section naming exactly its fields, the default config
-    builds it, and its dataclass defaults pass the schema and rules too."""
+    """Every typed section has a schema section naming exactly its fields, all required, and the
+    default config builds it."""
     import dataclasses
 
-    from splatrl.config import from_dict, schema
+    from splatrl.config import from_dict
 
     props = schema()["properties"]
     classes = _section_classes()
@@ -93,28 +86,39 @@ def test_schema_and_typed_configs_agree(base_config):
         assert section in props, f"typed section {cls.__name__} has no schema section {section!r}"
         assert set(props[section]["properties"]) == fields, section
         assert set(props[section]["required"]) == fields, section
-        from_dict(cls, base_config[section], section)
-        cls()  # the paper defaults are valid values
+        built = from_dict(cls, base_config[section], section)
+        assert built == cls.from_config(base_config) == cls.default(), section
 
 
-def test_typed_defaults_are_the_paper_scale_config(repo_root):
-    """The dataclass defaults (for library calls such as ``GSConfig()``) are the values of
-    config/config.yaml + config/paper.yaml: one set of paper-scale values, checked here."""
+def test_typed_sections_have_no_defaults():
+    """The values of a typed section come from the config, never from a default of its own: no
+    field has one (a library call without a config uses ``Cls.default()``, config/config.yaml's)."""
     import dataclasses
 
-    cfg = load_config([repo_root / "config" / "config.yaml", repo_root / "config" / "paper.yaml"])
-    for section, cls in _section_classes().items():
-        defaults = {f.name: getattr(cls(), f.name) for f in dataclasses.fields(cls)}
-        defaults = {k: list(v) if isinstance(v, tuple) else v for k, v in defaults.items()}
-        assert defaults == cfg[section], section
+    from splatrl.stats.config import MechanismConfig
+
+    for cls in [*_section_classes().values(), MechanismConfig]:
+        with_default = [f.name for f in dataclasses.fields(cls)
+                        if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING]
+        assert not with_default, f"{cls.__name__} has defaults: {with_default}"
+
+
+def test_default_config_is_config_yaml(repo_root):
+    """``default_config()``, the values of library calls without a config, is config/config.yaml
+    as the pipeline loads it (a fresh copy each time)."""
+    from splatrl.config import default_config
+
+    loaded = load_config([repo_root / "config" / "config.yaml"])
+    cfg = default_config()
+    assert cfg == loaded
+    cfg["gs"]["iterations"] = -1
+    assert default_config() == loaded
 
 
 def test_typed_sections_state_no_checks_of_their_own():
     """The schema and the rule table are the only validators: no typed section defines its own
     ``__post_init__`` checks (one that converts values calls the base class first)."""
     import inspect
-
-    from splatrl.config import Section
 
     for section, cls in _section_classes().items():
         post = cls.__dict__.get("__post_init__")
@@ -123,20 +127,45 @@ def test_typed_sections_state_no_checks_of_their_own():
             assert "super().__post_init__()" in src and "raise" not in src, cls.__name__
 
 
-def test_every_section_and_key_is_required(base_config):
-    """``required`` is derived from ``properties``: dropping any section or key fails by name."""
-    from splatrl.config import schema
+def _required_keys(node, prefix=""):
+    """Dotted keys of every ``required`` list of the schema, nested objects included."""
+    for key in node.get("required", []):
+        dotted = f"{prefix}{key}"
+        yield dotted
+        child = node["properties"][key]
+        if child.get("type") == "object" and "properties" in child:
+            yield from _required_keys(child, dotted + ".")
 
-    for section, node in schema()["properties"].items():
-        cfg = deep_update(base_config, {})
-        del cfg[section]
-        with pytest.raises(ConfigError, match=rf"'{section}': missing key"):
-            validate(cfg)
-        for key in node.get("properties", {}):
-            cfg = deep_update(base_config, {})
-            del cfg[section][key]
-            with pytest.raises(ConfigError, match=rf"'{section}\.{key}': missing key"):
-                validate(cfg)
+
+def test_schema_requires_every_key():
+    """The schema's ``required`` lists are what is enforced, so they must name every key: the code
+    holds no default that could stand in for a missing one (a key left out of ``required`` would be
+    a KeyError inside a stage instead of a config error)."""
+
+    def objects(node, path):
+        if isinstance(node, dict):
+            if node.get("type") == "object" and "properties" in node:
+                yield path or "<top level>", node
+            for k, v in node.items():
+                yield from objects(v, f"{path}.{k}" if path else k)
+
+    found = list(objects(schema(), ""))
+    assert len(found) > 20
+    for path, node in found:
+        assert list(node.get("required", [])) == list(node["properties"]), path
+
+
+@pytest.mark.parametrize("dotted", list(_required_keys(schema())))
+def test_a_missing_required_key_is_named(base_config, dotted):
+    """Dropping any key the schema requires (a section, a key, a nested key) fails naming it."""
+    cfg = deep_update(base_config, {})
+    *parents, last = dotted.split(".")
+    node = cfg
+    for part in parents:
+        node = node[part]
+    del node[last]
+    with pytest.raises(ConfigError, match=rf"config key '{re.escape(dotted)}': missing key"):
+        validate(cfg)
 
 
 # One case per kind of invalid config: the dotted key the message must name and words of the rule
@@ -186,9 +215,6 @@ INVALID = {
 @pytest.mark.parametrize("kind", sorted(INVALID))
 def test_invalid_kind_is_named(base_config, kind):
     override, key, words = INVALID[kind]
-    section = key.split(".")[0]
-    if kind != "unknown_section_lists_sections" and section not in base_config:
-        pytest.skip(f"section {section!r} is not in config/config.yaml yet")
     with pytest.raises(ConfigError) as e:
         validate(deep_update(base_config, override))
     msg = str(e.value)
@@ -211,35 +237,120 @@ def test_missing_section_is_a_config_error_in_plan(tmp_path, repo_root, section,
     assert f"config key '{section}': missing key" in err and "Traceback" not in err
 
 
-def test_typed_section_uses_the_same_checks():
-    """Direct construction runs the schema and the section's own rules (one source of checks)."""
+def test_typed_section_uses_the_same_checks(base_config):
+    """Construction runs the schema and the section's own value rules (one source of checks)."""
+    import dataclasses
+
+    from splatrl.env import EnvConfig
     from splatrl.gs.config import GSConfig
+    from splatrl.render.dataset import DatasetConfig
     from splatrl.reward.config import PSNRGridConfig
 
     with pytest.raises(ConfigError, match=r"'gs.iterations': 0 is less than the minimum of 1"):
-        GSConfig(iterations=0)
+        GSConfig.default(iterations=0)
     with pytest.raises(ConfigError, match=r"'gs.densify_from'.*gs.densify_until"):
-        GSConfig(densify_from=10, densify_until=5)
+        GSConfig.default(densify_from=10, densify_until=5)
+    with pytest.raises(ConfigError, match=r"'gs.densify_from'.*gs.densify_until"):
+        dataclasses.replace(GSConfig.default(), densify_from=10, densify_until=5)
     with pytest.raises(ConfigError, match=r"'psnr_grid.psnr_low_db'"):
-        PSNRGridConfig(psnr_low_db=40.0)
+        PSNRGridConfig.from_config(base_config, psnr_low_db=40.0)
     with pytest.raises(ConfigError, match=r"'gs.iteration': unknown key for GSConfig; valid keys: iterations"):
         GSConfig.from_dict({"iteration": 3})
-    # Facts that used to sit in only one of schema and dataclass now hold in both uses.
-    from splatrl.env import EnvConfig
-    from splatrl.render.dataset import DatasetConfig
-
+    with pytest.raises(ConfigError, match=r"'gs.lr_means': missing key"):
+        GSConfig.from_dict({k: v for k, v in base_config["gs"].items() if k != "lr_means"})
     with pytest.raises(ConfigError, match=r"'dataset.n_sun_contexts': 1 is less than the minimum of 2"):
-        DatasetConfig(n_sun_contexts=1)
+        DatasetConfig.default(n_sun_contexts=1)
     with pytest.raises(ConfigError, match=r"'env.r_inspect_m'.*env.r_collision_m"):
-        validate(deep_update(load_config([Path(__file__).parents[1] / "config" / "config.yaml"]),
-                             {"env": {"r_inspect_m": 0.5}}))
+        validate(deep_update(base_config, {"env": {"r_inspect_m": 0.5}}))
     with pytest.raises(ConfigError, match=r"'env.r_inspect_m'"):
-        EnvConfig(r_inspect_m=0.5)
+        EnvConfig.default(r_inspect_m=0.5)
+
+
+# One violation of each rule between values, by the rule's keys: a rule without a case here fails
+# test_every_cross_rule_has_a_case (so a new rule is tested as it is added).
+RULE_CASES = {
+    ("target.panel_normal", "target.wing_axis"): {"target": {"wing_axis": "x", "panel_normal": "x"}},
+    ("target.span_m", "target.bus_diameter_m", "target.wing_gap_m"): {"target": {"span_m": 0.8}},
+    ("gs.densify_from", "gs.densify_until"): {"gs": {"densify_from": 3000, "densify_until": 2000}},
+    ("gs.max_gaussians", "gs.init_points"): {"gs": {"max_gaussians": 100, "init_points": 500}},
+    ("psnr_grid.psnr_low_db", "psnr_grid.psnr_high_db"): {"psnr_grid": {"psnr_low_db": 35.0, "psnr_high_db": 20.0}},
+    ("geo_grid.error_low", "geo_grid.error_high"): {"geo_grid": {"error_low": 0.6, "error_high": 0.5}},
+    ("reward_model.val_contexts", "dataset.n_sun_contexts"): {"reward_model": {"val_contexts": [0, 24]}},
+    ("env.r_inspect_m", "env.r_collision_m"): {"env": {"r_inspect_m": 0.5}},
+    ("env.r_keepin_m", "env.r_inspect_m"): {"env": {"r_keepin_m": 100.0}},
+    ("env.init_r_max_m", "env.r_keepin_m"): {"env": {"init_r_max_m": 2000.0}},
+    ("env.init_r_min_m", "env.r_collision_m", "env.init_r_max_m"): {"env": {"init_r_min_m": 300.0}},
+    ("env.tau_max_s", "env.tau_min_s"): {"env": {"tau_min_s": 400.0}},
+    ("ppo.batch_size", "ppo.n_envs", "ppo.n_steps"): {"ppo": {"batch_size": 100000}},
+    ("mesh.truncation", "mesh.voxel_size"): {"mesh": {"voxel_size": 0.05, "truncation": 0.01}},
+    ("sweep.seeds",): {"sweep": {"seeds": [3]}},
+    ("dataset.camera_distance_m", "target"): {"dataset": {"camera_distance_m": 2.0}, "target": {"span_m": 5.0}},
+    ("reward_model.val_contexts", "dataset.n_sun_contexts", "orbit"): {
+        "dataset": {"n_sun_contexts": 8}, "reward_model": {"val_contexts": [0, 1, 2, 6, 7]}},
+    ("metrics.withheld_part",): {"metrics": {"withheld_part": "wing"}},
+}
+
+
+def test_every_cross_rule_has_a_case():
+    from splatrl.validation import CROSS_RULES
+
+    keys = [r.keys for r in CROSS_RULES]
+    assert len(set(keys)) == len(keys), "two rules between the same keys: give each case its own entry"
+    assert set(keys) == set(RULE_CASES)
+
+
+_FRESH_CHECK = """
+import importlib, json, pkgutil, sys
+import splatrl.{entry} as entry
+from splatrl import config, validation
+from splatrl.config import ConfigError, CrossRule, deep_update
+
+assert entry.validate is validation.validate
+cases, base = json.loads(sys.argv[1]), config.default_config()
+entry.validate(base)
+caught = {{}}
+for keys, override in cases:
+    try:
+        entry.validate(deep_update(base, override))
+    except ConfigError as e:
+        caught[" ".join(keys)] = str(e)
+n_rules = len(validation.CROSS_RULES)
+for mod in pkgutil.walk_packages(__import__("splatrl").__path__, "splatrl."):
+    if not any(part.startswith("_") for part in mod.name.split(".")):
+        importlib.import_module(mod.name)
+defined = [(m.__name__, n) for m in list(sys.modules.values()) if getattr(m, "__name__", "").startswith("splatrl")
+           for n, v in vars(m).items() if isinstance(v, CrossRule) and v not in validation.CROSS_RULES]
+print(json.dumps({{"caught": caught, "same_table": n_rules == len(validation.CROSS_RULES), "unlisted": defined}}))
+"""
+
+
+@pytest.mark.parametrize("entry", ["validation", "pipeline"])
+def test_validate_checks_every_cross_rule_in_a_fresh_interpreter(repo_root, entry):
+    """``splatrl.validation.validate`` (also reachable as ``splatrl.pipeline.validate``, the same
+    function) rejects a violation of each rule in a fresh interpreter that imported nothing but the
+    entry module: no rule waits for its module to be imported. Importing every module afterwards
+    adds no rule, and no module defines a rule that the table leaves out."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from splatrl.validation import CROSS_RULES
+
+    cases = [(list(k), v) for k, v in RULE_CASES.items()]
+    env = {**os.environ, "PYTHONPATH": str(repo_root / "src")}
+    out = subprocess.run([sys.executable, "-c", _FRESH_CHECK.format(entry=entry), json.dumps(cases)],
+                         capture_output=True, text=True, env=env, cwd=repo_root, timeout=600)
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout.strip().splitlines()[-1])
+    assert doc["same_table"] and doc["unlisted"] == []
+    for rule in CROSS_RULES:
+        msg = doc["caught"].get(" ".join(rule.keys), "")
+        assert f"config key '{rule.keys[0]}'" in msg and f"(rule: {rule.doc})" in msg, (rule.keys, msg)
 
 
 def test_gs_enums_match_the_code():
     """The schema's allowed GS backends are the rasterizer's."""
-    from splatrl.config import schema
     from splatrl.gs.raster import BACKENDS
 
     assert tuple(schema()["properties"]["gs"]["properties"]["backend"]["enum"]) == tuple(BACKENDS)

@@ -3,6 +3,7 @@ import json
 import numpy as np
 import pytest
 
+from splatrl.config import deep_update, default_config
 from splatrl.render.dataset import (
     DatasetConfig,
     build_frames,
@@ -28,7 +29,7 @@ def test_cone_half_angle_covers_the_fraction():
 
 
 def test_sun_contexts_in_plane_and_eclipse_flags():
-    ctx = sun_contexts(24, OrbitConfig())
+    ctx = sun_contexts(24, OrbitConfig.default())
     s = np.array([c["sun_dir"] for c in ctx])
     np.testing.assert_allclose(s[:, 2], 0.0, atol=1e-12)  # in the orbital plane
     steps = np.degrees(np.diff([c["true_anomaly"] for c in ctx]))
@@ -40,8 +41,8 @@ def test_sun_contexts_in_plane_and_eclipse_flags():
 
 @pytest.mark.parametrize("fraction", [5 / 6, 0.3])
 def test_training_views_avoid_the_cone_and_eclipse(fraction):
-    cfg = DatasetConfig(n_train=300, withheld_fraction=fraction, n_eval_per_context=6)
-    contexts, train, evals = build_frames(cfg, OrbitConfig(), 0.94, AXIS, seed=3)
+    cfg = DatasetConfig.default(n_train=300, withheld_fraction=fraction, n_eval_per_context=6)
+    contexts, train, evals = build_frames(cfg, OrbitConfig.default(), 0.94, AXIS, seed=3)
     theta = cone_half_angle(fraction)
     v = np.array([f["view_dir"] for f in train])
     ang = np.arccos(np.clip(v @ AXIS, -1, 1))
@@ -59,33 +60,33 @@ def test_training_views_avoid_the_cone_and_eclipse(fraction):
 
 
 def test_eval_set_does_not_depend_on_withheld_fraction_or_seed():
-    a = build_frames(DatasetConfig(withheld_fraction=5 / 6), OrbitConfig(), 0.94, AXIS, seed=0)[2]
-    b = build_frames(DatasetConfig(withheld_fraction=0.0), OrbitConfig(), 0.94, AXIS, seed=9)[2]
+    a = build_frames(DatasetConfig.default(withheld_fraction=5 / 6), OrbitConfig.default(), 0.94, AXIS, seed=0)[2]
+    b = build_frames(DatasetConfig.default(withheld_fraction=0.0), OrbitConfig.default(), 0.94, AXIS, seed=9)[2]
     np.testing.assert_array_equal([f["view_dir"] for f in a], [f["view_dir"] for f in b])
     assert sum(f["in_cone"] for f in b) == 0
 
 
 def test_zero_fraction_gives_a_complete_dataset():
-    _, train, _ = build_frames(DatasetConfig(n_train=600, withheld_fraction=0.0), OrbitConfig(), 0.94, AXIS, 1)
+    cfg = DatasetConfig.default(n_train=600, withheld_fraction=0.0)
+    _, train, _ = build_frames(cfg, OrbitConfig.default(), 0.94, AXIS, 1)
     v = np.array([f["view_dir"] for f in train])
     assert (v[:, 2] > 0.7).sum() > 50  # views near the +z wing exist
 
 
 def test_bad_fraction_rejected():
     with pytest.raises(ValueError, match="withheld_fraction"):
-        DatasetConfig(withheld_fraction=1.0)
+        DatasetConfig.default(withheld_fraction=1.0)
 
 
 def test_dataset_stage_writes_images_and_cameras(tmp_path):
     (tmp_path / "t").mkdir()
     (tmp_path / "d").mkdir()
-    run_target({"target": {}}, {}, tmp_path / "t")
-    cfg = {
+    base = default_config()
+    run_target(base, {}, tmp_path / "t")
+    cfg = deep_update(base, {
         "dataset": {"n_sun_contexts": 6, "n_train": 20, "width": 32, "height": 32, "n_eval_per_context": 2},
-        "orbit": {},
-        "render": {"shininess": 40.0, "shadow_bias": 1e-4},
         "seed": 0,
-    }
+    })
     run_dataset(cfg, {"target": tmp_path / "t"}, tmp_path / "d")
     meta = json.loads((tmp_path / "d" / "meta.json").read_text())
     assert meta["n_train"] == 20 and meta["n_train_in_cone"] == 0

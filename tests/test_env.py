@@ -59,9 +59,9 @@ def test_observation_layout_and_scaling():
     np.testing.assert_allclose(obs[3:6], np.array(state[3:]) / (env.n * 250.0), rtol=1e-6)
     assert obs[6] == 0.0
     np.testing.assert_allclose(obs[7:9], [math.sin(1.0), math.cos(1.0)], rtol=1e-6)
-    np.testing.assert_allclose(obs[9:12], sun_direction_body(1.0), atol=1e-6)
+    np.testing.assert_allclose(obs[9:12], sun_direction_body(1.0, 0.0, 0.0), atol=1e-6)
     assert obs[12] == 1.0 and obs[13] == 1.0  # 115 m, lit, nothing captured yet
-    want = env.reward_map.coefficients(sun_direction_body(1.0)[None])[0] / math.sqrt(4 * math.pi)
+    want = env.reward_map.coefficients(sun_direction_body(1.0, 0.0, 0.0)[None])[0] / math.sqrt(4 * math.pi)
     np.testing.assert_allclose(obs[14:39], want, atol=2e-4)  # nearest 0.1° table entry
     assert info["tau"] == 0.0 and info["capture"] is None and info["n_captures"] == 0
 
@@ -105,9 +105,9 @@ def test_capture_is_evaluated_before_the_manoeuvre():
     cap = info["capture"]
     np.testing.assert_allclose(cap["position"], x0[:3])
     np.testing.assert_allclose(cap["view_dir"], [0.0, 1.0, 0.0])
-    np.testing.assert_allclose(cap["sun_dir"], sun_direction_body(0.0))
+    np.testing.assert_allclose(cap["sun_dir"], sun_direction_body(0.0, 0.0, 0.0))
     assert cap["valid"] and cap["novel"] and cap["success"] and cap["time_s"] == 0.0
-    want = env.reward_map.reward(sun_direction_body(0.0)[None], np.array([[0.0, 1.0, 0.0]]))[0]
+    want = env.reward_map.reward(sun_direction_body(0.0, 0.0, 0.0)[None], np.array([[0.0, 1.0, 0.0]]))[0]
     assert reward == pytest.approx(want) and cap["reward"] == pytest.approx(want) and reward > 0
     assert info["n_captures"] == 1
 
@@ -126,7 +126,7 @@ def test_validity_range(range_m, valid):
 
 def test_validity_eclipse():
     env = E.SplatRLInspectionEnv()
-    entry, exit_ = eclipse_intervals(400e3)
+    entry, exit_ = eclipse_intervals(400e3, 0.0, 0.0)
     obs, _ = reset_at(env, [0.0, 100.0, 0.0, 0.0, 0.0, 0.0], nu=0.5 * (entry + exit_))
     assert obs[12] == 0.0
     _, reward, _, _, info = env.step(act(u_cap=CAPTURE))
@@ -161,7 +161,7 @@ def test_novelty_threshold(angle_deg, novel):
 
 
 def test_budget_terminates_at_the_last_capture():
-    env = E.SplatRLInspectionEnv(config={"budget": 3, "novelty_deg": 0.0})
+    env = E.SplatRLInspectionEnv(config=E.EnvConfig.default(budget=3, novelty_deg=0.0))
     reset_at(env, [0.0, 100.0, 0.0, 0.0, 0.0, 0.0])
     for k in range(1, 4):
         obs, _, term, trunc, info = env.step(act(u_cap=CAPTURE))
@@ -191,14 +191,14 @@ def test_collision_inside_a_coast_is_caught():
 
 
 def test_coast_samples_off_checks_only_the_end():
-    env = E.SplatRLInspectionEnv(config={"coast_check_dt_s": 0.0})
+    env = E.SplatRLInspectionEnv(config=E.EnvConfig.default(coast_check_dt_s=0.0))
     reset_at(env, [0.0, 100.0, 0.0, 0.0, 0.0, 0.0])
     _, _, term, _, info = env.step(act(u_tau=1.0))
     assert not term and info["tau"] == pytest.approx(300.0)
 
 
 def test_escape_and_penalty_config():
-    env = E.CoverageInspectionEnv(config={"escape_penalty": 2.5})
+    env = E.CoverageInspectionEnv(config=E.EnvConfig.default(escape_penalty=2.5))
     reset_at(env, [0.0, 990.0, 0.0, 0.0, 0.5, 0.0])
     _, reward, term, _, info = env.step(act(u_tau=1.0))
     assert term and info["event"] == "escape" and reward == pytest.approx(-2.5)
@@ -219,7 +219,7 @@ def test_truncation_after_ten_orbits():
 
 
 def test_initial_distribution():
-    env = E.SplatRLInspectionEnv(config={"init_velocity_sigma_mps": 0.0})
+    env = E.SplatRLInspectionEnv(config=E.EnvConfig.default(init_velocity_sigma_mps=0.0))
     r, nus, drift = [], [], []
     for seed in range(400):
         _, info = env.reset(seed=seed)
@@ -242,9 +242,9 @@ def test_bad_config_and_options_are_named():
     with pytest.raises(ConfigError, match="env.r_inspect"):
         E.SplatRLInspectionEnv(config={"r_inspect": 100})
     with pytest.raises(ValueError, match="r_keepin_m"):
-        E.EnvConfig(r_keepin_m=100.0)
+        E.EnvConfig.default(r_keepin_m=100.0)
     with pytest.raises(ValueError, match="init_velocity"):
-        E.EnvConfig(init_velocity="fast")
+        E.EnvConfig.default(init_velocity="fast")
     env = E.SplatRLInspectionEnv()
     with pytest.raises(KeyError, match="velocity"):
         env.reset(options={"velocity": 1})
@@ -255,7 +255,7 @@ def test_bad_config_and_options_are_named():
 
 
 def test_run_episode_records_captures_and_trajectory():
-    env = E.SplatRLInspectionEnv(config={"max_orbits": 0.2})
+    env = E.SplatRLInspectionEnv(config=E.EnvConfig.default(max_orbits=0.2))
     rng = np.random.default_rng(0)
 
     def policy(obs):
@@ -277,20 +277,25 @@ def test_run_episode_records_captures_and_trajectory():
 def test_run_episode_accepts_sb3_models():
     from stable_baselines3 import PPO
 
-    env = E.CoverageInspectionEnv(config={"max_orbits": 0.05})
+    env = E.CoverageInspectionEnv(config=E.EnvConfig.default(max_orbits=0.05))
     model = PPO("MlpPolicy", env, n_steps=16, batch_size=16, seed=0, device="cpu")
     res = E.run_episode(env, model, seed=1)
     assert res.event in E.inspection.EVENTS and len(res.decisions) > 0
     assert res.captures.empty or "waypoints_new" in res.captures.columns
 
 
-def test_make_inspection_env_from_project_config():
-    cfg = {"orbit": {"altitude_m": 500e3}, "env": {"budget": 5}, "coverage": {"n_waypoints": 20}}
+def test_make_inspection_env_from_project_config(base_config):
+    from splatrl.config import deep_update
+
+    cfg = deep_update(base_config, {"orbit": {"altitude_m": 500e3}, "env": {"budget": 5},
+                                    "coverage": {"n_waypoints": 20}})  # fmt: skip
     cov = E.make_inspection_env(cfg, "coverage", initial_inspected=np.zeros(20, bool))
     assert isinstance(cov, E.CoverageInspectionEnv) and cov.observation_space.shape == (34,)
     assert cov.cfg.budget == 5 and cov.orbit_cfg.altitude_m == 500e3
-    srl = E.make_inspection_env({}, "splatrl", reward_map=E.SyntheticRewardMap(lobe_weight=0.0))
-    assert isinstance(srl, E.SplatRLInspectionEnv) and srl.cfg == E.EnvConfig()
+    srl = E.make_inspection_env(base_config, "splatrl", reward_map=E.SyntheticRewardMap(lobe_weight=0.0))
+    assert isinstance(srl, E.SplatRLInspectionEnv) and srl.cfg == E.EnvConfig.from_config(base_config)
+    with pytest.raises(KeyError, match="coverage"):
+        E.make_inspection_env({k: v for k, v in cfg.items() if k != "coverage"}, "coverage")
     with pytest.raises(ValueError, match="kind"):
         E.make_inspection_env(cfg, "ppo")
     with pytest.raises(ValueError, match="initial_inspected"):
@@ -299,9 +304,9 @@ def test_make_inspection_env_from_project_config():
 
 @pytest.mark.parametrize("orbit", [{}, {"sun_longitude_deg": 40.0, "sun_elevation_deg": 20.0}])
 def test_env_eclipse_and_sun_agree_with_orbit_module(orbit):
-    from splatrl.orbit import in_eclipse
+    from splatrl.orbit import OrbitConfig, in_eclipse
 
-    env = E.SplatRLInspectionEnv(orbit=orbit)
+    env = E.SplatRLInspectionEnv(orbit=OrbitConfig.default(**orbit))
     oc = env.orbit_cfg
     for nu in np.linspace(0.0, 2 * np.pi, 97, endpoint=False):
         obs, _ = reset_at(env, [0.0, 100.0, 0.0, 0.0, 0.0, 0.0], nu=nu)
@@ -325,7 +330,7 @@ def test_default_prior_views_make_their_directions_not_novel():
 def test_default_start_replaces_the_random_shell():
     from splatrl.env.inspection import SplatRLInspectionEnv
 
-    env = SplatRLInspectionEnv({"init_velocity_sigma_mps": 0.01})
+    env = SplatRLInspectionEnv(E.EnvConfig.default(init_velocity_sigma_mps=0.01))
     start = np.array([30.0, -40.0, 5.0, 0.0, 0.01, 0.0])
     env.default_start = (start, 1.25)
     vels = []

@@ -65,7 +65,7 @@ def test_synthetic_coefficients_are_the_sh_projection_of_the_documented_field():
     y = real_sh_basis(dirs, 4)
     wd = unit([0.3, -0.2, 1.0])
     for nu in (0.0, 1.0, 2.5):
-        s = sun_direction_body(nu)
+        s = sun_direction_body(nu, 0.0, 0.0)
         f = 0.7 * np.exp(4.0 * (dirs @ wd - 1.0)) + 0.5 * ((1.0 - dirs @ s) / 2.0) ** 2
         projected = (y * (w * f)[:, None]).sum(0)
         np.testing.assert_allclose(m.coefficients(s[None])[0], projected, atol=1e-10)

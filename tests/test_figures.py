@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 
 from rollout_fixture import N_VIEWS, write_figure_inputs
+from splatrl.config import default_config
 from splatrl.stages.figures import run
 from conftest import assert_figure
 
@@ -23,7 +24,10 @@ def figures_run(tmp_path_factory):
     roles = write_figure_inputs(root / "in")
     out = root / "out"
     out.mkdir()
-    run({"env": {"r_inspect_m": 250.0}, "coverage": {"view_angle_deg": 30.0, "sun_angle_deg": 60.0}}, roles, out)
+    cfg = default_config()  # the paper's inspection radius and coverage rule, which the checks below assume
+    cov = cfg["coverage"]
+    assert (cfg["env"]["r_inspect_m"], cov["view_angle_deg"], cov["sun_angle_deg"]) == (250.0, 30.0, 60.0)
+    run({"env": cfg["env"], "coverage": cfg["coverage"]}, roles, out)
     return roles, out, json.loads((out / "figures.json").read_text())
 
 

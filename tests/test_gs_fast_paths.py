@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from splatrl.gs import raster
+from splatrl.gs.config import GSConfig
 from splatrl.gs.raster import _lib, _tile_lists, _tile_lists_reference, rasterize
 from splatrl.gs.train import FusedAdam, _replace, photometric_loss, train
 from synthetic_gs import teacher_views
@@ -181,7 +182,7 @@ def _train_params(monkeypatch, fast: bool):
     views = teacher_views(n_views=8, size=40, n_gaussians=80, seed=0)
     cfg = dict(iterations=30, init_points=500, densify_from=4, densify_interval=6, densify_until=26,
                opacity_reset_interval=15, sh_degree_interval=5, log_interval=10, backend="cpu")
-    model, curve = train(views, cfg, seed=2, progress=False)
+    model, curve = train(views, GSConfig.default(**cfg), seed=2, progress=False)
     monkeypatch.undo()
     return {k: p.detach().clone() for k, p in model.named_parameters()}, curve
 
@@ -211,7 +212,7 @@ def test_densifier_statistics_equal_the_whole_row_reductions(radii_cols):
     from splatrl.gs.train import Densifier
 
     n, g = 3000, torch.Generator().manual_seed(0)
-    d = Densifier(GSConfig.from_dict({}), 1.0, n)
+    d = Densifier(GSConfig.default(), 1.0, n)
     sums, counts, radius = torch.zeros(n), torch.zeros(n), torch.zeros(n)
     for _ in range(3):
         m2 = torch.zeros(n, 2, requires_grad=True)

@@ -92,7 +92,7 @@ def test_training_steps_match_the_torch_reference_path():
     step: Adam turns rounding-level gradients, e.g. of the quaternions of isotropic Gaussians, into
     lr-sized steps, so two free-running trainings part at float tolerance by construction.)"""
     views = teacher_views(n_views=6, size=48, n_gaussians=80, seed=0)
-    cfg = GSConfig.from_dict(dict(init_points=400, backend="cpu"))
+    cfg = GSConfig.default(**dict(init_points=400, backend="cpu"))
     (fast, extent), (ref, _) = (initial_model(views, cfg, np.random.default_rng(0)) for _ in range(2))
     ref.colors = ref.colors_reference
     opt = make_optimizer(fast, cfg, extent)
@@ -125,9 +125,9 @@ def test_init_perturb_ulp_moves_every_initial_mean_by_that_many_ulps():
     from splatrl.gs.train import perturb_ulp
 
     views = teacher_views(n_views=4, size=32, n_gaussians=40, seed=0)
-    base, *_ = initial_model(views, GSConfig.from_dict(dict(init_points=200, backend="cpu")), np.random.default_rng(0))
+    base, *_ = initial_model(views, GSConfig.default(**dict(init_points=200, backend="cpu")), np.random.default_rng(0))
     for k in (1, -1, 3):
-        cfg = GSConfig.from_dict(dict(init_points=200, backend="cpu", init_perturb_ulp=k))
+        cfg = GSConfig.default(**dict(init_points=200, backend="cpu", init_perturb_ulp=k))
         model, _ = initial_model(views, cfg, np.random.default_rng(0))
         up = base.means.detach()
         for _ in range(abs(k)):

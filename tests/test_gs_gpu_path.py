@@ -130,7 +130,7 @@ def test_gsplat_backend_needs_cuda_tensors():
 
 
 def _observe(out, n):
-    d = Densifier(GSConfig(), extent=1.0, n=n)
+    d = Densifier(GSConfig.default(), extent=1.0, n=n)
     (out["rgb"].sum() + out["alpha"].sum()).backward()
     d.observe(out, W, H)
     return d
@@ -165,7 +165,7 @@ def test_densifier_packed_scatters_repeated_views(stand_in):
     stand_in()
     means, quats, scales, opac, colors, vm, K = scene()
     n = means.shape[0]
-    d, once = Densifier(GSConfig(), extent=1.0, n=n), Densifier(GSConfig(), extent=1.0, n=n)
+    d, once = Densifier(GSConfig.default(), extent=1.0, n=n), Densifier(GSConfig.default(), extent=1.0, n=n)
     for k in range(2):
         out = raster._rasterize_gsplat(means.clone().requires_grad_(True), quats, scales, opac, colors, vm, K, W, H,
                                        None, packed=True)
@@ -190,7 +190,7 @@ def test_densifier_rejects_packed_output_without_ids(stand_in):
     out["rgb"].sum().backward()
     out["gaussian_ids"] = None
     with pytest.raises(ValueError, match="packed output needs gaussian_ids"):
-        Densifier(GSConfig(), extent=1.0, n=means.shape[0]).observe(out, W, H)
+        Densifier(GSConfig.default(), extent=1.0, n=means.shape[0]).observe(out, W, H)
 
 
 # ---------------------------------------------------------------------------------------- saved models

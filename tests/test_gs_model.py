@@ -105,13 +105,15 @@ def test_model_rejects_wrong_parameters():
         GaussianModel.from_points(np.zeros((4, 2)), np.zeros((4, 3)))
 
 
-def test_gsconfig_defaults_and_errors():
-    cfg = GSConfig.from_dict({"iterations": 10, "appearance": "sh"})
+def test_gsconfig_values_and_errors():
+    cfg = GSConfig.default(iterations=10, appearance="sh")  # the rest: config/config.yaml's (3DGS values)
     assert cfg.iterations == 10 and cfg.ssim_lambda == 0.2 and cfg.densify_grad_threshold == 2e-4
     assert GSConfig.from_dict(cfg.to_dict()) == cfg
     with pytest.raises(ConfigError, match="gs.iteration"):
         GSConfig.from_dict({"iteration": 10})
+    with pytest.raises(ConfigError, match="'gs.appearance': missing key"):
+        GSConfig.from_dict({"iterations": 10})
     with pytest.raises(ConfigError, match="ssim_lambda"):
-        GSConfig.from_dict({"ssim_lambda": 1.5})
+        GSConfig.default(ssim_lambda=1.5)
     with pytest.raises(ConfigError, match="appearance"):
-        GSConfig.from_dict({"appearance": "nerf"})
+        GSConfig.default(appearance="nerf")

@@ -8,6 +8,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from splatrl.config import deep_update, default_config
 from splatrl.gs.model import GaussianModel
 from splatrl.gs.train import CURVE_COLUMNS, evaluate, ssim, train
 from synthetic_gs import teacher_views
@@ -18,8 +19,8 @@ def _teacher_views() -> Views:
     return teacher_views(n_views=12, size=32, n_gaussians=80, seed=0)
 
 
-CFG = dict(iterations=120, init_points=300, densify_from=20, densify_until=100, densify_interval=20,
-           opacity_reset_interval=1000, sh_degree_interval=40, log_interval=20, backend="cpu")
+CFG = dict(default_config()["gs"], iterations=120, init_points=300, densify_from=20, densify_until=100,
+           densify_interval=20, opacity_reset_interval=1000, sh_degree_interval=40, log_interval=20, backend="cpu")
 
 
 @pytest.fixture(scope="module")
@@ -105,10 +106,10 @@ def test_coarse_gs_stage_writes_its_outputs(tmp_path):
 
     for d in ("t", "d", "gs"):
         (tmp_path / d).mkdir()
-    run_target({"target": {}}, {}, tmp_path / "t")
-    dcfg = {"dataset": {"n_sun_contexts": 6, "n_train": 24, "width": 32, "height": 32, "n_eval_per_context": 2,
-                        "withheld_fraction": 0.5},
-            "orbit": {}, "render": {"shininess": 40.0, "shadow_bias": 1e-4}, "seed": 0}
+    base = default_config()
+    run_target(base, {}, tmp_path / "t")
+    dcfg = deep_update(base, {"dataset": {"n_sun_contexts": 6, "n_train": 24, "width": 32, "height": 32,
+                                          "n_eval_per_context": 2, "withheld_fraction": 0.5}, "seed": 0})
     run_dataset(dcfg, {"target": tmp_path / "t"}, tmp_path / "d")
     gs = dict(CFG, iterations=30, init_points=500)
     run_coarse_gs({"gs": gs, "seed": 0}, {"dataset": tmp_path / "d", "target": tmp_path / "t"}, tmp_path / "gs")
@@ -136,7 +137,7 @@ def test_densifier_schedule_boundaries_match_3dgs(monkeypatch):
     from splatrl.gs.config import GSConfig
     from splatrl.gs.train import Densifier, make_optimizer
 
-    cfg = GSConfig.from_dict(dict(densify_from=2, densify_until=12, densify_interval=2, opacity_reset_interval=6))
+    cfg = GSConfig.default(densify_from=2, densify_until=12, densify_interval=2, opacity_reset_interval=6)
     model = GaussianModel.from_points(np.random.default_rng(0).normal(size=(20, 3)), np.full((20, 3), 0.5),
                                       opacity=0.5)
     opt = make_optimizer(model, cfg, 1.0)
@@ -173,6 +174,5 @@ def test_init_views_seed_the_initial_points_and_key_the_checkpoint(views, monkey
     assert gt.checkpoint_digest(views, g, 3) != gt.checkpoint_digest(views, g, 3, init_views=first)
     assert init_views_of({"refine": {"init_views": "coarse"}}, first, views) is first
     assert init_views_of({"refine": {"init_views": "all"}}, first, views) is views
-    assert init_views_of({}, first, views) is views
     with pytest.raises(ValueError, match="init_views"):
         init_views_of({"refine": {"init_views": "captures"}}, first, views)

@@ -84,28 +84,28 @@ def test_sun_direction_body_rotates_with_true_anomaly():
         yh = np.cross(zh, xh)
         want = np.array([sun_i @ xh, sun_i @ yh, sun_i @ zh])
         np.testing.assert_allclose(sun_direction_body(nu, lam, beta), want, atol=1e-12)
-    s = sun_direction_body(np.linspace(0, 6, 50))
+    s = sun_direction_body(np.linspace(0, 6, 50), 0.0, 0.0)
     np.testing.assert_allclose(np.linalg.norm(s, axis=-1), 1.0)
-    np.testing.assert_allclose(sun_direction_body(0.0), [1.0, 0.0, 0.0], atol=1e-15)  # zenith at ν = λ
+    np.testing.assert_allclose(sun_direction_body(0.0, 0.0, 0.0), [1.0, 0.0, 0.0], atol=1e-15)  # zenith at ν = λ
 
 
 def test_eclipse_fraction_and_entry_exit():
-    frac = eclipse_fraction(400e3)
+    frac = eclipse_fraction(400e3, 0.0)
     assert 0.37 < frac < 0.40  # docs/conventions.md: ≈ 0.39 at 400 km, Sun in plane
-    entry, exit_ = eclipse_intervals(400e3)
+    entry, exit_ = eclipse_intervals(400e3, 0.0, 0.0)
     assert entry < math.pi < exit_  # centred on the anti-Sun point
     assert exit_ - entry == pytest.approx(2 * math.pi * frac)
     eps = 1e-7
-    assert not in_eclipse(entry - eps) and in_eclipse(entry + eps)
-    assert in_eclipse(exit_ - eps) and not in_eclipse(exit_ + eps)
+    assert not in_eclipse(entry - eps, 400e3, 0.0, 0.0) and in_eclipse(entry + eps, 400e3, 0.0, 0.0)
+    assert in_eclipse(exit_ - eps, 400e3, 0.0, 0.0) and not in_eclipse(exit_ + eps, 400e3, 0.0, 0.0)
     # Entry/exit geometry: at the shadow boundary the target is exactly R_E from the Sun line.
     r = R_EARTH + 400e3
     assert r * math.sin(entry - math.pi) == pytest.approx(-R_EARTH, rel=1e-9)
     nu = np.linspace(0, 2 * np.pi, 200001)
-    assert in_eclipse(nu).mean() == pytest.approx(frac, abs=1e-4)
+    assert in_eclipse(nu, 400e3, 0.0, 0.0).mean() == pytest.approx(frac, abs=1e-4)
     # Entry/exit times of a target starting at ν0 = 0: t = ν / n.
     t = nu / N400
-    ecl = in_eclipse(nu)
+    ecl = in_eclipse(nu, 400e3, 0.0, 0.0)
     assert t[np.argmax(ecl)] == pytest.approx(entry / N400, abs=t[1])
 
 
@@ -113,18 +113,20 @@ def test_eclipse_with_sun_out_of_plane():
     beta = math.radians(40.0)
     nu = np.linspace(0, 2 * np.pi, 100001)
     assert in_eclipse(nu, 400e3, 0.3, beta).mean() == pytest.approx(eclipse_fraction(400e3, beta), abs=1e-4)
-    assert eclipse_fraction(400e3, beta) < eclipse_fraction(400e3)
+    assert eclipse_fraction(400e3, beta) < eclipse_fraction(400e3, 0.0)
     assert eclipse_intervals(400e3, 0.0, math.radians(75.0)) is None  # beyond the critical beta angle
     assert not in_eclipse(nu, 400e3, 0.0, math.radians(75.0)).any()
 
 
 def test_orbit_config_validates():
-    assert OrbitConfig.from_dict(None) == OrbitConfig()
-    cfg = OrbitConfig.from_dict({"sun_longitude_deg": 90})
+    assert OrbitConfig.default() == OrbitConfig(altitude_m=400e3, sun_longitude_deg=0.0, sun_elevation_deg=0.0)
+    cfg = OrbitConfig.default(sun_longitude_deg=90)
     assert cfg.sun_longitude == pytest.approx(math.pi / 2)
     with pytest.raises(ConfigError, match="orbit.altitude"):
         OrbitConfig.from_dict({"altitude": 1.0})
+    with pytest.raises(ConfigError, match="'orbit.sun_elevation_deg': missing key"):
+        OrbitConfig.from_dict({"altitude_m": 400e3, "sun_longitude_deg": 0.0})
     with pytest.raises(ValueError, match="sun_elevation_deg"):
-        OrbitConfig(sun_elevation_deg=100.0)
+        OrbitConfig.default(sun_elevation_deg=100.0)
     with pytest.raises(ValueError, match="altitude_m"):
-        OrbitConfig(altitude_m=-5.0)
+        OrbitConfig.default(altitude_m=-5.0)

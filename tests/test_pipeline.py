@@ -201,7 +201,7 @@ def test_iteration2_start_continue_trains_from_where_the_first_rollout_ended(bas
     assert_only_iteration2_changed(cont, rand)
 
 
-def test_policy_env_factory_continue_starts_at_the_previous_end(tmp_path):
+def test_policy_env_factory_continue_starts_at_the_previous_end(tmp_path, base_config):
     import json
 
     import numpy as np
@@ -215,7 +215,8 @@ def test_policy_env_factory_continue_starts_at_the_previous_end(tmp_path):
     pd.DataFrame({"view_x": [0.0], "view_y": [1.0], "view_z": [0.0]}).to_csv(prev / "captures.csv")
     end = [30.0, -40.0, 5.0, 0.01, 0.02, -0.01]
     (prev / "metrics.json").write_text(json.dumps({"final_state": end, "final_true_anomaly": 2.5}))
-    cfg = {"env": {"init_velocity_sigma_mps": 0.0}, "variant": {"kind": "splatrl", "iteration": 2, "start": "continue"}}
+    cfg = deep_update(base_config, {"env": {"init_velocity_sigma_mps": 0.0},
+                                    "variant": {"kind": "splatrl", "iteration": 2, "start": "continue"}})
     rm = tmp_path / "rm"
     rm.mkdir()
     from splatrl.reward.model import SunSHRewardMap

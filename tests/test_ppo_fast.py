@@ -10,13 +10,14 @@ import pytest
 import torch
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from splatrl.config import deep_update, default_config
 from splatrl.rl.config import PPOConfig
 from splatrl.rl.smdp import SMDPPPO, mirrors_sb3
 from splatrl.rl.train import make_env_factory, save_policy, train_policy
 from splatrl.rl.vec_env import SerialVecEnv
 
 # short episodes: a 0.3-orbit time limit, so truncations (and their value bootstrap) happen often
-SHORT = {"env": {"max_orbits": 0.3}}
+SHORT = deep_update(default_config(), {"env": {"max_orbits": 0.3}})
 
 
 def _same_info(a: dict, b: dict) -> bool:
@@ -63,7 +64,7 @@ def _train(make, cfg, fast, tmp_path, name):
 @pytest.mark.parametrize("kind", ["coverage", "splatrl"])
 def test_fast_training_is_bit_identical_to_stock_sb3(kind, tmp_path):
     make = make_env_factory(SHORT, kind)
-    cfg = PPOConfig.from_dict({"total_timesteps": 1536, "n_envs": 3, "n_steps": 128, "batch_size": 96, "n_epochs": 3})
+    cfg = PPOConfig.default(**{"total_timesteps": 1536, "n_envs": 3, "n_steps": 128, "batch_size": 96, "n_epochs": 3})
     fast, curve_f, zip_f = _train(make, cfg, True, tmp_path, "fast")
     stock, curve_s, zip_s = _train(make, cfg, False, tmp_path, "stock")
     assert isinstance(fast.env, SerialVecEnv) and type(stock.env) is DummyVecEnv and mirrors_sb3(fast)
@@ -85,7 +86,8 @@ def test_fast_training_is_bit_identical_to_stock_sb3(kind, tmp_path):
 def test_policies_it_cannot_mirror_take_sb3s_path():
     make = make_env_factory(SHORT, "coverage")
     env = DummyVecEnv([make])
-    m = SMDPPPO("MlpPolicy", env, use_sde=True, n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu")
+    m = SMDPPPO("MlpPolicy", env, beta=SHORT["ppo"]["beta"], use_sde=True, n_steps=32, batch_size=32, n_epochs=1,
+                seed=0, device="cpu")
     assert not mirrors_sb3(m)
     m.learn(64)  # SB3's own collect_rollouts (gSDE): runs, and the fast flag changes nothing
     assert m.num_timesteps == 64

@@ -445,7 +445,7 @@ def test_reward_model_fit_stops_on_a_non_finite_loss():
     v /= np.linalg.norm(v, axis=1, keepdims=True)
     r = rng.random(40)
     with pytest.raises(NonFiniteError, match=r"reward-model fit loss \(MSE\) is not finite at step \d+"):
-        fit_sun_sh_reward_map(s, v, r, RewardModelConfig(epochs=200, lr=1e12, weight_decay=0.0))
+        fit_sun_sh_reward_map(s, v, r, RewardModelConfig.default(epochs=200, lr=1e12, weight_decay=0.0))
 
 
 def test_non_finite_stage_leaves_nothing_complete(tmp_path, base_config, monkeypatch):

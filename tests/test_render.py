@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 
+from splatrl.config import default_config
 from splatrl.render import GroundTruthRenderer, camera_center, fibonacci_sphere, look_at, pixel_rays
 from splatrl.target import TargetConfig, build_target, load_target, save_target
 
@@ -22,12 +23,12 @@ def test_target_dimensions_and_labels(target):
 
 
 def test_target_orientation_is_configurable():
-    t = build_target(TargetConfig(wing_axis="y", panel_normal="z"))
+    t = build_target(TargetConfig.default(wing_axis="y", panel_normal="z"))
     ext = t.mesh.bounds[1] - t.mesh.bounds[0]
     assert ext[1] == pytest.approx(1.78, abs=1e-6)
     np.testing.assert_allclose(t.wing_axis_vector, [0, 1, 0], atol=1e-12)
     with pytest.raises(ValueError, match="must differ"):
-        TargetConfig(wing_axis="x", panel_normal="x")
+        TargetConfig.default(wing_axis="x", panel_normal="x")
 
 
 def test_target_roundtrip(tmp_path, target):
@@ -89,7 +90,7 @@ def _moller_trumbore_any(orig, dirs, tris, eps=1e-9):
 
 
 def test_face_away_from_sun_is_dark_and_facing_is_lit(target):
-    r = GroundTruthRenderer(target)
+    r = GroundTruthRenderer(target, **default_config()["render"])
     # Look at the zenith (+x) face of the bus from +x.
     vm, K = look_at([1.0, 0.0, 0.0], 20.0, target.radius, 64, 64)
     lit = r.render(vm, K, 64, 64, [1.0, 0.0, 0.0])
@@ -106,7 +107,7 @@ def test_face_away_from_sun_is_dark_and_facing_is_lit(target):
 
 
 def test_cast_shadows_match_an_independent_ray_test(target):
-    r = GroundTruthRenderer(target)
+    r = GroundTruthRenderer(target, **default_config()["render"])
     sun = np.array([0.55, 0.75, 0.37])
     sun /= np.linalg.norm(sun)
     W = H = 48

@@ -30,12 +30,12 @@ def test_psnr_eq9():
     "p,expected", [(20.0, 1.0), (35.0, 0.0), (27.5, 0.5), (10.0, 1.0), (50.0, 0.0), (32.0, 0.2), (100.0, 0.0)]
 )
 def test_psnr_reward_eq10_edges(p, expected):
-    assert psnr_reward(p) == pytest.approx(expected)
+    assert psnr_reward(p, 20.0, 35.0) == pytest.approx(expected)  # the paper's bounds
 
 
 def test_psnr_reward_bounds_and_arrays():
     np.testing.assert_allclose(psnr_reward(np.array([20.0, 25.0, 30.0]), 20.0, 30.0), [1.0, 0.5, 0.0])
-    assert np.isnan(psnr_reward(np.array([np.nan]))[0])
+    assert np.isnan(psnr_reward(np.array([np.nan]), 20.0, 35.0)[0])
     with pytest.raises(ValueError, match="must exceed"):
         psnr_reward(25.0, 30.0, 30.0)
 
@@ -45,7 +45,7 @@ def test_psnr_reward_bounds_and_arrays():
 
 def _contexts(n: int = 8):
     nu = 2 * np.pi * np.arange(n) / n
-    s, e = sun_direction_body(nu), in_eclipse(nu)
+    s, e = sun_direction_body(nu, 0.0, 0.0), in_eclipse(nu, 400e3, 0.0, 0.0)
     return [{"index": i, "true_anomaly": float(nu[i]), "sun_dir": s[i].tolist(), "eclipse": bool(e[i])} for i in range(n)]
 
 
@@ -72,7 +72,7 @@ def test_psnr_grid_loop_scores_known_errors_and_skips_eclipse():
 
     ctx = _contexts(8)
     views = fibonacci_sphere(5)
-    table, timing = compute_psnr_grid(render_pred, render_gt, camera, ctx, views, w, h)
+    table, timing = compute_psnr_grid(render_pred, render_gt, camera, ctx, views, w, h, 20.0, 35.0, measure="image")
     assert list(table.columns) == GRID_COLUMNS and len(table) == 8 * 5
     lit = ~table["eclipse"]
     n_lit_ctx = sum(not c["eclipse"] for c in ctx)
@@ -80,7 +80,7 @@ def test_psnr_grid_loop_scores_known_errors_and_skips_eclipse():
     assert len(calls) == 2 * 5 * n_lit_ctx  # render_gt is also used inside render_pred
     expected = -10 * np.log10((0.05 * (1.5 + table.loc[lit, "view_z"])) ** 2)
     np.testing.assert_allclose(table.loc[lit, "psnr"], expected, rtol=1e-9)
-    np.testing.assert_allclose(table.loc[lit, "reward"], psnr_reward(expected))
+    np.testing.assert_allclose(table.loc[lit, "reward"], psnr_reward(expected, 20.0, 35.0))
     assert table.loc[~lit, "psnr"].isna().all() and (table.loc[~lit, "reward"] == 0).all()
 
 
@@ -88,12 +88,15 @@ def test_psnr_grid_loop_rejects_bad_input():
     def r(*a):
         return np.zeros((4, 4, 3))
 
+    def grid(ctx, views, w, h):
+        return compute_psnr_grid(r, r, lambda v: (np.eye(4), np.eye(3)), ctx, views, w, h, 20.0, 35.0, measure="image")
+
     with pytest.raises(ValueError, match=r"\[V,3\]"):
-        compute_psnr_grid(r, r, lambda v: (np.eye(4), np.eye(3)), _contexts(2), np.zeros((3, 2)), 4, 4)
+        grid(_contexts(2), np.zeros((3, 2)), 4, 4)
     with pytest.raises(ValueError, match="lacks key"):
-        compute_psnr_grid(r, r, lambda v: (np.eye(4), np.eye(3)), [{"index": 0}], fibonacci_sphere(2), 4, 4)
+        grid([{"index": 0}], fibonacci_sphere(2), 4, 4)
     with pytest.raises(ValueError, match=r"\[H,W,3\]"):
-        compute_psnr_grid(r, r, lambda v: (np.eye(4), np.eye(3)), _contexts(2)[:1], fibonacci_sphere(2), 5, 4)
+        grid(_contexts(2)[:1], fibonacci_sphere(2), 5, 4)
 
 
 # ---------------------------------------------------------------- the Sun-conditioned model
@@ -106,7 +109,7 @@ def _sun_field(s, v):
 
 def _synthetic_grid(n_ctx: int = 24, n_views: int = 120):
     nu = 2 * np.pi * np.arange(n_ctx) / n_ctx
-    suns = sun_direction_body(nu)
+    suns = sun_direction_body(nu, 0.0, 0.0)
     views = fibonacci_sphere(n_views)
     s = np.repeat(suns, n_views, 0)
     v = np.tile(views, (n_ctx, 1))
@@ -116,7 +119,7 @@ def _synthetic_grid(n_ctx: int = 24, n_views: int = 120):
 def test_model_reproduces_sun_dependent_field():
     s, v, r, ctx = _synthetic_grid()
     val = np.isin(ctx, [0, 6, 12, 18])
-    cfg = RewardModelConfig(epochs=1500)
+    cfg = RewardModelConfig.default(epochs=1500)
     model, info = fit_sun_sh_reward_map(s[~val], v[~val], r[~val], cfg, seed=3, val=(s[val], v[val], r[val]))
     train_score = regression_scores(model.reward(s[~val], v[~val]), r[~val])
     val_score = regression_scores(model.reward(s[val], v[val]), r[val])
@@ -158,23 +161,24 @@ def test_eclipse_gate_matches_orbit_shadow_and_zeroes_reward():
         s = sun_direction_body(nu, 0.0, beta)
         np.testing.assert_array_equal(s[:, 0] < eclipse_sun_x(alt), in_eclipse(nu, alt, 0.0, beta))
     s, v, r, ctx = _synthetic_grid(12, 40)
-    dark = in_eclipse(np.repeat(2 * np.pi * np.arange(12) / 12, 40))
+    dark = in_eclipse(np.repeat(2 * np.pi * np.arange(12) / 12, 40), 400e3, 0.0, 0.0)
     r = np.where(dark, 0.0, r)
-    model, _ = fit_sun_sh_reward_map(s, v, r, RewardModelConfig(epochs=50), eclipse_gate=eclipse_sun_x(400e3))
+    model, _ = fit_sun_sh_reward_map(s, v, r, RewardModelConfig.default(epochs=50), eclipse_gate=eclipse_sun_x(400e3))
     assert np.all(model.coefficients(s[dark]) == 0) and np.all(model.reward(s[dark], v[dark]) == 0)
     assert np.any(model.coefficients(s[~dark]) != 0)
     with pytest.raises(ValueError, match="eclipse"):
-        fit_sun_sh_reward_map(s[dark], v[dark], r[dark], RewardModelConfig(epochs=5), eclipse_gate=eclipse_sun_x(400e3))
+        fit_sun_sh_reward_map(s[dark], v[dark], r[dark], RewardModelConfig.default(epochs=5),
+                              eclipse_gate=eclipse_sun_x(400e3))
 
 
 def test_fit_rejects_bad_samples():
     s, v, r, _ = _synthetic_grid(4, 10)
     with pytest.raises(ValueError, match="counts differ"):
-        fit_sun_sh_reward_map(s, v[:-1], r, RewardModelConfig(epochs=1))
+        fit_sun_sh_reward_map(s, v[:-1], r, RewardModelConfig.default(epochs=1))
     with pytest.raises(ValueError, match="non-finite"):
-        fit_sun_sh_reward_map(s, v, np.full_like(r, np.nan), RewardModelConfig(epochs=1))
+        fit_sun_sh_reward_map(s, v, np.full_like(r, np.nan), RewardModelConfig.default(epochs=1))
     with pytest.raises(ValueError, match="zero-length"):
-        fit_sun_sh_reward_map(np.zeros_like(s), v, r, RewardModelConfig(epochs=1))
+        fit_sun_sh_reward_map(np.zeros_like(s), v, r, RewardModelConfig.default(epochs=1))
 
 
 # ---------------------------------------------------------------- baselines
@@ -187,13 +191,13 @@ def test_sh_least_squares_recovers_coefficients():
 
 
 def test_interpolated_sh_nearest_and_linear():
-    suns = sun_direction_body(np.radians([0.0, 90.0]))
+    suns = sun_direction_body(np.radians([0.0, 90.0]), 0.0, 0.0)
     coeffs = np.zeros((2, 4))
     coeffs[0, 0], coeffs[1, 0] = 1.0, 3.0
     lin = InterpolatedSH(suns, coeffs, 1, "linear")
     near = InterpolatedSH(suns, coeffs, 1, "nearest")
     np.testing.assert_allclose(lin.coefficients(suns)[:, 0], [1.0, 3.0])  # exact at the contexts
-    q = sun_direction_body(np.radians([30.0, 45.0]))
+    q = sun_direction_body(np.radians([30.0, 45.0]), 0.0, 0.0)
     np.testing.assert_allclose(lin.coefficients(q)[:, 0], [1 + 2 * 30 / 90, 2.0])  # linear in angle
     np.testing.assert_allclose(near.coefficients(q[:1])[:, 0], [1.0])
     with pytest.raises(ValueError, match="mode"):
@@ -203,17 +207,17 @@ def test_interpolated_sh_nearest_and_linear():
 # ---------------------------------------------------------------- configs
 
 
-def test_configs_default_to_the_paper_and_reject_bad_keys():
-    g, m = PSNRGridConfig.from_dict({}), RewardModelConfig.from_dict(None)
+def test_configs_hold_the_paper_values_and_reject_bad_keys():
+    g, m = PSNRGridConfig.default(), RewardModelConfig.default()  # config/config.yaml's
     assert (g.n_views, g.psnr_low_db, g.psnr_high_db) == (200, 20.0, 35.0)
     assert (m.degree, m.hidden, m.layers, m.lr, m.weight_decay, m.epochs) == (4, 64, 3, 3e-3, 1e-5, 5000)
     assert m.val_contexts == [0, 6, 12, 18]
     with pytest.raises(ConfigError, match="reward_model.epoch"):
         RewardModelConfig.from_dict({"epoch": 10})
     with pytest.raises(ConfigError, match="psnr_high_db"):
-        PSNRGridConfig.from_dict({"psnr_low_db": 35, "psnr_high_db": 20})
+        PSNRGridConfig.default(psnr_low_db=35, psnr_high_db=20)
     for bad in ({"degree": -1}, {"lr": 0}, {"val_contexts": [1, 1]}, {"hidden": 2.5}, {"eclipse_gate": "yes"}):
         with pytest.raises(ConfigError, match="reward_model"):
-            RewardModelConfig.from_dict(bad)
+            RewardModelConfig.default(**bad)
     with pytest.raises(ConfigError, match="n_views"):
-        PSNRGridConfig.from_dict({"n_views": 0})
+        PSNRGridConfig.default(n_views=0)

@@ -7,6 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from splatrl.config import deep_update, default_config
 from splatrl.reward.geo import GEO_COLUMNS, GEO_GRID_FILE, GeoGrid, geo_reward, wrong_pixels
 from splatrl.reward.model import REWARD_MAP_FILE, SunSHRewardMap
 from splatrl.stages.reward_model import run as run_reward_model
@@ -58,11 +59,12 @@ def test_a_reward_model_fits_the_geometric_grid(tmp_path):
     error = np.where(lit, 0.5 * np.clip(psnr["view_z"], 0, 1), np.nan)
     geo = psnr[["context", "true_anomaly", "eclipse", "sun_x", "sun_y", "sun_z", "view", "view_x", "view_y", "view_z"]]
     geo = geo.assign(target_px=100, lit_px=50, wrong_px=50, lit_wrong_px=np.nan_to_num(error * 100).astype(int),
-                     error=error, reward=np.where(lit, geo_reward(np.nan_to_num(error)), 0.0))  # fmt: skip
+                     error=error, reward=np.where(lit, geo_reward(np.nan_to_num(error), 0.0, 0.5), 0.0))  # fmt: skip
     geo.to_csv(folder / GEO_GRID_FILE, index=False)
     out = tmp_path / "out"
     out.mkdir()
-    cfg = {"reward_model": {"epochs": 300, "val_contexts": [0, 3, 6]}, "seed": 1, "variant": {"field": "geometry"}}
+    cfg = deep_update(default_config(), {"reward_model": {"epochs": 300, "val_contexts": [0, 3, 6]}, "seed": 1,
+                                         "variant": {"field": "geometry"}})  # fmt: skip
     run_reward_model(cfg, {"psnr_grid": folder}, out)
     assert json.loads((out / "fit_report.json").read_text())["field"] == "geometry"
     m = SunSHRewardMap.load(out / REWARD_MAP_FILE)

@@ -6,6 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from splatrl.config import deep_update, default_config
 from splatrl.orbit import in_eclipse, sun_direction_body
 from splatrl.render.camera import fibonacci_sphere
 from splatrl.reward.model import SunSHRewardMap, eclipse_sun_x
@@ -21,7 +22,7 @@ ALTITUDE = 400e3
 
 def _contexts(n: int):
     nu = 2 * np.pi * np.arange(n) / n
-    s, e = sun_direction_body(nu), in_eclipse(nu, ALTITUDE)
+    s, e = sun_direction_body(nu, 0.0, 0.0), in_eclipse(nu, ALTITUDE, 0.0, 0.0)
     return [{"index": i, "true_anomaly": float(nu[i]), "sun_dir": s[i].tolist(), "eclipse": bool(e[i])} for i in range(n)]
 
 
@@ -33,7 +34,7 @@ def _write_grid(folder, n_ctx: int = 24, n_views: int = 60):
         s = np.asarray(c["sun_dir"])
         for i, v in enumerate(views):
             p = 36.0 - 12.0 * np.exp(4.0 * (v[2] - 1.0)) - 8.0 * max(0.0, -float(s @ v))
-            mse, p, r = (np.nan, np.nan, 0.0) if c["eclipse"] else (10 ** (-p / 10), p, psnr_reward(p))
+            mse, p, r = (np.nan, np.nan, 0.0) if c["eclipse"] else (10 ** (-p / 10), p, psnr_reward(p, 20.0, 35.0))
             rows.append((c["index"], c["true_anomaly"], c["eclipse"], *s, i, *v, mse, p, r))
     folder.mkdir(parents=True, exist_ok=True)
     pd.DataFrame(rows, columns=GRID_COLUMNS).to_csv(folder / "psnr_grid.csv", index=False)
@@ -45,7 +46,8 @@ def test_run_reward_model_writes_model_report_and_figures(tmp_path):
     grid = _write_grid(tmp_path / "grid", n_ctx=12)
     out = tmp_path / "out"
     out.mkdir()
-    run_reward_model({"reward_model": {"epochs": 300, "val_contexts": [0, 3, 6]}, "seed": 1}, {"psnr_grid": grid}, out)
+    cfg = deep_update(default_config(), {"reward_model": {"epochs": 300, "val_contexts": [0, 3, 6]}, "seed": 1})
+    run_reward_model(cfg, {"psnr_grid": grid}, out)
     for name in (MODEL_FILE, "fit_report.json", "fit_report.csv", "fit_report_per_context.csv", "metrics.json",
                  "reward_polar_heldout.png", "reward_polar_all_contexts.png"):  # fmt: skip
         assert (out / name).stat().st_size > 0, name
@@ -101,7 +103,7 @@ def test_run_psnr_grid_on_a_small_gs_model(tmp_path, target):
     (tmp_path / "dataset" / "meta.json").write_text(json.dumps(meta))
     out = tmp_path / "out"
     out.mkdir()
-    cfg = {"psnr_grid": {"n_views": 6}, "render": {}}
+    cfg = deep_update(default_config(), {"psnr_grid": {"n_views": 6}})
     run_psnr_grid(cfg, {"gs": tmp_path / "gs", "target": tmp_path / "target", "dataset": tmp_path / "dataset"}, out)
     table = load_psnr_grid(out)
     assert len(table) == 4 * 6

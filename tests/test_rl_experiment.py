@@ -7,6 +7,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from splatrl.config import deep_update, default_config
 from splatrl.core.guards import NonFiniteError
 from splatrl.env.coverage import fibonacci_waypoints
 from splatrl.orbit.config import OrbitConfig
@@ -19,7 +20,7 @@ from splatrl.stages.rollout import _policy_with_completion_rule, check_budget
 
 
 def test_random_views_are_lit_mutually_novel_and_seeded():
-    orbit = OrbitConfig.from_dict({})
+    orbit = OrbitConfig.default()
     a = random_views(31, 10.0, orbit, seed=3)
     v = a[["view_x", "view_y", "view_z"]].to_numpy()
     assert len(a) == 31 and np.allclose(np.linalg.norm(v, axis=1), 1.0)
@@ -52,12 +53,12 @@ def test_angular_overlap():
 
 
 def test_reachable_waypoints_follow_the_sun_rule():
-    reach = reachable_waypoints({})
+    reach = reachable_waypoints(default_config())  # the paper's rule: 30 deg view, 60 deg Sun
     z = fibonacci_waypoints(100)[:, 2]
     # Sun in the orbital plane: n·s >= cos 60° needs a horizontal component >= 0.5, |z| <= 0.866.
     assert not reach[np.abs(z) > math.sin(math.radians(60)) + 1e-9].any()
     assert reach[np.abs(z) < 0.5].mean() > 0.9
-    looser = reachable_waypoints({"coverage": {"sun_angle_deg": 89.0, "view_angle_deg": 30.0, "n_waypoints": 100}})
+    looser = reachable_waypoints(deep_update(default_config(), {"coverage": {"sun_angle_deg": 89.0}}))
     assert looser.sum() > reach.sum()
 
 
@@ -93,14 +94,14 @@ class _NaNEnv(gym.Env):
 
 
 def test_training_stops_on_a_non_finite_reward():
-    cfg = PPOConfig.from_dict({"total_timesteps": 64, "n_envs": 1, "n_steps": 32, "batch_size": 32, "n_epochs": 1})
+    cfg = PPOConfig.default(**{"total_timesteps": 64, "n_envs": 1, "n_steps": 32, "batch_size": 32, "n_epochs": 1})
     with pytest.raises(NonFiniteError, match="reward"):
         train_policy(_NaNEnv, cfg, seed=0, progress_bar=False)
 
 
 def test_a_short_training_beats_random_on_the_splatrl_env():
-    make_env = make_env_factory({}, "splatrl")  # the built-in synthetic reward map
-    cfg = PPOConfig.from_dict({"total_timesteps": 16384, "eval_episodes": 4})
+    make_env = make_env_factory(default_config(), "splatrl")  # the built-in synthetic reward map
+    cfg = PPOConfig.default(**{"total_timesteps": 16384, "eval_episodes": 4})
     model, curve, _ = train_policy(make_env, cfg, seed=0, progress_bar=False)
     assert list(curve["timesteps"]) == sorted(curve["timesteps"]) and len(curve) >= 4
     env = make_env()
@@ -118,8 +119,8 @@ def test_policy_training_is_byte_reproducible(tmp_path):
 
     from splatrl.rl.train import save_policy
 
-    make_env = make_env_factory({}, "coverage")
-    cfg = PPOConfig.from_dict({"total_timesteps": 2048, "n_steps": 256, "batch_size": 256, "n_epochs": 2})
+    make_env = make_env_factory(default_config(), "coverage")
+    cfg = PPOConfig.default(**{"total_timesteps": 2048, "n_steps": 256, "batch_size": 256, "n_epochs": 2})
     digests = []
     for run in ("a", "b"):
         # each run logs to its own folder, as each job does to its own temporary one
@@ -149,4 +150,4 @@ def test_shortfall_rule_fails_or_records(capsys):
     from splatrl.rl.config import RolloutConfig
 
     with pytest.raises(ConfigError, match="shortfall"):
-        RolloutConfig(shortfall="ignore")
+        RolloutConfig.default(shortfall="ignore")

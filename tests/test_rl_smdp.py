@@ -83,7 +83,7 @@ def test_truncated_bootstrap_uses_the_transition_discount():
 
 
 def test_add_without_recorded_tau_is_an_error():
-    buf = SMDPRolloutBuffer(2, OBS, ACT, n_envs=1)
+    buf = SMDPRolloutBuffer(2, OBS, ACT, n_envs=1, beta=1e-4)
     with pytest.raises(RuntimeError, match="record_step"):
         buf.add(np.zeros((1, 3)), np.zeros((1, 2)), np.zeros(1), np.zeros(1), torch.zeros(1, 1), torch.zeros(1))
 
@@ -103,13 +103,18 @@ class _TauEnv(gym.Env):
         return np.full(3, self.k / 5, np.float32), 1.0, False, self.k >= 5, {"tau": 10.0 * self.k}
 
 
-def test_smdp_ppo_records_the_env_taus_and_learns():
+def test_smdp_ppo_records_the_env_taus_and_learns(tmp_path):
     model = SMDPPPO("MlpPolicy", _TauEnv(), beta=1e-3, n_steps=20, batch_size=10, n_epochs=1, seed=0, device="cpu")
     assert model.gamma == 1.0 and isinstance(model.rollout_buffer, SMDPRolloutBuffer)
     model.learn(20)
     np.testing.assert_allclose(model.rollout_buffer.taus[:, 0], np.tile(10.0 * np.arange(1, 6), 4))
     with pytest.raises(ValueError, match="beta"):
         SMDPPPO("MlpPolicy", _TauEnv(), gamma=0.9)
+    with pytest.raises(TypeError, match="beta"):  # ppo.beta has no default in code
+        SMDPPPO("MlpPolicy", _TauEnv())
+    model.save(tmp_path / "m.zip")
+    loaded = SMDPPPO.load(tmp_path / "m.zip", device="cpu")  # the saved beta, not a default
+    assert loaded.beta == 1e-3 and loaded.rollout_buffer.beta == 1e-3
 
 
 def test_smdp_discount():

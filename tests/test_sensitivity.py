@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from splatrl.config import ConfigError
+from splatrl.config import ConfigError, default_config
 from splatrl.env.config import CoverageConfig
 from splatrl.orbit.config import OrbitConfig
 from splatrl.pipeline import all_jobs, load_config, plan
@@ -21,11 +21,13 @@ from splatrl.target.spacecraft import TargetConfig, build_target
 from conftest import assert_figure
 from test_stats import SWEEP, base_values, write_table
 
-SMALL = dict(n_contexts=12, n_views=40, image_size=32, camera_distance=20.0, cone_half_angle_deg=150.0, threads=1)
+SMALL = dict(n_contexts=12, n_views=40, image_size=32, camera_distance=20.0, cone_half_angle_deg=150.0, threads=1,
+             withheld_part="wing_pos", wing_lit_min=0.05, render_cfg=default_config()["render"])  # fmt: skip
+ORBIT, COVERAGE = OrbitConfig.default(), CoverageConfig.default()
 
 
 def _wing_lit_px(target, sun, view=(1.0, 0.3, 0.5), size=64):
-    g = GroundTruthRenderer(target, threads=1)
+    g = GroundTruthRenderer(target, threads=1, **default_config()["render"])
     v = np.asarray(view) / np.linalg.norm(view)
     vm, K = look_at(v, 20.0, target.radius, size, size)
     o = g.render(vm, K, size, size, np.asarray(sun, float))
@@ -34,7 +36,7 @@ def _wing_lit_px(target, sun, view=(1.0, 0.3, 0.5), size=64):
 
 
 def test_shade_dish_shadows_the_withheld_wing_near_zenith_sun_only():
-    plain, shaded = build_target(TargetConfig()), build_target(TargetConfig(shade_dish_radius_m=0.22))
+    plain, shaded = build_target(TargetConfig.default()), build_target(TargetConfig.default(shade_dish_radius_m=0.22))
     lit0, seen0 = _wing_lit_px(plain, [1.0, 0.0, 0.0])
     lit1, seen1 = _wing_lit_px(shaded, [1.0, 0.0, 0.0])
     assert lit0 > 0.9 * seen0  # the default wing is fully lit by a zenith Sun
@@ -45,14 +47,14 @@ def test_shade_dish_shadows_the_withheld_wing_near_zenith_sun_only():
     assert len(shaded.mesh.faces) > len(plain.mesh.faces)
     assert abs(shaded.span - plain.span) < 0.01 * plain.span  # D stays the wing span
     with pytest.raises(ConfigError, match="shade_dish_radius_m"):
-        TargetConfig(shade_dish_radius_m=-0.1)
+        TargetConfig.default(shade_dish_radius_m=-0.1)
 
 
 def test_mechanism_number_follows_the_coverage_rule():
-    t = build_target(TargetConfig())
-    strict = pair_table(t, OrbitConfig(), CoverageConfig(view_angle_deg=30.0, sun_angle_deg=60.0), **SMALL)
-    loose = pair_table(t, OrbitConfig(), CoverageConfig(view_angle_deg=30.0, sun_angle_deg=90.0), **SMALL)
-    everything = pair_table(t, OrbitConfig(), CoverageConfig(view_angle_deg=180.0, sun_angle_deg=180.0), **SMALL)
+    t = build_target(TargetConfig.default())
+    strict = pair_table(t, ORBIT, CoverageConfig.default(view_angle_deg=30.0, sun_angle_deg=60.0), **SMALL)
+    loose = pair_table(t, ORBIT, CoverageConfig.default(view_angle_deg=30.0, sun_angle_deg=90.0), **SMALL)
+    everything = pair_table(t, ORBIT, CoverageConfig.default(view_angle_deg=180.0, sun_angle_deg=180.0), **SMALL)
     ms, ml, me = (mechanism_numbers(p) for p in (strict, loose, everything))
     # The same geometry: the same pairs see the wing lit whatever the rule.
     assert (strict["wing_lit"] == loose["wing_lit"]).all() and ms["n_wing_lit"] > 10
@@ -66,19 +68,19 @@ def test_mechanism_number_follows_the_coverage_rule():
 
 
 def test_mechanism_sees_the_self_shadow():
-    plain = mechanism_numbers(pair_table(build_target(TargetConfig()), OrbitConfig(), CoverageConfig(), **SMALL))
-    shaded = mechanism_numbers(pair_table(build_target(TargetConfig(shade_dish_radius_m=0.22)), OrbitConfig(),
-                                          CoverageConfig(), **SMALL))  # fmt: skip
+    plain = mechanism_numbers(pair_table(build_target(TargetConfig.default()), ORBIT, COVERAGE, **SMALL))
+    shaded = mechanism_numbers(pair_table(build_target(TargetConfig.default(shade_dish_radius_m=0.22)), ORBIT,
+                                          COVERAGE, **SMALL))  # fmt: skip
     assert shaded["n_wing_lit"] < plain["n_wing_lit"]
     assert shaded["precision"] < plain["precision"]  # more admitted pairs show a shadowed wing
 
 
 def test_mechanism_rejects_bad_input():
-    t = build_target(TargetConfig())
+    t = build_target(TargetConfig.default())
     with pytest.raises(ValueError, match="withheld_part 'wing_x'"):
-        pair_table(t, OrbitConfig(), CoverageConfig(), withheld_part="wing_x", **SMALL)
+        pair_table(t, ORBIT, COVERAGE, **{**SMALL, "withheld_part": "wing_x"})
     with pytest.raises(ValueError, match="wing_lit_min"):
-        pair_table(t, OrbitConfig(), CoverageConfig(), wing_lit_min=1.5, **SMALL)
+        pair_table(t, ORBIT, COVERAGE, **{**SMALL, "wing_lit_min": 1.5})
 
 
 def _square_renderers(offset=0.1):
@@ -97,16 +99,16 @@ def test_target_measure_scores_target_pixels_only():
     ctx = [{"index": 0, "true_anomaly": 0.0, "sun_dir": [1.0, 0.0, 0.0], "eclipse": False}]
     views = np.array([[1.0, 0.0, 0.0]])
     cam = lambda v: (np.eye(4), np.eye(3))  # noqa: E731
-    img, _ = compute_psnr_grid(rp, rg, cam, ctx, views, w, h, measure="image")
-    tgt, _ = compute_psnr_grid(rp, rg, cam, ctx, views, w, h, measure="target")
+    img, _ = compute_psnr_grid(rp, rg, cam, ctx, views, w, h, 20.0, 35.0, measure="image")
+    tgt, _ = compute_psnr_grid(rp, rg, cam, ctx, views, w, h, 20.0, 35.0, measure="target")
     assert tgt["psnr"].iloc[0] == pytest.approx(20.0)  # MSE 0.01 on the target's pixels
     assert img["psnr"].iloc[0] == pytest.approx(20.0 + 10 * math.log10(400 / 25))  # diluted by the background
-    plain, _ = compute_psnr_grid(rp, rg_plain, cam, ctx, views, w, h)  # an array-returning GT still works
+    plain, _ = compute_psnr_grid(rp, rg_plain, cam, ctx, views, w, h, 20.0, 35.0, measure="image")  # an array GT works
     assert plain["psnr"].iloc[0] == pytest.approx(img["psnr"].iloc[0])
     with pytest.raises(ValueError, match="needs render_gt to return a dict"):
-        compute_psnr_grid(rp, rg_plain, cam, ctx, views, w, h, measure="target")
+        compute_psnr_grid(rp, rg_plain, cam, ctx, views, w, h, 20.0, 35.0, measure="target")
     with pytest.raises(ValueError, match="measure must be one of"):
-        compute_psnr_grid(rp, rg, cam, ctx, views, w, h, measure="ssim")
+        compute_psnr_grid(rp, rg, cam, ctx, views, w, h, 20.0, 35.0, measure="ssim")
 
 
 def _cfg(repo_root, overlay=None):

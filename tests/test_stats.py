@@ -8,13 +8,15 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from splatrl.config import ConfigError, load_config
+from splatrl.config import ConfigError
+from splatrl.validation import load_config
 from splatrl.recon.table import COLUMNS, METRIC_COLUMNS, ROWS
 from splatrl.stages import sweep_summary
 from splatrl.stats.seeds import LOWER_IS_BETTER, read_seed_tables
 from conftest import assert_figure
 
-SWEEP = {"seeds": [0, 1, 2, 3, 4], "bootstrap_reps": 300, "confidence": 0.95, "bootstrap_seed": 0, "significance": 0.05}
+SWEEP = {"seeds": [0, 1, 2, 3, 4], "bootstrap_reps": 300, "confidence": 0.95, "bootstrap_seed": 0, "significance": 0.05,
+         "primary_metric": "chamfer"}
 
 
 def base_values(seed: int) -> dict:

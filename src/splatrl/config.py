@@ -1,29 +1,35 @@
-"""Configuration: YAML loading with Snakemake's merge semantics, validation, typed sections.
+"""Configuration: YAML loading with Snakemake's merge semantics, the schema, typed sections.
 
 Each configuration fact has one home:
 
-* **Keys, types, ranges, allowed values** of single values: the JSON schema
-  (``schemas/config.schema.yaml``, also reachable as ``workflow/schemas/``). Every key a section
-  lists is required (``required`` is derived from ``properties``; a new section only adds its
-  ``properties``), integers are integers (``150.0`` is not), numbers are finite.
+* **Keys, types, ranges, allowed values** of single values, and **which keys are required**: the
+  JSON schema (``schemas/config.schema.yaml``, also reachable as ``workflow/schemas/``). Its
+  ``required`` lists are what :func:`check_schema` enforces (every key is required: no code holds a
+  default), integers are integers (``150.0`` is not), numbers are finite.
 * **Rules between values** (``gs.densify_from <= gs.densify_until``, the context range of
-  ``reward_model.val_contexts``, ...): the table :data:`CROSS_RULES` below, one function per rule,
-  registered with :func:`cross_rule`.
-* **Values**: the config files (``config/config.yaml`` and its overlays). The schema requires every
-  key, so no default hides in code for a run. The typed sections' dataclass defaults (for library
-  calls such as ``GSConfig()``) are the paper-scale values, ``config.yaml`` + ``paper.yaml``; a
-  test keeps them equal, and the same schema and rules check them.
+  ``reward_model.val_contexts``, ...): the one table ``splatrl.validation.CROSS_RULES``. The rules
+  that need nothing but the config values are defined here (:data:`VALUE_RULES`, so that a typed
+  section checks its own at construction); the few that need the package's knowledge (the
+  target's geometry, the orbit's eclipses) are defined beside that table.
+* **Values**: the config files (``config/config.yaml`` and its overlays). The typed sections have
+  no defaults of their own: they are built from a loaded config (``GSConfig.from_config(cfg)``), and
+  a library call without one takes ``config/config.yaml``'s values (:func:`default_config`,
+  ``GSConfig.default(iterations=60)``).
 
-The typed sections (:class:`Section` subclasses such as ``GSConfig``) carry no checks of their
-own: constructing one validates its values against its schema section and the section's own
-cross rules. :func:`validate` checks a whole config (schema, then every cross rule) before any job
-and raises :class:`ConfigError` naming the dotted key and the allowed values or the broken rule.
-:func:`canonical` gives equal numbers one spelling (``20`` and ``20.0`` for a number-typed key),
-so they hash to the same job key.
+The one check of a whole config is ``splatrl.validation.validate`` (the schema, then every cross
+rule), which raises :class:`ConfigError` naming the dotted key and the allowed values or the broken
+rule; ``splatrl.validation.load_config`` merges the files and runs it. This module, the lowest layer,
+holds its parts: :func:`merge_config`, :func:`check_schema` and :data:`VALUE_RULES`. The typed
+sections (:class:`Section` subclasses such as ``GSConfig``) carry no checks of their own:
+constructing one validates its values against its schema section and the value rules that read
+only that section. :func:`canonical` gives equal numbers one spelling (``20`` and ``20.0`` for a
+number-typed key), so they hash to the same job key.
 
-Adding a section: its ``properties`` in the schema, its values in ``config/config.yaml``, its rules
-between values here, and (optionally) a dataclass ``class XConfig(Section)`` with
-``section = "x"`` and one field per schema key (``tests/test_config.py`` checks they agree).
+Adding a section: its ``properties`` and ``required`` in the schema, its values in
+``config/config.yaml``, its rules between values in :data:`VALUE_RULES` (or, if they need the
+package's knowledge, in ``splatrl.validation``), and (optionally) a dataclass
+``class XConfig(Section)`` with ``section = "x"`` and one field per schema key, without defaults
+(``tests/test_config.py`` checks they agree).
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ import copy
 import dataclasses
 import math
 import typing
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, ClassVar
@@ -39,6 +46,8 @@ from typing import Callable, ClassVar
 import yaml
 
 SCHEMA_PATH = Path(__file__).parent / "schemas" / "config.schema.yaml"
+DEFAULT_CONFIG_PATH = Path(__file__).resolve().parents[2] / "config" / "config.yaml"
+"""The repository's default config, whose values :func:`default_config` gives library calls."""
 
 
 class ConfigError(ValueError):
@@ -70,43 +79,48 @@ def load_yaml(path: Path) -> dict:
     return data
 
 
-def load_config(paths, overrides: dict | None = None) -> dict:
-    """Load and merge config files in order (later files override earlier ones), validate, and
-    return the :func:`canonical` config."""
+def merge_config(paths, overrides: dict | None = None) -> dict:
+    """Load and merge config files in order (later files override earlier ones), then
+    ``overrides``; not validated (``splatrl.validation.load_config`` validates the result)."""
     cfg: dict = {}
     for p in paths:
         cfg = deep_update(cfg, load_yaml(p))
     if overrides:
         cfg = deep_update(cfg, overrides)
-    validate(cfg)
-    return canonical(cfg)
+    return cfg
+
+
+_DEFAULT_CACHE: dict = {}
+
+
+def default_config() -> dict:
+    """``config/config.yaml`` (:data:`DEFAULT_CONFIG_PATH`), schema-checked and :func:`canonical`:
+    the values of a library call or test that has no config of its own (a fresh copy each call)."""
+    path = DEFAULT_CONFIG_PATH
+    if not path.exists():
+        raise ConfigError(f"config file {path} does not exist (the default config lives in the repository's "
+                          "config/; pass a loaded config instead)")
+    mtime = path.stat().st_mtime_ns
+    if _DEFAULT_CACHE.get("mtime") != mtime:
+        cfg = load_yaml(path)
+        check_schema(cfg)
+        _DEFAULT_CACHE.clear()
+        _DEFAULT_CACHE.update(mtime=mtime, cfg=canonical(cfg))
+    return copy.deepcopy(_DEFAULT_CACHE["cfg"])
 
 
 # --------------------------------------------------------------------------------------------------
 # Schema: single values
 
 
-def _require_all(node):
-    """Every object node with ``properties`` requires all of them (the schema states each key once)."""
-    if isinstance(node, dict):
-        if node.get("type") == "object" and "properties" in node:
-            node["required"] = list(node["properties"])
-        for v in node.values():
-            _require_all(v)
-    elif isinstance(node, list):
-        for v in node:
-            _require_all(v)
-    return node
-
-
 _SCHEMA_CACHE: dict = {}
 
 
 def schema() -> dict:
-    """The config schema with ``required`` derived from ``properties`` (cached until the file changes)."""
+    """The config schema as written in :data:`SCHEMA_PATH` (cached until the file changes)."""
     mtime = SCHEMA_PATH.stat().st_mtime_ns
     if _SCHEMA_CACHE.get("mtime") != mtime:
-        doc = _require_all(yaml.safe_load(SCHEMA_PATH.read_text()))
+        doc = yaml.safe_load(SCHEMA_PATH.read_text())
         _SCHEMA_CACHE.clear()
         _SCHEMA_CACHE.update(mtime=mtime, doc=doc, validators={})
     return _SCHEMA_CACHE["doc"]
@@ -194,28 +208,27 @@ def _plain(x):
     return x
 
 
-def validate(cfg: dict) -> None:
-    """Validate a whole config: the schema (every key, its type and range), then every rule of
-    :data:`CROSS_RULES`. Raises ``ConfigError`` naming the dotted key and what is allowed."""
+def check_schema(cfg: dict) -> None:
+    """Check a whole config against the schema alone (every required key, its type and range);
+    ``ConfigError`` naming the dotted key and what is allowed. Part of
+    ``splatrl.validation.validate``, which also checks every rule between values."""
     _raise_first(_validator(None).iter_errors(_plain(cfg)), None)
-    for r in CROSS_RULES:
-        r.apply(cfg)
 
 
 def validate_section(section: str, values: dict) -> None:
-    """Validate one section's complete values against its schema section and the rules of
-    :data:`CROSS_RULES` that read only this section (how typed sections check themselves).
+    """Validate one section's values against its schema section and the rules of
+    :data:`VALUE_RULES` that read only this section (how typed sections check themselves).
     A section the schema does not list is not checked here (the agreement test catches it)."""
     if section not in schema().get("properties", {}):
         return
     _raise_first(_validator(section).iter_errors(_plain(values)), section)
-    for r in CROSS_RULES:
+    for r in VALUE_RULES:
         if all(k.split(".")[0] == section and "." in k for k in r.keys):
             r.apply({section: values})
 
 
 # --------------------------------------------------------------------------------------------------
-# Rules between values: the single table
+# Rules between values (the whole table is splatrl.validation.CROSS_RULES)
 
 
 @dataclass(frozen=True)
@@ -245,18 +258,15 @@ class CrossRule:
             raise ConfigError(f"config key '{self.keys[0]}': {values[0]!r} {problem} (rule: {self.doc})")
 
 
-CROSS_RULES: list[CrossRule] = []
-
-
 def cross_rule(*keys: str):
-    """Register the decorated ``check(*values) -> str | None`` as a rule between ``keys``; its
-    docstring states the rule."""
+    """Make the decorated ``check(*values) -> str | None`` a :class:`CrossRule` between ``keys``
+    (its docstring states the rule). It registers nothing: a rule counts once it is listed in
+    :data:`VALUE_RULES` or ``splatrl.validation.CROSS_RULES``."""
 
-    def register(fn):
-        CROSS_RULES.append(CrossRule(tuple(keys), fn, (fn.__doc__ or fn.__name__).strip()))
-        return fn
+    def make(fn) -> CrossRule:
+        return CrossRule(tuple(keys), fn, (fn.__doc__ or fn.__name__).strip())
 
-    return register
+    return make
 
 
 @cross_rule("target.panel_normal", "target.wing_axis")
@@ -354,6 +364,33 @@ def _truncation_covers_voxel(truncation, voxel):
     return f"must be >= mesh.voxel_size ({voxel})" if truncation < voxel else None
 
 
+@cross_rule("sweep.seeds")
+def _sweep_has_two_seeds(seeds):
+    """sweep.seeds is empty (no sweep) or lists at least 2 seeds (statistics over seeds need two)"""
+    return "lists one seed: a sweep needs at least 2 (or [] for none)" if len(seeds) == 1 else None
+
+
+VALUE_RULES: tuple[CrossRule, ...] = (
+    _axes_differ,
+    _span_holds_wings,
+    _densify_window,
+    _cap_above_init,
+    _psnr_band,
+    _geo_band,
+    _val_contexts_in_range,
+    _inspect_beyond_collision,
+    _keepin_beyond_inspect,
+    _init_inside_keepin,
+    _init_shell,
+    _coast_range,
+    _minibatch_in_rollout,
+    _truncation_covers_voxel,
+    _sweep_has_two_seeds,
+)
+"""The rules between config values that need nothing but the values: part of
+``splatrl.validation.CROSS_RULES``, and the rules a typed section checks at construction."""
+
+
 # --------------------------------------------------------------------------------------------------
 # One spelling per number (job keys)
 
@@ -388,10 +425,11 @@ def canonical(cfg: dict) -> dict:
 
 
 def from_dict(cls, d: dict, section: str):
-    """Build dataclass ``cls`` from mapping ``d``, rejecting unknown keys (named with ``section``).
+    """Build dataclass ``cls`` from the complete mapping ``d`` of config section ``section``.
 
-    Missing keys take the dataclass defaults; the complete values are then validated by the
-    section's ``__post_init__`` (schema and cross rules, see :class:`Section`).
+    An unknown key, a missing key (the schema's ``required``) or a bad value raises ConfigError
+    naming the dotted key; the values are validated by the section's ``__post_init__`` (schema and
+    value rules, see :class:`Section`).
     """
     names = [f.name for f in dataclasses.fields(cls)]
     unknown = sorted(set(d) - set(names))
@@ -399,6 +437,8 @@ def from_dict(cls, d: dict, section: str):
         raise ConfigError(
             f"config key '{section}.{unknown[0]}': unknown key for {cls.__name__}; valid keys: {', '.join(names)}"
         )
+    if set(names) - set(d):
+        validate_section(section, d)  # names the first missing key the schema requires
     hints = typing.get_type_hints(cls)
     kwargs = {}
     for k, v in d.items():
@@ -415,12 +455,13 @@ def from_dict(cls, d: dict, section: str):
 
 
 class Section:
-    """Base of the typed config sections: ``Cls.from_dict(cfg[Cls.section])`` builds one.
+    """Base of the typed config sections: ``Cls.from_config(cfg)`` builds one from a loaded config.
 
-    Missing keys take the dataclass defaults; unknown keys and bad values raise ConfigError
-    naming the key. Construction (also direct, ``GSConfig(iterations=0)``) validates the values
-    with :func:`validate_section`: a subclass states no checks of its own. A subclass that needs
-    a ``__post_init__`` (e.g. to convert a value) calls ``super().__post_init__()``.
+    The fields have no defaults: every value comes from a config (``config/config.yaml`` and its
+    overlays). Unknown or missing keys and bad values raise ConfigError naming the key.
+    Construction (also direct, or ``dataclasses.replace``) validates the values with
+    :func:`validate_section`: a subclass states no checks of its own. A subclass that needs a
+    ``__post_init__`` (e.g. to convert a value) calls ``super().__post_init__()``.
     """
 
     section: ClassVar[str]
@@ -430,12 +471,21 @@ class Section:
         validate_section(self.section, values)
 
     @classmethod
-    def from_dict(cls, d=None):
-        """Build the section from its config mapping (``None``: all defaults)."""
-        return from_dict(cls, dict(d or {}), cls.section)
+    def from_dict(cls, d: dict):
+        """Build the section from its complete config mapping ``cfg[cls.section]``."""
+        if not isinstance(d, Mapping):
+            raise ConfigError(f"config key '{cls.section}': a mapping is required, got {type(d).__name__}")
+        return from_dict(cls, dict(d), cls.section)
 
+    @classmethod
+    def from_config(cls, cfg: dict, **changes):
+        """The section of the whole config ``cfg``, with ``changes`` to some of its values."""
+        if cls.section not in cfg:
+            raise ConfigError(f"config key '{cls.section}': missing key (a required section)")
+        return cls.from_dict({**cfg[cls.section], **changes})
 
-@cross_rule("sweep.seeds")
-def _sweep_has_two_seeds(seeds):
-    """sweep.seeds is empty (no sweep) or lists at least 2 seeds (statistics over seeds need two)"""
-    return "lists one seed: a sweep needs at least 2 (or [] for none)" if len(seeds) == 1 else None
+    @classmethod
+    def default(cls, **changes):
+        """The section as ``config/config.yaml`` states it (:func:`default_config`), with
+        ``changes``: for library calls and tests that have no config of their own."""
+        return cls.from_config(default_config(), **changes)

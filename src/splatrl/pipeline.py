@@ -43,6 +43,7 @@ from splatrl.config import ConfigError, canonical
 from splatrl.core.io import write_timings
 from splatrl.core.stagefiles import STAGE_FILE, manifest, verify_stage_folder
 from splatrl.design import MODELS, capture_roles, figure_roles, gs_models, rollout_roles, table1_models, table1_roles
+from splatrl.validation import load_config, validate  # noqa: F401  (the one config check, re-exported)
 
 KEY_LENGTH = 12
 SOURCE_SUFFIXES = (".py", ".c", ".h", ".cpp")  # the schema only validates, so it is not here
@@ -402,26 +403,6 @@ def make_job(stage_name: str, cfg: dict, variant: dict | None = None, **inputs: 
     if variant:
         sl["variant"] = copy.deepcopy(variant)
     return Job(stage_name, sl, dict(inputs), job_key(stage, sl, inputs))
-
-
-def _import_rule_modules() -> None:
-    """Import the modules that declare cross rules of their config sections (see
-    :func:`splatrl.config.cross_rule`), so validation sees every rule."""
-    import splatrl.recon.config  # noqa: F401  (metrics.withheld_part is a part of the target)
-    import splatrl.render.dataset  # noqa: F401  (camera outside the target)
-    import splatrl.reward.config  # noqa: F401  (a lit Sun context left to fit)
-
-
-def validate(cfg: dict) -> None:
-    """Validate a whole config: schema and every cross rule (:func:`splatrl.config.validate`)."""
-    _import_rule_modules()
-    config.validate(cfg)
-
-
-def load_config(paths, overrides: dict | None = None) -> dict:
-    """:func:`splatrl.config.load_config` with every cross rule registered."""
-    _import_rule_modules()
-    return config.load_config(paths, overrides)
 
 
 def plan(cfg: dict) -> dict[str, Job]:

@@ -2,7 +2,7 @@
 
 Importing this package registers ``splatrl/SplatRLInspection-v0`` (:class:`SplatRLInspectionEnv`)
 and ``splatrl/CoverageInspection-v0`` (:class:`CoverageInspectionEnv`); both build with no
-arguments. The observation layout, action mapping and step order are documented in
+arguments, from config/config.yaml's values. The observation layout, action mapping and step order are documented in
 :mod:`splatrl.env.inspection`.
 """
 

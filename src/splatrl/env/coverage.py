@@ -31,7 +31,7 @@ def fibonacci_waypoints(n: int) -> np.ndarray:
 
 
 def inspected_by(
-    view_dirs: np.ndarray, sun_dirs: np.ndarray, normals: np.ndarray, cfg: CoverageConfig = CoverageConfig()
+    view_dirs: np.ndarray, sun_dirs: np.ndarray, normals: np.ndarray, cfg: CoverageConfig
 ) -> np.ndarray:
     """Which waypoints each lit, valid view inspects: bool [N, W].
 
@@ -51,7 +51,7 @@ def initial_coverage(
     view_dirs: np.ndarray,
     sun_dirs: np.ndarray,
     eclipse: np.ndarray,
-    cfg: CoverageConfig = CoverageConfig(),
+    cfg: CoverageConfig,
 ) -> np.ndarray:
     """Waypoints already inspected by the coarse-GS training views: bool [cfg.n_waypoints].
 
@@ -72,6 +72,6 @@ def initial_coverage(
     return hits.any(axis=0)
 
 
-def initial_coverage_from_views(views, cfg: CoverageConfig = CoverageConfig()) -> np.ndarray:
+def initial_coverage_from_views(views, cfg: CoverageConfig) -> np.ndarray:
     """:func:`initial_coverage` of a ``splatrl.render.dataset.Views`` (fields view_dirs, sun_dirs, eclipse)."""
     return initial_coverage(views.view_dirs, views.sun_dirs, views.eclipse, cfg)

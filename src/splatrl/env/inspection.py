@@ -75,7 +75,11 @@ _TRUE1 = np.ones(1, dtype=bool)
 
 
 def _config(cls, value):
-    if value is None or isinstance(value, Mapping):
+    """The typed section ``value`` (an instance, its complete mapping, or None: the values of
+    config/config.yaml, :meth:`splatrl.config.Section.default`)."""
+    if value is None:
+        return cls.default()
+    if isinstance(value, Mapping):
         return cls.from_dict(value)
     if isinstance(value, cls):
         return value
@@ -382,8 +386,9 @@ class SplatRLInspectionEnv(InspectionEnv):
     """Splat-RL environment: image reward eq. (14) from a Sun-conditioned SH reward model.
 
     Args:
-        config: :class:`EnvConfig`, a mapping (config section ``env``) or None for the paper's values.
-        orbit: :class:`OrbitConfig`, a mapping (section ``orbit``) or None.
+        config: :class:`EnvConfig`, a complete mapping (config section ``env``) or None for
+            config/config.yaml's values (``EnvConfig.default(budget=3)`` changes some of them).
+        orbit: :class:`OrbitConfig`, a complete mapping (section ``orbit``) or None (config/config.yaml's).
         reward_map: any :class:`RewardMap`; None builds :class:`SyntheticRewardMap`.
 
     Observation entries [14:39] hold ĉ(s(ν)) / √(4π), tabulated once over ν (``sun_table_size``
@@ -435,7 +440,8 @@ class CoverageInspectionEnv(InspectionEnv):
 
     Args:
         config, orbit: as for :class:`SplatRLInspectionEnv`.
-        coverage: :class:`CoverageConfig`, a mapping (section ``coverage``) or None.
+        coverage: :class:`CoverageConfig`, a complete mapping (section ``coverage``) or None
+            (config/config.yaml's).
         initial_inspected: bool [W] waypoints already inspected at every reset (e.g.
             :func:`splatrl.env.coverage.initial_coverage` of the coarse-GS training views); None: none.
 
@@ -492,15 +498,15 @@ def make_inspection_env(
     initial_inspected: np.ndarray | None = None,
 ) -> InspectionEnv:
     """Build the ``kind`` env ("splatrl" or "coverage") from a project config's ``orbit``, ``env``
-    and ``coverage`` sections (missing sections: defaults). ``reward_map`` is for "splatrl" and
+    and (coverage) ``coverage`` sections. ``reward_map`` is for "splatrl" and
     ``initial_inspected`` (bool [n_waypoints]) for "coverage"; passing either to the other kind raises.
     """
     if kind == "splatrl":
         if initial_inspected is not None:
             raise ValueError("initial_inspected applies to the coverage env, not 'splatrl'")
-        return SplatRLInspectionEnv(cfg.get("env"), cfg.get("orbit"), reward_map=reward_map)
+        return SplatRLInspectionEnv(cfg["env"], cfg["orbit"], reward_map=reward_map)
     if kind == "coverage":
         if reward_map is not None:
             raise ValueError("reward_map applies to the Splat-RL env, not 'coverage'")
-        return CoverageInspectionEnv(cfg.get("env"), cfg.get("orbit"), cfg.get("coverage"), initial_inspected)
+        return CoverageInspectionEnv(cfg["env"], cfg["orbit"], cfg["coverage"], initial_inspected)
     raise ValueError(f"env kind must be one of {ENV_KINDS}, got {kind!r}")

@@ -15,12 +15,12 @@ class OrbitConfig(Section):
 
     section: ClassVar[str] = "orbit"
 
-    altitude_m: float = 400e3
+    altitude_m: float
     """Circular-orbit altitude above the equatorial radius [m], > 0. Paper: 400 km."""
-    sun_longitude_deg: float = 0.0
+    sun_longitude_deg: float
     """Inertial in-plane Sun longitude [deg], measured like the true anomaly; the Sun is at the
     target's zenith when the true anomaly equals it. Any finite value. Paper: Sun in the orbital plane."""
-    sun_elevation_deg: float = 0.0
+    sun_elevation_deg: float
     """Sun elevation above the orbital plane (beta angle) [deg], in [-90, 90]. Paper: 0 (in plane)."""
 
     @property

@@ -18,7 +18,7 @@ def orbit_radius(altitude_m: float) -> float:
     return R_EARTH + float(altitude_m)
 
 
-def mean_motion(altitude_m: float = 400e3, mu: float = MU_EARTH) -> float:
+def mean_motion(altitude_m: float, mu: float = MU_EARTH) -> float:
     """Mean motion n [rad/s] of a circular orbit at ``altitude_m`` [m]."""
     r = orbit_radius(altitude_m)
     return float(np.sqrt(mu / r**3))

@@ -36,8 +36,10 @@ def gt_depth_maps(target, viewmats, Ks, width: int, height: int) -> np.ndarray:
     """Ray-traced camera-z depth [n,H,W] float32 [m] of ``target`` (0 = background)."""
     from splatrl.render.raytrace import GroundTruthRenderer
 
-    renderer = GroundTruthRenderer(target)
-    sun = np.array([1.0, 0.0, 0.0])  # depth does not depend on the Sun; eclipse skips shading
+    # Depth alone: eclipse=True skips shading, so neither the Sun nor the shading settings
+    # (config section render) enter; these placeholders are never read.
+    renderer = GroundTruthRenderer(target, shininess=1.0, shadow_bias=0.0)
+    sun = np.array([1.0, 0.0, 0.0])
     return np.stack([renderer.render(vm, K, width, height, sun, eclipse=True)["depth"] for vm, K in zip(viewmats, Ks)])
 
 

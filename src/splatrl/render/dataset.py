@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
@@ -29,12 +28,11 @@ from typing import ClassVar
 import numpy as np
 from PIL import Image
 
-from splatrl.config import ConfigError, Section, cross_rule
+from splatrl.config import Section
 from splatrl.core.stagefiles import read_stage_json, stage_file_error
 from splatrl.orbit import OrbitConfig, in_eclipse, sun_direction_body
 from splatrl.render.camera import fibonacci_sphere, look_at
 from splatrl.render.raytrace import GroundTruthRenderer
-from splatrl.target.spacecraft import TargetConfig, build_target
 
 DEPTH_SCALE = 1e-3  # metres per 16-bit depth unit; ranges up to 65 m
 # OpenCV (x right, y down, z forward) -> OpenGL/nerfstudio (x right, y up, z back) camera axes.
@@ -47,20 +45,20 @@ class DatasetConfig(Section):
 
     section: ClassVar[str] = "dataset"
 
-    n_sun_contexts: int = 24
+    n_sun_contexts: int
     """Sun contexts evenly spaced in true anomaly (paper: 24)."""
-    n_train: int = 720
+    n_train: int
     """Training images over the lit contexts (paper: 720)."""
-    withheld_fraction: float = 5.0 / 6.0
+    withheld_fraction: float
     """Fraction of the view sphere withheld around the +wing (paper: 5/6). 0 withholds nothing."""
-    width: int = 256
+    width: int
     """Image width [px]; the paper states none (256: config/paper.yaml; config.yaml: 128 for 2 cores)."""
-    height: int = 256
-    camera_distance_m: float = 20.0
+    height: int
+    camera_distance_m: float
     """Camera range for dataset images; with zoom framing it only sets perspective strength."""
-    n_eval_per_context: int = 16
+    n_eval_per_context: int
     """Evaluation views per lit context, over the full sphere (config/paper.yaml: 16)."""
-    eval_seed: int = 12345
+    eval_seed: int
     """Seed of the evaluation set (fixed so every dataset shares it)."""
 
 
@@ -304,21 +302,3 @@ def load_views(dataset_dir: Path, split: str) -> Views:
         width=w,
         height=h,
     )
-
-
-# Rules between config values that need this module's knowledge; registered in splatrl.config's
-# table on import (splatrl.pipeline.validate imports every module that declares some).
-
-
-def _target_radius(target: dict) -> float:
-    return build_target(TargetConfig.from_dict(target)).radius
-
-
-@cross_rule("dataset.camera_distance_m", "target")
-def _camera_outside_target(distance, target):
-    """dataset.camera_distance_m > the target's bounding radius (built from the target section)"""
-    try:
-        radius = _target_radius(target)
-    except ConfigError:
-        return None  # the target section's own error is reported by its rules
-    return f"must exceed the target's bounding radius {radius:.3f} m" if not distance > radius else None

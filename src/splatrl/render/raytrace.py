@@ -20,11 +20,12 @@ class GroundTruthRenderer:
 
     Args:
         target: the spacecraft (mesh, per-face albedo and specular weight).
-        shininess: Blinn–Phong exponent of the specular lobe.
-        shadow_bias: offset [m] along the normal for shadow-ray origins (avoids self-hits).
+        shininess: Blinn–Phong exponent of the specular lobe (``render.shininess``).
+        shadow_bias: offset [m] along the normal for shadow-ray origins (avoids self-hits;
+            ``render.shadow_bias``).
     """
 
-    def __init__(self, target, shininess: float = 40.0, shadow_bias: float = 1e-4, threads: int = 0):
+    def __init__(self, target, shininess: float, shadow_bias: float, threads: int = 0):
         self.target = target
         self.threads = int(threads)  # open3d ray-casting threads; 0 = all cores
         self._ray_cache: dict = {}

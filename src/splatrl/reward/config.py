@@ -1,19 +1,18 @@
-"""Typed configs of the two reward stages, built from the YAML sections ``psnr_grid`` and ``reward_model``.
+"""Typed configs of the two reward stages, built from the YAML sections ``psnr_grid``,
+``geo_grid`` and ``reward_model``.
 
-Every field carries the paper's value as its default (section "PSNR-Derived Reward" and
-"Spherical-Harmonics"); :meth:`from_dict` rejects unknown keys by name and construction checks the values against
-the config schema and the cross rules of :mod:`splatrl.config`, so a
-typo in the YAML fails before any rendering or training starts.
+The values come from the config (the paper's are noted on each field: sections "PSNR-Derived
+Reward" and "Spherical-Harmonics"); :meth:`~splatrl.config.Section.from_dict` rejects unknown and
+missing keys by name and construction checks the values against the config schema and the value
+rules of :mod:`splatrl.config`, so a typo in the YAML fails before any rendering or training starts.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import ClassVar
 
-from splatrl.config import ConfigError, Section, cross_rule
-from splatrl.orbit import OrbitConfig
-from splatrl.render.dataset import sun_contexts
+from splatrl.config import Section
 
 
 @dataclass(frozen=True)
@@ -22,18 +21,18 @@ class PSNRGridConfig(Section):
 
     section: ClassVar[str] = "psnr_grid"
 
-    n_views: int = 200
+    n_views: int
     """Full-sphere view directions per Sun context (Fibonacci lattice), >= 1. Paper: 200."""
-    psnr_low_db: float = 20.0
+    psnr_low_db: float
     """PSNR [dB] at or below which the reward is 1 (eq. 10). Paper: 20."""
-    psnr_high_db: float = 35.0
+    psnr_high_db: float
     """PSNR [dB] at or above which the reward is 0 (eq. 10); must exceed ``psnr_low_db``. Paper: 35."""
-    measure: str = "image"
+    measure: str
     """Error measure (:data:`splatrl.reward.psnr.MEASURES`): ``image``, the paper's full-image PSNR,
     or ``target``, the PSNR over target pixels only (not dominated by the empty background)."""
-    width: int | None = None
+    width: int | None
     """Render width [px], >= 8; None uses the dataset's ``meta.json`` width."""
-    height: int | None = None
+    height: int | None
     """Render height [px], >= 8; None uses the dataset's ``meta.json`` height."""
 
 @dataclass(frozen=True)
@@ -43,18 +42,18 @@ class GeoGridConfig(Section):
 
     section: ClassVar[str] = "geo_grid"
 
-    depth_tol: float = 0.02
+    depth_tol: float
     """A GS pixel is wrong when its median depth is off the ground truth's by more than this × D,
     in (0, 1]. 0.02 D = 36 mm, about two 128-px pixel footprints at the target."""
-    alpha_threshold: float = 0.5
+    alpha_threshold: float
     """... or when its accumulated opacity is below this where the ground truth sees the target
     (the mesh's threshold: nothing would be fused there), in (0, 1)."""
-    error_low: float = 0.0
+    error_low: float
     """Lit-and-wrong share of the visible target at or below which the reward is 0, in [0, 1)."""
-    error_high: float = 0.5
+    error_high: float
     """... at or above which the reward is 1 (half the visible target lit and wrong), in (0, 1];
     must exceed ``error_low``."""
-    median_bins: int = 16
+    median_bins: int
     """Depth bins of the GS median depth (as ``mesh.median_bins``), >= 2."""
 
 
@@ -64,22 +63,22 @@ class RewardModelConfig(Section):
 
     section: ClassVar[str] = "reward_model"
 
-    degree: int = 4
+    degree: int
     """Maximum SH degree L in [0, 8]; (L+1)² coefficients. Paper: 4 (25 coefficients)."""
-    hidden: int = 64
+    hidden: int
     """Width of each hidden layer, >= 1. Paper: 64."""
-    layers: int = 3
+    layers: int
     """Number of hidden layers (SiLU after each), >= 1. Paper: 3."""
-    lr: float = 3e-3
+    lr: float
     """AdamW learning rate, > 0. Paper: 3e-3."""
-    weight_decay: float = 1e-5
+    weight_decay: float
     """AdamW decoupled weight decay, >= 0. Paper: 1e-5."""
-    epochs: int = 5000
+    epochs: int
     """Full-batch training epochs, >= 1. Paper: 5000."""
-    val_contexts: list[int] = field(default_factory=lambda: [0, 6, 12, 18])
+    val_contexts: list[int]
     """Sun-context indices held out for validation (may be empty; at least one context must remain
     for training). Paper: {0, 6, 12, 18}."""
-    eclipse_gate: bool = True
+    eclipse_gate: bool
     """Give Sun directions in eclipse (body-frame test from the orbit altitude) all-zero
     coefficients, i.e. the paper's zero eclipse reward, and fit the MLP to the lit contexts only.
     The paper fits one MLP to all 20 contexts (False); True spares the smooth MLP the step at the
@@ -89,20 +88,3 @@ class RewardModelConfig(Section):
     def __post_init__(self):
         super().__post_init__()
         object.__setattr__(self, "val_contexts", list(self.val_contexts))  # a tuple from code stays a list
-
-
-# Rules between config values that need this module's knowledge; registered in splatrl.config's
-# table on import (splatrl.pipeline.validate imports every module that declares some).
-
-
-@cross_rule("reward_model.val_contexts", "dataset.n_sun_contexts", "orbit")
-def _lit_context_left_to_fit(val, n, orbit):
-    """at least one lit Sun context (orbit geometry) is not in reward_model.val_contexts"""
-    try:
-        contexts = sun_contexts(n, OrbitConfig.from_dict(orbit))
-    except ConfigError:
-        return None  # the orbit section's own error is reported by the schema
-    lit = [c["index"] for c in contexts if not c["eclipse"]]
-    if lit and set(lit) <= set(val):
-        return f"holds out every lit Sun context {lit}: the reward model would be fit to eclipse only"
-    return None

@@ -47,9 +47,9 @@ def wrong_pixels(gs_depth: np.ndarray, gs_alpha: np.ndarray, gt_depth: np.ndarra
     return mask & (missing | off)
 
 
-def geo_reward(error, low: float = 0.0, high: float = 0.5):
+def geo_reward(error, low: float, high: float):
     """Reward in [0, 1] of geometric errors ``error`` (eq. 10's shape: 0 at or below ``low``, 1 at
-    or above ``high``, linear between)."""
+    or above ``high``, linear between; ``geo_grid.error_low`` and ``error_high``)."""
     if not high > low:
         raise ValueError(f"geo reward bounds need error_high > error_low, got {low} and {high}")
     return np.clip((np.asarray(error, dtype=np.float64) - low) / (high - low), 0.0, 1.0)

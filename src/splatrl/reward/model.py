@@ -131,7 +131,7 @@ def training_samples(sun_dirs, view_dirs, rewards, eclipse_gate: float | None = 
     return s, v, r
 
 
-def build_coefficient_mlp(degree: int = 4, hidden: int = 64, layers: int = 3) -> torch.nn.Sequential:
+def build_coefficient_mlp(degree: int, hidden: int, layers: int) -> torch.nn.Sequential:
     """f_θ of eq. (5): 3 → hidden (× ``layers``, SiLU after each) → (degree+1)² linear outputs."""
     mods: list[torch.nn.Module] = []
     width_in = 3
@@ -245,7 +245,7 @@ def fit_sun_sh_reward_map(
     sun_dirs: np.ndarray,
     view_dirs: np.ndarray,
     rewards: np.ndarray,
-    config: RewardModelConfig = RewardModelConfig(),
+    config: RewardModelConfig,
     seed: int = 0,
     val: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     n_history: int = 50,
@@ -257,7 +257,7 @@ def fit_sun_sh_reward_map(
         sun_dirs: [N,3] body-frame Sun directions of the training samples.
         view_dirs: [N,3] view directions of the training samples.
         rewards: [N] measured rewards (eq. 10) in [0, 1].
-        config: architecture and optimiser (paper defaults).
+        config: architecture and optimiser (section ``reward_model``).
         seed: seeds the weight initialisation (the global torch RNG is left untouched).
         val: optional (sun_dirs, view_dirs, rewards) of held-out samples, scored in the history.
         n_history: number of evenly spaced epochs at which the history records the losses.

@@ -18,7 +18,7 @@ from typing import Callable, Sequence
 import numpy as np
 import pandas as pd
 
-from splatrl.core.image import MSE_FLOOR, psnr, psnr_from_mse
+from splatrl.core.image import psnr, psnr_from_mse
 
 GRID_FILE = "psnr_grid.csv"  # the table in a psnr_grid stage folder
 GRID_META_FILE = "grid_meta.json"  # the dataset orbit and grid settings beside it
@@ -46,7 +46,7 @@ def masked_mse(pred: np.ndarray, gt: np.ndarray, gt_mask: np.ndarray) -> float:
     return float(np.mean((pred[sel] - gt[sel]) ** 2)) if sel.any() else float("nan")
 
 
-def psnr_reward(p, low_db: float = 20.0, high_db: float = 35.0):
+def psnr_reward(p, low_db: float, high_db: float):
     """Reward of eq. (10): clip((high - p) / (high - low), 0, 1); 1 at or below ``low_db``, 0 at or above ``high_db``.
 
     ``p`` is a PSNR [dB], scalar or array; NaN stays NaN. Returns float or array like ``p``.
@@ -72,10 +72,11 @@ def compute_psnr_grid(
     view_dirs: np.ndarray,
     width: int,
     height: int,
-    psnr_low_db: float = 20.0,
-    psnr_high_db: float = 35.0,
+    psnr_low_db: float,
+    psnr_high_db: float,
+    *,
+    measure: str,
     progress: bool = False,
-    measure: str = "image",
     on_gt: Callable[[dict, int, dict | None], None] | None = None,
 ) -> tuple[pd.DataFrame, dict]:
     """Render prediction and ground truth per (Sun context, view direction) and score them.
@@ -89,10 +90,10 @@ def compute_psnr_grid(
             frame) and ``eclipse`` (bool), as in the dataset's ``meta.json``.
         view_dirs: [V,3] unit view directions (target → camera, body frame).
         width, height: image size [px].
-        psnr_low_db, psnr_high_db: bounds of eq. (10).
-        progress: show a tqdm progress bar over the rendered (context, view) pairs.
+        psnr_low_db, psnr_high_db: bounds of eq. (10) (``psnr_grid.psnr_low_db``, ``psnr_high_db``).
         measure: ``"image"`` (eq. 9 over the whole image) or ``"target"`` (target pixels only;
-            ``render_gt`` must then return a dict with ``rgb`` and ``mask``).
+            ``render_gt`` must then return a dict with ``rgb`` and ``mask``) (``psnr_grid.measure``).
+        progress: show a tqdm progress bar over the rendered (context, view) pairs.
         on_gt: called as ``on_gt(ctx, view_index, gt_out)`` after each ground-truth render (the
             renderer's whole output), and with ``gt_out=None`` for each eclipse pair (not rendered):
             other grids on the same lattice reuse the render (:class:`splatrl.reward.geo.GeoGrid`).

@@ -44,11 +44,9 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.torch_layers import FlattenExtractor
 
-DEFAULT_BETA = 1e-4  # paper eq. (8): β = 1e-4 per second
-
-
-def smdp_discount(tau, beta: float = DEFAULT_BETA) -> np.ndarray:
-    """γ_t = exp(−β τ_t) of coast durations ``tau`` [s] (any shape)."""
+def smdp_discount(tau, beta: float) -> np.ndarray:
+    """γ_t = exp(−β τ_t) of coast durations ``tau`` [s] (any shape); ``beta`` [1/s] is
+    ``ppo.beta`` (paper eq. 8: 1e-4)."""
     return np.exp(-float(beta) * np.asarray(tau, dtype=np.float64))
 
 
@@ -56,7 +54,7 @@ class SMDPRolloutBuffer(RolloutBuffer):
     """SB3 rollout buffer that also stores the coast duration τ_t [s] of each transition and
     computes advantages and returns with γ_t = exp(−β τ_t) (see the module docstring)."""
 
-    def __init__(self, *args, beta: float = DEFAULT_BETA, **kwargs):
+    def __init__(self, *args, beta: float, **kwargs):
         self.beta = float(beta)
         super().__init__(*args, **kwargs)
 
@@ -153,16 +151,18 @@ def mirrors_sb3(model) -> bool:
 
 class SMDPPPO(PPO):
     """PPO whose discount is γ_t = exp(−β τ_t) per transition (``beta`` [1/s]; ``gamma`` is not
-    used and is fixed to 1, see the module docstring). ``fast`` (default) collects rollouts on the
-    bit-identical fast path where :func:`mirrors_sb3`; False always uses SB3's. Other arguments are
-    SB3 PPO's."""
+    used and is fixed to 1, see the module docstring; ``ppo.beta``, required). ``fast`` (default)
+    collects rollouts on the bit-identical fast path where :func:`mirrors_sb3`; False always uses
+    SB3's. Other arguments are SB3 PPO's."""
 
-    def __init__(self, policy, env, beta: float = DEFAULT_BETA, fast: bool = True, **kwargs):
+    def __init__(self, policy, env, beta: float | None = None, fast: bool = True, **kwargs):
         if "gamma" in kwargs:
             raise ValueError("SMDPPPO: the discount is exp(-beta * tau); pass beta, not gamma")
+        if beta is None and kwargs.get("_init_setup_model", True):  # SB3's load sets the saved beta itself
+            raise TypeError("SMDPPPO: beta (ppo.beta, the sMDP discount rate [1/s]) is required")
         kwargs["rollout_buffer_class"] = SMDPRolloutBuffer
         kwargs["rollout_buffer_kwargs"] = {"beta": beta, **kwargs.get("rollout_buffer_kwargs", {})}
-        self.beta = float(beta)
+        self.beta = None if beta is None else float(beta)
         self.fast = bool(fast)
         super().__init__(policy, env, gamma=1.0, **kwargs)
 

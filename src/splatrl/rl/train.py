@@ -290,8 +290,8 @@ def reachable_waypoints(env_cfg: Mapping, n_nu: int = 3600) -> np.ndarray:
     flown to within the inspection sphere) and a lit Sun direction s with n̂·s ≥ cos(sun_angle);
     the body-frame Sun directions of the orbit are sampled at ``n_nu`` true anomalies.
     """
-    cov = CoverageConfig.from_dict(env_cfg.get("coverage"))
-    orbit = OrbitConfig.from_dict(env_cfg.get("orbit"))
+    cov = CoverageConfig.from_dict(env_cfg["coverage"])
+    orbit = OrbitConfig.from_dict(env_cfg["orbit"])
     nu = 2 * math.pi * np.arange(n_nu) / n_nu
     lit = ~in_eclipse(nu, orbit.altitude_m, orbit.sun_longitude, orbit.sun_elevation)
     sun = sun_direction_body(nu[lit], orbit.sun_longitude, orbit.sun_elevation)
@@ -373,5 +373,5 @@ def policy_env_factory(cfg: dict, kind: str, inputs: dict[str, Path]):
             if start == "continue":
                 make = with_start(make, *previous_end(inputs["previous"]))
         return make
-    init = initial_coverage(*view_geometry(inputs["dataset"], "train"), CoverageConfig.from_dict(cfg.get("coverage")))
+    init = initial_coverage(*view_geometry(inputs["dataset"], "train"), CoverageConfig.from_dict(cfg["coverage"]))
     return make_env_factory(cfg, kind, initial_inspected=init)

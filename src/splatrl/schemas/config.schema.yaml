@@ -1,11 +1,14 @@
 $schema: "http://json-schema.org/draft-07/schema#"
 title: splatrl configuration
 description: >
-  Every key of the experiment. Unknown keys, wrong types and out-of-range values stop the run
-  before any job. The paper's value of each parameter is noted in config/config.yaml.
+  Every key of the experiment. Unknown keys, missing keys (each object's `required`, which
+  splatrl.config.check_schema enforces as written: every key is required, since no code holds a
+  default), wrong types and out-of-range values stop the run before any job. The paper's value of
+  each parameter is noted in config/config.yaml.
 type: object
 additionalProperties: false
-required: [seed, target, orbit, render, dataset]
+required: [seed, target, orbit, render, dataset, env, coverage, gs, psnr_grid, geo_grid, reward_model, ppo,
+           rollout, refine, mesh, metrics, sweep, completion, sensitivity, iteration2]
 definitions:
   axis: {type: string, enum: [x, y, z]}
   posint: {type: integer, minimum: 1}
@@ -249,6 +252,7 @@ properties:
       Empty seeds: no sweep (the plan is the one experiment at `seed`).
     type: object
     additionalProperties: false
+    required: [seeds, bootstrap_reps, confidence, bootstrap_seed, significance, primary_metric]
     properties:
       seeds:
         type: array
@@ -311,7 +315,7 @@ properties:
     description: The second Splat-RL iteration. Read by the plan only (it decides train_policy_splatrl_2's inputs), so toggling it reruns nothing of the first iteration.
     type: object
     additionalProperties: false
-    required: [warm_start, prior_views, start]
+    required: [warm_start, start, prior_views]
     properties:
       warm_start: {type: boolean}
       start: {type: string, enum: [random, continue]}

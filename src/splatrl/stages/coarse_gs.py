@@ -27,8 +27,8 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path, scratch: Path | None = No
     images carry everything). ``scratch``: the job's checkpoint folder (every
     ``gs.checkpoint_interval`` iterations; a rerun resumes from it), None for no checkpoints."""
     t_start = time.perf_counter()
-    gs_cfg = GSConfig.from_dict(cfg.get("gs"))
-    seed = cfg.get("seed")
+    gs_cfg = GSConfig.from_dict(cfg["gs"])
+    seed = cfg["seed"]
     if isinstance(seed, bool) or not isinstance(seed, int):
         raise ValueError(f"config key 'seed' must be an integer, got {seed!r}")
     if "dataset" not in inputs:

@@ -128,11 +128,11 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     kind = cfg["variant"]["kind"]
     if kind not in KINDS:
         raise ValueError(f"control: variant kind must be one of {KINDS}, got {kind!r}")
-    ecfg = EnvConfig.from_dict(cfg.get("env"))
+    ecfg = EnvConfig.from_dict(cfg["env"])
     seed = int(cfg["seed"])
     extra = {}
     if kind == "random":
-        caps = random_views(ecfg.budget, ecfg.novelty_deg, OrbitConfig.from_dict(cfg.get("orbit")), seed)
+        caps = random_views(ecfg.budget, ecfg.novelty_deg, OrbitConfig.from_dict(cfg["orbit"]), seed)
     else:
         if "psnr_grid" not in inputs:
             raise KeyError(f"control (oracle) needs input 'psnr_grid' (the coarse model's psnr_grid folder), got {sorted(inputs)}")
@@ -143,8 +143,8 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     caps = caps.assign(step=np.arange(len(caps)), delta_v_used=0.0, forced=0)
     out = Path(out)
     gs = GaussianModel.load(Path(inputs["gs"]) / MODEL_FILE)
-    table = write_capture_set(out, caps, load_target(inputs["target"]), cfg.get("render") or {}, Path(inputs["dataset"]), gs,
-                              CoverageConfig.from_dict(cfg.get("coverage")))  # fmt: skip
+    table = write_capture_set(out, caps, load_target(inputs["target"]), cfg["render"], Path(inputs["dataset"]), gs,
+                              CoverageConfig.from_dict(cfg["coverage"]))  # fmt: skip
     write_json(out / "metrics.json", {
         "kind": kind, "iteration": 1, "seed": seed, "label": LABELS[kind],
         "delta_v_used": 0.0, "delta_v_total": 0.0, "event": "", "budget": int(ecfg.budget), **extra,

@@ -43,7 +43,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     if inputs.get("control_random") is not None:
         rollouts["random"] = load_rollout(inputs["control_random"], "random", dynamics=False)
     doc = make_figures(
-        grids, rollouts, json.loads(meta_path.read_text()), EnvConfig.from_dict(cfg.get("env")).r_inspect_m,
-        CoverageConfig.from_dict(cfg.get("coverage")), Path(out),
+        grids, rollouts, json.loads(meta_path.read_text()), EnvConfig.from_dict(cfg["env"]).r_inspect_m,
+        CoverageConfig.from_dict(cfg["coverage"]), Path(out),
     )  # fmt: skip
     write_json(Path(out) / "figures.json", doc)

@@ -32,7 +32,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
         n_contexts=mcfg.n_contexts, n_views=mcfg.n_views, image_size=mcfg.image_size,
         camera_distance=dcfg.camera_distance_m, cone_half_angle_deg=half,
         withheld_part=cfg["metrics"]["withheld_part"], wing_lit_min=mcfg.wing_lit_min,
-        render_cfg=cfg.get("render") or {},
+        render_cfg=cfg["render"],
     )  # fmt: skip
     out = Path(out)
     pairs.to_csv(out / "pairs.csv", index=False, float_format="%.7g")

@@ -46,7 +46,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     from splatrl.plots.recon import plot_depth_sheet
 
     t_start = time.perf_counter()
-    mcfg = MeshConfig.from_dict(cfg.get("mesh"))  # checks mesh.truncation >= mesh.voxel_size too
+    mcfg = MeshConfig.from_dict(cfg["mesh"])  # checks mesh.truncation >= mesh.voxel_size too
     for role in ("target", "dataset"):
         if role not in inputs:
             raise KeyError(f"mesh needs inputs[{role!r}], got inputs {sorted(inputs)}")

@@ -64,8 +64,8 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     from splatrl.plots.recon import plot_mesh_distance
 
     t_start = time.perf_counter()
-    mcfg = MetricsConfig.from_dict(cfg.get("metrics"))
-    seed = cfg.get("seed")
+    mcfg = MetricsConfig.from_dict(cfg["metrics"])
+    seed = cfg["seed"]
     if isinstance(seed, bool) or not isinstance(seed, int):
         raise ValueError(f"config key 'seed' must be an integer, got {seed!r}")
     for role in ("mesh", "target", "dataset"):

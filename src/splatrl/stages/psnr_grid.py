@@ -54,13 +54,13 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     from splatrl.target import load_target
 
     t_start = time.perf_counter()
-    gcfg = PSNRGridConfig.from_dict(cfg.get("psnr_grid"))
-    geo_cfg = GeoGridConfig.from_dict(cfg.get("geo_grid"))
+    gcfg = PSNRGridConfig.from_dict(cfg["psnr_grid"])
+    geo_cfg = GeoGridConfig.from_dict(cfg["geo_grid"])
     meta = json.loads((Path(inputs["dataset"]) / "meta.json").read_text())
     width = gcfg.width or int(meta["width"])
     height = gcfg.height or int(meta["height"])
     target = load_target(inputs["target"])
-    gt = GroundTruthRenderer(target, **(cfg.get("render") or {}))
+    gt = GroundTruthRenderer(target, **cfg["render"])
     model = GaussianModel.load(Path(inputs["gs"]) / "model.pt", device="auto")  # CUDA if the job has it
 
     def render_gt(viewmat, K, w, h, sun_dir):

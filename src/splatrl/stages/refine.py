@@ -28,8 +28,8 @@ CAPTURE_ROLES = ("captures_1", "captures_2")
 
 def refine_config(cfg: dict) -> GSConfig:
     """The coarse GS settings with the refinement's iteration count."""
-    gs = GSConfig.from_dict(cfg.get("gs"))
-    iterations = (cfg.get("refine") or {}).get("iterations")
+    gs = GSConfig.from_dict(cfg["gs"])
+    iterations = cfg["refine"]["iterations"]
     return gs if iterations is None else dataclasses.replace(gs, iterations=int(iterations))
 
 
@@ -38,10 +38,10 @@ INIT_VIEWS = ("all", "coarse")
 
 def init_views_of(cfg: dict, coarse, views):
     """The views whose ground-truth depth maps seed a refined model's initial points:
-    ``refine.init_views`` "all" (default: ``views``, the coarse set and the captures) or "coarse"
+    ``refine.init_views`` "all" (``views``, the coarse set and the captures) or "coarse"
     (the coarse set only). The coarse set's depth stands for the SfM points a real pipeline
     starts from; a capture's depth is a sensor the chaser does not carry."""
-    mode = (cfg.get("refine") or {}).get("init_views", "all")
+    mode = cfg["refine"]["init_views"]
     if mode not in INIT_VIEWS:
         raise ValueError(f"refine.init_views must be one of {INIT_VIEWS}, got {mode!r}")
     return views if mode == "all" else coarse
@@ -68,7 +68,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path, scratch: Path | None = No
     extra = {"model": name, "iterations": gs_cfg.iterations, "appearance": gs_cfg.appearance, "seed": seed,
              "n_train_views": len(views), "n_captures": int(sum(len(s) for s in sets)),
              "withheld_fraction": meta.get("withheld_fraction"),
-             "init_views": (cfg.get("refine") or {}).get("init_views", "all")}  # fmt: skip
+             "init_views": cfg["refine"]["init_views"]}  # fmt: skip
     write_model_outputs(model, curve, load_views(dataset, "eval"), Path(out), extra,
                         title=f"{name} ({gs_cfg.iterations} it., {len(views)} views)")
     write_timings(out, {"train_s": train_s})

@@ -33,8 +33,8 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     from splatrl.plots.reward import plot_reward_polar
 
     t_start = time.perf_counter()
-    mcfg = RewardModelConfig.from_dict(cfg.get("reward_model"))
-    seed = int(cfg.get("seed", 0))
+    mcfg = RewardModelConfig.from_dict(cfg["reward_model"])
+    seed = int(cfg["seed"])
     field = (cfg.get("variant") or {}).get("field", "psnr")
     if field not in FIELDS:
         raise ValueError(f"reward_model: variant field must be one of {sorted(FIELDS)}, got {field!r}")

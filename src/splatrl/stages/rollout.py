@@ -70,8 +70,8 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     from splatrl.target import load_target
 
     kind, iteration = cfg["variant"]["kind"], int(cfg["variant"].get("iteration", 1))
-    rcfg = RolloutConfig.from_dict(cfg.get("rollout"))
-    ecfg = EnvConfig.from_dict(cfg.get("env"))
+    rcfg = RolloutConfig.from_dict(cfg["rollout"])
+    ecfg = EnvConfig.from_dict(cfg["env"])
     seed = int(cfg["seed"])
     long_cfg = copy.deepcopy(cfg)
     long_cfg.setdefault("env", {})["max_orbits"] = ecfg.max_orbits + rcfg.extra_orbits
@@ -116,8 +116,8 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     })  # fmt: skip
     out = Path(out)
     gs = GaussianModel.load(Path(inputs["gs"]) / MODEL_FILE)
-    table = write_capture_set(out, captures, load_target(inputs["target"]), cfg.get("render") or {}, Path(inputs["dataset"]),
-                              gs, CoverageConfig.from_dict(cfg.get("coverage")))  # fmt: skip
+    table = write_capture_set(out, captures, load_target(inputs["target"]), cfg["render"], Path(inputs["dataset"]),
+                              gs, CoverageConfig.from_dict(cfg["coverage"]))  # fmt: skip
     dec = dec.assign(time_s=dec["time_s"] + t_offset)
     dec.to_csv(out / "decisions.csv", index=False, float_format="%.9g")
     traj = pd.DataFrame(res.dense, columns=["time_s", "x", "y", "z", *VEL])

@@ -17,7 +17,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     """Stage ``sensitivity_summary``. ``cfg["variant"]``: ``settings`` (name -> overlay), ``run``
     and ``seeds`` as planned; ``cfg["sweep"]``: the bootstrap settings; ``inputs``:
     ``table1_<name>_seed<s>`` and ``mechanism_<name>`` folders."""
-    scfg = SweepConfig.from_dict(cfg.get("sweep"))
+    scfg = SweepConfig.from_dict(cfg["sweep"])
     variant = cfg["variant"]
     tables, mechs = setting_inputs(inputs)
     missing = sorted(set(variant["settings"]) - set(mechs))

@@ -202,7 +202,7 @@ def plot_sweep(long: pd.DataFrame, models: pd.DataFrame, path: Path, confidence:
 
 def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     """Stage ``sweep_summary`` (see the module docstring)."""
-    scfg = SweepConfig.from_dict(cfg.get("sweep"))
+    scfg = SweepConfig.from_dict(cfg["sweep"])
     folders, roles = seed_inputs(inputs)
     long = read_seed_tables(folders, roles)
     models, comps, paired = summarise(long, scfg.bootstrap_reps, scfg.confidence, scfg.bootstrap_seed,

@@ -35,7 +35,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path, scratch: Path | None = No
     need = "reward_model" if kind == "splatrl" else "dataset"
     if need not in inputs:
         raise KeyError(f"train_policy[{kind}] needs input '{need}', got {sorted(inputs)}")
-    pcfg = PPOConfig.from_dict(cfg.get("ppo"))
+    pcfg = PPOConfig.from_dict(cfg["ppo"])
     seed = int(cfg["seed"])
     make_env = policy_env_factory(cfg, kind, inputs)
     init = Path(inputs["init_policy"]) / POLICY_FILE if "init_policy" in inputs else None

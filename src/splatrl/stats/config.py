@@ -11,22 +11,22 @@ from splatrl.config import Section
 @dataclass(frozen=True)
 class SweepConfig(Section):
     """Seed sweep (``splatrl.pipeline.plan`` adds the experiment once per seed) and its statistics
-    (:mod:`splatrl.stats.seeds`). Defaults are ``config/config.yaml``'s: no sweep."""
+    (:mod:`splatrl.stats.seeds`); ``config/config.yaml`` runs no sweep."""
 
     section: ClassVar[str] = "sweep"
 
-    seeds: tuple[int, ...] = ()
+    seeds: tuple[int, ...]
     """Master seeds of the sweep, each a whole experiment; empty: no sweep (``config/sweep.yaml``
     lists 0..9 at the default scale, ``config/quick.yaml`` 0..4 at a reduced one)."""
-    bootstrap_reps: int = 2000
+    bootstrap_reps: int
     """Bootstrap resamples per confidence interval."""
-    confidence: float = 0.95
+    confidence: float
     """Confidence level of the bootstrap intervals (percentile method, as rliable's default)."""
-    bootstrap_seed: int = 0
+    bootstrap_seed: int
     """Seed of the bootstrap resampling (the same intervals on every rerun)."""
-    significance: float = 0.05
+    significance: float
     """Level the summary's sentences compare the paired t-test p-values with."""
-    primary_metric: str = "chamfer"
+    primary_metric: str
     """The metric each paired comparison is decided on (the paper's lead column, Chamfer ÷ D);
     the other metrics are secondary, their p-values Holm-adjusted within the comparison."""
 
@@ -36,13 +36,13 @@ class MechanismConfig:
     """How the geometric mechanism number (:mod:`splatrl.stats.mechanism`) is sampled: the
     ``sensitivity.mechanism`` mapping (checked by the schema with the whole config)."""
 
-    n_contexts: int = 24
+    n_contexts: int
     """Sun positions over the orbit (equal true-anomaly steps; eclipse ones left out)."""
-    n_views: int = 300
+    n_views: int
     """Fibonacci view directions per Sun position, at the dataset's camera range."""
-    image_size: int = 64
+    image_size: int
     """Ray-traced image size [px] of each (view, Sun) pair."""
-    wing_lit_min: float = 0.05
+    wing_lit_min: float
     """A pair sees the withheld wing lit when its sunlit wing pixels are at least this share of the
     target's pixels."""
 

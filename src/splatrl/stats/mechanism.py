@@ -43,18 +43,20 @@ PAIR_COLUMNS = ["context", "true_anomaly", "view", "view_x", "view_y", "view_z",
 
 def pair_table(target, orbit: OrbitConfig, coverage: CoverageConfig, *, n_contexts: int, n_views: int,
                image_size: int, camera_distance: float, cone_half_angle_deg: float,
-               withheld_part: str = "wing_pos", wing_lit_min: float = 0.05, render_cfg: dict | None = None,
+               withheld_part: str, wing_lit_min: float, render_cfg: dict,
                threads: int = 0) -> pd.DataFrame:  # fmt: skip
     """One row per (lit Sun context, view direction) with :data:`PAIR_COLUMNS` (see the module).
 
     ``target``: a :class:`splatrl.target.Target`; the withheld cone is centred on its
-    ``wing_axis_vector`` with half angle ``cone_half_angle_deg``.
+    ``wing_axis_vector`` with half angle ``cone_half_angle_deg``. ``withheld_part`` is
+    ``metrics.withheld_part``, ``wing_lit_min`` ``sensitivity.mechanism.wing_lit_min`` and
+    ``render_cfg`` the ``render`` section.
     """
     if withheld_part not in target.label_names:
         raise ValueError(f"withheld_part {withheld_part!r} is not a part of the target {target.label_names}")
     if not 0.0 < wing_lit_min < 1.0:
         raise ValueError(f"wing_lit_min must be in (0, 1), got {wing_lit_min!r}")
-    renderer = GroundTruthRenderer(target, threads=threads, **(render_cfg or {}))
+    renderer = GroundTruthRenderer(target, threads=threads, **render_cfg)
     wing_faces = np.flatnonzero(target.face_labels == target.label_names.index(withheld_part))
     views = fibonacci_sphere(int(n_views))
     in_cone = views @ np.asarray(target.wing_axis_vector, float) >= math.cos(math.radians(cone_half_angle_deg))

@@ -13,7 +13,6 @@ mesh; panels are dark and glossy, the bus is gold multi-layer insulation.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,22 +44,22 @@ class TargetConfig(Section):
 
     section: ClassVar[str] = "target"
 
-    bus_diameter_m: float = 0.79
+    bus_diameter_m: float
     """Octagonal bus across-flats diameter (ACRIMSAT: about 0.79 m)."""
-    bus_height_m: float = 0.69
+    bus_height_m: float
     """Bus height along the panel-normal axis (ACRIMSAT: about 0.69 m)."""
-    span_m: float = 1.78
+    span_m: float
     """Deployed solar-array span, tip to tip: the characteristic span D (ACRIMSAT: about 1.78 m)."""
-    wing_width_m: float = 0.55
+    wing_width_m: float
     """Width of each wing across the wing axis."""
-    wing_gap_m: float = 0.06
+    wing_gap_m: float
     """Gap between bus wall and wing root, bridged by a yoke."""
-    panel_thickness_m: float = 0.025
-    wing_axis: str = "z"
+    panel_thickness_m: float
+    wing_axis: str
     """Body axis along which the wings extend (docs/conventions.md: z, the orbit normal)."""
-    panel_normal: str = "x"
+    panel_normal: str
     """Body axis of the panel normals (docs/conventions.md: x, zenith/nadir). Must differ from wing_axis."""
-    shade_dish_radius_m: float = 0.0
+    shade_dish_radius_m: float
     """Self-shadowing variant: radius of a second antenna dish carried on a boom from the bus's
     zenith face to a point above the +wing's centre (0: none, the default target). The dish faces
     zenith, 0.3 m above the bus face, and shades the withheld wing while the Sun is within roughly
@@ -100,7 +99,7 @@ def _part(mesh: trimesh.Trimesh, label: str):
     return mesh, LABEL_NAMES.index(label)
 
 
-def build_target(cfg: TargetConfig = TargetConfig()) -> Target:
+def build_target(cfg: TargetConfig) -> Target:
     """Build the spacecraft. Canonical frame: wings along z, panel normals along x, bus axis along x."""
     r_bus = cfg.bus_diameter_m / 2.0
     h = cfg.bus_height_m
