@@ -55,9 +55,9 @@ def without_figure_files():
 
 @pytest.fixture(scope="session")
 def target():
-    from splatrl.target import build_target
+    from splatrl.target import TargetConfig, build_target
 
-    return build_target()
+    return build_target(TargetConfig.default())
 
 
 def pdf_page_sizes(path: Path) -> list[tuple[float, float]]:

@@ -131,7 +131,7 @@ def test_rule_inspected_reapplies_the_coverage_rule(folders):
     expect = (view_ok & sun_ok).any(axis=0) | r.waypoints["initial"].astype(bool).to_numpy()
     assert rule_inspected(r, cfg).tolist() == expect.tolist()
     with pytest.raises(ValueError, match="coverage.n_waypoints is 100"):
-        rule_inspected(r, CoverageConfig(n_waypoints=100))
+        rule_inspected(r, CoverageConfig.default(n_waypoints=100))
 
 
 def test_best_capture_and_the_rollout_summary(folders):
@@ -142,18 +142,18 @@ def test_best_capture_and_the_rollout_summary(folders):
     assert best_capture(Rollout("t", r.folder, tied, r.waypoints, None, {})) == 0  # the first of a tie
     nan = r.captures.assign(lit_fraction=np.nan)
     assert best_capture(Rollout("n", r.folder, nan, r.waypoints, None, {})) is None
-    doc = rollout_summary(r, CoverageConfig(n_waypoints=50))
+    doc = rollout_summary(r, CoverageConfig.default(n_waypoints=50))
     metrics = json.loads((folders / "r1" / "metrics.json").read_text())
     rng_m = np.linalg.norm(r.trajectory[["x", "y", "z"]].to_numpy(), axis=1)
     assert doc["best_image"] == r.captures["image"].iloc[int(np.argmax(lit))]
     assert doc["delta_v_used_mps"] == metrics["delta_v_used"] and doc["duration_s"] == metrics["duration_s"]
     assert (doc["range_min_m"], doc["range_max_m"]) == pytest.approx((rng_m.min(), rng_m.max()))
-    ctl = rollout_summary(load_rollout(folders / "ctl", "ctl", dynamics=False), CoverageConfig(n_waypoints=50))
+    ctl = rollout_summary(load_rollout(folders / "ctl", "ctl", dynamics=False), CoverageConfig.default(n_waypoints=50))
     assert "range_min_m" not in ctl and ctl["n_captures"] == 31
 
 
 def test_control_captures_are_requests_of_either_kind():
-    caps, extra = control_captures("random", 12, 20.0, seed=3, orbit=OrbitConfig())
+    caps, extra = control_captures("random", 12, 20.0, seed=3, orbit=OrbitConfig.default())
     assert len(caps) == 12 and extra == {}
     assert caps["step"].tolist() == list(range(12)) and (caps["forced"] == 0).all() and (caps["delta_v_used"] == 0).all()
     v = caps[["view_x", "view_y", "view_z"]].to_numpy()

@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 
 from rollout_fixture import N_VIEWS, write_figure_inputs
+from splatrl.config import default_config
 from splatrl.stages.figures import run
 from conftest import assert_figure, no_figure_files
 
@@ -17,14 +18,16 @@ FIGURES = ("fig3_coverage", "fig4_splatrl_1", "fig4b_splatrl_geo", "fig5_splatrl
            "fig7_psnr_change_contexts")  # fmt: skip
 
 
-CFG = {"env": {"r_inspect_m": 250.0}, "coverage": {"view_angle_deg": 30.0, "sun_angle_deg": 60.0}}
 
 
 def _run_figures(root):
     roles = write_figure_inputs(root / "in")
     out = root / "out"
     out.mkdir()
-    run(CFG, roles, out)
+    cfg = default_config()  # the paper's inspection radius and coverage rule, which the checks below assume
+    cov = cfg["coverage"]
+    assert (cfg["env"]["r_inspect_m"], cov["view_angle_deg"], cov["sun_angle_deg"]) == (250.0, 30.0, 60.0)
+    run({"env": cfg["env"], "coverage": cfg["coverage"]}, roles, out)
     return roles, out, json.loads((out / "figures.json").read_text())
 
 

@@ -14,26 +14,7 @@ from splatrl import config
 from splatrl.config import ConfigError
 from splatrl.design import MODELS, capture_roles, gs_models, rollout_roles, table1_models
 from splatrl.pipeline.keys import Job, config_value, make_job
-
-
-def _import_rule_modules() -> None:
-    """Import the modules that declare cross rules of their config sections (see
-    :func:`splatrl.config.cross_rule`), so validation sees every rule."""
-    import splatrl.recon.config  # noqa: F401  (metrics.withheld_part is a part of the target)
-    import splatrl.render.dataset  # noqa: F401  (camera outside the target)
-    import splatrl.reward.config  # noqa: F401  (a lit Sun context left to fit)
-
-
-def validate(cfg: dict) -> None:
-    """Validate a whole config: schema and every cross rule (:func:`splatrl.config.validate`)."""
-    _import_rule_modules()
-    config.validate(cfg)
-
-
-def load_config(paths, overrides: dict | None = None) -> dict:
-    """:func:`splatrl.config.load_config` with every cross rule registered."""
-    _import_rule_modules()
-    return config.load_config(paths, overrides)
+from splatrl.validation import load_config, validate  # noqa: F401  (the one config check, re-exported)
 
 
 def plan(cfg: dict) -> dict[str, Job]:

@@ -155,7 +155,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     from splatrl.reward.psnr_change import delta_psnr
 
     grids, rollouts, meta = load_inputs(inputs)
-    r_inspect_m, cov = EnvConfig.from_dict(cfg.get("env")).r_inspect_m, CoverageConfig.from_dict(cfg.get("coverage"))
+    r_inspect_m, cov = EnvConfig.from_dict(cfg["env"]).r_inspect_m, CoverageConfig.from_dict(cfg["coverage"])
     cone = (np.asarray(meta["cone_axis"], float), float(meta["cone_half_angle_deg"]))
     deltas = {n: delta_psnr(grids[n], grids["coarse"], n) for n in GRID_NAMES if n in grids}
     out = Path(out)

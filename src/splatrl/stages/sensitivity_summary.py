@@ -28,7 +28,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     ``table1_<name>_seed<s>`` and ``mechanism_<name>`` folders."""
     from splatrl.plots.stats import plot_sensitivity
 
-    scfg = SweepConfig.from_dict(cfg.get("sweep"))
+    scfg = SweepConfig.from_dict(cfg["sweep"])
     variant = cfg["variant"]
     tables, mechs = setting_inputs(inputs)
     missing = sorted(set(variant["settings"]) - set(mechs))

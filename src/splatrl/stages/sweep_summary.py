@@ -163,7 +163,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     """Stage ``sweep_summary`` (see the module docstring)."""
     from splatrl.plots.stats import plot_sweep
 
-    scfg = SweepConfig.from_dict(cfg.get("sweep"))
+    scfg = SweepConfig.from_dict(cfg["sweep"])
     folders, roles = seed_inputs(inputs)
     long = read_seed_tables(folders, roles)
     models, comps, paired = summarise(long, scfg.bootstrap_reps, scfg.confidence, scfg.bootstrap_seed,
