@@ -56,3 +56,22 @@ def test_states_after_the_last_capture_are_classified(env):
     assert capture_opportunities(env, dec, captures, prior_views=prior)["open"] == 0
     with pytest.raises(KeyError, match="true_anomaly"):
         capture_opportunities(env, dec.drop(columns="true_anomaly"), captures)
+
+
+def test_an_episode_without_any_capture_has_every_state_after_it(env):
+    dec = pd.DataFrame({"time_s": [0.0, 10.0], "true_anomaly": [0.0, 0.01], "x": [0.0, 0.0], "y": [0.0, 0.0],
+                        "z": [100.0, 100.0]})  # fmt: skip
+    out = capture_opportunities(env, dec, pd.DataFrame())
+    assert out["states_after_last_capture"] == 2 and out["not_novel"] == 0.0 and out["last_capture_orbit"] is None
+
+
+def test_the_shortfall_message_says_why(env):
+    from splatrl.stages.rollout import _after_text
+
+    captures = pd.DataFrame({"time_s": [0.0], "view_x": [0.0], "view_y": [0.0], "view_z": [1.0]})
+    dec = pd.DataFrame({"time_s": [5.0, 6.0], "true_anomaly": [0.0, 0.0], "x": [0.0, 0.0], "y": [0.0, 0.0],
+                        "z": [100.0, 90.0]})  # fmt: skip
+    text = _after_text(capture_opportunities(env, dec, captures))
+    assert "of the 2 decision states after the last capture" in text and "0 were valid and novel" in text
+    assert "100% looked at taken directions" in text
+    assert _after_text(capture_opportunities(env, dec.iloc[:0], captures)) == "no decision state came after the last capture"

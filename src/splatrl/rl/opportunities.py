@@ -47,7 +47,7 @@ def capture_opportunities(env, decisions: pd.DataFrame, captures: pd.DataFrame,
                 "novel_in_range_eclipsed": None}  # fmt: skip
     pos = after[["x", "y", "z"]].to_numpy(float)
     cond = env.capture_conditions(pos, after["true_anomaly"].to_numpy(float))
-    views = [captures[["view_x", "view_y", "view_z"]].to_numpy(float)]
+    views = [captures[["view_x", "view_y", "view_z"]].to_numpy(float)] if len(captures) else [np.zeros((0, 3))]
     if prior_views is not None and len(prior_views):
         views.append(np.asarray(prior_views, dtype=float).reshape(-1, 3))
     taken = np.concatenate(views)

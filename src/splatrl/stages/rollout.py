@@ -9,7 +9,10 @@ true anomaly, time) with the first rollout's view directions in its novelty buff
 Completion rule (:class:`splatrl.rl.config.RolloutConfig`, the same for every policy): when the
 budget is not used by the env's time limit, the episode goes on for ``extra_orbits`` more orbits
 with the capture command forced on; such captures have ``forced = 1``. If 31 successful captures
-still do not come, the stage fails and says why; it never pads the set.
+still do not come, the stage records the shortfall or fails (``rollout.shortfall``) and says why:
+``metrics.json``'s ``after_last_capture`` (:func:`splatrl.rl.opportunities.capture_opportunities`)
+gives, over the decision states after the last capture, the fractions out of range, eclipsed and not
+novel, and the states where a capture would have succeeded. It never pads the set.
 
 Inputs: ``policy``, ``gs`` (the GS model the policy planned with: pre-capture PSNR), ``target``,
 ``dataset``, ``reward_model`` (Splat-RL), optional ``previous``.
@@ -29,8 +32,9 @@ import pandas as pd
 from splatrl.core.io import write_json
 from splatrl.core.stagefiles import METRICS_FILE
 from splatrl.env.config import CoverageConfig, EnvConfig
-from splatrl.rl.captures import WAYPOINTS_FILE, capture_set_summary, write_capture_set
+from splatrl.rl.captures import CAPTURES_FILE, WAYPOINTS_FILE, capture_set_summary, write_capture_set
 from splatrl.rl.config import RolloutConfig
+from splatrl.rl.opportunities import capture_opportunities
 from splatrl.rl.rollouts import ATTEMPTS_FILE, DECISIONS_FILE, TRAJECTORY_COLUMNS, TRAJECTORY_FILE
 
 VEL = TRAJECTORY_COLUMNS[-3:]  # ("vx", "vy", "vz")
@@ -61,6 +65,18 @@ def check_budget(n_ok: int, budget: int, shortfall: str, why: str) -> None:
     if shortfall == "fail" or n_ok == 0:
         raise RuntimeError(f"{why}; no capture set is written (rollout.shortfall: {shortfall})")
     print(f"warning: {why}; rollout.shortfall is 'record': writing the {n_ok} captures", flush=True)
+
+
+def _after_text(after: dict) -> str:
+    """One sentence of :func:`capture_opportunities`'s result for the shortfall message."""
+    if not after["states_after_last_capture"]:
+        return "no decision state came after the last capture"
+    eclipsed = after["novel_in_range_eclipsed"]
+    return (f"of the {after['states_after_last_capture']} decision states after the last capture "
+            f"(orbit {after['last_capture_orbit']:.2f}), {after['open']} were valid and novel; "
+            f"{after['not_novel']:.0%} looked at taken directions, {after['eclipse']:.0%} were eclipsed, "
+            f"{after['out_of_range']:.0%} out of range"
+            + ("" if eclipsed is None else f"; {eclipsed:.0%} of the novel in-range states were eclipsed"))
 
 
 def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
@@ -99,12 +115,16 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     dec = res.decisions
     attempts = res.captures
     ok = attempts[attempts["success"].astype(bool)] if len(attempts) else attempts
+    prior = None  # an earlier iteration's views count for novelty (the env was given them too)
+    if iteration > 1:
+        prior = pd.read_csv(Path(inputs["previous"]) / CAPTURES_FILE)[["view_x", "view_y", "view_z"]].to_numpy()
+    after = capture_opportunities(env, dec, ok, prior)
     if len(ok) < ecfg.budget:
         check_budget(len(ok), ecfg.budget, rcfg.shortfall,
                      f"rollout[{kind}, iteration {iteration}]: the policy made {len(ok)} of {ecfg.budget} successful "
                      f"captures before the episode ended by '{res.event}' at "
                      f"{res.decisions['time_s'].iloc[-1] / env.period_s:.2f} orbits (time limit {ecfg.max_orbits} "
-                     f"orbits + {rcfg.extra_orbits} with forced captures)")  # fmt: skip
+                     f"orbits + {rcfg.extra_orbits} with forced captures); {_after_text(after)}")  # fmt: skip
     dv_steps = np.linalg.norm(dec[["dv_x", "dv_y", "dv_z"]].to_numpy(), axis=1)
     dv_before = np.concatenate([[0.0], np.cumsum(dv_steps)])[ok["step"].to_numpy()]  # the capture precedes the burn
     pos = ok[["x", "y", "z"]].to_numpy()
@@ -140,4 +160,5 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
         "total_reward": res.total_reward, "completion_rule": {"time_limit_orbits": ecfg.max_orbits,
                                                               "extra_orbits": rcfg.extra_orbits},
         **capture_set_summary(table, pd.read_csv(out / WAYPOINTS_FILE)),
+        "after_last_capture": after,
     })  # fmt: skip
