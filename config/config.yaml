@@ -11,7 +11,7 @@ target:                       # procedural ACRIMSAT-like spacecraft (NASA model 
   wing_width_m: 0.55
   wing_gap_m: 0.06
   panel_thickness_m: 0.025
-  wing_axis: z                # wings along the orbit normal (DESIGN.md); x/y selectable for sweeps
+  wing_axis: z                # wings along the orbit normal (docs/conventions.md); x/y selectable for sweeps
   panel_normal: x             # panel normals zenith/nadir
   shade_dish_radius_m: 0.0    # self-shadowing variant: a boom-mounted dish above the +wing (0 = none; sensitivity study)
 
