@@ -36,6 +36,7 @@ for _stage, _row in STAGE_TABLE.items():
             _out,
         params:
             job=job_spec(_stage),
+            stage=_stage,  # the shell command is formatted when the job runs: a loop variable would be the last stage
         log:
             stage_log(_stage),
         benchmark:
@@ -46,7 +47,7 @@ for _stage, _row in STAGE_TABLE.items():
             runtime=_row["local"]["runtime"],
         priority: job_priority(_stage)
         shell:
-            f"splatrl {_stage} --job {{params.job:q}} --threads {{threads}} > {{log}} 2>&1"
+            "splatrl {params.stage} --job {params.job:q} --threads {threads} > {log} 2>&1"
 
     rule:
         name:
