@@ -79,17 +79,25 @@ def _module_file(root: Path, mod: str) -> Path | None:
     return None
 
 
-def _imports(path: Path) -> set[str]:
-    """``splatrl`` modules named by the import statements of ``path`` (anywhere in the file)."""
+def _imports(path: Path) -> frozenset[str]:
+    """``splatrl`` modules named by the import statements of ``path`` (anywhere in the file),
+    parsed once per file version (path, modification time, size): the stages share most of their
+    modules, and parsing them again for every stage made up most of a large plan's time."""
+    st = Path(path).stat()
+    return _parsed_imports(str(path), st.st_mtime_ns, st.st_size)
+
+
+@lru_cache(maxsize=None)
+def _parsed_imports(path: str, mtime_ns: int, size: int) -> frozenset[str]:
     names: set[str] = set()
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+    for node in ast.walk(ast.parse(Path(path).read_text(), path)):
         if isinstance(node, ast.Import):
             names.update(a.name for a in node.names if a.name.split(".")[0] == "splatrl")
         elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "splatrl":
             names.add(node.module)
             # ``from splatrl.x import y`` may name submodule x.y
             names.update(f"{node.module}.{a.name}" for a in node.names)
-    return names
+    return frozenset(names)
 
 
 def _in_subpackage(path: Path, pkg_dir: Path) -> bool:
