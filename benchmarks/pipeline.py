@@ -40,6 +40,18 @@ def read_benchmark(path: Path) -> dict | None:
     return {"wall_s": num("s"), "cpu_s": num("cpu_time"), "max_rss_mb": num("max_rss"), "end": path.stat().st_mtime}
 
 
+def plan_time(cfg: dict) -> tuple[int, float]:
+    """(jobs, seconds) of planning ``cfg`` (:func:`splatrl.pipeline.plan`, source digests included),
+    in this process after the imports: the part of every Snakemake start that the package owns."""
+    import time
+
+    from splatrl.pipeline import all_jobs, plan
+
+    t0 = time.perf_counter()
+    n = len(all_jobs(plan(cfg)))
+    return n, time.perf_counter() - t0
+
+
 def collect(cfg: dict, results: Path) -> pd.DataFrame:
     """One row per job of the plan of ``cfg``: stage, key, wall_s, cpu_s, max_rss_mb, end (NaN
     where the job has no benchmark file)."""
@@ -75,6 +87,8 @@ def main(argv=None) -> int:
     from splatrl.validation import load_config
 
     cfg = load_config([args.base, *args.configfile])
+    n_planned, plan_s = plan_time(cfg)
+    print(f"plan: {n_planned} jobs in {plan_s:.2f} s")
     jobs = collect(cfg, args.results)
     if jobs["wall_s"].notna().sum() == 0:
         print(f"no benchmark files of this plan's {len(jobs)} jobs under {args.results / 'benchmarks'}", file=sys.stderr)
