@@ -35,8 +35,10 @@ def test_capture_conditions_match_the_env_validity_flag(env):
 
 def test_states_after_the_last_capture_are_classified(env):
     period = 2 * math.pi / env.n
-    lit_nu = env._ecl_centre + math.pi  # the sub-solar point: never eclipsed
-    dark_nu = env._ecl_centre  # the middle of the eclipse arc
+    grid = np.linspace(0, 2 * math.pi, 721)
+    dark = env.capture_conditions(np.tile([0.0, 0.0, 100.0], (len(grid), 1)), grid)["eclipse"]
+    assert 0 < dark.sum() < len(grid)
+    lit_nu, dark_nu = float(grid[~dark][0]), float(grid[dark][len(grid[dark]) // 2])
     captures = pd.DataFrame({"time_s": [0.0, 10.0], "view_x": [1.0, 0.0], "view_y": [0.0, 1.0], "view_z": [0.0, 0.0]})
     rows = [  # time, true anomaly, position
         (5.0, lit_nu, (0, 0, 100)),  # before the last capture: not counted

@@ -21,6 +21,7 @@ from splatrl.core.stagefiles import METRICS_FILE, STAGE_FILE
 from splatrl.env.inspection import make_inspection_env
 from splatrl.rl.captures import CAPTURES_FILE
 from splatrl.rl.opportunities import capture_opportunities
+from splatrl.rl.train import previous_views
 from splatrl.rl.rollouts import DECISIONS_FILE
 
 
@@ -46,9 +47,7 @@ def rows(results: Path, short_only: bool = False):
             continue
         cfg, variant = st["cfg"], st["cfg"].get("variant") or {}
         env = make_inspection_env(cfg, "splatrl" if variant.get("kind") == "splatrl" else "coverage")
-        prior = None
-        if "previous" in st["inputs"]:
-            prior = pd.read_csv(results / st["inputs"]["previous"] / CAPTURES_FILE)[["view_x", "view_y", "view_z"]].to_numpy()
+        prior = previous_views(results / st["inputs"]["previous"]) if "previous" in st["inputs"] else None
         opp = capture_opportunities(env, pd.read_csv(folder / DECISIONS_FILE), pd.read_csv(folder / CAPTURES_FILE), prior)
         yield {"folder": folder.name, "kind": variant.get("kind"), "iteration": variant.get("iteration"),
                "reward": variant.get("reward", "psnr"), "seed": cfg.get("seed"), "perturb_ulp": perturb_ulp(results, st),

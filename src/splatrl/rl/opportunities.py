@@ -30,7 +30,8 @@ def capture_opportunities(env, decisions: pd.DataFrame, captures: pd.DataFrame,
     out of range, in eclipse, not novel (within ``env.cfg.novelty_deg`` of a capture or of
     ``prior_views`` [P, 3]), and the count where every condition held (``open``: a capture
     requested there would have succeeded). ``novel_in_range_eclipsed``: of the novel in-range
-    states, the fraction in eclipse (None when there is none). ``env`` supplies the config."""
+    states, the fraction in eclipse (None when there is none). ``env`` supplies the config.
+    Orbits count from the tables' time origin (a rollout's files: the first rollout's start)."""
     missing = [c for c in DECISION_COLUMNS if c not in decisions.columns]
     if missing:
         raise KeyError(f"capture_opportunities: decisions lack column(s) {missing}")

@@ -32,7 +32,7 @@ import pandas as pd
 from splatrl.core.io import write_json
 from splatrl.core.stagefiles import METRICS_FILE
 from splatrl.env.config import CoverageConfig, EnvConfig
-from splatrl.rl.captures import CAPTURES_FILE, WAYPOINTS_FILE, capture_set_summary, write_capture_set
+from splatrl.rl.captures import WAYPOINTS_FILE, capture_set_summary, write_capture_set
 from splatrl.rl.config import RolloutConfig
 from splatrl.rl.opportunities import capture_opportunities
 from splatrl.rl.rollouts import ATTEMPTS_FILE, DECISIONS_FILE, TRAJECTORY_COLUMNS, TRAJECTORY_FILE
@@ -115,10 +115,10 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     dec = res.decisions
     attempts = res.captures
     ok = attempts[attempts["success"].astype(bool)] if len(attempts) else attempts
-    prior = None  # an earlier iteration's views count for novelty (the env was given them too)
-    if iteration > 1:
-        prior = pd.read_csv(Path(inputs["previous"]) / CAPTURES_FILE)[["view_x", "view_y", "view_z"]].to_numpy()
-    after = capture_opportunities(env, dec, ok, prior)
+    # On the files' clock (from the first rollout's start, as decisions.csv and captures.csv); an
+    # earlier iteration's views count for novelty: policy_env_factory gave the env them.
+    after = capture_opportunities(env, dec.assign(time_s=dec["time_s"] + t_offset),
+                                  ok.assign(time_s=ok["time_s"] + t_offset), env.default_prior_views)  # fmt: skip
     if len(ok) < ecfg.budget:
         check_budget(len(ok), ecfg.budget, rcfg.shortfall,
                      f"rollout[{kind}, iteration {iteration}]: the policy made {len(ok)} of {ecfg.budget} successful "
