@@ -1,0 +1,3 @@
+seed: 8
+gs:
+  init_perturb_ulp: 1
