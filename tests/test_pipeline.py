@@ -1,4 +1,5 @@
 import json
+import ast
 from pathlib import Path
 
 import pytest
@@ -57,6 +58,37 @@ def test_source_files_follow_imports_transitively():
     assert "target/spacecraft.py" in target and not any(f.startswith("gs/") for f in target)
     with pytest.raises(FileNotFoundError):
         source_files("splatrl.no_such_module")
+
+
+def _tree_imports(text: str) -> set[str]:
+    """The splatrl names of every import statement in ``text``'s whole syntax tree."""
+    names: set[str] = set()
+    for node in ast.walk(ast.parse(text)):
+        if isinstance(node, ast.Import):
+            names.update(a.name for a in node.names if a.name.split(".")[0] == "splatrl")
+        elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "splatrl":
+            names.add(node.module)
+            names.update(f"{node.module}.{a.name}" for a in node.names)
+    return names
+
+
+def test_import_scan_equals_the_syntax_tree_on_every_source_file(tmp_path):
+    import splatrl
+    from splatrl.pipeline.keys import _parsed_imports
+
+    files = sorted(Path(splatrl.__file__).parent.rglob("*.py"))
+    assert len(files) > 50
+    for f in files:
+        st = f.stat()
+        assert set(_parsed_imports(str(f), st.st_mtime_ns, st.st_size)) == _tree_imports(f.read_text()), f
+    # Forms the scan must follow: parentheses over lines, a backslash, function level, a list.
+    text = ("import os, splatrl.a as a\nfrom splatrl.b import (\n    c,  # (\n    d,\n)\n"
+            "def f():\n    from splatrl.e \\\n        import g\n    return 1\nx = '(import splatrl.h'\n")
+    p = tmp_path / "m.py"
+    p.write_text(text)
+    got = _parsed_imports(str(p), 0, len(text))
+    assert set(got) == _tree_imports(text) == {"splatrl.a", "splatrl.b", "splatrl.b.c", "splatrl.b.d",
+                                                "splatrl.e", "splatrl.e.g"}  # fmt: skip
 
 
 def test_source_digest_changes_with_a_dependency(tmp_path):

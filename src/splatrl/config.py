@@ -395,20 +395,19 @@ VALUE_RULES: tuple[CrossRule, ...] = (
 # One spelling per number (job keys)
 
 
-def _canon(value, node: dict | None):
+def _canon(value, node: dict | None, doc: dict):
     if node is None:
         return value
-    doc = schema()
     while "$ref" in node:
         node = doc["definitions"][node["$ref"].rsplit("/", 1)[-1]]
     t = node.get("type")
     types = set(t) if isinstance(t, list) else {t}
     if isinstance(value, dict):
         props = node.get("properties", {})
-        return {k: _canon(v, props.get(k)) for k, v in value.items()}
+        return {k: _canon(v, props.get(k), doc) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         items = node.get("items") if isinstance(node.get("items"), dict) else None
-        return [_canon(v, items) for v in value]
+        return [_canon(v, items, doc) for v in value]
     if isinstance(value, (int, float)) and not isinstance(value, bool) and "number" in types and "integer" not in types:
         return float(value) + 0.0  # 20 -> 20.0, -0.0 -> 0.0
     return value
@@ -417,7 +416,8 @@ def _canon(value, node: dict | None):
 def canonical(cfg: dict) -> dict:
     """A copy of ``cfg`` where every number-typed value is a float (``20`` and ``20.0`` become one
     value, so equal configs give equal job keys); integers stay ints, unknown keys unchanged."""
-    return _canon(copy.deepcopy(cfg), schema())
+    doc = schema()
+    return _canon(copy.deepcopy(cfg), doc, doc)
 
 
 # --------------------------------------------------------------------------------------------------

@@ -6,9 +6,12 @@ role) and :func:`source_digest` of the stage's module (see :mod:`splatrl.pipelin
 from __future__ import annotations
 
 import ast
+import contextlib
 import copy
 import hashlib
 import json
+import re
+import textwrap
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -64,8 +67,8 @@ def config_slice(stage: Stage, cfg: dict, variant: dict | None = None) -> dict:
         cur = out
         for p in parts[:-1]:
             cur = cur.setdefault(p, {})
-        cur[parts[-1]] = copy.deepcopy(config_value(cfg, dotted))
-    return canonical(out)
+        cur[parts[-1]] = config_value(cfg, dotted)
+    return canonical(out)  # a deep copy
 
 
 def _module_file(root: Path, mod: str) -> Path | None:
@@ -87,17 +90,48 @@ def _imports(path: Path) -> frozenset[str]:
     return _parsed_imports(str(path), st.st_mtime_ns, st.st_size)
 
 
+# A line that may open an import statement naming ``splatrl`` (at any indentation).
+_IMPORT_LINE = re.compile(r"^[ \t]*(?:from[ \t]+splatrl\b|import[ \t][^\n]*\bsplatrl\b)", re.M)
+
+
 @lru_cache(maxsize=None)
 def _parsed_imports(path: str, mtime_ns: int, size: int) -> frozenset[str]:
+    """The ``splatrl`` modules of :func:`_imports`. Only the statements that a line of the file
+    opens with ``from splatrl`` or ``import ...splatrl`` are parsed (each on its own, continuation
+    lines included), not the whole file: the names of a walk over the file's whole syntax tree
+    (``tests/test_pipeline.py`` checks it on every source file of the package) in a fraction of the
+    time. A line inside a string that reads as such an import counts too: it can add a file to a
+    digest, never leave one out."""
+    text = Path(path).read_text()
     names: set[str] = set()
-    for node in ast.walk(ast.parse(Path(path).read_text(), path)):
-        if isinstance(node, ast.Import):
-            names.update(a.name for a in node.names if a.name.split(".")[0] == "splatrl")
-        elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "splatrl":
-            names.add(node.module)
-            # ``from splatrl.x import y`` may name submodule x.y
-            names.update(f"{node.module}.{a.name}" for a in node.names)
+    for m in _IMPORT_LINE.finditer(text):
+        for node in ast.walk(_statement(text, m.start())):
+            if isinstance(node, ast.Import):
+                names.update(a.name for a in node.names if a.name.split(".")[0] == "splatrl")
+            elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "splatrl":
+                names.add(node.module)
+                # ``from splatrl.x import y`` may name submodule x.y
+                names.update(f"{node.module}.{a.name}" for a in node.names)
     return frozenset(names)
+
+
+def _statement(text: str, start: int) -> ast.AST:
+    """The syntax tree of the statement that starts at offset ``start`` of ``text`` (dedented; it
+    may continue over lines in parentheses or after a backslash); an empty module when that text
+    does not parse (a line inside a string that only starts like an import)."""
+    depth, end = 0, start
+    while end < len(text):
+        nl = text.find("\n", end)
+        line_end = len(text) if nl < 0 else nl
+        code = text[end:line_end].split("#", 1)[0]
+        depth += code.count("(") - code.count(")")
+        end = line_end + 1
+        if depth <= 0 and not code.rstrip().endswith("\\"):
+            break
+    try:
+        return ast.parse(textwrap.dedent(text[start:end]))
+    except SyntaxError:
+        return ast.Module(body=[], type_ignores=[])
 
 
 def _in_subpackage(path: Path, pkg_dir: Path) -> bool:
@@ -144,11 +178,36 @@ def source_files(module: str, root: Path | None = None) -> tuple[Path, ...]:
 def source_digest(module: str, root: Path | None = None) -> str:
     """SHA-256 over the relative paths and bytes of :func:`source_files` of ``module``
     (memoised per file list, modification time and size, so planning thousands of jobs reads each
-    source once)."""
+    source once; inside :func:`one_source_state` once per module)."""
     root = Path(root or Path(splatrl.__file__).parent)
+    if _FROZEN is not None and (module, root) in _FROZEN:
+        return _FROZEN[(module, root)]
     files = source_files(module, root)
     stamp = tuple((str(f), st.st_mtime_ns, st.st_size) for f in files for st in [f.stat()])
-    return _digest(stamp, root)
+    digest = _digest(stamp, root)
+    if _FROZEN is not None:
+        _FROZEN[(module, root)] = digest
+    return digest
+
+
+_FROZEN: dict | None = None  # module digests of the current :func:`one_source_state` block
+
+
+@contextlib.contextmanager
+def one_source_state():
+    """Inside the block each module's :func:`source_digest` is computed once: a plan reads the
+    sources as they are when it starts instead of checking every file's modification time again
+    for each of its hundreds of jobs (16,000 ``stat`` calls for the 10-seed sweep). Nested blocks
+    share the outer one."""
+    global _FROZEN
+    if _FROZEN is not None:
+        yield
+        return
+    _FROZEN = {}
+    try:
+        yield
+    finally:
+        _FROZEN = None
 
 
 @lru_cache(maxsize=None)

@@ -13,7 +13,7 @@ from __future__ import annotations
 from splatrl import config
 from splatrl.config import ConfigError
 from splatrl.design import MODELS, capture_roles, gs_models, rollout_roles, table1_models
-from splatrl.pipeline.keys import Job, config_value, make_job
+from splatrl.pipeline.keys import Job, config_value, make_job, one_source_state
 from splatrl.validation import load_config, validate  # noqa: F401  (the one config check, re-exported)
 
 
@@ -21,11 +21,12 @@ def plan(cfg: dict) -> dict[str, Job]:
     """Every job by name (a name is a stage, or stage + variant for repeated stages): the
     experiment at ``cfg["seed"]``, then the studies the config asks for: the seed sweep
     (:func:`sweep_jobs`), the sensitivity study (:func:`sensitivity_jobs`) and the completion
-    study (:func:`completion_jobs`)."""
-    jobs = experiment_jobs(cfg)
-    sweep_jobs(cfg, jobs)
-    sensitivity_jobs(cfg, jobs)
-    completion_jobs(cfg, jobs)
+    study (:func:`completion_jobs`). The sources' digests are read once for the whole plan."""
+    with one_source_state():
+        jobs = experiment_jobs(cfg)
+        sweep_jobs(cfg, jobs)
+        sensitivity_jobs(cfg, jobs)
+        completion_jobs(cfg, jobs)
     return jobs
 
 

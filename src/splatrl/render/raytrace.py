@@ -10,9 +10,16 @@ black, and a frame taken in eclipse is black.
 from __future__ import annotations
 
 import numpy as np
-import open3d as o3d
 
 from splatrl.render.camera import camera_center, camera_rays
+
+
+def _open3d():
+    """open3d, imported on first use: planning a run imports this module (the config's rules read
+    the dataset's Sun contexts) but never ray traces, and importing open3d costs about 2 s."""
+    import open3d
+
+    return open3d
 
 
 class GroundTruthRenderer:
@@ -31,6 +38,7 @@ class GroundTruthRenderer:
         self._ray_cache: dict = {}
         self.shininess = float(shininess)
         self.shadow_bias = float(shadow_bias)
+        o3d = _open3d()
         mesh = o3d.t.geometry.TriangleMesh()
         mesh.vertex.positions = o3d.core.Tensor(np.asarray(target.mesh.vertices, dtype=np.float32))
         mesh.triangle.indices = o3d.core.Tensor(np.asarray(target.mesh.faces, dtype=np.int32))
@@ -65,6 +73,7 @@ class GroundTruthRenderer:
         rays = np.empty((n_pix, 6), dtype=np.float32)
         rays[:, :3] = c
         rays[:, 3:] = dirs
+        o3d = _open3d()
         hit = self.scene.cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=self.threads)
         t = hit["t_hit"].numpy()
         mask = np.isfinite(t)
