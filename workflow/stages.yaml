@@ -30,8 +30,8 @@ stages:
     threads: cores
     local: {mem_mb: 4000, runtime: 60}
     cluster: {runtime: 60, mem_mb: 16000, cpus_per_task: 8, gpu: true}
-  reward_model:           # SH-MLP fit, 5000 epochs on 4800 samples
-    threads: cores
+  reward_model:           # SH-MLP fit, 5000 epochs on 4800 samples: one thread (the fit runs single-threaded, a claimed second core idled)
+    threads: 1
     local: {mem_mb: 2000, runtime: 30}
     cluster: {runtime: 30, mem_mb: 4000, cpus_per_task: 2}
     report: {category: Reward model}
