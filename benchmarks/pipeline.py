@@ -11,8 +11,11 @@ runs again). This script takes the jobs of the current plan (:func:`splatrl.pipe
 and prints per stage: jobs planned, jobs with a benchmark, summed and largest wall time [s], summed
 CPU time [s] and peak ``max_rss`` [MB]; then the totals. "span" is the elapsed time from the first
 job's start to the last job's end, from the files' modification times (end) minus their wall
-time (start): with parallel jobs it is below the summed wall time. Jobs without a file (not run
-yet, or run by the CLI without Snakemake) are counted as missing. ``--jobs`` lists every job.
+time (start): with parallel jobs it is below the summed wall time. "utilisation" is the summed
+CPU time over ``--cores`` × span (1.0: every core busy from the first job's start to the last
+job's end), and "concurrency" gives the share of the span during which 0, 1, 2, ... jobs ran (from
+the same start and end times). Jobs without a file (not run yet, or run by the CLI without
+Snakemake) are counted as missing. ``--jobs`` lists every job.
 """
 
 from __future__ import annotations
@@ -77,12 +80,27 @@ def stage_table(jobs: pd.DataFrame) -> pd.DataFrame:
     return out.sort_values("first_end").drop(columns="first_end")
 
 
+def concurrency(measured: pd.DataFrame) -> dict[int, float]:
+    """Share of the span from the first job's start to the last job's end during which k jobs ran,
+    per k (the jobs' intervals are [end - wall_s, end])."""
+    events = sorted([(e - w, 1) for e, w in zip(measured["end"], measured["wall_s"])]
+                    + [(e, -1) for e in measured["end"]])  # fmt: skip
+    share: dict[int, float] = {}
+    running, last = 0, events[0][0]
+    for t, step in events:
+        share[running] = share.get(running, 0.0) + (t - last)
+        running, last = running + step, t
+    span = events[-1][0] - events[0][0]
+    return {k: v / span for k, v in sorted(share.items()) if v > 1e-3 * span} if span > 0 else {}
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--base", type=Path, default=ROOT / "config" / "config.yaml", help="base config")
     p.add_argument("--configfile", type=Path, action="append", default=[], help="overlay (repeatable)")
     p.add_argument("--results", type=Path, default=Path("results"), help="results root (default: results)")
     p.add_argument("--jobs", action="store_true", help="also list every job")
+    p.add_argument("--cores", type=int, default=2, help="cores of the run, for the utilisation (default 2)")
     args = p.parse_args(argv)
     from splatrl.validation import load_config
 
@@ -102,6 +120,9 @@ def main(argv=None) -> int:
           f"summed wall {measured['wall_s'].sum():.1f} s ({measured['wall_s'].sum() / 60:.1f} min), "
           f"summed CPU {measured['cpu_s'].sum():.1f} s, span {span:.1f} s ({span / 60:.1f} min), "
           f"peak RSS {measured['max_rss_mb'].max():.0f} MB")  # fmt: skip
+    if span > 0:
+        print(f"utilisation: {measured['cpu_s'].sum() / (args.cores * span):.1%} of {args.cores} cores over the span; "
+              "concurrency: " + ", ".join(f"{k} jobs {v:.0%}" for k, v in concurrency(measured).items()))  # fmt: skip
     if args.jobs:
         print()
         print(jobs.drop(columns="end").to_string(index=False, float_format=lambda v: f"{v:.1f}"))
