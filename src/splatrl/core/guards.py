@@ -21,6 +21,8 @@ def _finite(value) -> tuple[bool, str]:
         value = value.detach().cpu().numpy()
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         return math.isfinite(value), repr(value)
+    if isinstance(value, np.ndarray) and value.dtype.kind == "f" and math.isfinite(value.sum()):
+        return True, ""  # a NaN or ±inf entry makes the sum non-finite (an overflow only takes the slow path)
     a = np.asarray(value, dtype=np.float64)
     bad = ~np.isfinite(a)
     if not bad.any():

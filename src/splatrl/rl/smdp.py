@@ -30,11 +30,11 @@ and Adam runs as torch's multi-tensor ``foreach`` variant (same arithmetic, fewe
 
 from __future__ import annotations
 
-import contextlib
 import math
 
 import numpy as np
 import torch as th
+import torch.nn.functional as F
 from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.buffers import RolloutBuffer
@@ -43,11 +43,34 @@ from stable_baselines3.common.distributions import DiagGaussianDistribution
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.torch_layers import FlattenExtractor
+from stable_baselines3.common.utils import explained_variance
+from torch import nn
+
+LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))  # torch.distributions.Normal.log_prob's constant
+ENTROPY_CONST = 0.5 + 0.5 * math.log(2 * math.pi)  # Normal.entropy's, in its evaluation order
+_ROLLOUT_FIELDS = ("observations", "actions", "values", "log_probs", "advantages", "returns")  # RolloutBuffer.get's
+
 
 def smdp_discount(tau, beta: float) -> np.ndarray:
     """γ_t = exp(−β τ_t) of coast durations ``tau`` [s] (any shape); ``beta`` [1/s] is
     ``ppo.beta`` (paper eq. 8: 1e-4)."""
     return np.exp(-float(beta) * np.asarray(tau, dtype=np.float64))
+
+
+def truncated_steps(dones, infos) -> list[bool]:
+    """Which envs of a vector step ended by the time limit with a terminal observation: exactly
+    the steps SB3 bootstraps with V(terminal obs)."""
+    return [bool(d) and info.get("terminal_observation") is not None and bool(info.get("TimeLimit.truncated"))
+            for d, info in zip(dones, infos)]  # fmt: skip
+
+
+def step_taus(infos) -> list[float]:
+    """``info["tau"]`` of every env of a vector step (KeyError naming the envs that gave none)."""
+    try:
+        return [info["tau"] for info in infos]
+    except KeyError:
+        missing = [i for i, info in enumerate(infos) if "tau" not in info]
+        raise KeyError(f"sMDP PPO needs info['tau'] from every env step; env(s) {missing} gave none") from None
 
 
 class SMDPRolloutBuffer(RolloutBuffer):
@@ -68,16 +91,19 @@ class SMDPRolloutBuffer(RolloutBuffer):
         the coasts τ [n_envs] s, the rewards before any bootstrap, and which envs were truncated."""
         self._pending = (np.asarray(taus, np.float64), np.array(raw_rewards, np.float64), np.asarray(truncated, bool))
 
+    def smdp_rewards(self, reward, raw: np.ndarray, taus, truncated) -> np.ndarray:
+        """float32 rewards to store: SB3 (gamma = 1) added V(terminal_obs) to the truncated
+        ``reward``s; with the rewards ``raw`` (float64) from before that, this makes it γ_t V(terminal_obs)."""
+        reward = np.asarray(reward, dtype=np.float64)
+        return np.where(truncated, raw + smdp_discount(taus, self.beta) * (reward - raw), reward).astype(np.float32)
+
     def add(self, obs, action, reward, episode_start, value, log_prob) -> None:
         if self._pending is None:
             raise RuntimeError("SMDPRolloutBuffer.add without record_step: train with SMDPPPO, whose callback records τ")
         taus, raw, truncated = self._pending
         self._pending = None
-        reward = np.asarray(reward, dtype=np.float64)
-        # SB3 (gamma = 1) added V(terminal_obs) to truncated rewards: make it γ_t V(terminal_obs).
-        reward = np.where(truncated, raw + smdp_discount(taus, self.beta) * (reward - raw), reward)
         self.taus[self.pos] = taus
-        super().add(obs, action, reward.astype(np.float32), episode_start, value, log_prob)
+        super().add(obs, action, self.smdp_rewards(reward, raw, taus, truncated), episode_start, value, log_prob)
 
     def compute_returns_and_advantage(self, last_values, dones: np.ndarray) -> None:
         last_values = last_values.clone().cpu().numpy().flatten()
@@ -98,50 +124,20 @@ class SMDPRolloutBuffer(RolloutBuffer):
 
 
 class _RecordSteps(BaseCallback):
-    """Hands τ_t, the raw rewards and the truncation flags of each vector step to the buffer."""
+    """Hands τ_t, the raw rewards and the truncation flags of each vector step to the buffer
+    (SB3's own rollout path; the fast path records them itself)."""
 
     def _on_step(self) -> bool:
         infos, dones = self.locals["infos"], self.locals["dones"]
-        missing = [i for i, info in enumerate(infos) if "tau" not in info]
-        if missing:
-            raise KeyError(f"sMDP PPO needs info['tau'] from every env step; env(s) {missing} gave none")
-        truncated = [bool(d) and info.get("terminal_observation") is not None and bool(info.get("TimeLimit.truncated"))
-                     for d, info in zip(dones, infos)]
-        self.model.rollout_buffer.record_step([info["tau"] for info in infos], self.locals["rewards"], truncated)
+        self.model.rollout_buffer.record_step(step_taus(infos), self.locals["rewards"], truncated_steps(dones, infos))
         return True
 
 
-@contextlib.contextmanager
-def _no_distribution_checks():
-    """torch.distributions' argument validation off (it raises on bad values, changes none)."""
-    before = th.distributions.Distribution._validate_args
-    th.distributions.Distribution.set_default_validate_args(False)
-    try:
-        yield
-    finally:
-        th.distributions.Distribution.set_default_validate_args(before)
-
-
-@contextlib.contextmanager
-def _foreach_adam(optimizer):
-    """torch's multi-tensor (``foreach``) Adam for the duration: one kernel per operation over all
-    parameters instead of one per parameter, the same element-wise arithmetic (the trained weights
-    are tested equal). Afterwards the groups get the optimizer's constructed setting back (also
-    after resuming from a checkpoint written inside ``learn``), so a saved optimizer state is SB3's."""
-    groups = [g for g in optimizer.param_groups if "foreach" in g]
-    for g in groups:
-        g["foreach"] = True
-    try:
-        yield
-    finally:
-        for g in groups:
-            g["foreach"] = optimizer.defaults.get("foreach")
-
-
 def mirrors_sb3(model) -> bool:
-    """Whether :meth:`SMDPPPO.collect_rollouts` can run its fast path for ``model``'s policy: an
-    :class:`ActorCriticPolicy` with a shared flat extractor, a diagonal Gaussian over a Box action
-    space without squashing or gSDE, and a non-image Box observation space."""
+    """Whether :class:`SMDPPPO`'s fast paths (:meth:`SMDPPPO.collect_rollouts`,
+    :meth:`SMDPPPO.train`) can run for ``model``'s policy: an :class:`ActorCriticPolicy` with a
+    shared flat extractor, a diagonal Gaussian over a Box action space without squashing or gSDE,
+    and a non-image Box observation space."""
     p = model.policy
     return type(p) is ActorCriticPolicy and p.share_features_extractor \
         and type(p.features_extractor) is FlattenExtractor and type(p.action_dist) is DiagGaussianDistribution \
@@ -149,11 +145,134 @@ def mirrors_sb3(model) -> bool:
         and not is_image_space(model.observation_space) and not model.use_sde and not p.squash_output  # fmt: skip
 
 
+def _plain_adam(optimizer) -> bool:
+    """Whether ``optimizer`` is torch's Adam as SB3 builds it (one group; no AMSGrad, weight decay,
+    maximize, capturable, differentiable or fused variant; float hyperparameters; no step hooks),
+    whose step :class:`_AdamStep` reproduces."""
+    from torch.optim import optimizer as topt
+
+    if type(optimizer) is not th.optim.Adam or len(optimizer.param_groups) != 1:
+        return False
+    g = optimizer.param_groups[0]
+    return not (g["amsgrad"] or g["weight_decay"] or g["maximize"] or g["capturable"] or g["differentiable"]
+                or g["fused"] or g.get("decoupled_weight_decay", False)) \
+        and all(isinstance(v, float) for v in (g["lr"], *g["betas"], g["eps"])) \
+        and not (optimizer._optimizer_step_pre_hooks or optimizer._optimizer_step_post_hooks
+                 or topt._global_optimizer_pre_hooks or topt._global_optimizer_post_hooks)  # fmt: skip
+
+
+def _layer_calls(layers) -> list:
+    """The modules ``layers`` as plain calls, without ``nn.Module.__call__``: ``F.linear`` with
+    a Linear's own weight and bias, ``torch.tanh`` for Tanh, any other module's ``forward``."""
+    calls = []
+    for layer in layers:
+        if type(layer) is nn.Linear:
+            calls.append(lambda x, w=layer.weight, b=layer.bias: F.linear(x, w, b))
+        elif type(layer) is nn.Tanh:
+            calls.append(th.tanh)
+        else:
+            calls.append(layer.forward)
+    return calls
+
+
+def _run(calls, x):
+    for f in calls:
+        x = f(x)
+    return x
+
+
+class _Actor:
+    """SB3's ``policy(obs_as_tensor(obs))`` → (actions, values, log_probs) for a
+    :func:`mirrors_sb3` policy, by the same operations on the same shapes: features =
+    obs.float().flatten(1); the actor and critic MLPs; values; mean; std = ones_like(mean) *
+    exp(log_std); actions = mean + N(0, 1) · std (one ``normal_()`` draw of the mean's shape, as
+    ``Normal.rsample``); the summed log-density −(a − μ)² / (2σ²) − log σ − log √(2π). std,
+    2σ² and log σ depend only on ``log_std``, which no rollout step changes, so they are
+    computed once per rollout (the same kernels on the same inputs give the same values)."""
+
+    def __init__(self, policy: ActorCriticPolicy, n_envs: int):
+        p = policy
+        self.pi, self.vf = _layer_calls(p.mlp_extractor.policy_net), _layer_calls(p.mlp_extractor.value_net)
+        self.mean, self.value = _layer_calls([p.action_net])[0], _layer_calls([p.value_net])[0]
+        self.device = p.device
+        with th.no_grad():
+            w = p.action_net.weight
+            self.std = th.ones((n_envs, w.shape[0]), dtype=w.dtype, device=w.device) * p.log_std.exp()
+            self.two_var = 2 * self.std**2
+            self.log_std = self.std.log()
+
+    def __call__(self, obs: np.ndarray):
+        x = th.as_tensor(obs, device=self.device)
+        if x.dtype != th.float32 or x.dim() != 2:
+            x = x.float().flatten(1)
+        values = self.value(_run(self.vf, x))
+        mean = self.mean(_run(self.pi, x))
+        actions = mean + th.empty(mean.shape, dtype=mean.dtype, device=mean.device).normal_() * self.std
+        log_prob = (-((actions - mean) ** 2) / self.two_var - self.log_std - LOG_SQRT_2PI).sum(dim=1)
+        return actions, values, log_prob
+
+
+class _AdamStep:
+    """One step of ``optimizer`` (a :func:`_plain_adam`), the same foreach calls with the same
+    arguments as torch's ``_multi_tensor_adam`` (whose arithmetic equals the single-tensor Adam
+    SB3 runs on CPU, checked by the tests) without ``Optimizer.step``'s per-call grouping,
+    profiling and state look-ups. Until every parameter has a gradient and an Adam state (its
+    first step), it calls ``optimizer.step()`` itself."""
+
+    def __init__(self, optimizer):
+        self.opt = optimizer
+        self.group = optimizer.param_groups[0]
+        self.params = list(self.group["params"])
+        self.state = None
+
+    def __call__(self) -> None:
+        params = self.params
+        grads = [p.grad for p in params]
+        if self.state is None:
+            states = [self.opt.state.get(p) for p in params]
+            if any(g is None or g.is_sparse for g in grads) or not all(states):
+                self.opt.step()
+                return
+            self.state = ([s["step"] for s in states], [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states])
+        elif any(g is None for g in grads):
+            self.opt.step()
+            return
+        steps, exp_avgs, exp_avg_sqs = self.state
+        g = self.group
+        beta1, beta2 = g["betas"]
+        lr, eps = g["lr"], g["eps"]
+        with th.no_grad():
+            th._foreach_add_(steps, th.tensor(1.0, device="cpu"), alpha=1.0)
+            th._foreach_lerp_(exp_avgs, grads, 1 - beta1)
+            th._foreach_mul_(exp_avg_sqs, beta2)
+            th._foreach_addcmul_(exp_avg_sqs, grads, grads, 1 - beta2)
+            counts = th.stack(steps).tolist()  # the values _get_value(step) reads one by one
+            step_size = [(lr / (1 - beta1**c)) * -1 for c in counts]
+            bias_correction2_sqrt = [(1 - beta2**c) ** 0.5 for c in counts]
+            exp_avg_sq_sqrt = th._foreach_sqrt(exp_avg_sqs)
+            th._foreach_div_(exp_avg_sq_sqrt, bias_correction2_sqrt)
+            th._foreach_add_(exp_avg_sq_sqrt, eps)
+            th._foreach_addcdiv_(params, exp_avgs, exp_avg_sq_sqrt, step_size)
+
+
+def _clip_grad_norm(params, max_norm: float) -> None:
+    """``torch.nn.utils.clip_grad_norm_(params, max_norm)`` on CPU (2-norm): the per-tensor
+    norms (``_foreach_norm`` runs ``linalg.vector_norm`` on each), the norm of their stack, the
+    clamped coefficient max_norm / (norm + 1e-6), and each gradient multiplied by it."""
+    with th.no_grad():
+        grads = [p.grad for p in params if p.grad is not None]
+        if not grads:
+            return
+        total_norm = th.linalg.vector_norm(th.stack(th._foreach_norm(grads, 2.0)), 2.0)
+        clip_coef = float(max_norm) / (total_norm + 1e-6)
+        th._foreach_mul_(grads, th.clamp(clip_coef, max=1.0))
+
+
 class SMDPPPO(PPO):
     """PPO whose discount is γ_t = exp(−β τ_t) per transition (``beta`` [1/s]; ``gamma`` is not
     used and is fixed to 1, see the module docstring; ``ppo.beta``, required). ``fast`` (default)
-    collects rollouts on the bit-identical fast path where :func:`mirrors_sb3`; False always uses
-    SB3's. Other arguments are SB3 PPO's."""
+    collects rollouts and trains on the bit-identical fast paths where :func:`mirrors_sb3`;
+    False always uses SB3's. Other arguments are SB3 PPO's."""
 
     def __init__(self, policy, env, beta: float | None = None, fast: bool = True, **kwargs):
         if "gamma" in kwargs:
@@ -166,49 +285,36 @@ class SMDPPPO(PPO):
         self.fast = bool(fast)
         super().__init__(policy, env, gamma=1.0, **kwargs)
 
-    def learn(self, total_timesteps: int, callback=None, **kwargs):
-        record = _RecordSteps()
-        cb = record if callback is None else CallbackList([record, *(callback if isinstance(callback, list) else [callback])])
-        if not self.fast:
-            return super().learn(total_timesteps, callback=cb, **kwargs)
-        with _no_distribution_checks(), _foreach_adam(self.policy.optimizer):
-            return super().learn(total_timesteps, callback=cb, **kwargs)
+    def _fast_collect(self) -> bool:
+        return self.fast and mirrors_sb3(self)
 
-    def _act(self, obs: np.ndarray):
-        """(actions, values, log_probs) of SB3's ``policy(obs_as_tensor(obs))`` for a
-        :func:`mirrors_sb3` policy, by the same operations without Module calls or a
-        ``Normal`` object: features = obs.float().flatten(1); the actor and critic MLPs; values;
-        mean; std = ones_like(mean) * exp(log_std); actions = mean + N(0, 1) * std (one
-        ``normal_()`` of the mean's shape, as ``Normal.rsample``); and the summed log-density
-        −(a − μ)² / (2σ²) − log σ − log √(2π)."""
-        p = self.policy
-        x = th.as_tensor(obs, device=self.device).float().flatten(1)
-        latent_pi = latent_vf = x
-        for layer in p.mlp_extractor.policy_net:
-            latent_pi = layer.forward(latent_pi)
-        for layer in p.mlp_extractor.value_net:
-            latent_vf = layer.forward(latent_vf)
-        values = p.value_net.forward(latent_vf)
-        mean = p.action_net.forward(latent_pi)
-        std = th.ones_like(mean) * p.log_std.exp()
-        actions = mean + th.empty(mean.shape, dtype=mean.dtype, device=mean.device).normal_() * std
-        log_prob = (-((actions - mean) ** 2) / (2 * std**2) - std.log() - math.log(math.sqrt(2 * math.pi))).sum(dim=1)
-        return actions.reshape((-1, *self.action_space.shape)), values, log_prob
+    def learn(self, total_timesteps: int, callback=None, **kwargs):
+        # SB3's rollout path learns τ_t through a callback; the fast path records it itself
+        if not self._fast_collect():
+            record = _RecordSteps()
+            callback = record if callback is None else \
+                CallbackList([record, *(callback if isinstance(callback, list) else [callback])])  # fmt: skip
+        return super().learn(total_timesteps, callback=callback, **kwargs)
 
     def collect_rollouts(self, env, callback, rollout_buffer, n_rollout_steps: int) -> bool:
-        """SB3's ``OnPolicyAlgorithm.collect_rollouts`` (2.x) with the policy step of :meth:`_act`;
-        every other statement, and the locals the callbacks see, as SB3's."""
-        if not (self.fast and mirrors_sb3(self)):
+        """SB3's ``OnPolicyAlgorithm.collect_rollouts`` (2.x) with the policy step of
+        :class:`_Actor` and the transition written straight into the buffer's arrays (what
+        ``SMDPRolloutBuffer.add`` stores: τ_t, and γ_t V(terminal obs) for a time limit); the
+        callbacks are called at the same points and see the same locals."""
+        if not self._fast_collect():
             return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
         assert self._last_obs is not None, "No previous observation was provided"
         self.policy.set_training_mode(False)
         n_steps = 0
         rollout_buffer.reset()
         callback.on_rollout_start()
+        act = _Actor(self.policy, env.num_envs)
         low, high = self.action_space.low, self.action_space.high
+        buf = rollout_buffer
+        action_shape = (buf.n_envs, buf.action_dim)
         while n_steps < n_rollout_steps:
             with th.no_grad():
-                actions, values, log_probs = self._act(self._last_obs)
+                actions, values, log_probs = act(self._last_obs)
             actions = actions.cpu().numpy()
             clipped_actions = np.clip(actions, low, high)
             new_obs, rewards, dones, infos = env.step(clipped_actions)
@@ -218,13 +324,28 @@ class SMDPPPO(PPO):
                 return False
             self._update_info_buffer(infos, dones)
             n_steps += 1
-            for idx, done in enumerate(dones):  # a time limit bootstraps with V(terminal obs)
-                if done and infos[idx].get("terminal_observation") is not None and infos[idx].get("TimeLimit.truncated", False):
-                    terminal_obs = self.policy.obs_to_tensor(infos[idx]["terminal_observation"])[0]
-                    with th.no_grad():
-                        terminal_value = self.policy.predict_values(terminal_obs)[0]
-                    rewards[idx] += self.gamma * terminal_value
-            rollout_buffer.add(self._last_obs, actions, rewards, self._last_episode_starts, values, log_probs)
+            taus = step_taus(infos)
+            stored = rewards
+            if dones.any():
+                truncated = truncated_steps(dones, infos)
+                raw = np.array(rewards, np.float64)
+                for idx, done in enumerate(dones):  # SB3's time-limit bootstrap with V(terminal obs)
+                    if done and infos[idx].get("terminal_observation") is not None and infos[idx].get("TimeLimit.truncated", False):
+                        terminal_obs = self.policy.obs_to_tensor(infos[idx]["terminal_observation"])[0]
+                        with th.no_grad():
+                            terminal_value = self.policy.predict_values(terminal_obs)[0]
+                        rewards[idx] += self.gamma * terminal_value
+                stored = buf.smdp_rewards(rewards, raw, taus, truncated)
+            pos = buf.pos
+            buf.observations[pos] = self._last_obs
+            buf.actions[pos] = actions.reshape(action_shape)
+            buf.rewards[pos] = stored
+            buf.episode_starts[pos] = self._last_episode_starts
+            buf.values[pos] = values.cpu().numpy().flatten()
+            buf.log_probs[pos] = log_probs.cpu().numpy()
+            buf.taus[pos] = taus
+            buf.pos += 1
+            buf.full = buf.pos == buf.buffer_size
             self._last_obs = new_obs
             self._last_episode_starts = dones
         with th.no_grad():
@@ -233,3 +354,124 @@ class SMDPPPO(PPO):
         callback.update_locals(locals())
         callback.on_rollout_end()
         return True
+
+    def train(self) -> None:
+        """SB3's ``PPO.train`` (2.x) for a :func:`mirrors_sb3` policy and a :func:`_plain_adam`
+        optimizer, statement for statement: the same minibatch permutation (one
+        ``np.random.permutation`` per epoch), the same tensors (gathered from the flattened
+        buffer instead of copied from numpy), the same graph (the layers called directly, the
+        ``Normal`` log-density and entropy written out, in SB3's and torch's order), loss,
+        target-KL stop, backward, gradient clipping (:func:`_clip_grad_norm`), Adam step
+        (:class:`_AdamStep`) and logged values; otherwise SB3's own."""
+        if not (self._fast_collect() and _plain_adam(self.policy.optimizer)):
+            return super().train()
+        p = self.policy
+        p.set_training_mode(True)
+        self._update_learning_rate(p.optimizer)
+        clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]
+        if self.clip_range_vf is not None:
+            clip_range_vf = self.clip_range_vf(self._current_progress_remaining)  # type: ignore[operator]
+        pi, vf = _layer_calls(p.mlp_extractor.policy_net), _layer_calls(p.mlp_extractor.value_net)
+        action_net, value_net = _layer_calls([p.action_net])[0], _layer_calls([p.value_net])[0]
+        params = list(p.parameters())
+        adam_step = _AdamStep(p.optimizer)
+        buf = self.rollout_buffer
+        n = buf.buffer_size * buf.n_envs
+        batch_size = n if self.batch_size is None else self.batch_size
+
+        entropy_losses, pg_losses, value_losses, clip_fractions = [], [], [], []
+        continue_training = True
+        for epoch in range(self.n_epochs):
+            approx_kl_divs = []
+            indices = th.from_numpy(_epoch_order(buf))
+            obs_all, act_all, val_all, logp_all, adv_all, ret_all = _flat_rollout(buf, self.device)
+            for start in range(0, n, batch_size):
+                batch = indices[start : start + batch_size]
+                obs = obs_all.index_select(0, batch)
+                actions = act_all.index_select(0, batch)
+                old_values, old_log_prob = val_all.index_select(0, batch), logp_all.index_select(0, batch)
+                advantages, returns = adv_all.index_select(0, batch), ret_all.index_select(0, batch)
+                if obs.dtype != th.float32 or obs.dim() != 2:
+                    obs = obs.float().flatten(1)
+                # policy.evaluate_actions: mlp_extractor (actor, then critic), action_net, the
+                # DiagGaussian (ones_like(mean) * exp(log_std), Normal's broadcast_all), log_prob,
+                # value_net, entropy
+                latent_pi, latent_vf = _run(pi, obs), _run(vf, obs)
+                mean_actions = action_net(latent_pi)
+                loc, scale = th.broadcast_tensors(mean_actions, th.ones_like(mean_actions) * p.log_std.exp())
+                var = scale**2
+                log_scale = scale.log()
+                log_prob = (-((actions - loc) ** 2) / (2 * var) - log_scale - LOG_SQRT_2PI).sum(dim=1)
+                values = value_net(latent_vf)
+                entropy = (ENTROPY_CONST + th.log(scale)).sum(dim=1)
+                values = values.flatten()
+                if self.normalize_advantage and len(advantages) > 1:
+                    advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+                ratio = th.exp(log_prob - old_log_prob)
+                policy_loss_1 = advantages * ratio
+                policy_loss_2 = advantages * th.clamp(ratio, 1 - clip_range, 1 + clip_range)
+                policy_loss = -th.min(policy_loss_1, policy_loss_2).mean()
+                pg_losses.append(policy_loss.item())
+                clip_fraction = th.mean((th.abs(ratio - 1) > clip_range).float()).item()
+                clip_fractions.append(clip_fraction)
+                if self.clip_range_vf is None:
+                    values_pred = values
+                else:
+                    values_pred = old_values + th.clamp(values - old_values, -clip_range_vf, clip_range_vf)
+                value_loss = F.mse_loss(returns, values_pred)
+                value_losses.append(value_loss.item())
+                entropy_loss = -th.mean(entropy)
+                entropy_losses.append(entropy_loss.item())
+                loss = policy_loss + self.ent_coef * entropy_loss + self.vf_coef * value_loss
+                with th.no_grad():
+                    log_ratio = log_prob - old_log_prob
+                    approx_kl_div = th.mean((th.exp(log_ratio) - 1) - log_ratio).cpu().numpy()
+                    approx_kl_divs.append(approx_kl_div)
+                if self.target_kl is not None and approx_kl_div > 1.5 * self.target_kl:
+                    continue_training = False
+                    if self.verbose >= 1:
+                        print(f"Early stopping at step {epoch} due to reaching max kl: {approx_kl_div:.2f}")
+                    break
+                for param in params:  # optimizer.zero_grad() (set_to_none)
+                    param.grad = None
+                loss.backward()
+                _clip_grad_norm(params, self.max_grad_norm)
+                adam_step()
+            self._n_updates += 1
+            if not continue_training:
+                break
+
+        explained_var = explained_variance(buf.values.flatten(), buf.returns.flatten())
+        self.logger.record("train/entropy_loss", np.mean(entropy_losses))
+        self.logger.record("train/policy_gradient_loss", np.mean(pg_losses))
+        self.logger.record("train/value_loss", np.mean(value_losses))
+        self.logger.record("train/approx_kl", np.mean(approx_kl_divs))
+        self.logger.record("train/clip_fraction", np.mean(clip_fractions))
+        self.logger.record("train/loss", loss.item())
+        self.logger.record("train/explained_variance", explained_var)
+        self.logger.record("train/std", th.exp(p.log_std).mean().item())
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/clip_range", clip_range)
+        if self.clip_range_vf is not None:
+            self.logger.record("train/clip_range_vf", clip_range_vf)
+
+
+def _epoch_order(buf: RolloutBuffer) -> np.ndarray:
+    """What ``RolloutBuffer.get`` does when an epoch starts: draw the permutation of the
+    transitions from numpy's global RNG, then (on the rollout's first epoch) flatten the arrays to
+    [n_steps · n_envs, ...] in place."""
+    assert buf.full, ""
+    indices = np.random.permutation(buf.buffer_size * buf.n_envs)
+    if not buf.generator_ready:
+        for name in _ROLLOUT_FIELDS:
+            buf.__dict__[name] = buf.swap_and_flatten(buf.__dict__[name])
+        buf.generator_ready = True
+    return indices
+
+
+def _flat_rollout(buf: RolloutBuffer, device) -> list[th.Tensor]:
+    """Torch views of a flattened buffer's arrays as ``RolloutBuffer._get_samples`` reads them:
+    observations as they are, actions as float32, values, log-probs, advantages and returns [N]."""
+    obs = th.as_tensor(buf.observations, device=device)
+    actions = th.as_tensor(buf.actions.astype(np.float32, copy=False), device=device)
+    return [obs, actions, *(th.as_tensor(buf.__dict__[k], device=device).reshape(-1) for k in _ROLLOUT_FIELDS[2:])]

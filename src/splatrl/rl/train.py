@@ -95,6 +95,34 @@ def vec_env(make_env: Callable[[], InspectionEnv], n_envs: int, seed: int, fast:
     return venv
 
 
+class RolloutProgressBar(BaseCallback):
+    """SB3's progress bar (``learn(progress_bar=True)``: the same tqdm/rich bar over the
+    timesteps to train), advanced once per rollout instead of at every vector step."""
+
+    def _on_training_start(self) -> None:
+        from stable_baselines3.common.callbacks import tqdm
+
+        if tqdm is None:
+            raise ImportError("the progress bar needs tqdm and rich (pip install stable-baselines3[extra])")
+        self.pbar = tqdm(total=self.locals["total_timesteps"] - self.model.num_timesteps)
+        self.shown = self.model.num_timesteps
+
+    def _advance(self) -> None:
+        self.pbar.update(self.model.num_timesteps - self.shown)
+        self.shown = self.model.num_timesteps
+
+    def _on_rollout_end(self) -> None:
+        self._advance()
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_training_end(self) -> None:
+        self._advance()
+        self.pbar.refresh()
+        self.pbar.close()
+
+
 CHECKPOINT_FILE = "ppo_checkpoint.pkl"  # the one (latest) checkpoint of a policy training run
 
 
@@ -165,6 +193,9 @@ def train_policy(make_env: Callable[[], InspectionEnv], cfg: PPOConfig, seed: in
     ``cfg.checkpoint_interval``; 0: none) at rollout boundaries. When it holds a checkpoint of the
     same run, training continues from it to ``cfg.total_timesteps`` and, on CPU, ends with the same
     weights as an uninterrupted run. The wall seconds returned are this process's.
+    ``fast`` (default): :class:`SerialVecEnv`, :class:`SMDPPPO`'s fast rollout and update paths
+    and a progress bar advanced per rollout; False: ``DummyVecEnv`` and SB3's own code throughout.
+    Both give the same weights, curve and policy.zip bytes (``tests/test_ppo_fast.py``).
     """
     interval = cfg.checkpoint_interval if checkpoint_interval is None else int(checkpoint_interval)
     torch.set_num_threads(cfg.threads)
@@ -194,8 +225,10 @@ def train_policy(make_env: Callable[[], InspectionEnv], cfg: PPOConfig, seed: in
               f"of {cfg.total_timesteps}", flush=True)
     elif init_from is not None:
         model.set_parameters(str(init_from), exact_match=True, device="cpu")
+    if fast and progress_bar:  # the bar advanced per rollout (fast=False: SB3's, per vector step)
+        callbacks.append(RolloutProgressBar())
     t0 = time.perf_counter()
-    model.learn(cfg.total_timesteps - model.num_timesteps, callback=callbacks, progress_bar=progress_bar,
+    model.learn(cfg.total_timesteps - model.num_timesteps, callback=callbacks, progress_bar=progress_bar and not fast,
                 tb_log_name="ppo", reset_num_timesteps=state is None)
     return model, log.curve(), time.perf_counter() - t0
 

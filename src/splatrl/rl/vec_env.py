@@ -3,7 +3,8 @@
 ``DummyVecEnv.step_wait`` returns ``deepcopy(self.buf_infos)`` so that a caller can keep the info
 dicts of an env that reuses them. The inspection envs build a new info dict (and new arrays in it)
 at every step and never touch one again, so the copy (about a third of the vector step's cost
-at 4 copies) buys nothing. :class:`SerialVecEnv` steps the copies one after another exactly as
+at 4 copies) buys nothing; nor does the deep copy of the observation buffers' dict where a
+plain copy of the one array does. :class:`SerialVecEnv` steps the copies one after another exactly as
 ``DummyVecEnv`` does (same order, same auto-reset with ``terminal_observation`` and
 ``TimeLimit.truncated``, same seeding) and returns the list of those dicts itself;
 ``tests/test_ppo_fast.py`` checks it equals ``DummyVecEnv`` step for step.
@@ -30,3 +31,9 @@ class SerialVecEnv(DummyVecEnv):
                 obs, self.reset_infos[i] = envs[i].reset()
             self._save_obs(i, obs)
         return self._obs_from_buf(), np.copy(rews), np.copy(dones), list(infos)
+
+    def _obs_from_buf(self):
+        # DummyVecEnv deep-copies its dict of buffers; for a single (Box) buffer that is np.copy
+        if self.keys == [None]:
+            return np.copy(self.buf_obs[None])
+        return super()._obs_from_buf()
