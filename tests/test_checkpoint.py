@@ -139,7 +139,7 @@ def test_ppo_resumed_run_equals_uninterrupted(tmp_path, monkeypatch, capsys):
     for k in a:
         assert torch.equal(a[k], b[k]), f"{k}: max diff {float((a[k] - b[k]).abs().max())}"
     assert curve.drop(columns="wall_s").equals(ref_curve.drop(columns="wall_s"))
-    # the checkpoint was written inside learn (foreach Adam on): the resumed optimizer still saves as SB3's
+    # the checkpoint was written inside learn: the resumed optimizer still saves as SB3's
     assert model.policy.optimizer.state_dict()["param_groups"] == ref.policy.optimizer.state_dict()["param_groups"]
 
 

@@ -1,13 +1,16 @@
 """The fast PPO path changes no number: SerialVecEnv equals DummyVecEnv step for step, and a
-training through SMDPPPO's fast rollout path (direct layer calls, no Normal object, no argument
-checks, foreach Adam) ends with exactly the weights, optimizer state, curve and policy.zip bytes
-of stock SB3 (``fast=False``)."""
+training through SMDPPPO's fast rollout and update paths (direct layer calls, no Normal object,
+the transitions written into the buffer, Adam's foreach step and the gradient clipping without
+their bookkeeping) ends with exactly the weights, optimizer state, logged values, curve and
+policy.zip bytes of stock SB3 (``fast=False``: DummyVecEnv, SB3's collect_rollouts and train)."""
 
 import hashlib
 
 import numpy as np
 import pytest
 import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from splatrl.config import deep_update, default_config
@@ -55,32 +58,82 @@ def test_serial_vec_env_equals_dummy_vec_env_step_for_step(kind):
     assert ends >= 5  # auto-resets were exercised
 
 
-def _train(make, cfg, fast, tmp_path, name):
-    model, curve, _ = train_policy(make, cfg, seed=3, progress_bar=False, fast=fast)
+def _no_sb3_loops(monkeypatch):
+    """Make SB3's own collect_rollouts and train raise: a fast path that fell back to them (and
+    so trivially matched stock SB3) fails the test."""
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the fast path fell back to SB3's own loop")
+
+    monkeypatch.setattr(OnPolicyAlgorithm, "collect_rollouts", refuse)
+    monkeypatch.setattr(PPO, "train", refuse)
+
+
+def _train(make, cfg, fast, tmp_path, name, monkeypatch):
+    with monkeypatch.context() as m:
+        if fast:
+            _no_sb3_loops(m)
+        model, curve, _ = train_policy(make, cfg, seed=3, progress_bar=fast, fast=fast)
     save_policy(model, tmp_path / f"{name}.zip")
     return model, curve, hashlib.sha256((tmp_path / f"{name}.zip").read_bytes()).hexdigest()
 
 
-@pytest.mark.parametrize("kind", ["coverage", "splatrl"])
-def test_fast_training_is_bit_identical_to_stock_sb3(kind, tmp_path):
-    make = make_env_factory(SHORT, kind)
-    cfg = PPOConfig.default(**{"total_timesteps": 1536, "n_envs": 3, "n_steps": 128, "batch_size": 96, "n_epochs": 3})
-    fast, curve_f, zip_f = _train(make, cfg, True, tmp_path, "fast")
-    stock, curve_s, zip_s = _train(make, cfg, False, tmp_path, "stock")
-    assert isinstance(fast.env, SerialVecEnv) and type(stock.env) is DummyVecEnv and mirrors_sb3(fast)
+def _assert_same_training(fast, stock):
+    """Same weights, Adam state and groups, update count and logged train/ values."""
     for (k, v), (k2, v2) in zip(fast.policy.state_dict().items(), stock.policy.state_dict().items()):
         assert k == k2 and torch.equal(v, v2), k
     opt_f, opt_s = fast.policy.optimizer.state_dict(), stock.policy.optimizer.state_dict()
     for i in opt_s["state"]:
         for name in ("exp_avg", "exp_avg_sq", "step"):
             assert torch.equal(opt_f["state"][i][name], opt_s["state"][i][name]), (i, name)
-    assert opt_f["param_groups"] == opt_s["param_groups"]  # foreach is put back: the zip is SB3's
+    assert opt_f["param_groups"] == opt_s["param_groups"]  # the zip saves SB3's optimizer settings
+    assert fast._n_updates == stock._n_updates and fast.num_timesteps == stock.num_timesteps
+    logged_f, logged_s = dict(fast.logger.name_to_value), dict(stock.logger.name_to_value)
+    assert logged_f.keys() == logged_s.keys() and all(
+        logged_f[k] == logged_s[k] or (np.isnan(logged_f[k]) and np.isnan(logged_s[k])) for k in logged_s)
+
+
+@pytest.mark.parametrize("kind", ["coverage", "splatrl"])
+def test_fast_training_is_bit_identical_to_stock_sb3(kind, tmp_path, monkeypatch):
+    """Four rollouts of 0.3-orbit episodes: time-limit bootstraps, terminations and auto-resets
+    inside rollouts, a minibatch size that does not divide the rollout (384 = 4 × 96)."""
+    make = make_env_factory(SHORT, kind)
+    cfg = PPOConfig.default(**{"total_timesteps": 1536, "n_envs": 3, "n_steps": 128, "batch_size": 96, "n_epochs": 3})
+    fast, curve_f, zip_f = _train(make, cfg, True, tmp_path, "fast", monkeypatch)
+    stock, curve_s, zip_s = _train(make, cfg, False, tmp_path, "stock", monkeypatch)
+    assert isinstance(fast.env, SerialVecEnv) and type(stock.env) is DummyVecEnv and mirrors_sb3(fast)
+    _assert_same_training(fast, stock)
     wall = [c for c in curve_f.columns if c == "wall_s"]
     assert curve_f.drop(columns=wall).equals(curve_s.drop(columns=wall))
     assert curve_f["event_time_limit"].sum() > 0  # the truncation bootstrap ran
+    assert curve_f["episodes"].sum() > curve_f["event_time_limit"].sum()  # and other episode ends
     assert zip_f == zip_s
     obs = make().reset(seed=11)[0]
     assert np.array_equal(fast.predict(obs, deterministic=True)[0], stock.predict(obs, deterministic=True)[0])
+
+
+@pytest.mark.parametrize("options", [
+    {"target_kl": 1e-4, "clip_range_vf": 0.1, "batch_size": 80},  # early stop; clipped value loss; a short last batch
+    {"normalize_advantage": False, "ent_coef": 0.01, "batch_size": 192, "learning_rate": lambda p: 1e-3 * p},
+])  # fmt: skip
+def test_fast_update_mirrors_sb3s_other_ppo_options(options, monkeypatch):
+    """The branches of PPO.train the default config does not take, fast against stock."""
+    make = make_env_factory(SHORT, "coverage")
+    models = {}
+    for fast in (True, False):
+        env = (SerialVecEnv if fast else DummyVecEnv)([make] * 2)
+        env.seed(5)
+        model = SMDPPPO("MlpPolicy", env, beta=SHORT["ppo"]["beta"], fast=fast, n_steps=96, n_epochs=4, seed=5,
+                        device="cpu", **options)
+        with monkeypatch.context() as m:
+            if fast:
+                _no_sb3_loops(m)
+            model.learn(3 * 192)
+        models[fast] = model
+    _assert_same_training(models[True], models[False])
+    if "target_kl" in options:  # the early stop happened: fewer than 3 rollouts × 4 epochs × 3 minibatches
+        steps = models[True].policy.optimizer.state_dict()["state"][0]["step"]
+        assert steps < 36, steps
 
 
 def test_policies_it_cannot_mirror_take_sb3s_path():

@@ -461,6 +461,17 @@ def test_check_finite_names_quantity_and_step():
         check_step(np.zeros(2), float("inf"), 4)
 
 
+def test_check_finite_float_arrays_fast_path():
+    """Float arrays are checked by their sum first: a non-finite entry is still found, and finite
+    entries whose sum overflows still pass."""
+    check_finite("observation", np.full((4, 3), 3e38, dtype=np.float32), 1)  # the float32 sum is inf
+    for bad in (np.inf, -np.inf, np.nan):
+        a = np.zeros((4, 114), dtype=np.float32)
+        a[2, 7] = bad
+        with pytest.raises(NonFiniteError, match=r"observation is not finite at step 5: 1 of 456 entries"):
+            check_step(a, np.zeros(4, np.float32), 5)
+
+
 def test_reward_model_fit_stops_on_a_non_finite_loss():
     from splatrl.reward.config import RewardModelConfig
     from splatrl.reward.model import fit_sun_sh_reward_map
