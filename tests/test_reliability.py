@@ -468,7 +468,7 @@ def test_check_finite_float_arrays_fast_path():
     for bad in (np.inf, -np.inf, np.nan):
         a = np.zeros((4, 114), dtype=np.float32)
         a[2, 7] = bad
-        with pytest.raises(NonFiniteError, match=r"observation is not finite at step 5: 1 of 456 entries"):
+        with pytest.raises(NonFiniteError, match=r"observation is not finite at step 5 \(env\): 1 of 456 entries"):
             check_step(a, np.zeros(4, np.float32), 5)
 
 
