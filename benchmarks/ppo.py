@@ -2,13 +2,18 @@
 
 Both train with the default config's PPO settings (``config/config.yaml``: 4 copies, 512 steps per
 copy per rollout, minibatch 256, 10 epochs, one thread) on the same env and seed; "project" is
-``train_policy(..., fast=True)`` (SerialVecEnv, SMDPPPO's fast rollout path, foreach Adam) and
-"stock" is ``fast=False`` (DummyVecEnv and SB3's own collect_rollouts). The two end with the same
-weights, which the script checks. It prints wall-clock and process-CPU decisions/s (the CPU figure
-is the steadier one on a busy machine) and the project/stock ratio, runs alternating, best of
-``--repeats``.
+``train_policy(..., fast=True)`` (SerialVecEnv, SMDPPPO's fast rollout and update paths) and
+"stock" is ``fast=False`` (DummyVecEnv, SB3's own collect_rollouts and train). The two end with the
+same weights, which the script checks. It prints wall-clock and process-CPU decisions/s (the CPU
+figure is the steadier one on a busy machine), the CPU µs per decision spent collecting rollouts
+(policy step, env step, buffer, callbacks) and in the PPO update, and the project/stock ratio;
+runs alternate, best of ``--repeats``.
 
-    .venv/bin/python benchmarks/ppo.py [--decisions 32768] [--repeats 2] [--kind coverage|splatrl]
+``--set KEY=VALUE`` (repeatable; ``ppo`` section keys, e.g. ``--set n_envs=16 --set n_steps=128``)
+also times the project at those settings and prints its ratio to stock SB3 at the default ones: what
+a setting change would buy (a changed setting trains differently, so no weights are compared).
+
+    .venv/bin/python benchmarks/ppo.py [--decisions 32768] [--repeats 2] [--kind coverage|splatrl] [--set KEY=VALUE ...]
 """
 
 from __future__ import annotations
@@ -19,20 +24,43 @@ import hashlib
 import time
 from pathlib import Path
 
-from splatrl.validation import load_config
+import yaml
+
+from splatrl.rl import smdp
 from splatrl.rl.config import PPOConfig
 from splatrl.rl.train import make_env_factory, train_policy
+from splatrl.validation import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
+_PARTS = {"collect_rollouts": 0.0, "train": 0.0}  # CPU s inside SMDPPPO's methods during one()
 
 
-def one(make_env, cfg: PPOConfig, fast: bool) -> tuple[float, float, str]:
-    """(wall s, CPU s, weights digest) of one training."""
+def _timed(name: str):
+    inner = getattr(smdp.SMDPPPO, name)
+
+    def wrapper(self, *args, **kwargs):
+        c0 = time.process_time()
+        try:
+            return inner(self, *args, **kwargs)
+        finally:
+            _PARTS[name] += time.process_time() - c0
+
+    return wrapper
+
+
+for _name in _PARTS:
+    setattr(smdp.SMDPPPO, _name, _timed(_name))
+
+
+def one(make_env, cfg: PPOConfig, fast: bool) -> tuple[float, float, float, float, str]:
+    """(wall s, CPU s, collection CPU s, update CPU s, weights digest) of one training."""
+    for k in _PARTS:
+        _PARTS[k] = 0.0
     w0, c0 = time.perf_counter(), time.process_time()
     model, _, _ = train_policy(make_env, cfg, seed=0, progress_bar=False, fast=fast)
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     digest = hashlib.sha256(b"".join(v.numpy().tobytes() for v in model.policy.state_dict().values())).hexdigest()
-    return wall, cpu, digest[:16]
+    return wall, cpu, _PARTS["collect_rollouts"], _PARTS["train"], digest[:16]
 
 
 def main() -> None:
@@ -41,28 +69,39 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--kind", choices=["coverage", "splatrl"], default="coverage",
                     help="env (splatrl uses the built-in synthetic reward map)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="also time the project at these ppo settings (YAML values)")
     args = ap.parse_args()
     cfg = load_config([ROOT / "config" / "config.yaml"])
     ppo = dataclasses.replace(PPOConfig.from_dict(cfg["ppo"]), total_timesteps=args.decisions, checkpoint_interval=0)
+    changes = {k: yaml.safe_load(v) for k, v in (s.split("=", 1) for s in args.set)}
+    runs = {"stock SB3": (ppo, False), "project": (ppo, True)}
+    if changes:
+        changed = dataclasses.replace(ppo, **{k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()})
+        runs["project*"] = (changed, True)
     make_env = make_env_factory(cfg, args.kind)
     one(make_env, dataclasses.replace(ppo, total_timesteps=ppo.n_envs * ppo.n_steps), True)  # imports, caches
-    best: dict[bool, tuple[float, float]] = {}
-    digests = set()
+    best: dict[str, tuple[float, ...]] = {}  # name: (best wall, then the CPU, collection, update of the best CPU run)
+    digests: dict[str, set] = {name: set() for name in runs}
     for _ in range(args.repeats):
-        for fast in (False, True):
-            wall, cpu, digest = one(make_env, ppo, fast)
-            digests.add(digest)
-            w, c = best.get(fast, (float("inf"), float("inf")))
-            best[fast] = (min(w, wall), min(c, cpu))
-    if len(digests) != 1:
-        raise SystemExit(f"ppo benchmark: the two paths ended with different weights {sorted(digests)}")
+        for name, (c, fast) in runs.items():
+            wall, *cpu, digest = one(make_env, c, fast)
+            digests[name].add(digest)
+            w, *b = best.get(name, (wall, *cpu))
+            best[name] = (min(w, wall), *min(b, cpu))
+    if len(digests["stock SB3"] | digests["project"]) != 1:
+        raise SystemExit(f"ppo benchmark: the two paths ended with different weights {digests}")
     n = args.decisions
-    for fast, name in ((False, "stock SB3"), (True, "project")):
-        w, c = best[fast]
+    for name, (w, c, collect, update) in best.items():
         print(f"{name:10s} {n / w:8.0f} decisions/s wall  {n / c:8.0f} decisions/s CPU  "
-              f"({args.kind}, {n} decisions, best of {args.repeats})")
-    (ws, cs), (wf, cf) = best[False], best[True]
-    print(f"project / stock: {ws / wf:.2f}x wall, {cs / cf:.2f}x CPU; same final weights ({digests.pop()})")
+              f"(collection {collect / n * 1e6:5.1f} + update {update / n * 1e6:5.1f} µs CPU per decision; "
+              f"{args.kind}, {n} decisions, best of {args.repeats})")
+    (ws, cs, *_), (wf, cf, *_) = best["stock SB3"], best["project"]
+    print(f"project / stock: {ws / wf:.2f}x wall, {cs / cf:.2f}x CPU; same final weights ({digests['project'].pop()})")
+    if changes:
+        wc, cc, *_ = best["project*"]
+        print(f"project* = project at {', '.join(f'{k}={v}' for k, v in changes.items())}: "
+              f"{ws / wc:.2f}x wall, {cs / cc:.2f}x CPU of stock SB3 at the default settings")
 
 
 if __name__ == "__main__":

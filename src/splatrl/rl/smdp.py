@@ -313,7 +313,7 @@ class SMDPPPO(PPO):
         buf = rollout_buffer
         action_shape = (buf.n_envs, buf.action_dim)
         while n_steps < n_rollout_steps:
-            with th.no_grad():
+            with th.inference_mode():  # no_grad without the view and version tracking: the same values
                 actions, values, log_probs = act(self._last_obs)
             actions = actions.cpu().numpy()
             clipped_actions = np.clip(actions, low, high)
