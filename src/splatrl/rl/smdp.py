@@ -57,6 +57,14 @@ def smdp_discount(tau, beta: float) -> np.ndarray:
     return np.exp(-float(beta) * np.asarray(tau, dtype=np.float64))
 
 
+def smdp_rewards(reward, raw: np.ndarray, taus, truncated, beta: float) -> np.ndarray:
+    """float32 rewards to store: SB3 (gamma = 1) added V(terminal_obs) to the ``truncated``
+    ``reward``s; with the rewards ``raw`` (float64) from before that, this makes it γ_t V(terminal_obs).
+    (A function, not a buffer method: policy.zip lists the buffer class's attributes.)"""
+    reward = np.asarray(reward, dtype=np.float64)
+    return np.where(truncated, raw + smdp_discount(taus, beta) * (reward - raw), reward).astype(np.float32)
+
+
 def truncated_steps(dones, infos) -> list[bool]:
     """Which envs of a vector step ended by the time limit with a terminal observation: exactly
     the steps SB3 bootstraps with V(terminal obs)."""
@@ -73,6 +81,8 @@ def step_taus(infos) -> list[float]:
         raise KeyError(f"sMDP PPO needs info['tau'] from every env step; env(s) {missing} gave none") from None
 
 
+# policy.zip's readable "data" lists this class's attributes with its docstring: a new method or a
+# docstring edit changes the bytes of every saved policy (helpers live at module level instead).
 class SMDPRolloutBuffer(RolloutBuffer):
     """SB3 rollout buffer that also stores the coast duration τ_t [s] of each transition and
     computes advantages and returns with γ_t = exp(−β τ_t) (see the module docstring)."""
@@ -91,19 +101,13 @@ class SMDPRolloutBuffer(RolloutBuffer):
         the coasts τ [n_envs] s, the rewards before any bootstrap, and which envs were truncated."""
         self._pending = (np.asarray(taus, np.float64), np.array(raw_rewards, np.float64), np.asarray(truncated, bool))
 
-    def smdp_rewards(self, reward, raw: np.ndarray, taus, truncated) -> np.ndarray:
-        """float32 rewards to store: SB3 (gamma = 1) added V(terminal_obs) to the truncated
-        ``reward``s; with the rewards ``raw`` (float64) from before that, this makes it γ_t V(terminal_obs)."""
-        reward = np.asarray(reward, dtype=np.float64)
-        return np.where(truncated, raw + smdp_discount(taus, self.beta) * (reward - raw), reward).astype(np.float32)
-
     def add(self, obs, action, reward, episode_start, value, log_prob) -> None:
         if self._pending is None:
             raise RuntimeError("SMDPRolloutBuffer.add without record_step: train with SMDPPPO, whose callback records τ")
         taus, raw, truncated = self._pending
         self._pending = None
         self.taus[self.pos] = taus
-        super().add(obs, action, self.smdp_rewards(reward, raw, taus, truncated), episode_start, value, log_prob)
+        super().add(obs, action, smdp_rewards(reward, raw, taus, truncated, self.beta), episode_start, value, log_prob)
 
     def compute_returns_and_advantage(self, last_values, dones: np.ndarray) -> None:
         last_values = last_values.clone().cpu().numpy().flatten()
@@ -335,7 +339,7 @@ class SMDPPPO(PPO):
                         with th.no_grad():
                             terminal_value = self.policy.predict_values(terminal_obs)[0]
                         rewards[idx] += self.gamma * terminal_value
-                stored = buf.smdp_rewards(rewards, raw, taus, truncated)
+                stored = smdp_rewards(rewards, raw, taus, truncated, buf.beta)
             pos = buf.pos
             buf.observations[pos] = self._last_obs
             buf.actions[pos] = actions.reshape(action_shape)
