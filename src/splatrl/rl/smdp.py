@@ -12,20 +12,35 @@ is here and small:
 * the bootstrap of a truncated episode (time limit) uses the same γ_t: SB3 adds
   ``self.gamma * V(terminal_obs)`` to the last reward; :class:`SMDPPPO` runs with ``gamma = 1`` so
   that term is exactly V(terminal_obs), and the buffer replaces it by γ_t V(terminal_obs)
-  (it knows the raw reward from :class:`_RecordSteps`, a callback that runs before SB3's bootstrap).
+  (it knows the raw reward from :class:`_RecordSteps`, a callback that runs before SB3's bootstrap;
+  the fast rollout path below records it inline).
 
 Everything else is stock SB3 PPO (clipped surrogate eq. 7, value loss, entropy bonus).
 
-Speed without a changed result: SB3 builds a ``torch.distributions.Normal`` (and validates its
-arguments) and calls every ``nn.Module`` through its hook machinery for each vector step of 4
-decisions, which costs several times the MLP's arithmetic. :meth:`SMDPPPO.collect_rollouts` runs
-the same operations in the same order on the same tensors (the policy's own layers' ``forward``,
-the same ``normal_()`` draw from torch's generator, the same log-density formula), so actions,
-values, log-probabilities and with them the trained weights are bit-identical to stock SB3
-(``tests/test_ppo_fast.py`` checks with ``torch.equal``); policies it cannot mirror (other
-distributions, gSDE, squashed or dict spaces, non-flat extractors) take SB3's own path. During
-``learn`` torch's distribution argument checks are off (they only validate, never change a value)
-and Adam runs as torch's multi-tensor ``foreach`` variant (same arithmetic, fewer kernel calls).
+Speed without a changed result. Stock SB3 spends most of a decision outside the arithmetic: for
+each vector step of 4 decisions it builds a ``torch.distributions.Normal`` (validating its
+arguments), calls every ``nn.Module`` through its hook machinery and copies the transition through
+``RolloutBuffer.add``; for each of the 80 minibatch updates per rollout it does the same in
+``evaluate_actions`` and adds ``Optimizer.step``'s and ``clip_grad_norm_``'s per-call grouping,
+profiling and look-ups. The fast paths (``fast=True``, for the policies :func:`mirrors_sb3`
+accepts; others, and ``fast=False``, take SB3's own code) run the same torch operations in the same
+order on tensors of the same shapes, so every value, and with them the trained weights, Adam state,
+logged values and policy.zip bytes, are bit-identical to stock SB3 (``tests/test_ppo_fast.py``
+checks with ``torch.equal``, including the PPO options the default config does not use):
+
+* :meth:`SMDPPPO.collect_rollouts`: the policy step of :class:`_Actor` (the layers called
+  directly; std, 2σ² and log σ, which only ``log_std`` determines, once per rollout; the same
+  ``normal_()`` draw), τ_t and the sMDP bootstrap recorded inline, the transition written into
+  the buffer's arrays;
+* :meth:`SMDPPPO.train`: ``PPO.train`` statement for statement, with the minibatches gathered from
+  the flattened buffer after the same ``np.random.permutation``, ``Normal``'s log-density and
+  entropy written out in torch's order, :func:`_clip_grad_norm` and :class:`_AdamStep` (the
+  foreach calls torch's own Adam makes, whose arithmetic equals the single-tensor Adam SB3 runs on
+  CPU) without the per-call bookkeeping.
+
+What remains is arithmetic that must stay as it is to stay exact: the env steps, the small GEMMs
+and tanh of the policy step at batch 4, and the forward, backward and Adam of the 80 updates
+(``benchmarks/ppo.py`` prints the collection and update µs per decision of both paths).
 """
 
 from __future__ import annotations
