@@ -29,8 +29,8 @@ setup(
         Extension(
             "splatrl.gs._raster_c",
             sources=["src/splatrl/gs/csrc/raster.c", "src/splatrl/gs/csrc/appearance.c", "src/splatrl/gs/csrc/loss.c",
-                     "src/splatrl/gs/csrc/adam.c"],
-            depends=["src/splatrl/gs/csrc/threads.h"],
+                     "src/splatrl/gs/csrc/adam.c", "src/splatrl/gs/csrc/infer.c"],
+            depends=["src/splatrl/gs/csrc/threads.h"],  # infer.c includes appearance.c, a listed source
             extra_compile_args=_CFLAGS,
             extra_link_args=["-fopenmp"],
         )

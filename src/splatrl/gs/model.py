@@ -263,6 +263,27 @@ class GaussianModel(torch.nn.Module):
         return torch.clamp_min(lit + residual, 0.0)
 
     # ------------------------------------------------------------------ rendering
+    def camera_tensors(self, viewmat, K) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(viewmat [4,4], K [3,3], camera centre [3]) as float32 tensors on the parameters' device,
+        as :meth:`render` takes a camera (numpy or torch; checked for shape and finite values)."""
+        dev = self.means.device
+        vm = _as_float_tensor(viewmat, (4, 4), "viewmat").to(dev)
+        Kt = _as_float_tensor(K, (3, 3), "K").to(dev)
+        R, t = vm[:3, :3], vm[:3, 3]
+        return vm, Kt, -R.T @ t
+
+    def sun_vis_basis(self, sun_dir: torch.Tensor) -> torch.Tensor:
+        """The real SH basis [(Lv+1)²] of the Sun-visibility function at the unit Sun direction
+        ``sun_dir`` [3] (remembered per direction)."""
+        return _sun_basis(sun_dir, self.sun_vis_degree)
+
+    def sun_tensor(self, sun_dir) -> torch.Tensor:
+        """The Sun direction [3] as :meth:`render` uses it: float32 on the parameters' device, unit
+        length (a zero vector, eclipse, stays zero)."""
+        s = _as_float_tensor(sun_dir, (3,), "sun_dir").to(self.means.device)
+        ns = float(s.norm())
+        return s / ns if ns > 0 else s
+
     def render(self, viewmat, K, width: int, height: int, sun_dir, background=None, depth: bool = True) -> dict:
         """Render one view. ``viewmat`` [4,4] world→camera (OpenCV), ``K`` [3,3], ``sun_dir`` [3]
         body-frame unit Sun direction (zero vector: eclipse), numpy or torch.
@@ -271,16 +292,8 @@ class GaussianModel(torch.nn.Module):
         ``depth=False``, which training uses: :func:`splatrl.gs.raster.rasterize`) as torch tensors
         (differentiable), plus means2d / radii for the trainer's densification statistics.
         """
-        dev = self.means.device
-        vm = _as_float_tensor(viewmat, (4, 4), "viewmat").to(dev)
-        Kt = _as_float_tensor(K, (3, 3), "K").to(dev)
-        s = _as_float_tensor(sun_dir, (3,), "sun_dir").to(dev)
-        ns = float(s.norm())
-        if ns > 0:
-            s = s / ns
-        R, t = vm[:3, :3], vm[:3, 3]
-        cam_center = -R.T @ t
-        colors = self.colors(cam_center, s)
+        vm, Kt, cam_center = self.camera_tensors(viewmat, K)
+        colors = self.colors(cam_center, self.sun_tensor(sun_dir))
         return rasterize(self.means, self.quats, self.scales, self.opacities, colors, vm, Kt, width, height,
                          background=background, backend=self.render_backend, depth=depth)
 

@@ -1,10 +1,11 @@
 """The compiled C library ``_raster_c`` (csrc/: rasterizer, Sun colours, photometric loss, Adam
-step) and the threads its calls run on.
+step, the forward-only colours of evaluation renders) and the threads its calls run on.
 
 :func:`lib` loads the shared library once (a plain C library, no Python C API: built by setup.py
 into this folder, called with ``ctypes``); every kernel call passes :func:`threads` as its thread
 count, which :func:`set_num_threads` and :func:`render_threads` set. :mod:`splatrl.gs.raster`,
-:mod:`splatrl.gs.model` and :mod:`splatrl.gs.train` wrap its entry points in autograd functions.
+:mod:`splatrl.gs.model` and :mod:`splatrl.gs.train` wrap its entry points in autograd functions;
+:mod:`splatrl.gs.infer` calls them without autograd.
 """
 
 from __future__ import annotations
@@ -96,6 +97,12 @@ def lib() -> ctypes.CDLL:
         lib.gs_photometric_loss.restype = i32
         lib.gs_adam_step.argtypes = [i32, p, p, p, p, p, p, p, ctypes.c_double, ctypes.c_double, ctypes.c_double, i32]
         lib.gs_adam_step.restype = None
+        lib.gs_infer_sun_prepare.argtypes = [i64, p, p, p, p, p, p, i32]
+        lib.gs_infer_sun_prepare.restype = None
+        lib.gs_infer_sun_vis.argtypes = [i64, p, i32, p, p, i32]
+        lib.gs_infer_sun_vis.restype = None
+        lib.gs_infer_sun_colors.argtypes = [i64, i32, p, p, p, p, p, p, i32, i32, p, p, f32, p, i32, i32, i32]
+        lib.gs_infer_sun_colors.restype = None
         lib.gs_num_threads.argtypes = []
         lib.gs_num_threads.restype = i32
         _LIB = lib

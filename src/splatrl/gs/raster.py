@@ -252,6 +252,37 @@ class _CompositeCPU(torch.autograd.Function):
         return g_m2, g_cn, g_op, g_col, None, None, None, None, None
 
 
+def project_forward(means, quats, scales, opacities, viewmat, K, width: int, height: int) -> dict:
+    """The C backend's projection and tile lists without autograd (forward-only renders,
+    :mod:`splatrl.gs.infer`): the values :func:`rasterize` computes on the ``"cpu"`` backend.
+
+    ``means`` [N,3], ``quats`` [N,4], ``scales`` [N,3], ``opacities`` [N]: contiguous float32 CPU
+    tensors; ``viewmat`` [4,4], ``K`` [3,3] float32 tensors. Returns dict means2d [N,2], conics
+    [N,3], depths [N], radii [N,2] and the tile lists (offsets, ids) for :func:`composite_forward`."""
+    n = means.shape[0]
+    m2, cn, dp, rr = torch.empty(n, 2), torch.empty(n, 3), torch.empty(n), torch.empty(n, 2)
+    cam = _camera_params(viewmat, K, width, height)
+    native.lib().gs_project_forward(n, cam.data_ptr(), means.data_ptr(), quats.data_ptr(), scales.data_ptr(),
+                                    opacities.data_ptr(), m2.data_ptr(), cn.data_ptr(), dp.data_ptr(), rr.data_ptr(),
+                                    None, native.threads())  # fmt: skip
+    offsets, ids = _tile_lists(m2, rr, dp, width, height)
+    return {"means2d": m2, "conics": cn, "depths": dp, "radii": rr, "offsets": offsets, "ids": ids}
+
+
+def composite_forward(proj: dict, opacities: torch.Tensor, colors: torch.Tensor, width: int, height: int):
+    """One forward pass of the C compositor, no autograd: (image [H,W,C], transmittance [H,W]) of
+    per-Gaussian ``colors`` [N,C] (contiguous float32, C <= 16) at the projection ``proj`` of
+    :func:`project_forward`, as :func:`rasterize` composites them on the ``"cpu"`` backend."""
+    n, C = colors.shape
+    img, T, last = torch.empty(height, width, C), torch.empty(height, width), torch.empty(height, width, dtype=torch.int32)
+    rc = native.lib().gs_forward(n, C, proj["means2d"].data_ptr(), proj["radii"].data_ptr(), proj["conics"].data_ptr(),
+                                 opacities.data_ptr(), colors.data_ptr(), proj["offsets"].data_ptr(), proj["ids"].data_ptr(),
+                                 width, height, img.data_ptr(), T.data_ptr(), last.data_ptr(), native.threads())  # fmt: skip
+    if rc != 0:
+        raise MemoryError("gs_forward failed (out of memory)")
+    return img, T
+
+
 def _composite_torch(means2d, conics, opacities, colors, radii, depths, width: int, height: int):
     """Pure-PyTorch reference compositing, dense within each 16x16 tile.
 
@@ -387,11 +418,14 @@ def rasterize(means, quats, scales, opacities, colors, viewmat, K, width: int, h
     rgb = img[..., :D] if depth else img
     if bg is not None:
         rgb = rgb + (1 - alpha) * bg
-    depth_map = None
-    if depth:
-        depth_map = torch.where(alpha > 0, img[..., D:] / alpha.clamp_min(1e-10), torch.zeros_like(alpha))
-    return {"rgb": rgb, "alpha": alpha, "depth": depth_map, "means2d": proj["means2d"], "radii": proj["radii"],
+    return {"rgb": rgb, "alpha": alpha, "depth": depth_map(img[..., D:], alpha) if depth else None, "means2d": proj["means2d"], "radii": proj["radii"],
             "gaussian_ids": None}
+
+
+def depth_map(weighted_depth: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
+    """Expected depth [H,W,1] from the composited depth channel Σ w_i z_i [H,W,1] and the
+    accumulated opacity ``alpha`` [H,W,1]: their ratio, 0 where nothing is hit."""
+    return torch.where(alpha > 0, weighted_depth / alpha.clamp_min(1e-10), torch.zeros_like(alpha))
 
 
 def gsplat_available() -> bool:
