@@ -112,3 +112,32 @@ def test_median_depth_stays_on_the_front_surface_where_expected_depth_lands_betw
     # an opaque front: median and expected agree
     depth2, _ = median_depth(_two_layers(0.99), vm, K, 32, 32, 5.0, 7.0, bins=16)
     np.testing.assert_allclose(depth2[c, c], 5.5, atol=0.01)
+
+
+@pytest.mark.parametrize("mode", ["median", "expected"])
+def test_mesh_depth_through_the_forward_only_path_is_the_models_render_bit_for_bit(mode, target, monkeypatch):
+    """The mesh stage's depth views (24 of them here, 16 bins: two compositing passes per view) by
+    the forward-only renderer equal those of the model's own render and rasterize; so do the meshes."""
+    from splatrl.gs.infer import Renderer
+    from splatrl.gs.model import GaussianModel
+    from splatrl.recon.tsdf import gs_depth_maps
+
+    pts, _ = sample_surface(target.mesh, 6000, seed=0)
+    model = GaussianModel.from_points(pts, np.full((len(pts), 3), 0.5), scales=np.full(len(pts), 0.02), opacity=0.7,
+                                      backend="cpu")  # fmt: skip
+    with torch.no_grad():
+        model.opacity_logits.add_(torch.randn(len(pts), generator=torch.Generator().manual_seed(0)))
+    r, dist, size = target.radius, 20.0, 48
+    vm, K, _ = mesh_views(24, dist, r, size, size)
+
+    def depths():
+        return gs_depth_maps(model, vm, K, size, size, mode, 0.5, (dist - r, dist + r), 16)
+
+    fast = depths()
+    monkeypatch.setattr(Renderer, "fast_path", False)
+    ref = depths()
+    assert np.array_equal(fast[0], ref[0]) and np.array_equal(fast[1], ref[1]) and (fast[0] > 0).mean() > 0.05
+    D = float(target.span)
+    meshes = [fuse_tsdf(d, vm, K, 0.01 * D, 0.03 * D, dist + r + 0.03 * D, 2) for d in (fast[0], ref[0])]
+    assert len(meshes[0].faces) > 100
+    assert np.array_equal(meshes[0].vertices, meshes[1].vertices) and np.array_equal(meshes[0].faces, meshes[1].faces)

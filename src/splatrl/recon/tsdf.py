@@ -21,7 +21,6 @@ MESH_FILE = "mesh.ply"
 """The fused TSDF mesh in a ``mesh`` stage folder (the stage exports :func:`fuse_tsdf`'s mesh to it)."""
 BLOCK_RESOLUTION = 8  # voxels per block edge of the VoxelBlockGrid
 INITIAL_BLOCKS = 4096  # initial hash-map capacity; open3d grows it as blocks are touched
-MAX_CHANNELS = 15  # channels one rasterizer pass composites (splatrl.gs.raster.MAX_CHANNELS)
 
 
 def mesh_views(n_views: int, distance: float, radius: float, width: int, height: int):
@@ -63,32 +62,30 @@ def median_depth(model, viewmat, K, width: int, height: int, z_lo: float, z_hi: 
 
     The composited weights w_i = T_i α_i of each pixel form its depth distribution (they sum to the
     accumulated opacity α). The Gaussians are put into ``bins`` depth bins over [z_lo, z_hi] [m];
-    the rasterizer composites each bin's weight and weighted depth as colour channels (15 per pass;
-    the last bin's are the totals α and α·expected depth minus the other bins', so 16 bins take
-    two passes).
+    the rasterizer composites each bin's weight and weighted depth as colour channels (the last
+    bin's are the totals α and α·expected depth minus the other bins', so 16 bins take 30 channels:
+    two compositing passes on the C path, one projection).
     The median bin is the first whose cumulative weight reaches α/2; the depth returned is that
     bin's weighted mean depth. Unlike the expected depth Σ w_i z_i / α, this does not land between
     a semi-transparent front surface and the surface behind it.
+
+    ``model``: a :class:`splatrl.gs.model.GaussianModel` or its forward-only
+    :class:`splatrl.gs.infer.Renderer` (the same depths; :func:`gs_depth_maps` makes one for all views).
 
     Returns (depth [H,W] float32 [m], 0 where α = 0; alpha [H,W] float32).
     """
     import torch
 
-    from splatrl.gs.raster import rasterize
+    from splatrl.gs.infer import Renderer
 
+    renderer = model if isinstance(model, Renderer) else Renderer(model)
     with torch.no_grad():
-        means = model.means.detach()
+        means = renderer.model.means.detach()
         vm = torch.as_tensor(np.asarray(viewmat), dtype=torch.float32, device=means.device)
         z = means @ vm[2, :3] + vm[2, 3]
         edges = np.linspace(z_lo, z_hi, bins + 1)
-        chans = _bin_channels(z, edges)
-        args = (model.quats.detach(), model.scales.detach(), model.opacities.detach())
-        parts = []
-        for c0 in range(0, chans.shape[1], MAX_CHANNELS):
-            out = rasterize(means, *args, chans[:, c0 : c0 + MAX_CHANNELS].contiguous(), vm, np.asarray(K),
-                            width, height, backend=model.render_backend)  # fmt: skip
-            parts.append(out["rgb"])
-        img = torch.cat(parts, -1).cpu().numpy().astype(np.float64)  # [H,W,2B-2]
+        out = renderer.composite(renderer.camera(vm, np.asarray(K), width, height), _bin_channels(z, edges))
+        img = out["image"].cpu().numpy().astype(np.float64)  # [H,W,2B-2]
         alpha = out["alpha"][..., 0].cpu().numpy().astype(np.float64)
         total_m = alpha * out["depth"][..., 0].cpu().numpy()  # Σ w_i z_i over all bins
     w, m = img[..., : bins - 1], img[..., bins - 1 :]
@@ -104,7 +101,8 @@ def median_depth(model, viewmat, K, width: int, height: int, z_lo: float, z_hi: 
 
 def gs_depth_maps(model, viewmats, Ks, width: int, height: int, mode: str, alpha_threshold: float,
                   z_range: tuple[float, float] | None = None, bins: int = 32):
-    """Depth maps of a Gaussian model at the given cameras, pixels with α < ``alpha_threshold`` set to 0.
+    """Depth maps of a Gaussian model at the given cameras, pixels with α < ``alpha_threshold`` set to 0,
+    rendered by the forward-only path (:class:`splatrl.gs.infer.Renderer`, one for all views).
 
     Args:
         mode: ``"median"`` (:func:`median_depth`; needs ``z_range`` = (z_lo, z_hi) [m]) or
@@ -113,6 +111,7 @@ def gs_depth_maps(model, viewmats, Ks, width: int, height: int, mode: str, alpha
     Returns (depth [n,H,W] float32 [m], 0 = left out; alpha [n,H,W] float32)."""
     import torch
 
+    from splatrl.gs.infer import Renderer
     from splatrl.gs.raster import render_threads
 
     if mode not in ("median", "expected"):
@@ -121,11 +120,12 @@ def gs_depth_maps(model, viewmats, Ks, width: int, height: int, mode: str, alpha
         raise ValueError("median depth needs z_range=(z_lo, z_hi)")
     depths, alphas = [], []
     with render_threads(), torch.no_grad():
+        renderer = Renderer(model)
         for vm, K in zip(viewmats, Ks):
             if mode == "median":
-                d, a = median_depth(model, vm, K, width, height, z_range[0], z_range[1], bins)
+                d, a = median_depth(renderer, vm, K, width, height, z_range[0], z_range[1], bins)
             else:
-                r = model.render(vm, K, width, height, np.zeros(3))
+                r = renderer.render(vm, K, width, height, np.zeros(3))
                 d, a = r["depth"][..., 0].cpu().numpy(), r["alpha"][..., 0].cpu().numpy()
             depths.append(np.where(a >= alpha_threshold, d, 0.0).astype(np.float32))
             alphas.append(a.astype(np.float32))
