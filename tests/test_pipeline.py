@@ -29,6 +29,23 @@ def test_later_value_leaves_earlier_keys(base_config):
     assert all(t[s] != base[s] for s in base)
 
 
+def test_every_psnr_grid_reads_the_one_ground_truth_of_its_lattice(base_config):
+    """The lattice's ground truth is one job per dataset and lattice, an input of every PSNR grid
+    (and so of the geometric grid beside it); its key follows the lattice (views, image size, the
+    ray tracer's shading), not the grid's scoring or the models."""
+    jobs = plan(base_config)
+    grids = [j for j in jobs.values() if j.stage == "psnr_grid"]
+    assert len(grids) == 5 and all(g.inputs["lattice_gt"] is jobs["lattice_gt"] for g in grids)
+    assert jobs["lattice_gt"].inputs == {"target": jobs["target"], "dataset": jobs["dataset"]}
+    base = keys(base_config)
+    for same in ({"psnr_grid": {"psnr_low_db": 15.0, "measure": "target"}}, {"geo_grid": {"depth_tol": 0.05}},
+                 {"gs": {"iterations": 100}}):
+        k = keys(deep_update(base_config, same))
+        assert k["lattice_gt"] == base["lattice_gt"] and k["psnr_grid"] != base["psnr_grid"], same
+    for other in ({"psnr_grid": {"n_views": 100}}, {"psnr_grid": {"width": 64}}, {"render": {"shininess": 20.0}}):
+        assert keys(deep_update(base_config, other))["lattice_gt"] != base["lattice_gt"], other
+
+
 def test_setting_a_value_back_restores_the_key(base_config):
     base = keys(base_config)
     other = keys(deep_update(base_config, {"orbit": {"sun_elevation_deg": 10.0}}))

@@ -17,6 +17,7 @@ from splatrl.reward.evaluate import GRID_META_FILE, grid_eclipse_gate, load_psnr
 from splatrl.stages.psnr_grid import run as run_psnr_grid
 from splatrl.reward.model import REWARD_MAP_FILE as MODEL_FILE
 from splatrl.stages.reward_model import run as run_reward_model
+from splatrl.target import load_target
 
 ALTITUDE = 400e3
 
@@ -95,11 +96,14 @@ def test_reward_model_checks_its_inputs(tmp_path):
         run_reward_model({"reward_model": {"epochs": 10, "hidden_width": 8}}, {"psnr_grid": grid}, tmp_path)
 
 
-def test_run_psnr_grid_on_a_small_gs_model(tmp_path, target):
-    """End to end on real components: a crude GS model of the target against the ray tracer."""
+def _grid_inputs(tmp_path, target):
+    """(cfg, inputs) of a small psnr_grid job: a crude GS model of the target, a dataset record of 4
+    Sun contexts (one in eclipse) at 32 x 24 px, 6 views, and the lattice's ground truth (stage
+    lattice_gt run into ``tmp_path / "lattice_gt"``)."""
     import trimesh
 
     from splatrl.gs.model import GaussianModel
+    from splatrl.stages.lattice_gt import run as run_lattice_gt
     from splatrl.target import save_target
 
     (tmp_path / "target").mkdir()
@@ -112,10 +116,20 @@ def test_run_psnr_grid_on_a_small_gs_model(tmp_path, target):
     meta = {"sun_contexts": _contexts(4), "camera_distance": 10.0, "target_radius": float(target.radius),
             "width": 32, "height": 24, "orbit": {"altitude_m": ALTITUDE}}  # fmt: skip
     (tmp_path / "dataset" / "meta.json").write_text(json.dumps(meta))
+    cfg = deep_update(default_config(), {"psnr_grid": {"n_views": 6}})
+    inputs = {"gs": tmp_path / "gs", "target": tmp_path / "target", "dataset": tmp_path / "dataset",
+              "lattice_gt": tmp_path / "lattice_gt"}  # fmt: skip
+    inputs["lattice_gt"].mkdir()
+    run_lattice_gt(cfg, {"target": inputs["target"], "dataset": inputs["dataset"]}, inputs["lattice_gt"])
+    return cfg, inputs, meta
+
+
+def test_run_psnr_grid_on_a_small_gs_model(tmp_path, target):
+    """End to end on real components: a crude GS model of the target against the ray tracer."""
+    cfg, inputs, meta = _grid_inputs(tmp_path, target)
     out = tmp_path / "out"
     out.mkdir()
-    cfg = deep_update(default_config(), {"psnr_grid": {"n_views": 6}})
-    run_psnr_grid(cfg, {"gs": tmp_path / "gs", "target": tmp_path / "target", "dataset": tmp_path / "dataset"}, out)
+    run_psnr_grid(cfg, inputs, out)
     table = load_psnr_grid(out)
     assert len(table) == 4 * 6
     lit = ~table["eclipse"]
@@ -139,3 +153,78 @@ def test_run_psnr_grid_on_a_small_gs_model(tmp_path, target):
     # W depends on the view only: every context sees the same wrong pixels of a view
     assert (geo.groupby("view")["wrong_px"].nunique() == 1).all() and geo["wrong_px"].sum() > 0
     assert geo.loc[glit, "lit_px"].sum() > 0 and metrics["mean_geo_error"] == pytest.approx(e.mean())
+
+
+@pytest.mark.parametrize("measure", ["image", "target"])
+def test_grids_from_the_stored_ground_truth_equal_those_traced_afresh(tmp_path, target, monkeypatch, measure):
+    """psnr_grid.csv and geo_grid.csv byte for byte as before the lattice's ground truth was stored
+    and the GS renders batched: each pair ray traced when the grid reaches it, the ground-truth
+    depth by gt_depth_maps, every GS render through GaussianModel.render."""
+    import functools
+
+    from splatrl.gs.infer import Renderer
+    from splatrl.recon.tsdf import gt_depth_maps
+    from splatrl.render import GroundTruthRenderer
+    from splatrl.render.camera import look_at
+    from splatrl.stages import psnr_grid as stage
+
+    cfg, inputs, meta = _grid_inputs(tmp_path, target)
+    cfg = deep_update(cfg, {"psnr_grid": {"measure": measure}})
+    target = load_target(inputs["target"])  # as the stages read it (float32 vertices)
+    (tmp_path / "stored").mkdir()
+    run_psnr_grid(cfg, inputs, tmp_path / "stored")
+    gt = GroundTruthRenderer(target, **cfg["render"])
+    camera = functools.partial(look_at, distance=10.0, radius=float(target.radius), width=32, height=24)
+    cams = [camera(v) for v in fibonacci_sphere(6)]
+    suns = {c["index"]: np.asarray(c["sun_dir"], dtype=np.float64) for c in meta["sun_contexts"]}
+
+    class Traced:  # the ground truth as the grid made it before: traced pair by pair
+        def __init__(self, folder):
+            self.depth = gt_depth_maps(target, np.stack([c[0] for c in cams]), np.stack([c[1] for c in cams]), 32, 24)
+
+        def check(self, *args):
+            pass
+
+        def render(self, context, view):
+            o = gt.render(*cams[view], 32, 24, suns[context])
+            return {"rgb": o["rgb"], "mask": o["mask"], "lit": o["lit"]}
+
+    monkeypatch.setattr(stage, "LatticeGT", Traced)
+    monkeypatch.setattr(Renderer, "fast_path", False)
+    (tmp_path / "traced").mkdir()
+    run_psnr_grid(cfg, inputs, tmp_path / "traced")
+    for name in ("psnr_grid.csv", GEO_GRID_FILE, "metrics.json"):
+        assert (tmp_path / "stored" / name).read_bytes() == (tmp_path / "traced" / name).read_bytes(), name
+
+
+def test_stored_lattice_is_what_the_ray_tracer_gives(tmp_path, target):
+    from splatrl.core.stagefiles import StageFileError
+    from splatrl.recon.tsdf import gt_depth_maps
+    from splatrl.render import GroundTruthRenderer
+    from splatrl.reward.lattice import LATTICE_FILE, LatticeGT, lattice_cameras, lit_contexts
+
+    cfg, inputs, meta = _grid_inputs(tmp_path, target)
+    target = load_target(inputs["target"])  # as the stage reads it
+    lattice = LatticeGT(inputs["lattice_gt"])
+    views, camera = lattice_cameras(meta, 6, 32, 24)
+    lit = lit_contexts(meta)
+    assert 0 < len(lit) < 4 and lattice.contexts.tolist() == [c["index"] for c in lit]
+    lattice.check(lit, views, 32, 24)
+    with pytest.raises(ValueError, match="another lattice"):
+        lattice.check(lit, views, 32, 32)
+    with pytest.raises(ValueError, match="another lattice"):
+        lattice.check(lit[:1], views, 32, 24)
+    gt = GroundTruthRenderer(target, **cfg["render"])
+    cams = [camera(v) for v in views]
+    for c in lit:
+        for vi, (vm, K) in enumerate(cams):
+            o, s = gt.render(vm, K, 32, 24, np.asarray(c["sun_dir"])), lattice.render(c["index"], vi)
+            for k in ("rgb", "mask", "lit"):
+                assert s[k].dtype == o[k].dtype and np.array_equal(s[k], o[k]), (c["index"], vi, k)
+    assert lattice.lit.any() and lattice.mask.any()
+    depth = gt_depth_maps(target, np.stack([c[0] for c in cams]), np.stack([c[1] for c in cams]), 32, 24)
+    assert lattice.depth.dtype == depth.dtype and np.array_equal(lattice.depth, depth)
+    path = inputs["lattice_gt"] / LATTICE_FILE
+    path.write_bytes(path.read_bytes()[:1000])  # truncated
+    with pytest.raises(StageFileError, match="lattice_gt"):
+        LatticeGT(inputs["lattice_gt"])

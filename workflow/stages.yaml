@@ -26,7 +26,11 @@ stages:
     local: {mem_mb: 8000, runtime: 120}
     cluster: {runtime: 240, mem_mb: 32000, cpus_per_task: 8, gpu: true}
     report: {category: Coarse GS}
-  psnr_grid:              # 24 contexts x 200 views: GS on the GPU, ground truth ray traced on the CPUs
+  lattice_gt:             # the lattice's ground truth, once per dataset: lit contexts x 200 views ray traced
+    threads: cores
+    local: {mem_mb: 2000, runtime: 15}
+    cluster: {runtime: 30, mem_mb: 8000, cpus_per_task: 8}
+  psnr_grid:              # 24 contexts x 200 views: GS on the GPU, ground truth read from lattice_gt
     threads: cores
     local: {mem_mb: 4000, runtime: 60}
     cluster: {runtime: 60, mem_mb: 16000, cpus_per_task: 8, gpu: true}

@@ -35,8 +35,11 @@ def experiment_jobs(cfg: dict) -> dict[str, Job]:
     jobs["target"] = make_job("target", cfg)
     jobs["dataset"] = make_job("dataset", cfg, target=jobs["target"])
     jobs["coarse_gs"] = make_job("coarse_gs", cfg, dataset=jobs["dataset"])
+    # the lattice's ground truth, traced once for every PSNR grid (and geometric grid) on it
+    jobs["lattice_gt"] = make_job("lattice_gt", cfg, target=jobs["target"], dataset=jobs["dataset"])
     jobs["psnr_grid"] = make_job(
-        "psnr_grid", cfg, gs=jobs["coarse_gs"], target=jobs["target"], dataset=jobs["dataset"]
+        "psnr_grid", cfg, gs=jobs["coarse_gs"], target=jobs["target"], dataset=jobs["dataset"],
+        lattice_gt=jobs["lattice_gt"],
     )
     jobs["reward_model"] = make_job("reward_model", cfg, psnr_grid=jobs["psnr_grid"])
     experiment(cfg, jobs)
@@ -47,6 +50,7 @@ def experiment(cfg: dict, jobs: dict[str, Job]) -> None:
     """Add the paper's experiment to ``jobs`` (which holds the coarse chain): both policies, their
     rollouts and the random control, the refined models, and the second Splat-RL iteration."""
     common = {"target": jobs["target"], "dataset": jobs["dataset"]}
+    grid = {**common, "lattice_gt": jobs["lattice_gt"]}  # what a PSNR grid reads beside its model
     jobs["train_policy_splatrl_1"] = make_job("train_policy", cfg, {"kind": "splatrl", "iteration": 1},
                                               reward_model=jobs["reward_model"])
     jobs["train_policy_coverage"] = make_job("train_policy", cfg, {"kind": "coverage", "iteration": 1},
@@ -69,7 +73,7 @@ def experiment(cfg: dict, jobs: dict[str, Job]) -> None:
                                       psnr_grid=jobs["psnr_grid"], **common)
     refine_models(cfg, jobs)  # every model whose capture sets exist now (iteration 1's and the controls')
     # Second Splat-RL iteration: the error map of splatrl-31, a policy on it, a rollout that goes on.
-    jobs["psnr_grid_splatrl_31"] = make_job("psnr_grid", cfg, gs=jobs["refine_splatrl_31"], **common)
+    jobs["psnr_grid_splatrl_31"] = make_job("psnr_grid", cfg, gs=jobs["refine_splatrl_31"], **grid)
     jobs["reward_model_splatrl_31"] = make_job("reward_model", cfg, psnr_grid=jobs["psnr_grid_splatrl_31"])
     warm = {"init_policy": jobs["train_policy_splatrl_1"]} if config_value(cfg, "iteration2.warm_start") else {}
     variant2 = {"kind": "splatrl", "iteration": 2}
@@ -87,7 +91,7 @@ def experiment(cfg: dict, jobs: dict[str, Job]) -> None:
     # Per-direction PSNR of every refined model on the same lattice (Fig. 7).
     for name, m in MODELS.items():
         if m.psnr_grid and m.kind == "refined" and f"psnr_grid_{name}" not in jobs:
-            jobs[f"psnr_grid_{name}"] = make_job("psnr_grid", cfg, gs=jobs[f"refine_{name}"], **common)
+            jobs[f"psnr_grid_{name}"] = make_job("psnr_grid", cfg, gs=jobs[f"refine_{name}"], **grid)
     evaluation(cfg, jobs)
 
 

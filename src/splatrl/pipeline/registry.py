@@ -78,9 +78,16 @@ STAGES: dict[str, Stage] = {
             doc="coarse Gaussian-splatting model trained on the withheld-cone dataset",
         ),
         Stage(
+            "lattice_gt",
+            reads=("psnr_grid.n_views", "psnr_grid.width", "psnr_grid.height", "render"),
+            inputs=("target", "dataset"),
+            doc="ground truth of the reward lattice (lit Sun contexts x view directions), ray traced once for every "
+                "PSNR and geometric error grid on it",
+        ),
+        Stage(
             "psnr_grid",
-            reads=("psnr_grid", "geo_grid", "render"),
-            inputs=("gs", "target", "dataset"),
+            reads=("psnr_grid", "geo_grid"),
+            inputs=("gs", "target", "dataset", "lattice_gt"),
             doc="PSNR and reward of a GS model over Sun contexts x view directions, and its geometric error grid",
         ),
         Stage(
@@ -177,7 +184,7 @@ STAGES: dict[str, Stage] = {
 EST_S: dict[str, float] = {
     # rough wall seconds of one job at the default config on 2 cores (README's measured run): the
     # weights of the critical-path priorities Snakemake schedules by; no key depends on them
-    "target": 3, "dataset": 10, "coarse_gs": 50, "psnr_grid": 110, "reward_model": 25, "train_policy": 360,
+    "target": 3, "dataset": 10, "coarse_gs": 50, "lattice_gt": 15, "psnr_grid": 110, "reward_model": 25, "train_policy": 360,
     "rollout": 30, "control": 15, "refine": 55, "mesh": 12, "metrics": 12, "table1": 20, "figures": 25,
     "mechanism": 40, "sweep_summary": 10, "sensitivity_summary": 10, "completion_summary": 2,
 }  # fmt: skip

@@ -65,8 +65,8 @@ def _rgb_numpy(img) -> np.ndarray:
 
 
 def compute_psnr_grid(
-    render_pred: RenderFn,
-    render_gt: RenderFn,
+    render_pred: RenderFn | None,
+    render_gt: RenderFn | None,
     camera: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
     sun_contexts: Sequence[dict],
     view_dirs: np.ndarray,
@@ -78,12 +78,15 @@ def compute_psnr_grid(
     measure: str,
     progress: bool = False,
     on_gt: Callable[[dict, int, dict | None], None] | None = None,
+    render_pred_suns: Callable[..., object] | None = None,
+    ground_truth: Callable[[dict, int], object] | None = None,
 ) -> tuple[pd.DataFrame, dict]:
     """Render prediction and ground truth per (Sun context, view direction) and score them.
 
     Args:
-        render_pred: GS model renderer ``(viewmat, K, width, height, sun_dir) -> rgb [H,W,3]``.
-        render_gt: ground-truth renderer with the same signature.
+        render_pred: GS model renderer ``(viewmat, K, width, height, sun_dir) -> rgb [H,W,3]``
+            (None when ``render_pred_suns`` is given).
+        render_gt: ground-truth renderer with the same signature (None when ``ground_truth`` is given).
         camera: ``view_dir [3] -> (viewmat [4,4], K [3,3])`` (e.g. :func:`splatrl.render.camera.look_at`
             with the dataset's distance and radius bound in).
         sun_contexts: dicts with ``index`` (int), ``true_anomaly`` [rad], ``sun_dir`` [3] (body
@@ -92,19 +95,31 @@ def compute_psnr_grid(
         width, height: image size [px].
         psnr_low_db, psnr_high_db: bounds of eq. (10) (``psnr_grid.psnr_low_db``, ``psnr_high_db``).
         measure: ``"image"`` (eq. 9 over the whole image) or ``"target"`` (target pixels only;
-            ``render_gt`` must then return a dict with ``rgb`` and ``mask``) (``psnr_grid.measure``).
+            the ground truth must then be a dict with ``rgb`` and ``mask``) (``psnr_grid.measure``).
         progress: show a tqdm progress bar over the rendered (context, view) pairs.
         on_gt: called as ``on_gt(ctx, view_index, gt_out)`` after each ground-truth render (the
             renderer's whole output), and with ``gt_out=None`` for each eclipse pair (not rendered):
             other grids on the same lattice reuse the render (:class:`splatrl.reward.geo.GeoGrid`).
+        render_pred_suns: instead of ``render_pred``, one call per view for all its lit contexts:
+            ``(viewmat, K, width, height, sun_dirs [S,3]) -> rgb [S,H,W,3]``
+            (:meth:`splatrl.gs.infer.Renderer.render_suns`: one projection and one compositing for them all).
+        ground_truth: instead of ``render_gt``, the stored ground truth: ``(ctx, view_index) ->`` its
+            render (:meth:`splatrl.reward.lattice.LatticeGT.render`).
+
+    The views are rendered one after the other, each under every lit context; the table is in
+    context order, then view order, whatever the renderers.
 
     Returns:
         (table, timing): ``table`` has one row per (context, view) with :data:`GRID_COLUMNS`;
         eclipse rows have NaN mse/psnr and reward 0. ``timing`` holds seconds spent in
-        ``render_pred`` and ``render_gt`` and the number of rendered pairs.
+        the prediction and ground-truth renders (``render_pred_s``, ``render_gt_s``) and the number
+        of rendered pairs.
     """
     if measure not in MEASURES:
         raise ValueError(f"measure must be one of {MEASURES}, got {measure!r}")
+    if (render_pred is None) == (render_pred_suns is None) or (render_gt is None) == (ground_truth is None):
+        raise ValueError("compute_psnr_grid needs one prediction (render_pred or render_pred_suns) and one "
+                         "ground truth (render_gt or ground_truth)")  # fmt: skip
     view_dirs = np.asarray(view_dirs, dtype=np.float64)
     if view_dirs.ndim != 2 or view_dirs.shape[1] != 3 or len(view_dirs) == 0:
         raise ValueError(f"view_dirs must have shape [V,3] with V >= 1, got {view_dirs.shape}")
@@ -118,25 +133,40 @@ def compute_psnr_grid(
             raise ValueError(f"sun context {ctx!r} lacks key(s) {sorted(missing)}")
         if np.shape(ctx["sun_dir"]) != (3,):
             raise ValueError(f"sun context {ctx['index']}: sun_dir must have 3 components, got {ctx['sun_dir']!r}")
+    if render_pred_suns is None:
+        def render_pred_suns(viewmat, K, w, h, suns):
+            return [render_pred(viewmat, K, w, h, s) for s in suns]
+    if ground_truth is None:
+        def ground_truth(ctx, vi):
+            viewmat, K = cams[vi]
+            return render_gt(viewmat, K, width, height, np.asarray(ctx["sun_dir"], dtype=np.float64))
     cams = [camera(v) for v in view_dirs]  # the same cameras for every context
-    n_lit = sum(not bool(c["eclipse"]) for c in sun_contexts)
-    bar = tqdm(total=n_lit * len(view_dirs), desc="psnr_grid", disable=not progress, mininterval=1.0)
-    rows = []
+    lit = [ci for ci, c in enumerate(sun_contexts) if not bool(c["eclipse"])]
+    suns = np.array([np.asarray(sun_contexts[ci]["sun_dir"], dtype=np.float64) for ci in lit]).reshape(-1, 3)
+    bar = tqdm(total=len(lit) * len(view_dirs), desc="psnr_grid", disable=not progress, mininterval=1.0)
+    rows: dict[tuple[int, int], tuple] = {}
     t_pred = t_gt = 0.0
     n_rendered = 0
-    for ctx in sun_contexts:
-        sun = np.asarray(ctx["sun_dir"], dtype=np.float64)
-        eclipse = bool(ctx["eclipse"])
-        for vi, (v, (viewmat, K)) in enumerate(zip(view_dirs, cams)):
+    for vi, (v, (viewmat, K)) in enumerate(zip(view_dirs, cams)):
+        preds = []
+        if lit:
+            t0 = time.perf_counter()
+            preds = [_rgb_numpy(p) for p in render_pred_suns(viewmat, K, width, height, suns)]
+            t_pred += time.perf_counter() - t0
+            if len(preds) != len(lit):
+                raise ValueError(f"render_pred_suns returned {len(preds)} images for {len(lit)} Sun directions")
+        pred_of = dict(zip(lit, preds))
+        for ci, ctx in enumerate(sun_contexts):
+            sun = np.asarray(ctx["sun_dir"], dtype=np.float64)
+            eclipse = bool(ctx["eclipse"])
             mse = p = np.nan
             reward = 0.0  # the paper's rule: no reward in eclipse
             if eclipse and on_gt is not None:
                 on_gt(ctx, vi, None)
             if not eclipse:
-                t0 = time.perf_counter()
-                pred = _rgb_numpy(render_pred(viewmat, K, width, height, sun))
+                pred = pred_of[ci]
                 t1 = time.perf_counter()
-                gt_out = render_gt(viewmat, K, width, height, sun)
+                gt_out = ground_truth(ctx, vi)
                 t2 = time.perf_counter()
                 if on_gt is not None:
                     on_gt(ctx, vi, gt_out)
@@ -146,7 +176,6 @@ def compute_psnr_grid(
                 if measure == "target" and gt_mask is None:
                     raise ValueError("measure 'target' needs render_gt to return a dict with 'rgb' and 'mask'")
                 gt = _rgb_numpy(gt_out)
-                t_pred += t1 - t0
                 t_gt += t2 - t1
                 n_rendered += 1
                 bar.update()
@@ -164,9 +193,7 @@ def compute_psnr_grid(
                                          "pixel and no predicted light (camera framing?)")
                     p = float(psnr_from_mse(mse))
                 reward = psnr_reward(p, psnr_low_db, psnr_high_db)
-            rows.append(
-                (int(ctx["index"]), float(ctx["true_anomaly"]), eclipse, *sun, vi, *v, mse, p, reward)
-            )
+            rows[(ci, vi)] = (int(ctx["index"]), float(ctx["true_anomaly"]), eclipse, *sun, vi, *v, mse, p, reward)
     bar.close()
-    table = pd.DataFrame(rows, columns=GRID_COLUMNS)
+    table = pd.DataFrame([rows[k] for k in sorted(rows)], columns=GRID_COLUMNS)
     return table, {"render_pred_s": t_pred, "render_gt_s": t_gt, "n_rendered": n_rendered}

@@ -1,12 +1,13 @@
-"""Stage ``psnr_grid``: render a trained GS model and the ground truth over the dataset's Sun
-contexts × a Fibonacci lattice of full-sphere view directions; write ``psnr_grid.csv`` (eqs. 9–10)
-and, on the same lattice from the same ground-truth renders, the geometric error grid
-``geo_grid.csv`` (:mod:`splatrl.reward.geo`: the share of the visible target that is lit and wrong
-in the GS model; the GS median depth is rendered once per view, since geometry has no Sun)."""
+"""Stage ``psnr_grid``: render a trained GS model over the dataset's Sun contexts × a Fibonacci
+lattice of full-sphere view directions and score it against the lattice's stored ground truth
+(stage ``lattice_gt``, :mod:`splatrl.reward.lattice`); write ``psnr_grid.csv`` (eqs. 9–10) and, on
+the same lattice, the geometric error grid ``geo_grid.csv`` (:mod:`splatrl.reward.geo`: the share of
+the visible target that is lit and wrong in the GS model; the GS median depth is rendered once per
+view, since geometry has no Sun). The GS renders take the forward-only path
+(:class:`splatrl.gs.infer.Renderer`): one projection per view for all its Sun contexts."""
 
 from __future__ import annotations
 
-import functools
 import time
 from pathlib import Path
 
@@ -18,6 +19,7 @@ from splatrl.gs import raster
 from splatrl.reward.config import GeoGridConfig, PSNRGridConfig
 from splatrl.reward.geo import GEO_GRID_FILE, GeoGrid, wrong_pixels
 from splatrl.render.dataset import read_meta
+from splatrl.reward.lattice import LatticeGT, lattice_cameras, lattice_size, lit_contexts
 from splatrl.reward.psnr import GRID_FILE, GRID_META_FILE, compute_psnr_grid
 
 
@@ -25,7 +27,8 @@ def gs_render_fn(model):
     """Adapt a :class:`splatrl.gs.model.GaussianModel` to the ``render_pred`` callable of the grid.
 
     Returns ``f(viewmat [4,4], K [3,3], width, height, sun_dir [3]) -> rgb numpy [H,W,3]``, rendered
-    without autograd (the grid only measures).
+    without autograd through the model's own render (the path training takes; the stage renders
+    through :func:`gs_render_suns_fn`, which gives the same pixels).
     """
     import torch
 
@@ -37,41 +40,48 @@ def gs_render_fn(model):
     return render
 
 
+def gs_render_suns_fn(model):
+    """The ``render_pred_suns`` callable of the grid for a GaussianModel:
+    ``f(viewmat, K, width, height, sun_dirs [S,3]) -> rgb [S,H,W,3]`` by the forward-only path
+    (:meth:`splatrl.gs.infer.Renderer.render_suns`), the pixels of :func:`gs_render_fn` bit for bit."""
+    from splatrl.gs.infer import Renderer
+
+    renderer = Renderer(model)
+
+    def render(viewmat, K, width, height, sun_dirs):
+        return renderer.render_suns(renderer.camera(viewmat, K, width, height), sun_dirs)["rgb"].cpu()
+
+    return render
+
+
 def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     """Stage ``psnr_grid``: PSNR and reward of ``inputs["gs"]/model.pt`` per Sun context × view direction.
 
-    Reads ``cfg["psnr_grid"]`` (:class:`PSNRGridConfig`) and ``cfg["render"]`` (ground-truth
-    renderer options); ``inputs``: ``gs`` (folder with ``model.pt``), ``target``, ``dataset``
-    (its ``meta.json`` gives the Sun contexts, camera distance, target radius and image size).
+    Reads ``cfg["psnr_grid"]`` (:class:`PSNRGridConfig`); ``inputs``: ``gs`` (folder with
+    ``model.pt``), ``target`` (span and radius), ``dataset`` (its ``meta.json`` gives the Sun
+    contexts, camera distance, target radius and image size), ``lattice_gt`` (the lattice's ground
+    truth, which must be of this grid's views and size).
     Writes ``psnr_grid.csv`` (:data:`GRID_COLUMNS`), ``grid_meta.json`` (the dataset's orbit, which
     the reward model's eclipse gate needs, and the grid's settings), ``metrics.json`` and
     ``timings.json`` (render times); ``geo_grid.csv`` (:data:`splatrl.reward.geo.GEO_COLUMNS`,
     settings ``cfg["geo_grid"]``, :class:`GeoGridConfig`).
     """
     from splatrl.gs.model import MODEL_FILE, GaussianModel
-    from splatrl.recon.tsdf import gs_depth_maps, gt_depth_maps
-    from splatrl.render import GroundTruthRenderer
-    from splatrl.render.camera import fibonacci_sphere, look_at
+    from splatrl.recon.tsdf import gs_depth_maps
     from splatrl.target import load_target
 
     t_start = time.perf_counter()
     gcfg = PSNRGridConfig.from_dict(cfg["psnr_grid"])
     geo_cfg = GeoGridConfig.from_dict(cfg["geo_grid"])
     meta = read_meta(inputs["dataset"])
-    width = gcfg.width or int(meta["width"])
-    height = gcfg.height or int(meta["height"])
+    width, height = lattice_size(cfg["psnr_grid"], meta)
     target = load_target(inputs["target"])
-    gt = GroundTruthRenderer(target, **(cfg["render"]))
     model = GaussianModel.load(Path(inputs["gs"]) / MODEL_FILE, device="auto")  # CUDA if the job has it
-
-    def render_gt(viewmat, K, w, h, sun_dir):
-        o = gt.render(viewmat, K, w, h, sun_dir)
-        return {"rgb": o["rgb"], "mask": o["mask"], "lit": o["lit"]}
-
-    camera = functools.partial(
-        look_at, distance=float(meta["camera_distance"]), radius=float(meta["target_radius"]), width=width, height=height
-    )
-    views = fibonacci_sphere(gcfg.n_views)
+    views, camera = lattice_cameras(meta, gcfg.n_views, width, height)
+    t0 = time.perf_counter()
+    lattice = LatticeGT(inputs["lattice_gt"])
+    lattice.check(lit_contexts(meta), views, width, height)
+    read_gt_s = time.perf_counter() - t0
     with raster.render_threads():
         t0 = time.perf_counter()
         # W per view: the GS geometry against the ground truth's depth (no Sun), with the mesh
@@ -81,7 +91,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
         vms, Ks = np.stack([c[0] for c in cams]), np.stack([c[1] for c in cams])
         gs_z, gs_a = gs_depth_maps(model, vms, Ks, width, height, "median", geo_cfg.alpha_threshold,
                                    (z_mid - r, z_mid + r), geo_cfg.median_bins)  # fmt: skip
-        gt_z = gt_depth_maps(target, vms, Ks, width, height)
+        gt_z = lattice.depth
         tol = geo_cfg.depth_tol * float(target.span)
         wrong = [wrong_pixels(gs_z[i], gs_a[i], gt_z[i], gt_z[i] > 0, tol, geo_cfg.alpha_threshold)
                  for i in range(len(views))]  # fmt: skip
@@ -89,8 +99,9 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
         geo_depth_s = time.perf_counter() - t0
         geo = GeoGrid(wrong, views, geo_cfg.error_low, geo_cfg.error_high)
         table, timing = compute_psnr_grid(
-            gs_render_fn(model), render_gt, camera, meta["sun_contexts"], views,
-            width, height, gcfg.psnr_low_db, gcfg.psnr_high_db, progress=True, measure=gcfg.measure,
+            None, None, camera, meta["sun_contexts"], views, width, height, gcfg.psnr_low_db, gcfg.psnr_high_db,
+            progress=True, measure=gcfg.measure, render_pred_suns=gs_render_suns_fn(model),
+            ground_truth=lambda ctx, vi: lattice.render(ctx["index"], vi),
             on_gt=lambda ctx, vi, o: geo.add_eclipse(ctx, vi) if o is None else geo.add(ctx, vi, o),
         )  # fmt: skip
     out = Path(out)
@@ -116,9 +127,10 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
         {
             "total_s": total_s,
             "render_pred_s": timing["render_pred_s"],
-            "render_gt_s": timing["render_gt_s"],
+            "render_gt_s": timing["render_gt_s"],  # reading the stored ground truth of each pair
             "ms_per_pred_render": 1e3 * timing["render_pred_s"] / n,
             "ms_per_gt_render": 1e3 * timing["render_gt_s"] / n,
+            "read_lattice_gt_s": read_gt_s,
             "geo_depth_s": geo_depth_s,
         },
     )

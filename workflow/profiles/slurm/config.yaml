@@ -39,6 +39,10 @@ set-resources:
     mem_mb: 32000
     cpus_per_task: 8
     slurm_extra: "'--gres=gpu:1'"
+  lattice_gt_job:
+    runtime: 30
+    mem_mb: 8000
+    cpus_per_task: 8
   psnr_grid_job:
     runtime: 60
     mem_mb: 16000
@@ -106,6 +110,7 @@ set-threads:
   target_job: 1
   dataset_job: 1
   coarse_gs_job: 8
+  lattice_gt_job: 8
   psnr_grid_job: 8
   reward_model_job: 2
   train_policy_job: 1
