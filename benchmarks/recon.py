@@ -1,4 +1,5 @@
-"""Geometric evaluation cost per model at the default config: depth rendering at the fusion views,
+"""Geometric evaluation cost per model at the default config: depth rendering at the fusion views
+(by the forward-only path the mesh stage takes, and for comparison through the model's own render),
 TSDF fusion, and the surface distances (100k points each way).
 
     python benchmarks/recon.py [--gs results/coarse_gs/<key>] [--views 96] [--size 128]
@@ -14,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from splatrl.gs.infer import Renderer
 from splatrl.gs.model import GaussianModel
 from splatrl.recon import MeshConfig, MetricsConfig
 from splatrl.recon.metrics import evaluate_surface, sample_surface
@@ -50,9 +52,17 @@ def main():
           f"{args.threads} thread(s)")  # fmt: skip
     gt_pts, gt_f = sample_surface(target.mesh, qcfg.n_points, 1)
     for mode in ("median", "expected"):
-        (depth, _), t_render = _timed(lambda: gs_depth_maps(model, vm, K, args.size, args.size, mode,
-                                                            mcfg.alpha_threshold, (dist - r, dist + r),
-                                                            mcfg.median_bins))  # fmt: skip
+        def depths():
+            return gs_depth_maps(model, vm, K, args.size, args.size, mode, mcfg.alpha_threshold, (dist - r, dist + r),
+                                 mcfg.median_bins)  # fmt: skip
+
+        (depth, _), t_render = _timed(depths)
+        Renderer.fast_path = False  # the same views through GaussianModel.render / rasterize, as before
+        (ref, _), t_ref = _timed(depths)
+        Renderer.fast_path = True
+        print(f"GS {mode:8s} depth through GaussianModel.render/rasterize: {t_ref:6.2f} s "
+              f"({1e3 * t_ref / args.views:.0f} ms/view), forward-only path {t_render:.2f} s; identical: "
+              f"{np.array_equal(depth, ref)}")  # fmt: skip
         mesh, t_fuse = _timed(lambda: fuse_tsdf(depth, vm, K, vox, trunc, dist + r + trunc, mcfg.min_views))
         (pred, _), t_sample = _timed(lambda: sample_surface(mesh, qcfg.n_points, 0))
         wing = target.label_names.index(qcfg.withheld_part)

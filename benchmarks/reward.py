@@ -1,6 +1,8 @@
-"""Reward-model timings: env-step queries, the default-config fit, and the default-config PSNR grid.
+"""Reward-model timings: env-step queries, the default-config fit, the GS renders of the PSNR grid
+and the grid itself.
 
-    python benchmarks/reward.py [--part query|fit|grid|all] [--gaussians 5000] [--size 128] [--views 200]
+    python benchmarks/reward.py [--part query|fit|render|grid|all] [--gaussians 18000] [--gs DIR]
+                                [--size 128] [--views 200] [--threads 0] [--repeats 3]
 
 * query: µs per call of ``SunSHRewardMap.reward`` / ``coefficients`` and ``real_sh_basis`` for one
   query (what the RL env does every step) and per sample for a batch of 1000 (best of 5 runs).
@@ -9,11 +11,20 @@
 * fit: wall seconds of fitting the Sun-conditioned MLP on 20 contexts × 200 views = 4000 samples
   × 5000 epochs (paper defaults), on a synthetic Sun-dependent field (the fit cost does not depend
   on the values).
-* grid: wall seconds of the PSNR grid at the default config (24 Sun contexts × 200 views,
-  128×128), a crude GS model of ``--gaussians`` Gaussians on the target's surface against the ray
-  tracer; eclipse contexts are not rendered and threads are set as in the stage
-  (``splatrl.gs.raster.render_threads``). ``--views`` below 200 measures a subset and also prints the time
-  scaled to 200 views (the cost is linear in the view count).
+* render: ms per forward-only 128² GS render (what a grid does per lattice point), back to back:
+  ``GaussianModel.render`` one (view, Sun) pair per call, as the grids rendered before, against
+  ``splatrl.gs.infer.Renderer`` (one call per view for all its lit Sun contexts), alternating,
+  best of ``--repeats``, on ``--views`` (at most 40) of the lattice's views; and whether the pixels
+  are the same. ``--threads`` sets the C kernels' threads (torch ops on one, as in the stages).
+* grid: wall seconds of one PSNR grid at the default lattice (24 Sun contexts × 200 views,
+  128×128) before (every pair's GS render by the model's render, every pair ray traced: what each
+  of the five grids of a run did) and now (the ground truth traced once per dataset and stored,
+  stage ``lattice_gt``; each grid reads it and renders through ``infer.Renderer``), the cost of
+  tracing the ground truth once, and whether the two tables are identical. Eclipse contexts are
+  not rendered and threads are set as in the stage (``splatrl.gs.raster.render_threads``).
+  ``--views`` below 200 measures a subset and also prints the times scaled to 200 views (the cost
+  is linear in the view count). The GS model is a crude one of ``--gaussians`` Gaussians on the
+  target's surface, or a trained one (``--gs results/coarse_gs/<key>``).
 """
 
 import argparse
@@ -78,64 +89,147 @@ def bench_fit() -> None:
     )
 
 
-def bench_grid(n_gaussians: int, size: int, n_views: int) -> None:
+def _grid_setup(n_gaussians: int, size: int, n_views: int, gs_dir):
+    """The default lattice (24 Sun contexts at 400 km, eclipse ones not rendered, 200 Fibonacci
+    views or a spread subset of ``n_views``) at ``size`` px around the default target, and a GS
+    model: ``gs_dir``'s model.pt, else ``n_gaussians`` crude Gaussians on the target's surface."""
     import functools
+    from pathlib import Path
 
     import trimesh
 
     from splatrl.config import default_config
     from splatrl.gs.model import GaussianModel
     from splatrl.orbit import in_eclipse, sun_direction_body
-    from splatrl.render import GroundTruthRenderer
     from splatrl.render.camera import fibonacci_sphere, look_at
-    from splatrl.reward.psnr import compute_psnr_grid
-    from splatrl.gs.raster import render_threads
-    from splatrl.stages.psnr_grid import gs_render_fn
-    from splatrl.reward.config import PSNRGridConfig
     from splatrl.target import TargetConfig, build_target
 
     cfg = default_config()
     target = build_target(TargetConfig.from_config(cfg))
-    pts, faces = trimesh.sample.sample_surface(target.mesh, n_gaussians, seed=0)
-    gs = GaussianModel.from_points(pts, np.asarray(target.albedo)[faces], normals=target.mesh.face_normals[faces])
-    gt = GroundTruthRenderer(target, **cfg["render"])
+    if gs_dir is not None:
+        gs = GaussianModel.load(Path(gs_dir) / "model.pt")
+    else:
+        pts, faces = trimesh.sample.sample_surface(target.mesh, n_gaussians, seed=0)
+        gs = GaussianModel.from_points(pts, np.asarray(target.albedo)[faces], normals=target.mesh.face_normals[faces])
     nu = 2 * np.pi * np.arange(24) / 24
     suns, ecl = sun_direction_body(nu, 0.0, 0.0), in_eclipse(nu, 400e3, 0.0, 0.0)
     contexts = [{"index": i, "true_anomaly": nu[i], "sun_dir": suns[i], "eclipse": bool(ecl[i])} for i in range(24)]
     camera = functools.partial(look_at, distance=20.0, radius=target.radius, width=size, height=size)
+    views = fibonacci_sphere(200)[:: max(1, 200 // n_views)][:n_views]  # spread subset of the 200
+    source = f"model {gs_dir}" if gs_dir is not None else "crude model"
+    return cfg, target, gs, contexts, camera, views, f"{source}, {gs.num_gaussians} Gaussians"
+
+
+def bench_render(n_gaussians: int, size: int, n_views: int, gs_dir, threads: int, repeats: int) -> None:
+    """ms per forward-only GS render: the model's own render (the training path, one (view, Sun)
+    pair a call, as the grids rendered before) against splatrl.gs.infer.Renderer (one call per view
+    for all its lit Sun contexts), alternating, best of ``repeats``; and that both give the same pixels."""
+    import torch
+
+    from splatrl.gs import native
+    from splatrl.gs.infer import Renderer
+    from splatrl.gs.raster import render_threads
+
+    _, _, gs, contexts, camera, views, what = _grid_setup(n_gaussians, size, n_views, gs_dir)
+    suns = np.array([c["sun_dir"] for c in contexts if not c["eclipse"]])
+    cams = [camera(v) for v in views]
+    pairs = len(cams) * len(suns)
+
+    def old():
+        with torch.no_grad():
+            return [[gs.render(vm, K, size, size, s)["rgb"].numpy() for s in suns] for vm, K in cams]
+
+    def new():
+        r = Renderer(gs)  # its set-up (the activations) is part of the cost
+        return [r.render_suns(r.camera(vm, K, size, size), suns)["rgb"].numpy() for vm, K in cams]
+
+    best = {"old": np.inf, "new": np.inf}
+    with render_threads(threads):
+        same = all(np.array_equal(np.stack(a), b) for a, b in zip(old(), new()))  # also the warm-up
+        for _ in range(repeats):
+            for name, fn in (("old", old), ("new", new)):
+                t0 = time.perf_counter()
+                fn()
+                best[name] = min(best[name], (time.perf_counter() - t0) / pairs)
+        nth = native.threads()
+    print(f"render {what}, {len(cams)} views x {len(suns)} lit contexts at {size}x{size}, C kernels on "
+          f"{nth} thread(s), torch ops on 1: GaussianModel.render "
+          f"{1e3 * best['old']:.2f} ms per render, infer.Renderer {1e3 * best['new']:.2f} ms per render "
+          f"({best['old'] / best['new']:.1f}x, best of {repeats}); same pixels: {same}")
+
+
+def bench_grid(n_gaussians: int, size: int, n_views: int, gs_dir) -> None:
+    """The PSNR grid as each of the five grids made it before (every pair's GS render by the
+    model's render, every pair ray traced) against now (the lattice's ground truth traced once and
+    stored, each grid reading it and rendering view by view through infer.Renderer)."""
+    import tempfile
+    from pathlib import Path
+
+    from splatrl.gs.raster import render_threads
+    from splatrl.render import GroundTruthRenderer
+    from splatrl.reward.config import PSNRGridConfig
+    from splatrl.reward.lattice import LATTICE_FILE, LatticeGT, write_lattice_gt
+    from splatrl.reward.psnr import compute_psnr_grid
+    from splatrl.stages.psnr_grid import gs_render_fn, gs_render_suns_fn
+
+    cfg, target, gs, contexts, camera, views, what = _grid_setup(n_gaussians, size, n_views, gs_dir)
+    gt = GroundTruthRenderer(target, **cfg["render"])
+    g = PSNRGridConfig.from_config(cfg)
+    lit = [c for c in contexts if not c["eclipse"]]
+    scale = 200 / len(views)
+    at200 = (lambda s: f" ({s * scale:.0f} s at 200 views)") if len(views) < 200 else (lambda s: "")
 
     def render_gt(viewmat, K, w, h, sun_dir):
-        return gt.render(viewmat, K, w, h, sun_dir)["rgb"]
+        o = gt.render(viewmat, K, w, h, sun_dir)
+        return {"rgb": o["rgb"], "mask": o["mask"], "lit": o["lit"]}
 
-    views = fibonacci_sphere(200)[:: max(1, 200 // n_views)][:n_views]  # spread subset of the 200
-    t0 = time.perf_counter()
-    with render_threads():  # as run_psnr_grid renders
-        g = PSNRGridConfig.from_config(cfg)
-        table, timing = compute_psnr_grid(gs_render_fn(gs), render_gt, camera, contexts, views, size, size,
-                                          g.psnr_low_db, g.psnr_high_db, measure=g.measure)
-    total = time.perf_counter() - t0
-    n = timing["n_rendered"]
-    scaled = f" (x{200 / len(views):.1f}: {total * 200 / len(views):.0f} s at 200 views)" if len(views) < 200 else ""
-    print(
-        f"grid   24 contexts x {len(views)} views at {size}x{size}, {n_gaussians} Gaussians: {total:.1f} s total{scaled}, "
-        f"{n} rendered pairs, GS {1e3 * timing['render_pred_s'] / n:.2f} ms/image, "
-        f"GT {1e3 * timing['render_gt_s'] / n:.2f} ms/image; mean PSNR {table['psnr'].mean():.1f} dB"
-    )
+    with render_threads(), tempfile.TemporaryDirectory() as tmp:  # as the stages render
+        t0 = time.perf_counter()
+        table_old, t_old = compute_psnr_grid(gs_render_fn(gs), render_gt, camera, contexts, views, size, size,
+                                             g.psnr_low_db, g.psnr_high_db, measure=g.measure)
+        old_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        write_lattice_gt(Path(tmp) / LATTICE_FILE, gt.render, lit, views, camera, size, size,
+                         np.zeros((len(views), size, size), np.float32))
+        once_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        lattice = LatticeGT(Path(tmp))
+        read_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        table_new, t_new = compute_psnr_grid(None, None, camera, contexts, views, size, size, g.psnr_low_db,
+                                             g.psnr_high_db, measure=g.measure, render_pred_suns=gs_render_suns_fn(gs),
+                                             ground_truth=lambda c, vi: lattice.render(c["index"], vi))  # fmt: skip
+        new_s = time.perf_counter() - t0 + read_s
+    n = t_old["n_rendered"]
+    same = table_old.to_csv(index=False, float_format="%.9g") == table_new.to_csv(index=False, float_format="%.9g")
+    print(f"grid   {what}, 24 contexts x {len(views)} views at {size}x{size} ({n} rendered pairs); "
+          f"mean PSNR {table_new['psnr'].mean():.1f} dB; identical tables: {same}")
+    print(f"  before: {old_s:.1f} s per grid{at200(old_s)}: GS {1e3 * t_old['render_pred_s'] / n:.2f} ms/render, "
+          f"ground truth ray traced {1e3 * t_old['render_gt_s'] / n:.2f} ms/image ({t_old['render_gt_s']:.1f} s)")
+    print(f"  now:    ground truth once per dataset {once_s:.1f} s{at200(once_s)} (traced and stored); per grid "
+          f"{new_s:.1f} s{at200(new_s)}: GS {1e3 * t_new['render_pred_s'] / n:.2f} ms/render, ground truth read "
+          f"{read_s:.2f} s + {1e3 * t_new['render_gt_s'] / n:.2f} ms/image ({t_new['render_gt_s']:.1f} s)")
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--part", choices=["query", "fit", "grid", "all"], default="all")
-    ap.add_argument("--gaussians", type=int, default=5000, help="Gaussians in the crude GS model (grid part)")
-    ap.add_argument("--views", type=int, default=200, help="view directions to measure (grid part), <= 200")
-    ap.add_argument("--size", type=int, default=128, help="image side [px] (grid part)")
+    ap.add_argument("--part", choices=["query", "fit", "render", "grid", "all"], default="all")
+    ap.add_argument("--gaussians", type=int, default=18000, help="Gaussians in the crude GS model (render, grid)")
+    ap.add_argument("--gs", default=None, help="a GS stage folder (model.pt) instead of the crude model (render, grid)")
+    ap.add_argument("--views", type=int, default=200, help="view directions to measure (render, grid), <= 200")
+    ap.add_argument("--size", type=int, default=128, help="image side [px] (render, grid)")
+    ap.add_argument("--threads", type=int, default=0, help="C kernel threads of the render part (0: torch's count)")
+    ap.add_argument("--repeats", type=int, default=3, help="alternating repeats of the render part (best of)")
     args = ap.parse_args()
+    views = min(max(args.views, 1), 200)
     if args.part in ("query", "all"):
         bench_query()
     if args.part in ("fit", "all"):
         bench_fit()
+    if args.part in ("render", "all"):
+        bench_render(args.gaussians, args.size, min(views, 40), args.gs, args.threads, args.repeats)
     if args.part in ("grid", "all"):
-        bench_grid(args.gaussians, args.size, min(max(args.views, 1), 200))
+        bench_grid(args.gaussians, args.size, views, args.gs)
 
 
 if __name__ == "__main__":

@@ -182,9 +182,12 @@ STAGES: dict[str, Stage] = {
 
 
 EST_S: dict[str, float] = {
-    # rough wall seconds of one job at the default config on 2 cores (README's measured run): the
-    # weights of the critical-path priorities Snakemake schedules by; no key depends on them
-    "target": 3, "dataset": 10, "coarse_gs": 50, "lattice_gt": 15, "psnr_grid": 110, "reward_model": 25, "train_policy": 360,
+    # rough wall seconds of one job at the default config on 2 cores (README's measured run; the
+    # ground truth stored once and the grids' forward-only renders: lattice_gt and psnr_grid scaled
+    # by their measured share of the old psnr_grid): the weights of the critical-path priorities
+    # Snakemake schedules by; no key depends on them
+    "target": 3, "dataset": 10, "coarse_gs": 50, "lattice_gt": 12, "psnr_grid": 28, "reward_model": 25,
+    "train_policy": 360,
     "rollout": 30, "control": 15, "refine": 55, "mesh": 12, "metrics": 12, "table1": 20, "figures": 25,
     "mechanism": 40, "sweep_summary": 10, "sensitivity_summary": 10, "completion_summary": 2,
 }  # fmt: skip
