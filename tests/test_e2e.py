@@ -52,7 +52,7 @@ def test_complete_tree_schedules_nothing(tiny_run):
 
 def test_every_planned_job_completed_once(tiny_run):
     res = tiny_run / "results"
-    expect = {"target": 1, "dataset": 1, "coarse_gs": 1, "psnr_grid": 5, "reward_model": 3, "train_policy": 4,
+    expect = {"target": 1, "dataset": 1, "coarse_gs": 1, "lattice_gt": 1, "psnr_grid": 5, "reward_model": 3, "train_policy": 4,
               "rollout": 4, "control": 2, "refine": 6, "mesh": 8, "metrics": 8, "table1": 1, "figures": 1}
     for stage, n in expect.items():
         folders = [p for p in (res / stage).iterdir() if p.is_dir()]

@@ -295,7 +295,8 @@ def test_stage_file_error_names_file_stage_and_recovery(tmp_path):
 
 
 def _five_stages(root: Path) -> Path:
-    """``splatrl reward_model`` (target ... reward_model) on a very small config into ``root``."""
+    """``splatrl reward_model`` (target ... reward_model: five stages and the lattice's ground truth)
+    on a very small config into ``root``."""
     p = subprocess.run(
         [SPLATRL, "reward_model", "--configfile", "config/tiny.yaml", "--set", "gs.iterations=40",
          "--set", "psnr_grid.n_views=8", "--set", "reward_model.epochs=50", "--results", str(root)],
@@ -321,7 +322,7 @@ def _folder(root: Path, stage: str) -> Path:
 def test_two_runs_are_byte_identical_except_timings(tiny_results, tmp_path_factory):
     """Same seed, same machine: every file of every stage equal, timings.json aside."""
     a, b = tiny_results, _five_stages(tmp_path_factory.mktemp("run_b"))
-    for stage in ("target", "dataset", "coarse_gs", "psnr_grid", "reward_model"):
+    for stage in ("target", "dataset", "coarse_gs", "lattice_gt", "psnr_grid", "reward_model"):
         fa, fb = _folder(a, stage), _folder(b, stage)
         assert fa.name == fb.name, f"{stage}: keys differ (was the package's source edited between the runs?)"
         names = sorted(p.relative_to(fa).as_posix() for p in fa.rglob("*") if p.is_file())
