@@ -114,7 +114,8 @@ def _grid_setup(n_gaussians: int, size: int, n_views: int, gs_dir):
     nu = 2 * np.pi * np.arange(24) / 24
     suns, ecl = sun_direction_body(nu, 0.0, 0.0), in_eclipse(nu, 400e3, 0.0, 0.0)
     contexts = [{"index": i, "true_anomaly": nu[i], "sun_dir": suns[i], "eclipse": bool(ecl[i])} for i in range(24)]
-    camera = functools.partial(look_at, distance=20.0, radius=target.radius, width=size, height=size)
+    camera = functools.partial(look_at, distance=float(cfg["dataset"]["camera_distance_m"]), radius=target.radius,
+                               width=size, height=size)
     views = fibonacci_sphere(200)[:: max(1, 200 // n_views)][:n_views]  # spread subset of the 200
     source = f"model {gs_dir}" if gs_dir is not None else "crude model"
     return cfg, target, gs, contexts, camera, views, f"{source}, {gs.num_gaussians} Gaussians"
@@ -161,16 +162,20 @@ def bench_render(n_gaussians: int, size: int, n_views: int, gs_dir, threads: int
 def bench_grid(n_gaussians: int, size: int, n_views: int, gs_dir) -> None:
     """The PSNR grid as each of the five grids made it before (every pair's GS render by the
     model's render, every pair ray traced) against now (the lattice's ground truth traced once and
-    stored, each grid reading it and rendering view by view through infer.Renderer)."""
+    stored, each grid reading it and rendering view by view through infer.Renderer); then the
+    geometric error grid that the psnr_grid stage also makes on the same lattice."""
     import tempfile
     from pathlib import Path
 
     from splatrl.gs.raster import render_threads
+    from splatrl.recon.tsdf import gt_depth_maps
     from splatrl.render import GroundTruthRenderer
     from splatrl.reward.config import PSNRGridConfig
     from splatrl.reward.lattice import LATTICE_FILE, LatticeGT, write_lattice_gt
     from splatrl.reward.psnr import compute_psnr_grid
-    from splatrl.stages.psnr_grid import gs_render_fn, gs_render_suns_fn
+    from splatrl.reward.config import GeoGridConfig
+    from splatrl.reward.geo import GeoGrid
+    from splatrl.stages.psnr_grid import gs_render_fn, gs_render_suns_fn, wrong_maps
 
     cfg, target, gs, contexts, camera, views, what = _grid_setup(n_gaussians, size, n_views, gs_dir)
     gt = GroundTruthRenderer(target, **cfg["render"])
@@ -189,8 +194,9 @@ def bench_grid(n_gaussians: int, size: int, n_views: int, gs_dir) -> None:
                                              g.psnr_low_db, g.psnr_high_db, measure=g.measure)
         old_s = time.perf_counter() - t0
         t0 = time.perf_counter()
-        write_lattice_gt(Path(tmp) / LATTICE_FILE, gt.render, lit, views, camera, size, size,
-                         np.zeros((len(views), size, size), np.float32))
+        cams = [camera(v) for v in views]
+        depth = gt_depth_maps(target, np.stack([c[0] for c in cams]), np.stack([c[1] for c in cams]), size, size)
+        write_lattice_gt(Path(tmp) / LATTICE_FILE, gt.render, lit, views, camera, size, size, depth)
         once_s = time.perf_counter() - t0
         t0 = time.perf_counter()
         lattice = LatticeGT(Path(tmp))
@@ -200,6 +206,17 @@ def bench_grid(n_gaussians: int, size: int, n_views: int, gs_dir) -> None:
                                              g.psnr_high_db, measure=g.measure, render_pred_suns=gs_render_suns_fn(gs),
                                              ground_truth=lambda c, vi: lattice.render(c["index"], vi))  # fmt: skip
         new_s = time.perf_counter() - t0 + read_s
+        geo_cfg = GeoGridConfig.from_config(cfg)
+        t0 = time.perf_counter()  # the geometric error grid on the same lattice (the same ground truth)
+        d = float(cfg["dataset"]["camera_distance_m"])
+        wrong = wrong_maps(gs, cams, size, size, lattice.depth,
+                           (d - target.radius, d + target.radius), float(target.span), geo_cfg)  # fmt: skip
+        geo_depth_s = time.perf_counter() - t0
+        geo = GeoGrid(wrong, views, geo_cfg.error_low, geo_cfg.error_high)
+        for c in contexts:
+            for vi in range(len(views)):
+                geo.add_eclipse(c, vi) if c["eclipse"] else geo.add(c, vi, lattice.render(c["index"], vi))
+        geo_s = time.perf_counter() - t0
     n = t_old["n_rendered"]
     same = table_old.to_csv(index=False, float_format="%.9g") == table_new.to_csv(index=False, float_format="%.9g")
     print(f"grid   {what}, 24 contexts x {len(views)} views at {size}x{size} ({n} rendered pairs); "
@@ -209,6 +226,8 @@ def bench_grid(n_gaussians: int, size: int, n_views: int, gs_dir) -> None:
     print(f"  now:    ground truth once per dataset {once_s:.1f} s{at200(once_s)} (traced and stored); per grid "
           f"{new_s:.1f} s{at200(new_s)}: GS {1e3 * t_new['render_pred_s'] / n:.2f} ms/render, ground truth read "
           f"{read_s:.2f} s + {1e3 * t_new['render_gt_s'] / n:.2f} ms/image ({t_new['render_gt_s']:.1f} s)")
+    print(f"  geometric error grid on the same lattice: {geo_s:.1f} s{at200(geo_s)} ({geo_depth_s:.1f} s of it the "
+          f"{len(views)} median-depth renders), mean error {geo.table()['error'].mean():.3f}")
 
 
 def main():

@@ -54,6 +54,23 @@ def gs_render_suns_fn(model):
     return render
 
 
+def wrong_maps(model, cams, width: int, height: int, gt_depth: np.ndarray, z_range: tuple[float, float],
+               span: float, geo_cfg: GeoGridConfig) -> list[np.ndarray]:  # fmt: skip
+    """Per camera ``(viewmat, K)`` of ``cams`` the wrong-geometry pixels of the geometric error grid
+    (:func:`splatrl.reward.geo.wrong_pixels`): the model's median depth (the mesh stage's depth
+    renderer, pixels below the opacity threshold left out, depths binned over ``z_range``) against
+    the ground truth's depth ``gt_depth`` [views, H, W] (0 off the target), tolerance
+    ``geo_cfg.depth_tol`` × ``span``."""
+    from splatrl.recon.tsdf import gs_depth_maps
+
+    vms, Ks = np.stack([c[0] for c in cams]), np.stack([c[1] for c in cams])
+    gs_z, gs_a = gs_depth_maps(model, vms, Ks, width, height, "median", geo_cfg.alpha_threshold, z_range,
+                               geo_cfg.median_bins)  # fmt: skip
+    tol = geo_cfg.depth_tol * span
+    return [wrong_pixels(gs_z[i], gs_a[i], gt_depth[i], gt_depth[i] > 0, tol, geo_cfg.alpha_threshold)
+            for i in range(len(cams))]  # fmt: skip
+
+
 def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     """Stage ``psnr_grid``: PSNR and reward of ``inputs["gs"]/model.pt`` per Sun context × view direction.
 
@@ -67,7 +84,6 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     settings ``cfg["geo_grid"]``, :class:`GeoGridConfig`).
     """
     from splatrl.gs.model import MODEL_FILE, GaussianModel
-    from splatrl.recon.tsdf import gs_depth_maps
     from splatrl.target import load_target
 
     t_start = time.perf_counter()
@@ -87,15 +103,9 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
         # W per view: the GS geometry against the ground truth's depth (no Sun), with the mesh
         # stage's depth renderers (median GS depth, pixels below the opacity threshold left out)
         z_mid, r = float(meta["camera_distance"]), float(target.radius)
-        cams = [camera(v) for v in views]
-        vms, Ks = np.stack([c[0] for c in cams]), np.stack([c[1] for c in cams])
-        gs_z, gs_a = gs_depth_maps(model, vms, Ks, width, height, "median", geo_cfg.alpha_threshold,
-                                   (z_mid - r, z_mid + r), geo_cfg.median_bins)  # fmt: skip
-        gt_z = lattice.depth
-        tol = geo_cfg.depth_tol * float(target.span)
-        wrong = [wrong_pixels(gs_z[i], gs_a[i], gt_z[i], gt_z[i] > 0, tol, geo_cfg.alpha_threshold)
-                 for i in range(len(views))]  # fmt: skip
-        n_target = int((gt_z > 0).sum())
+        wrong = wrong_maps(model, [camera(v) for v in views], width, height, lattice.depth,
+                           (z_mid - r, z_mid + r), float(target.span), geo_cfg)  # fmt: skip
+        n_target = int((lattice.depth > 0).sum())
         geo_depth_s = time.perf_counter() - t0
         geo = GeoGrid(wrong, views, geo_cfg.error_low, geo_cfg.error_high)
         table, timing = compute_psnr_grid(
