@@ -61,6 +61,26 @@ def test_a_sweep_is_recorded_seed_by_seed_and_its_summary_recomputed(tmp_path):
     assert main(["record-check", str(dest), "--rewrite"]) == 0 and check(dest) == []
 
 
+@pytest.mark.slow
+def test_a_study_resumed_at_a_later_commit_keeps_its_earlier_seeds(tmp_path, monkeypatch):
+    import splatrl.record as record
+
+    dest = tmp_path / "rec"
+    first = _sweep_jobs(tmp_path / "results_a", [0, 1, 2], finished={0, 1})
+    record_study("sweep", {"seed": 0}, first, tmp_path / "results_a", dest, "test", repo=ROOT)
+    commit_a = read_record(dest)["commit"]
+    # a later commit: other keys, so seeds 0 and 1 are not in its results; seed 2 is
+    monkeypatch.setattr(record, "_git", lambda root, *a: "b" * 40 if a[0] == "rev-parse" else "")
+    later = _sweep_jobs(tmp_path / "results_b", [0, 1, 2], finished={2})
+    doc = record_study("sweep", {"seed": 0}, later, tmp_path / "results_b", dest, "test", repo=ROOT)
+    assert doc["roles"] == ["table1_seed0", "table1_seed1", "table1_seed2"] and doc["missing"] == []
+    assert doc["role_commits"] == {"table1_seed0": commit_a, "table1_seed1": commit_a, "table1_seed2": "b" * 40}
+    assert doc["summary"] and check(dest) == []  # the summary stage's code on the record itself
+    # another experiment (config) may not be mixed into this record
+    with pytest.raises(ValueError, match="another configuration"):
+        record_study("sweep", {"seed": 1}, later, tmp_path / "results_b", dest, "test", repo=ROOT)
+
+
 def test_recording_refuses_a_damaged_folder(tmp_path):
     results = tmp_path / "results"
     jobs = _sweep_jobs(results, [0, 1], finished={0, 1})

@@ -6,13 +6,18 @@ input role (``table1_seed<s>/`` with ``table1.csv``, ``table1.md`` and the captu
 sweep; ``table1_<setting>_seed<s>/`` and ``mechanism_<setting>/`` for a sensitivity study), the
 summary stage's outputs in ``summary/``, the exact merged config (``config.yaml``) and
 ``RECORD.json`` (the commit, whether its tree had uncommitted changes, the command, the date, the
-summary job's config slice, and which roles are still missing). Because the layout is the summary
+summary job's config slice, which roles are still missing, and the commit each recorded role came
+from). Because the layout is the summary
 stage's own input layout, :func:`resummarise` reruns that stage's ``run`` on the record with the
 current code, and :func:`check` compares the result with the recorded summary file by file: a
 record that drifts from the statistics code fails loudly instead of lying quietly.
 
 Recording is incremental: ``splatrl record`` copies whatever input folders are finished (a study
 can be committed seed by seed and resumed where its record stops) and the summary once it exists.
+A study resumed at a later commit (whose source digests give its jobs other keys) keeps the seeds
+recorded before with their own commits (``role_commits``), provided the merged config is the same;
+once every input is recorded, the summary is then computed by the summary stage's code from the
+record itself.
 """
 
 from __future__ import annotations
@@ -70,38 +75,68 @@ def record_study(kind: str, cfg: dict, jobs: dict, results: Path, dest: Path, co
     summary = jobs[name]
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
-    recorded, missing = [], []
+    root = Path(repo) if repo is not None else Path(__file__).resolve().parents[2]
+    commit = _git(root, "rev-parse", "HEAD")
+    before = _earlier_roles(dest, kind, cfg)
+    recorded, missing, role_commits = [], [], {}
     kept = input_files()
     for role, job in sorted(summary.inputs.items()):
         src = job.path(results)
         state = stage_state(src)
         if state == "missing":
-            missing.append(role)
+            if role in before and (dest / role).is_dir():  # recorded earlier (at its own commit)
+                recorded.append(role)
+                role_commits[role] = before[role]
+            else:
+                missing.append(role)
             continue
         if state != "complete":
             raise ValueError(f"record: input {role!r} at {src} is {state}; rerun it before recording")
         _replace(dest / role, [src / f for f in kept if (src / f).is_file()])
         recorded.append(role)
+        role_commits[role] = commit
     src = summary.path(results)
     state = stage_state(src)
     if state not in ("missing", "complete"):
         raise ValueError(f"record: the summary at {src} is {state}; rerun it before recording")
-    has_summary = state == "complete" and not missing
-    if has_summary:
-        _replace(dest / SUMMARY_DIR, [f for f in sorted(src.iterdir()) if f.suffix in SUMMARY_SUFFIXES
-                                      and f.name not in UNMANIFESTED])  # fmt: skip
-    elif (dest / SUMMARY_DIR).exists():
+    if (dest / SUMMARY_DIR).exists():
         shutil.rmtree(dest / SUMMARY_DIR)  # a summary of other inputs would not match the record
-    root = Path(repo) if repo is not None else Path(__file__).resolve().parents[2]
     doc = {
         "kind": kind, "summary_stage": name, "summary_key": summary.key, "summary_cfg": summary.cfg,
-        "commit": _git(root, "rev-parse", "HEAD"), "uncommitted_changes": bool(_git(root, "status", "--porcelain", "src")),
+        "commit": commit, "uncommitted_changes": bool(_git(root, "status", "--porcelain", "src")),
+        "role_commits": role_commits, "commits": sorted(set(role_commits.values())),
         "recorded_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
-        "command": command, "roles": recorded, "missing": missing, "summary": has_summary,
+        "command": command, "roles": recorded, "missing": missing, "summary": False,
     }  # fmt: skip
     (dest / CONFIG_FILE).write_text(yaml.safe_dump(cfg, sort_keys=False))
     (dest / RECORD_FILE).write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
+    if not missing:
+        if state == "complete" and all(c == commit for c in role_commits.values()):
+            _replace(dest / SUMMARY_DIR, [f for f in sorted(src.iterdir()) if f.suffix in SUMMARY_SUFFIXES
+                                          and f.name not in UNMANIFESTED])  # fmt: skip
+        else:  # inputs recorded at other commits: the summary stage's code on the record itself
+            with tempfile.TemporaryDirectory() as tmp:
+                fresh = resummarise(dest, Path(tmp) / SUMMARY_DIR)
+                _replace(dest / SUMMARY_DIR, [f for f in sorted(fresh.iterdir()) if f.suffix in SUMMARY_SUFFIXES
+                                              and f.name not in UNMANIFESTED])  # fmt: skip
+        doc["summary"] = True
+        (dest / RECORD_FILE).write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
     return doc
+
+
+def _earlier_roles(dest: Path, kind: str, cfg: dict) -> dict[str, str]:
+    """Roles that an earlier ``splatrl record`` of the same study put in ``dest``, with the commit
+    each was recorded at ({} for a new record). Resuming a study at a later commit keeps them; a
+    record of another kind or another merged config raises ValueError (its seeds are another
+    experiment's and must not be mixed into this one)."""
+    if not (dest / RECORD_FILE).is_file():
+        return {}
+    doc = read_record(dest)
+    old_cfg = yaml.safe_load((dest / CONFIG_FILE).read_text()) if (dest / CONFIG_FILE).is_file() else None
+    if doc.get("kind") != kind or old_cfg != yaml.safe_load(yaml.safe_dump(cfg, sort_keys=False)):
+        raise ValueError(f"record: {dest} holds a {doc.get('kind')} record of another configuration "
+                         f"(its {CONFIG_FILE}); record this study into a new folder")  # fmt: skip
+    return {role: doc.get("role_commits", {}).get(role, doc["commit"]) for role in doc["roles"]}
 
 
 def _replace(folder: Path, files: list[Path]) -> None:
