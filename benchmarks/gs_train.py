@@ -11,12 +11,20 @@ statistics and hook), each forward and backward timed on its own: the backward i
 part boundaries (the next part's input is a detached leaf whose gradient is fed back by hand), so
 the parts add up to a little more than the training loop (extra autograd-engine calls).
 
+With ``--busy N`` it first starts N busy-loop processes (nice 0, one core each) that run for the
+whole measurement: the C kernels' behaviour on a machine whose other cores are taken. Several
+``--threads`` values are measured one after the other under the same conditions, e.g. 1 against
+2 threads beside one busy core:
+
     .venv/bin/python benchmarks/gs_train.py [--dataset DIR] [--gaussians 5000] [--steps 100]
+    .venv/bin/python benchmarks/gs_train.py --gaussians 5000 --threads 1 2 --busy 1
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -81,6 +89,38 @@ def breakdown(views, cfg: GSConfig, steps: int, seed: int = 0) -> dict:
     return {name: v / n for name, v in total.items()}
 
 
+def gs_config(**changes) -> GSConfig:
+    """The default GS section with ``changes`` (``GSConfig.from_dict`` of the changes alone on
+    commits before typed sections lost their defaults, so this script measures those too)."""
+    return GSConfig.default(**changes) if hasattr(GSConfig, "default") else GSConfig.from_dict(changes)
+
+
+@contextlib.contextmanager
+def busy_loops(n: int):
+    """``n`` processes spinning in a Python loop (nice 0) for the duration of the block."""
+    procs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+    try:
+        time.sleep(0.5 if n else 0.0)  # let them start spinning before anything is timed
+        yield
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait()
+
+
+def per_iteration(views, cfg: GSConfig, steps: int, repeats: int) -> tuple[float, float]:
+    """Best steady-state seconds per iteration of ``repeats`` trainings (the second half of each
+    run's curve excludes start-up: init points, first-touch allocations), and the last run's total."""
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        _, curve = train(views, cfg, seed=0, progress=False)
+        half = curve["elapsed_s"].iloc[-1] - curve["elapsed_s"].iloc[0]
+        best = min(best, half / (steps - steps // 2))
+        total = time.perf_counter() - t0
+    return best, total
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dataset", default=None, help="dataset folder (default: synthetic 128x128 views)")
@@ -89,7 +129,10 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--appearance", default="sun", choices=["sun", "sh"])
     ap.add_argument("--backend", default="auto", choices=list(raster.BACKENDS))
-    ap.add_argument("--threads", type=int, default=0, help="gs.threads: C kernel threads (0: torch's count)")
+    ap.add_argument("--threads", type=int, nargs="+", default=[0],
+                    help="gs.threads: C kernel threads (0: torch's count); several values are measured in turn")
+    ap.add_argument("--busy", type=int, default=0, help="busy-loop processes to run beside the measurement")
+    ap.add_argument("--no-breakdown", action="store_true", help="only the ms per iteration")
     ap.add_argument("--iterations", type=int, default=5000, help="iterations to project the time for")
     args = ap.parse_args()
     if args.dataset:
@@ -103,26 +146,24 @@ def main() -> None:
 
         views = teacher_views(n_views=48, size=128, n_gaussians=2000, seed=0)
         source = "synthetic teacher views"
-    cfg = dict(iterations=args.steps, init_points=args.gaussians, densify_from=0, densify_until=0, appearance=args.appearance,
-               sh_degree_interval=1, log_interval=args.steps // 2, backend=args.backend, threads=args.threads)
-    best = float("inf")
-    for _ in range(args.repeats):
-        t0 = time.perf_counter()
-        _, curve = train(views, cfg, seed=0, progress=False)
-        # the second half of the curve excludes start-up (init points, first-touch allocations)
-        half = curve["elapsed_s"].iloc[-1] - curve["elapsed_s"].iloc[0]
-        best = min(best, half / (args.steps - args.steps // 2))
-        total = time.perf_counter() - t0
     print(f"{source}: {views.width}x{views.height}, {args.gaussians} Gaussians, appearance {args.appearance}, "
-          f"torch ops on 1 thread, C kernels on {args.threads or torch.get_num_threads()}")
-    print(f"  {best * 1e3:.1f} ms per iteration (last run {total:.1f} s for {args.steps} steps incl. set-up)")
-    print(f"  -> {args.iterations} iterations at this size: {best * args.iterations / 60:.1f} min")
-    parts = min((breakdown(views, GSConfig.from_dict(cfg), args.steps) for _ in range(args.repeats)),
-                key=lambda p: sum(p.values()))
-    print(f"  breakdown (ms per iteration, run with the smallest sum of {args.repeats}):")
-    for name, v in parts.items():
-        print(f"    {name:<16} {v * 1e3:6.2f}")
-    print(f"    {'sum':<16} {sum(parts.values()) * 1e3:6.2f}")
+          f"torch ops on 1 thread, {args.busy} busy-loop process(es) beside")
+    with busy_loops(args.busy):
+        for threads in args.threads:
+            cfg = gs_config(iterations=args.steps, init_points=args.gaussians, densify_from=0, densify_until=0,
+                            appearance=args.appearance, sh_degree_interval=1, log_interval=args.steps // 2,
+                            backend=args.backend, threads=threads)
+            best, total = per_iteration(views, cfg, args.steps, args.repeats)
+            print(f"  C kernels on {threads or torch.get_num_threads()} thread(s): {best * 1e3:.1f} ms per iteration "
+                  f"(last run {total:.1f} s for {args.steps} steps incl. set-up)")
+            print(f"  -> {args.iterations} iterations at this size: {best * args.iterations / 60:.1f} min")
+            if args.no_breakdown:
+                continue
+            parts = min((breakdown(views, cfg, args.steps) for _ in range(args.repeats)), key=lambda p: sum(p.values()))
+            print(f"  breakdown (ms per iteration, run with the smallest sum of {args.repeats}):")
+            for name, v in parts.items():
+                print(f"    {name:<16} {v * 1e3:6.2f}")
+            print(f"    {'sum':<16} {sum(parts.values()) * 1e3:6.2f}")
 
 
 if __name__ == "__main__":

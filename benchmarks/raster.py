@@ -50,16 +50,16 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--torch-repeats", type=int, default=2)
-    ap.add_argument("--threads", type=int, default=None, help="torch / OpenMP threads (default: torch's)")
+    ap.add_argument("--threads", type=int, default=None, help="torch threads, which the C kernels follow (default: torch's)")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
-    print(f"threads: torch {torch.get_num_threads()}, OpenMP max {num_threads()}")
+    print(f"threads: torch {torch.get_num_threads()}, C kernels' default {num_threads()}")
     for n, size in ((5000, 128), (30000, 160)):
         cpu = time_backend("cpu", n, size, args.repeats)
         ref = time_backend("torch", n, size, args.torch_repeats)
         print(f"N={n:6d} {size}x{size}: cpu {cpu:8.2f} ms/iter   torch {ref:9.1f} ms/iter   speed-up {ref / cpu:6.1f}x")
-    # OpenMP scaling of the C part alone (projection etc. stay on torch's threads)
+    # thread scaling of the C part alone (projection etc. stay on torch's threads)
     for threads in (1, 2):
         set_num_threads(threads)
         print(f"N=  5000 128x128: cpu with {threads} rasterizer thread(s): {time_backend('cpu', 5000, 128, args.repeats):.2f} ms/iter")

@@ -3,9 +3,11 @@ step) and the threads its calls run on.
 
 :func:`lib` loads the shared library once (a plain C library, no Python C API: built by setup.py
 into this folder, called with ``ctypes``); every kernel call passes :func:`threads` as its thread
-count, which :func:`set_num_threads` and :func:`render_threads` set. :mod:`splatrl.gs.raster`,
-:mod:`splatrl.gs.model` and :mod:`splatrl.gs.train` wrap its entry points in autograd functions.
-"""
+count, which :func:`set_num_threads` and :func:`render_threads` set. The threads are the library's
+own pool (csrc/threads.c): each call's work items are shared dynamically, so a call on 2 threads
+is no slower than on 1 when another process takes a core, and the results are the same bytes on
+any thread count. :mod:`splatrl.gs.raster`, :mod:`splatrl.gs.model` and :mod:`splatrl.gs.train`
+wrap its entry points in autograd functions."""
 
 from __future__ import annotations
 
@@ -103,7 +105,7 @@ def lib() -> ctypes.CDLL:
 
 
 def num_threads() -> int:
-    """OpenMP threads the C library would use by default (its runtime's max threads)."""
+    """Threads the C library uses for a thread count of 0: the CPUs this process may run on."""
     return int(lib().gs_num_threads())
 
 

@@ -4,8 +4,8 @@
 compositing of the depth-sorted ellipses have three interchangeable backends:
 
 - ``"cpu"``: the compiled C library (:mod:`splatrl.gs.native`, csrc/raster.c): EWA projection,
-  16x16 tile binning and compositing, each with a hand-written backward, parallel with OpenMP
-  (threads: :func:`set_num_threads`, by default ``torch.get_num_threads()``).
+  16x16 tile binning and compositing, each with a hand-written backward, parallel on the library's
+  own threads (:func:`set_num_threads`, by default ``torch.get_num_threads()``).
 - ``"torch"``: a pure-PyTorch reference (:func:`project` with autograd, dense compositing per tile),
   which the tests compare ``cpu`` against.
 - ``"gsplat"``: gsplat's CUDA rasterizer (CUDA tensors, gsplat installed).

@@ -75,6 +75,22 @@ static void adam_range(const AdamCoef *k, float *p, const float *g, float *m, fl
     }
 }
 
+/* One step's tensors and coefficients, for its work items (chunks). */
+typedef struct {
+    const AdamCoef *coef;
+    const int64_t *first, *numel, *params, *grads, *exp_avg, *exp_avg_sq;
+} AdamJob;
+
+static void adam_chunk(void *ctx, int64_t c) {
+    const AdamJob *job = (const AdamJob *)ctx;
+    int t = 0;
+    while (job->first[t + 1] <= c) ++t;
+    const int64_t numel = job->numel[t], begin = (c - job->first[t]) * ADAM_CHUNK;
+    const int64_t end = begin + ADAM_CHUNK < numel ? begin + ADAM_CHUNK : numel;
+    adam_range(&job->coef[t], (float *)(intptr_t)job->params[t], (const float *)(intptr_t)job->grads[t],
+               (float *)(intptr_t)job->exp_avg[t], (float *)(intptr_t)job->exp_avg_sq[t], begin, end, numel);
+}
+
 /*
  * n_tensors parameter tensors (float32, contiguous): params[i], grads[i], exp_avg[i], exp_avg_sq[i]
  * of numel[i] elements (pointers as int64), learning rate lr[i] and step count step[i] (already
@@ -101,15 +117,6 @@ void gs_adam_step(int n_tensors, const int64_t *numel, const int64_t *params, co
         coef[t].neg_step_size = (float)(-(lr[t] / bc1));
         first[t + 1] = first[t] + (numel[t] + ADAM_CHUNK - 1) / ADAM_CHUNK;
     }
-    const int64_t n_chunks = first[n_tensors];
-    const int nth = gs_region_threads(nthreads);
-#pragma omp parallel for schedule(static) num_threads(nth)
-    for (int64_t c = 0; c < n_chunks; ++c) {
-        int t = 0;
-        while (first[t + 1] <= c) ++t;
-        const int64_t begin = (c - first[t]) * ADAM_CHUNK;
-        const int64_t end = begin + ADAM_CHUNK < numel[t] ? begin + ADAM_CHUNK : numel[t];
-        adam_range(&coef[t], (float *)(intptr_t)params[t], (const float *)(intptr_t)grads[t],
-                   (float *)(intptr_t)exp_avg[t], (float *)(intptr_t)exp_avg_sq[t], begin, end, numel[t]);
-    }
+    AdamJob job = {coef, first, numel, params, grads, exp_avg, exp_avg_sq};
+    gs_parallel_for(nthreads, first[n_tensors], adam_chunk, &job);
 }

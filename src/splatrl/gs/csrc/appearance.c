@@ -1,6 +1,6 @@
 /*
  * The Sun-conditioned appearance of splatrl/gs/model.py (GaussianModel.colors, "sun" mode),
- * forward and hand-written backward in one pass per Gaussian, parallel with OpenMP. Loaded
+ * forward and hand-written backward in one pass per Gaussian, parallel over chunks of Gaussians (threads.h). Loaded
  * through ctypes with the rasterizer (same library); the PyTorch version in model.py is the
  * reference the tests compare against. Per Gaussian, with s the unit Sun direction:
  *
@@ -17,9 +17,8 @@
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
-#ifdef _OPENMP
-#include <omp.h>
-#endif
+
+#include "threads.h"
 
 #define NORM_EPS 1e-9f
 #define MAX_REST 15 /* SH functions of degrees 1..3 */
@@ -155,6 +154,26 @@ static void sun_state(const SunInputs *in, int64_t g, SunState *st) {
 
 int gs_sun_state_floats(void) { return (int)(sizeof(SunState) / sizeof(float)); }
 
+#define SUN_CHUNK 256 /* Gaussians per work item */
+
+/* One call's arguments (forward or backward), for its work items. */
+typedef struct {
+    SunInputs in;
+    float *colors;
+    SunState *state;
+    const float *g_colors;
+    float *g_means, *g_normals, *g_albedo_logits, *g_spec_logits, *g_sun_vis, *g_sh_rest;
+} SunJob;
+
+static void sun_forward_range(void *ctx, int64_t begin, int64_t end) {
+    const SunJob *job = (const SunJob *)ctx;
+    for (int64_t g = begin; g < end; ++g) {
+        SunState *st = job->state + g;
+        sun_state(&job->in, g, st);
+        for (int c = 0; c < 3; ++c) job->colors[3 * g + c] = st->x[c] < 0.0f ? 0.0f : st->x[c];
+    }
+}
+
 /* colors [n,3]. Inputs: means, normals, albedo_logits [n,3]; spec_logits [n]; sun_vis [n,n_vis];
  * vis_basis [n_vis] (real SH of the Sun direction); sh_rest [n,n_rest_stored,3] of which the first
  * (deg+1)^2-1 rows are used; cam [3] camera centre (m); sun [3] unit Sun direction.
@@ -163,28 +182,22 @@ void gs_sun_colors_forward(int64_t n, const float *means, const float *normals, 
                            const float *spec_logits, const float *sun_vis, int n_vis, const float *vis_basis,
                            const float *sh_rest, int n_rest_stored, int deg, const float *cam, const float *sun,
                            float exponent, float *colors, float *state, int nthreads) {
-    const SunInputs in = {means, normals, albedo_logits, spec_logits, sun_vis, vis_basis, sh_rest, cam, sun,
-                          n_vis, n_rest_stored, deg, exponent};
-    SunState *states = (SunState *)state;
-#pragma omp parallel for schedule(static) num_threads(nthreads > 0 ? nthreads : 1)
-    for (int64_t g = 0; g < n; ++g) {
-        SunState *st = states + g;
-        sun_state(&in, g, st);
-        for (int c = 0; c < 3; ++c) colors[3 * g + c] = st->x[c] < 0.0f ? 0.0f : st->x[c];
-    }
+    SunJob job = {.in = {means, normals, albedo_logits, spec_logits, sun_vis, vis_basis, sh_rest, cam, sun, n_vis,
+                         n_rest_stored, deg, exponent},
+                  .colors = colors, .state = (SunState *)state};
+    gs_parallel_range(nthreads, n, SUN_CHUNK, sun_forward_range, &job);
 }
 
-/* Gradients (overwritten) w.r.t. every input parameter from g_colors [n,3], given the forward's
- * state; g_sh_rest rows beyond the active degree are zero (as autograd gives for an unused slice). */
-void gs_sun_colors_backward(int64_t n, int n_vis, const float *vis_basis,
-                            const float *sh_rest, int n_rest_stored, int deg, const float *sun, float exponent,
-                            const float *state, const float *g_colors, float *g_means, float *g_normals,
-                            float *g_albedo_logits, float *g_spec_logits, float *g_sun_vis, float *g_sh_rest,
-                            int nthreads) {
+static void sun_backward_range(void *ctx, int64_t begin, int64_t end) {
+    const SunJob *job = (const SunJob *)ctx;
+    const int n_vis = job->in.n_vis, n_rest_stored = job->in.n_rest_stored, deg = job->in.deg;
+    const float *vis_basis = job->in.vis_basis, *sh_rest = job->in.sh_rest, *sun = job->in.sun, exponent = job->in.exponent;
+    const float *g_colors = job->g_colors;
+    float *g_means = job->g_means, *g_normals = job->g_normals, *g_albedo_logits = job->g_albedo_logits,
+          *g_spec_logits = job->g_spec_logits, *g_sun_vis = job->g_sun_vis, *g_sh_rest = job->g_sh_rest;
     const int na = (deg + 1) * (deg + 1) - 1;
-    const SunState *states = (const SunState *)state;
-#pragma omp parallel for schedule(static) num_threads(nthreads > 0 ? nthreads : 1)
-    for (int64_t g = 0; g < n; ++g) {
+    const SunState *states = job->state;
+    for (int64_t g = begin; g < end; ++g) {
         const SunState *st = states + g;
         const float *s = sun, *R = sh_rest + (size_t)g * n_rest_stored * 3;
         float gx[3];
@@ -234,4 +247,19 @@ void gs_sun_colors_backward(int64_t n, int n_vis, const float *vis_basis,
         normalise3_backward(st->v, st->view_len, gv, gd);
         for (int i = 0; i < 3; ++i) g_means[3 * g + i] = -gd[i];
     }
+}
+
+/* Gradients (overwritten) w.r.t. every input parameter from g_colors [n,3], given the forward's
+ * state; g_sh_rest rows beyond the active degree are zero (as autograd gives for an unused slice). */
+void gs_sun_colors_backward(int64_t n, int n_vis, const float *vis_basis,
+                            const float *sh_rest, int n_rest_stored, int deg, const float *sun, float exponent,
+                            const float *state, const float *g_colors, float *g_means, float *g_normals,
+                            float *g_albedo_logits, float *g_spec_logits, float *g_sun_vis, float *g_sh_rest,
+                            int nthreads) {
+    SunJob job = {.in = {.vis_basis = vis_basis, .sh_rest = sh_rest, .sun = sun, .n_vis = n_vis,
+                         .n_rest_stored = n_rest_stored, .deg = deg, .exponent = exponent},
+                  .state = (SunState *)state, .g_colors = g_colors, .g_means = g_means, .g_normals = g_normals,
+                  .g_albedo_logits = g_albedo_logits, .g_spec_logits = g_spec_logits, .g_sun_vis = g_sun_vis,
+                  .g_sh_rest = g_sh_rest};
+    gs_parallel_range(nthreads, n, SUN_CHUNK, sun_backward_range, &job);
 }

@@ -1,6 +1,6 @@
 /*
  * Tile-based rasterization of projected 2D Gaussians, forward and hand-written backward,
- * parallel over 16x16 tiles with OpenMP. Loaded through ctypes by splatrl/gs/raster.py; all
+ * parallel over 16x16 tiles (threads.h: the tiles are shared dynamically, the most crowded first). Loaded through ctypes by splatrl/gs/raster.py; all
  * arrays are contiguous float32 / int32 buffers owned by the caller (torch tensors).
  *
  * Conventions (the 3DGS / gsplat ones, see docs/conventions.md):
@@ -19,10 +19,8 @@
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
+#include <stdatomic.h>
 #include <string.h>
-#ifdef _OPENMP
-#include <omp.h>
-#endif
 
 #include "threads.h"
 
@@ -85,27 +83,6 @@ static inline v8f vexp(v8f x) {
     y = y * z + x + 1.0f;
     return (v8f)((v8i)y + (n << 23));
 }
-
-/* Threads for one parallel region. A num_threads clause, not omp_set_num_threads: torch shares
- * this OpenMP runtime (its bundled libgomp.so.1 satisfies our dependency), and setting the calling
- * thread's default would silently change the thread count of every later torch operation. */
-int gs_region_threads(int nthreads) {
-#ifdef _OPENMP
-    return nthreads > 0 ? nthreads : omp_get_max_threads();
-#else
-    (void)nthreads;
-    return 1;
-#endif
-}
-
-int gs_num_threads(void) {
-#ifdef _OPENMP
-    return omp_get_max_threads();
-#else
-    return 1;
-#endif
-}
-
 
 /* Inclusive tile range [t0, t1] covered by a Gaussian; returns 0 when it covers no pixel. */
 static int tile_range(float mx, float my, float rx, float ry, int width, int height, int *tx0,
@@ -247,7 +224,7 @@ typedef struct {
  * expf) from ever rejecting a contribution that the exact test below would accept. */
 #define CUT_MARGIN 1e-3f
 
-/* Per-thread scratch kept across calls (OpenMP keeps its threads, so it is reused): allocating a
+/* Per-thread scratch kept across calls (the pool keeps its threads, so it is reused): allocating a
  * few MB afresh per call costs page faults that, measured, took longer than the arithmetic. */
 enum { SCRATCH_CACHE, SCRATCH_ACC, SCRATCH_BIN, N_SCRATCH };
 static _Thread_local struct {
@@ -432,6 +409,62 @@ static inline __attribute__((always_inline)) void forward_group(const TileCache 
     }
 }
 
+/* The tiles in the order the threads claim them: most (tile, Gaussian) pairs first, so the
+ * small tiles come last and even out the threads' finishing times. Returns NULL when out of memory. */
+static int32_t *tile_schedule(const int32_t *tile_offsets, int n_tiles) {
+    int32_t *order = (int32_t *)malloc(sizeof(int32_t) * (size_t)(n_tiles > 0 ? n_tiles : 1));
+    if (!order) return NULL;
+    for (int t = 0; t < n_tiles; ++t) { /* insertion sort, stable: the tiles are few */
+        const int32_t w = tile_offsets[t + 1] - tile_offsets[t];
+        int i = t;
+        for (; i > 0 && tile_offsets[order[i - 1] + 1] - tile_offsets[order[i - 1]] < w; --i) order[i] = order[i - 1];
+        order[i] = t;
+    }
+    return order;
+}
+
+/* One composite call: its arguments and the tiles in claiming order (items of gs_parallel_for). */
+typedef struct {
+    int C, width, height, tiles_x;
+    const float *means2d, *radii, *conics, *opac, *colors;
+    const int32_t *tile_offsets, *ids, *schedule;
+    float *out_img, *out_T;
+    int32_t *out_last;
+    const float *fwd_T, *grad_img, *grad_alpha; /* backward: the forward's out_T and out_last, */
+    const int32_t *fwd_last;                     /* the incoming gradients, */
+    float *slots;                                /* the per-pair slots [pairs, 6 + C] */
+    atomic_int failed;
+} CompositeJob;
+
+static void forward_tile(void *ctx, int64_t item) {
+    CompositeJob *job = (CompositeJob *)ctx;
+    const int t = job->schedule[item], C = job->C, width = job->width, height = job->height;
+    const int start = job->tile_offsets[t], count = job->tile_offsets[t + 1] - start;
+    const int x0 = (t % job->tiles_x) * TILE, y0 = (t / job->tiles_x) * TILE;
+    TileCache tc;
+    if (!cache_alloc(&tc, count, C)) {
+        atomic_store(&job->failed, 1);
+        return;
+    }
+    cache_fill(&tc, job->ids + start, count, C, job->means2d, job->radii, job->conics, job->opac, job->colors);
+    row_lists(&tc, count, y0);
+    float *out_img = job->out_img, *out_T = job->out_T;
+    int32_t *out_last = job->out_last;
+    for (int y = y0; y < y0 + TILE && y < height; ++y) {
+        const int32_t *row = tc.row_ids + tc.row_start[y - y0], nr = tc.row_start[y - y0 + 1] - tc.row_start[y - y0];
+        for (int xg = x0; xg < x0 + TILE && xg < width; xg += LANES) {
+            /* C = 3 (colour, as in training) and 4 (colour + depth) as constants: accumulators
+             * in registers */
+            if (C == 3)
+                forward_group(&tc, row, nr, count, 3, xg, y, width, out_img, out_T, out_last);
+            else if (C == 4)
+                forward_group(&tc, row, nr, count, 4, xg, y, width, out_img, out_T, out_last);
+            else
+                forward_group(&tc, row, nr, count, C, xg, y, width, out_img, out_T, out_last);
+        }
+    }
+}
+
 /*
  * Forward. radii [n, 2] as given to gs_bin; colors [n, C]; out_img [H, W, C] (no background), out_T [H, W] final transmittance,
  * out_last [H, W] (tile-list position just past the last Gaussian blended, i.e. the one at which
@@ -444,34 +477,13 @@ int gs_forward(int64_t n, int C, const float *means2d, const float *radii, const
     if (C < 1 || C > MAX_CHANNELS) return -1;
     const int tiles_x = (width + TILE - 1) / TILE, tiles_y = (height + TILE - 1) / TILE;
     const int n_tiles = tiles_x * tiles_y;
-    int failed = 0;
-    const int nth = gs_region_threads(nthreads);
-#pragma omp parallel for schedule(dynamic, 1) reduction(| : failed) num_threads(nth)
-    for (int t = 0; t < n_tiles; ++t) {
-        const int start = tile_offsets[t], count = tile_offsets[t + 1] - start;
-        const int x0 = (t % tiles_x) * TILE, y0 = (t / tiles_x) * TILE;
-        TileCache tc;
-        if (!cache_alloc(&tc, count, C)) {
-            failed = 1;
-            continue;
-        }
-        cache_fill(&tc, ids + start, count, C, means2d, radii, conics, opac, colors);
-        row_lists(&tc, count, y0);
-        for (int y = y0; y < y0 + TILE && y < height; ++y) {
-            const int32_t *row = tc.row_ids + tc.row_start[y - y0], nr = tc.row_start[y - y0 + 1] - tc.row_start[y - y0];
-            for (int xg = x0; xg < x0 + TILE && xg < width; xg += LANES) {
-                /* C = 3 (colour, as in training) and 4 (colour + depth) as constants: accumulators
-                 * in registers */
-                if (C == 3)
-                    forward_group(&tc, row, nr, count, 3, xg, y, width, out_img, out_T, out_last);
-                else if (C == 4)
-                    forward_group(&tc, row, nr, count, 4, xg, y, width, out_img, out_T, out_last);
-                else
-                    forward_group(&tc, row, nr, count, C, xg, y, width, out_img, out_T, out_last);
-            }
-        }
-    }
-    return failed ? -1 : 0;
+    int32_t *schedule = tile_schedule(tile_offsets, n_tiles);
+    if (!schedule) return -1;
+    CompositeJob job = {C, width, height, tiles_x, means2d, radii, conics, opac, colors, tile_offsets, ids, schedule,
+                        out_img, out_T, out_last, NULL, NULL, NULL, NULL, NULL, 0};
+    gs_parallel_for(nthreads, n_tiles, forward_tile, &job);
+    free(schedule);
+    return atomic_load(&job.failed) ? -1 : 0;
 }
 
 /* Gradient contributions of the LANES pixels xg.. of row y into the per-entry lane accumulators
@@ -528,6 +540,39 @@ static inline __attribute__((always_inline)) void backward_group(const TileCache
     }
 }
 
+static void backward_tile(void *ctx, int64_t item) {
+    CompositeJob *job = (CompositeJob *)ctx;
+    const int t = job->schedule[item], C = job->C, width = job->width, height = job->height, K = 6 + C;
+    const int start = job->tile_offsets[t], count = job->tile_offsets[t + 1] - start;
+    if (count == 0) return;
+    const int x0 = (t % job->tiles_x) * TILE, y0 = (t / job->tiles_x) * TILE;
+    TileCache tc;
+    /* lane-wise accumulators per entry, reduced across lanes once per tile */
+    v8f *acc = (v8f *)scratch(SCRATCH_ACC, sizeof(v8f) * (size_t)count * K);
+    if (!acc || !cache_alloc(&tc, count, C)) {
+        atomic_store(&job->failed, 1);
+        return;
+    }
+    memset(acc, 0, sizeof(v8f) * (size_t)count * K);
+    cache_fill(&tc, job->ids + start, count, C, job->means2d, job->radii, job->conics, job->opac, job->colors);
+    row_lists(&tc, count, y0);
+    const float *out_T = job->fwd_T, *grad_img = job->grad_img, *grad_alpha = job->grad_alpha;
+    const int32_t *out_last = job->fwd_last;
+    for (int y = y0; y < y0 + TILE && y < height; ++y) {
+        const int32_t *row = tc.row_ids + tc.row_start[y - y0], nr = tc.row_start[y - y0 + 1] - tc.row_start[y - y0];
+        for (int xg = x0; xg < x0 + TILE && xg < width; xg += LANES) {
+            if (C == 3) /* as in forward_tile */
+                backward_group(&tc, row, nr, 3, acc, xg, y, width, out_T, out_last, grad_img, grad_alpha);
+            else if (C == 4)
+                backward_group(&tc, row, nr, 4, acc, xg, y, width, out_T, out_last, grad_img, grad_alpha);
+            else
+                backward_group(&tc, row, nr, C, acc, xg, y, width, out_T, out_last, grad_img, grad_alpha);
+        }
+    }
+    float *tile_slots = job->slots + (size_t)start * K;
+    for (size_t e = 0; e < (size_t)count * K; ++e) tile_slots[e] = vhsum(acc[e]);
+}
+
 /*
  * Backward. grad_img [H, W, C] = dL/d out_img, grad_alpha [H, W] = dL/d (1 - out_T).
  * Outputs (overwritten): g_means2d [n, 2], g_conics [n, 3], g_opac [n], g_colors [n, C].
@@ -545,38 +590,17 @@ int gs_backward(int64_t n, int C, const float *means2d, const float *radii, cons
     const int64_t pairs = tile_offsets[n_tiles];
     const int K = 6 + C; /* per pair: d/d mx, my, conic a, b, c, opacity, then colours */
     float *slots = (float *)malloc(sizeof(float) * (size_t)(pairs > 0 ? pairs : 1) * K); /* all written below */
-    if (!slots) return -1;
-    int failed = 0;
-    const int nth = gs_region_threads(nthreads);
-#pragma omp parallel for schedule(dynamic, 1) reduction(| : failed) num_threads(nth)
-    for (int t = 0; t < n_tiles; ++t) {
-        const int start = tile_offsets[t], count = tile_offsets[t + 1] - start;
-        if (count == 0) continue;
-        const int x0 = (t % tiles_x) * TILE, y0 = (t / tiles_x) * TILE;
-        TileCache tc;
-        /* lane-wise accumulators per entry, reduced across lanes once per tile */
-        v8f *acc = (v8f *)scratch(SCRATCH_ACC, sizeof(v8f) * (size_t)count * K);
-        if (!acc || !cache_alloc(&tc, count, C)) {
-            failed = 1;
-            continue;
-        }
-        memset(acc, 0, sizeof(v8f) * (size_t)count * K);
-        cache_fill(&tc, ids + start, count, C, means2d, radii, conics, opac, colors);
-        row_lists(&tc, count, y0);
-        for (int y = y0; y < y0 + TILE && y < height; ++y) {
-            const int32_t *row = tc.row_ids + tc.row_start[y - y0], nr = tc.row_start[y - y0 + 1] - tc.row_start[y - y0];
-            for (int xg = x0; xg < x0 + TILE && xg < width; xg += LANES) {
-                if (C == 3) /* as in forward_group */
-                    backward_group(&tc, row, nr, 3, acc, xg, y, width, out_T, out_last, grad_img, grad_alpha);
-                else if (C == 4)
-                    backward_group(&tc, row, nr, 4, acc, xg, y, width, out_T, out_last, grad_img, grad_alpha);
-                else
-                    backward_group(&tc, row, nr, C, acc, xg, y, width, out_T, out_last, grad_img, grad_alpha);
-            }
-        }
-        float *tile_slots = slots + (size_t)start * K;
-        for (size_t e = 0; e < (size_t)count * K; ++e) tile_slots[e] = vhsum(acc[e]);
+    int32_t *schedule = tile_schedule(tile_offsets, n_tiles);
+    if (!slots || !schedule) {
+        free(slots);
+        free(schedule);
+        return -1;
     }
+    CompositeJob job = {C, width, height, tiles_x, means2d, radii, conics, opac, colors, tile_offsets, ids, schedule,
+                        NULL, NULL, NULL, out_T, grad_img, grad_alpha, out_last, slots, 0};
+    gs_parallel_for(nthreads, n_tiles, backward_tile, &job);
+    free(schedule);
+    const int failed = atomic_load(&job.failed);
     if (failed) {
         free(slots);
         return -1;
@@ -651,14 +675,23 @@ int gs_project_state_floats(void) { return (int)(sizeof(ProjState) / sizeof(floa
 
 /* state: NULL, or [n, gs_project_state_floats()] floats that receive each Gaussian's ProjState for
  * gs_project_backward (which otherwise recomputes it). */
-void gs_project_forward(int64_t n, const float *cam_params, const float *means, const float *quats,
-                        const float *scales, const float *opac, float *means2d, float *conics,
-                        float *depths, float *radii, float *state, int nthreads) {
+#define PROJECT_CHUNK 256 /* Gaussians per work item */
+
+/* One projection call's arguments (forward and backward), for its work items. */
+typedef struct {
     Camera cam;
-    memcpy(&cam, cam_params, sizeof(Camera));
-    const int nth = gs_region_threads(nthreads);
-#pragma omp parallel for schedule(static) num_threads(nth)
-    for (int64_t g = 0; g < n; ++g) {
+    const float *means, *quats, *scales, *opac;
+    float *means2d, *conics, *depths, *radii, *state;                 /* forward */
+    const float *g_means2d, *g_conics, *g_depths;                     /* backward */
+    float *g_means, *g_quats, *g_scales;
+} ProjectJob;
+
+static void project_forward_range(void *ctx, int64_t begin, int64_t end) {
+    const ProjectJob *job = (const ProjectJob *)ctx;
+    const Camera cam = job->cam;
+    const float *means = job->means, *quats = job->quats, *scales = job->scales, *opac = job->opac;
+    float *means2d = job->means2d, *conics = job->conics, *depths = job->depths, *radii = job->radii, *state = job->state;
+    for (int64_t g = begin; g < end; ++g) {
         ProjState st;
         proj_state(&cam, means + 3 * g, quats + 4 * g, scales + 3 * g, &st);
         if (state) memcpy((ProjState *)state + g, &st, sizeof st);
@@ -685,18 +718,25 @@ void gs_project_forward(int64_t n, const float *cam_params, const float *means, 
     }
 }
 
+void gs_project_forward(int64_t n, const float *cam_params, const float *means, const float *quats,
+                        const float *scales, const float *opac, float *means2d, float *conics,
+                        float *depths, float *radii, float *state, int nthreads) {
+    ProjectJob job = {.means = means, .quats = quats, .scales = scales, .opac = opac, .means2d = means2d,
+                      .conics = conics, .depths = depths, .radii = radii, .state = state};
+    memcpy(&job.cam, cam_params, sizeof(Camera));
+    gs_parallel_range(nthreads, n, PROJECT_CHUNK, project_forward_range, &job);
+}
+
 /* Gradients w.r.t. means [n,3], quats [n,4], scales [n,3] from those w.r.t. the outputs. state: the
  * forward's (gs_project_forward with the same inputs), or NULL to recompute it here. */
-void gs_project_backward(int64_t n, const float *cam_params, const float *means, const float *quats,
-                         const float *scales, const float *state, const float *g_means2d, const float *g_conics,
-                         const float *g_depths, float *g_means, float *g_quats, float *g_scales,
-                         int nthreads) {
-    Camera cam;
-    memcpy(&cam, cam_params, sizeof(Camera));
+static void project_backward_range(void *ctx, int64_t begin, int64_t end) {
+    const ProjectJob *job = (const ProjectJob *)ctx;
+    const Camera cam = job->cam;
     const float *R = cam.R;
-    const int nth = gs_region_threads(nthreads);
-#pragma omp parallel for schedule(static) num_threads(nth)
-    for (int64_t g = 0; g < n; ++g) {
+    const float *means = job->means, *quats = job->quats, *scales = job->scales, *state = job->state;
+    const float *g_means2d = job->g_means2d, *g_conics = job->g_conics, *g_depths = job->g_depths;
+    float *g_means = job->g_means, *g_quats = job->g_quats, *g_scales = job->g_scales;
+    for (int64_t g = begin; g < end; ++g) {
         ProjState st;
         const float *s = scales + 3 * g, *q = quats + 4 * g;
         if (state)
@@ -772,4 +812,15 @@ void gs_project_backward(int64_t n, const float *cam_params, const float *means,
         dp[2] += g_depths[g];
         for (int i = 0; i < 3; ++i) g_means[3 * g + i] = R[i] * dp[0] + R[3 + i] * dp[1] + R[6 + i] * dp[2];
     }
+}
+
+void gs_project_backward(int64_t n, const float *cam_params, const float *means, const float *quats,
+                         const float *scales, const float *state, const float *g_means2d, const float *g_conics,
+                         const float *g_depths, float *g_means, float *g_quats, float *g_scales,
+                         int nthreads) {
+    ProjectJob job = {.means = means, .quats = quats, .scales = scales, .state = (float *)state,
+                      .g_means2d = g_means2d, .g_conics = g_conics, .g_depths = g_depths, .g_means = g_means,
+                      .g_quats = g_quats, .g_scales = g_scales};
+    memcpy(&job.cam, cam_params, sizeof(Camera));
+    gs_parallel_range(nthreads, n, PROJECT_CHUNK, project_backward_range, &job);
 }
