@@ -226,7 +226,7 @@ typedef struct {
 
 /* Per-thread scratch kept across calls (the pool keeps its threads, so it is reused): allocating a
  * few MB afresh per call costs page faults that, measured, took longer than the arithmetic. */
-enum { SCRATCH_CACHE, SCRATCH_ACC, SCRATCH_BIN, N_SCRATCH };
+enum { SCRATCH_CACHE, SCRATCH_BIN, N_SCRATCH };
 static _Thread_local struct {
     void *p;
     size_t size;
@@ -350,6 +350,21 @@ static inline int misses_lanes(const TileCache *tc, int k, int x0) {
     return tc->x1[k] < x0 || tc->x0[k] > x0 + LANES - 1;
 }
 
+/* power = 0.5 (a dx^2 + c dy^2) + b dx dy of tile-list entry k at LANES pixels (px, py), with dx, dy. */
+static inline v8f gauss_power(const TileCache *tc, int k, v8f px, float py, v8f *dx, float *dy) {
+    *dx = tc->mx[k] - px;
+    *dy = tc->my[k] - py;
+    return 0.5f * (tc->a[k] * *dx * *dx + tc->c[k] * *dy * *dy) + tc->b[k] * *dx * *dy;
+}
+
+/* Alpha min(ALPHA_MAX, o exp(-power)) of entry k; *G gets exp(-power), *clamped the lanes at ALPHA_MAX. */
+static inline v8f gauss_alpha_of(const TileCache *tc, int k, v8f power, v8f *G, v8i *clamped) {
+    *G = vexp(-power);
+    const v8f raw = tc->op[k] * *G;
+    *clamped = raw > ALPHA_MAX;
+    return vsel(*clamped, vsplat(ALPHA_MAX), raw);
+}
+
 /*
  * Alpha of tile-list entry k at LANES pixels (px, py). *keep gets the lanes where the contribution
  * exists (alpha >= 1/255), *G the Gaussian falloff exp(-power), *clamped the lanes at ALPHA_MAX.
@@ -357,15 +372,10 @@ static inline int misses_lanes(const TileCache *tc, int k, int x0) {
  */
 static inline int gauss_alpha(const TileCache *tc, int k, v8f px, float py, v8i lanes, v8f *alpha,
                               v8f *G, v8i *keep, v8i *clamped, v8f *dx, float *dy) {
-    *dx = tc->mx[k] - px;
-    *dy = tc->my[k] - py;
-    const v8f power = 0.5f * (tc->a[k] * *dx * *dx + tc->c[k] * *dy * *dy) + tc->b[k] * *dx * *dy;
+    const v8f power = gauss_power(tc, k, px, py, dx, dy);
     v8i m = lanes & (power <= tc->cut[k]);
     if (!vany(m)) return 0;
-    *G = vexp(-power);
-    const v8f raw = tc->op[k] * *G;
-    *clamped = raw > ALPHA_MAX;
-    *alpha = vsel(*clamped, vsplat(ALPHA_MAX), raw);
+    *alpha = gauss_alpha_of(tc, k, power, G, clamped);
     m &= *alpha >= ALPHA_MIN;
     *keep = m;
     return vany(m);
@@ -486,91 +496,182 @@ int gs_forward(int64_t n, int C, const float *means2d, const float *radii, const
     return atomic_load(&job.failed) ? -1 : 0;
 }
 
-/* Gradient contributions of the LANES pixels xg.. of row y into the per-entry lane accumulators
- * acc [count, 6 + C] (see gs_backward), walking the entries `row` [nr] back to front. */
-static inline __attribute__((always_inline)) void backward_group(const TileCache *tc, const int32_t *row, int nr,
-                                                                int C, v8f *acc, int xg, int y, int width,
-                                                                const float *out_T, const int32_t *out_last,
-                                                                const float *grad_img, const float *grad_alpha) {
-    const int K = 6 + C;
-    const float py = (float)y + 0.5f;
-    const v8f px = (float)xg + lane_offsets();
-    v8f T_final = vsplat(1.0f), ga = vsplat(0.0f), gi[MAX_CHANNELS], behind[MAX_CHANNELS];
-    v8i last = vsplati(0);
-    int kmax = 0;
-    for (int ch = 0; ch < C; ++ch) gi[ch] = behind[ch] = vsplat(0.0f);
-    for (int l = 0; l < LANES && xg + l < width; ++l) {
-        const size_t p = (size_t)y * width + xg + l;
-        T_final[l] = out_T[p];
-        ga[l] = grad_alpha[p];
-        last[l] = out_last[p];
-        if (last[l] > kmax) kmax = last[l];
-        for (int ch = 0; ch < C; ++ch) gi[ch][l] = grad_img[p * C + ch];
+#define GROUPS_X (TILE / LANES)  /* lane groups per tile row */
+#define GROUPS (TILE * GROUPS_X) /* lane groups per tile */
+
+/* The backward's walk state of a tile's lane groups (LANES pixels of one row each): the
+ * transmittance T in front of the current entry (recovered by dividing each alpha out of T) and
+ * the colour behind it, with the forward's results and the incoming gradients. */
+typedef struct {
+    v8f T[GROUPS], T_final[GROUPS], ga[GROUPS], gi[GROUPS * MAX_CHANNELS], behind[GROUPS * MAX_CHANNELS];
+    v8i last[GROUPS];
+    int kmax[GROUPS]; /* no lane of the group blended entries >= kmax */
+} BackwardState;
+
+/* One entry's visits of the lane groups its box covers that pass the power cut, in (row, x)
+ * order: group, column slot (of the entry's dx terms), dy, power and the passing lanes. */
+typedef struct {
+    int n, G[GROUPS], col[GROUPS];
+    float dy[GROUPS];
+    v8f power[GROUPS];
+    v8i m[GROUPS];
+    /* per column slot: dx and its products with the conic */
+    v8f dx[GROUPS_X], adx[GROUPS_X], bdx[GROUPS_X];
+} EntryVisits;
+
+/* The contribution of visit v of entry k (branch-free, so that two visits run side by side): the
+ * lanes with a contribution, the group's walk state after the entry, and the gradient
+ * contributions c (d/d mx, my, conic a, b, c, opacity, colours). Every value is the operation of
+ * the per-pixel form on the same operands (the dx and dy factors computed once per entry). */
+typedef struct {
+    v8i m;
+    v8f T, behind[MAX_CHANNELS], c[6 + MAX_CHANNELS];
+} Visit;
+
+static inline __attribute__((always_inline)) void visit_entry(const TileCache *tc, int k, int C, const BackwardState *bs,
+                                                             const EntryVisits *ev, int v, Visit *out) {
+    const int G = ev->G[v], i = ev->col[v];
+    const float dy = ev->dy[v], b = tc->b[k], c = tc->c[k];
+    v8f Gf;
+    v8i clamped;
+    const v8f alpha = gauss_alpha_of(tc, k, ev->power[v], &Gf, &clamped);
+    const v8i m = ev->m[v] & (alpha >= ALPHA_MIN);
+    out->m = m;
+    const v8f inv_one_minus = 1.0f / (1.0f - alpha); /* one division for the C + 2 below */
+    const v8f T = vsel(m, bs->T[G] * inv_one_minus, bs->T[G]);
+    out->T = T;
+    const v8f w = vsel(m, alpha * T, vsplat(0.0f));
+    v8f dalpha = bs->ga[G] * bs->T_final[G] * inv_one_minus;
+    for (int ch = 0; ch < C; ++ch) {
+        const float col = tc->col[k * C + ch];
+        const v8f g = bs->gi[G * C + ch], bh = bs->behind[G * C + ch];
+        out->c[6 + ch] = w * g;
+        dalpha += g * (col * T - bh * inv_one_minus);
+        out->behind[ch] = bh + w * col;
     }
-    /* Walk back to front, recovering the transmittance in front of each entry by dividing its
-     * alpha out of T. */
-    v8f T = T_final;
-    for (int j = nr - 1; j >= 0; --j) {
-        const int k = row[j];
-        if (k >= kmax || misses_lanes(tc, k, xg)) continue;
-        v8f alpha, G, dx;
-        v8i m, clamped;
-        float dy;
-        if (!gauss_alpha(tc, k, px, py, vsplati(k) < last, &alpha, &G, &m, &clamped, &dx, &dy)) continue;
-        const v8f inv_one_minus = 1.0f / (1.0f - alpha); /* one division for the C + 2 below */
-        T = vsel(m, T * inv_one_minus, T);
-        const v8f w = vsel(m, alpha * T, vsplat(0.0f));
-        v8f *s = acc + (size_t)k * K;
-        v8f dalpha = ga * T_final * inv_one_minus;
-        for (int ch = 0; ch < C; ++ch) {
-            const float col = tc->col[k * C + ch];
-            s[6 + ch] += w * gi[ch];
-            dalpha += gi[ch] * (col * T - behind[ch] * inv_one_minus);
-            behind[ch] += w * col;
+    /* saturated alpha passes no gradient to opacity or shape */
+    dalpha = vsel(m & ~clamped, dalpha, vsplat(0.0f));
+    out->c[5] = dalpha * Gf;
+    const v8f dpower = -dalpha * alpha, dx = ev->dx[i];
+    out->c[0] = dpower * (ev->adx[i] + b * dy);
+    out->c[1] = dpower * (ev->bdx[i] + c * dy);
+    out->c[2] = dpower * 0.5f * dx * dx;
+    out->c[3] = dpower * dx * dy;
+    out->c[4] = dpower * 0.5f * dy * dy;
+}
+
+/* A visit with a contribution (alpha >= 1/255 on some lane) takes group G past entry k and adds
+ * to the entry's lane-wise sums s; one without changes nothing, as if never made. Returns whether
+ * it contributed. */
+static inline __attribute__((always_inline)) int commit_visit(int C, BackwardState *bs, int G, const Visit *v, v8f *s) {
+    if (!vany(v->m)) return 0;
+    bs->T[G] = v->T;
+    for (int ch = 0; ch < C; ++ch) bs->behind[G * C + ch] = v->behind[ch];
+    for (int e = 0; e < 6 + C; ++e) s[e] += v->c[e];
+    return 1;
+}
+
+/*
+ * The gradient slots tile_slots [count, 6 + C] of a tile's entries, entry by entry back to front.
+ * Each entry visits the lane groups its box covers, in (row, x) order, and sums its contributions
+ * lane-wise in registers, then across lanes; a group meets its entries back to front, as in a
+ * per-pixel walk. The visits that pass the power cut are listed first and then made two at a time
+ * (independent groups: twice the work in flight), each summed in its turn, so the sums are those
+ * of one visit at a time.
+ */
+static inline __attribute__((always_inline)) void backward_entries(const TileCache *tc, int count, int C, int x0,
+                                                                  int y0, int width, int height, const float *out_T,
+                                                                  const int32_t *out_last, const float *grad_img,
+                                                                  const float *grad_alpha, float *tile_slots) {
+    const int K = 6 + C;
+    const int rows = height - y0 < TILE ? height - y0 : TILE;
+    const int groups_x = ((width - x0 < TILE ? width - x0 : TILE) + LANES - 1) / LANES;
+    BackwardState bs;
+    EntryVisits ev;
+    for (int r = 0; r < rows; ++r)
+        for (int gx = 0; gx < groups_x; ++gx) {
+            const int G = r * GROUPS_X + gx, xg = x0 + gx * LANES, y = y0 + r;
+            bs.T_final[G] = vsplat(1.0f), bs.ga[G] = vsplat(0.0f), bs.last[G] = vsplati(0), bs.kmax[G] = 0;
+            for (int ch = 0; ch < C; ++ch) bs.gi[G * C + ch] = bs.behind[G * C + ch] = vsplat(0.0f);
+            for (int l = 0; l < LANES && xg + l < width; ++l) {
+                const size_t p = (size_t)y * width + xg + l;
+                bs.T_final[G][l] = out_T[p];
+                bs.ga[G][l] = grad_alpha[p];
+                bs.last[G][l] = out_last[p];
+                if (bs.last[G][l] > bs.kmax[G]) bs.kmax[G] = bs.last[G][l];
+                for (int ch = 0; ch < C; ++ch) bs.gi[G * C + ch][l] = grad_img[p * C + ch];
+            }
+            bs.T[G] = bs.T_final[G];
         }
-        /* saturated alpha passes no gradient to opacity or shape */
-        dalpha = vsel(m & ~clamped, dalpha, vsplat(0.0f));
-        s[5] += dalpha * G;
-        const v8f dpower = -dalpha * alpha;
-        s[0] += dpower * (tc->a[k] * dx + tc->b[k] * dy);
-        s[1] += dpower * (tc->b[k] * dx + tc->c[k] * dy);
-        s[2] += dpower * 0.5f * dx * dx;
-        s[3] += dpower * dx * dy;
-        s[4] += dpower * 0.5f * dy * dy;
+    for (int k = count - 1; k >= 0; --k) {
+        float *slot = tile_slots + (size_t)k * K;
+        const float my = tc->my[k], a = tc->a[k], b = tc->b[k], c = tc->c[k], cut = tc->cut[k];
+        /* the columns of lane groups the entry's box covers, with their dx terms */
+        int gxs[GROUPS_X], nc = 0;
+        for (int gx = 0; gx < groups_x; ++gx) {
+            const int xg = x0 + gx * LANES;
+            if (misses_lanes(tc, k, xg)) continue;
+            const v8f dx = tc->mx[k] - ((float)xg + lane_offsets());
+            gxs[nc] = gx, ev.dx[nc] = dx, ev.adx[nc] = a * dx, ev.bdx[nc] = b * dx;
+            ++nc;
+        }
+        /* the visits passing the power cut (as gauss_power: 0.5 (a dx dx + c dy dy) + b dx dy) */
+        const int r0 = tc->y0[k] > y0 ? tc->y0[k] - y0 : 0, r1 = tc->y1[k] - y0 < rows - 1 ? tc->y1[k] - y0 : rows - 1;
+        ev.n = 0;
+        for (int r = r0; r <= r1 && nc > 0; ++r) {
+            const float dy = my - ((float)(y0 + r) + 0.5f), cdy2 = c * dy * dy;
+            for (int i = 0; i < nc; ++i) {
+                const int G = r * GROUPS_X + gxs[i];
+                if (k >= bs.kmax[G]) continue;
+                const v8f power = 0.5f * (ev.adx[i] * ev.dx[i] + cdy2) + ev.bdx[i] * dy;
+                const v8i m = (vsplati(k) < bs.last[G]) & (power <= cut);
+                if (!vany(m)) continue;
+                ev.G[ev.n] = G, ev.col[ev.n] = i, ev.dy[ev.n] = dy, ev.power[ev.n] = power, ev.m[ev.n] = m;
+                ev.n++;
+            }
+        }
+        v8f s[6 + MAX_CHANNELS]; /* lane-wise sums */
+        for (int e = 0; e < K; ++e) s[e] = vsplat(0.0f);
+        int any = 0, v = 0;
+        for (; v + 1 < ev.n; v += 2) {
+            Visit va, vb;
+            visit_entry(tc, k, C, &bs, &ev, v, &va);
+            visit_entry(tc, k, C, &bs, &ev, v + 1, &vb);
+            any |= commit_visit(C, &bs, ev.G[v], &va, s);
+            any |= commit_visit(C, &bs, ev.G[v + 1], &vb, s);
+        }
+        if (v < ev.n) {
+            Visit va;
+            visit_entry(tc, k, C, &bs, &ev, v, &va);
+            any |= commit_visit(C, &bs, ev.G[v], &va, s);
+        }
+        /* the lane sum of sums that stayed +0 is +0 */
+        for (int e = 0; e < K; ++e) slot[e] = any ? vhsum(s[e]) : 0.0f;
     }
 }
 
 static void backward_tile(void *ctx, int64_t item) {
     CompositeJob *job = (CompositeJob *)ctx;
-    const int t = job->schedule[item], C = job->C, width = job->width, height = job->height, K = 6 + C;
+    const int t = job->schedule[item], C = job->C, K = 6 + C;
     const int start = job->tile_offsets[t], count = job->tile_offsets[t + 1] - start;
     if (count == 0) return;
     const int x0 = (t % job->tiles_x) * TILE, y0 = (t / job->tiles_x) * TILE;
     TileCache tc;
-    /* lane-wise accumulators per entry, reduced across lanes once per tile */
-    v8f *acc = (v8f *)scratch(SCRATCH_ACC, sizeof(v8f) * (size_t)count * K);
-    if (!acc || !cache_alloc(&tc, count, C)) {
+    if (!cache_alloc(&tc, count, C)) {
         atomic_store(&job->failed, 1);
         return;
     }
-    memset(acc, 0, sizeof(v8f) * (size_t)count * K);
     cache_fill(&tc, job->ids + start, count, C, job->means2d, job->radii, job->conics, job->opac, job->colors);
-    row_lists(&tc, count, y0);
-    const float *out_T = job->fwd_T, *grad_img = job->grad_img, *grad_alpha = job->grad_alpha;
-    const int32_t *out_last = job->fwd_last;
-    for (int y = y0; y < y0 + TILE && y < height; ++y) {
-        const int32_t *row = tc.row_ids + tc.row_start[y - y0], nr = tc.row_start[y - y0 + 1] - tc.row_start[y - y0];
-        for (int xg = x0; xg < x0 + TILE && xg < width; xg += LANES) {
-            if (C == 3) /* as in forward_tile */
-                backward_group(&tc, row, nr, 3, acc, xg, y, width, out_T, out_last, grad_img, grad_alpha);
-            else if (C == 4)
-                backward_group(&tc, row, nr, 4, acc, xg, y, width, out_T, out_last, grad_img, grad_alpha);
-            else
-                backward_group(&tc, row, nr, C, acc, xg, y, width, out_T, out_last, grad_img, grad_alpha);
-        }
-    }
     float *tile_slots = job->slots + (size_t)start * K;
-    for (size_t e = 0; e < (size_t)count * K; ++e) tile_slots[e] = vhsum(acc[e]);
+    if (C == 3) /* as in forward_tile */
+        backward_entries(&tc, count, 3, x0, y0, job->width, job->height, job->fwd_T, job->fwd_last, job->grad_img,
+                         job->grad_alpha, tile_slots);
+    else if (C == 4)
+        backward_entries(&tc, count, 4, x0, y0, job->width, job->height, job->fwd_T, job->fwd_last, job->grad_img,
+                         job->grad_alpha, tile_slots);
+    else
+        backward_entries(&tc, count, C, x0, y0, job->width, job->height, job->fwd_T, job->fwd_last, job->grad_img,
+                         job->grad_alpha, tile_slots);
 }
 
 /*
