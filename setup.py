@@ -32,7 +32,7 @@ setup(
             "splatrl.gs._raster_c",
             sources=["src/splatrl/gs/csrc/raster.c", "src/splatrl/gs/csrc/appearance.c", "src/splatrl/gs/csrc/loss.c",
                      "src/splatrl/gs/csrc/adam.c", "src/splatrl/gs/csrc/threads.c"],
-            depends=["src/splatrl/gs/csrc/threads.h"],
+            depends=["src/splatrl/gs/csrc/threads.h", "src/splatrl/gs/csrc/simd.h"],
             extra_compile_args=_CFLAGS,
             extra_link_args=["-pthread"],
         )

@@ -50,6 +50,31 @@ def test_fused_sun_colors_match_the_torch_reference(deg, sun_vis_degree):
         torch.testing.assert_close(ga[k], gb[k], rtol=1e-4, atol=1e-6, msg=k)
 
 
+@pytest.mark.parametrize("deg", [1, 3])
+def test_fused_sun_colors_of_each_gaussian_do_not_depend_on_its_neighbours(deg):
+    """The kernel runs 8 Gaussians at a time (one per vector lane; a partial block at the end):
+    each Gaussian's colour and gradients are the same bits alone, at any lane and in any block."""
+    m = _model(n=37, sun_vis_degree=4)  # 4 blocks and a partial one; 25 visibility coefficients
+    m.active_sh_degree = deg
+    cam, sun = torch.tensor([0.5, -3.0, 2.0]), torch.tensor([0.6, 0.0, 0.8])
+    upstream = torch.randn(m.num_gaussians, 3, generator=torch.Generator().manual_seed(2))
+
+    def run(idx):
+        sub = GaussianModel({k: p.detach()[idx].clone() for k, p in m.named_parameters()}, sh_degree=3,
+                            sun_vis_degree=4, backend="cpu")
+        sub.active_sh_degree = deg
+        c = sub.colors(cam, sun)
+        (c * upstream[idx]).sum().backward()
+        return c.detach(), {k: p.grad for k, p in sub.named_parameters() if p.grad is not None}
+
+    c_all, g_all = run(torch.arange(37))
+    for idx in (torch.tensor([5]), torch.arange(3, 14), torch.arange(36, -1, -1)):  # alone, shifted, reversed
+        c, g = run(idx)
+        assert torch.equal(c, c_all[idx])
+        for k in g_all:
+            assert torch.equal(g[k], g_all[k][idx]), k
+
+
 def test_fused_colors_are_black_in_eclipse():
     m = _model()
     c = m.colors(torch.tensor([0.0, 0.0, 5.0]), torch.zeros(3))

@@ -22,6 +22,7 @@
 #include <stdatomic.h>
 #include <string.h>
 
+#include "simd.h"
 #include "threads.h"
 
 #define TILE 16
@@ -29,40 +30,7 @@
 #define ALPHA_MAX 0.999f
 #define T_MIN 1e-4f
 #define MAX_CHANNELS 16
-#define LANES 8 /* pixels of one tile row processed together (AVX2: one 256-bit register) */
-
-/* GCC/Clang vector extensions: compiled to AVX2 with -mavx2, to NEON or scalar code elsewhere. */
-typedef float v8f __attribute__((vector_size(32)));
-typedef int32_t v8i __attribute__((vector_size(32)));
-
-static inline v8f vsplat(float f) { return (v8f){f, f, f, f, f, f, f, f}; }
-static inline v8i vsplati(int32_t i) { return (v8i){i, i, i, i, i, i, i, i}; }
-/* lane-wise m ? a : b for a mask m of all-ones / all-zeros lanes (comparison results) */
-static inline v8f vsel(v8i m, v8f a, v8f b) { return (v8f)(((v8i)a & m) | ((v8i)b & ~m)); }
-static inline v8i vseli(v8i m, v8i a, v8i b) { return (a & m) | (b & ~m); }
-#ifdef __AVX__
-/* one movemask instead of a chain of lane extracts (the masks are hit once per entry and pixel group) */
-static inline int vany(v8i m) { return __builtin_ia32_movmskps256((v8f)m) != 0; }
-static inline int vall(v8i m) { return __builtin_ia32_movmskps256((v8f)m) == 0xFF; }
-#else
-static inline int vany(v8i m) {
-    int r = 0;
-    for (int l = 0; l < LANES; ++l) r |= m[l];
-    return r != 0;
-}
-static inline int vall(v8i m) {
-    int r = -1;
-    for (int l = 0; l < LANES; ++l) r &= m[l];
-    return r != 0;
-}
-#endif
-/* lane sum as a pairwise tree of shuffles (a fixed order: results do not depend on threads) */
-static inline float vhsum(v8f v) {
-    typedef float v4f __attribute__((vector_size(16)));
-    v4f q = __builtin_shufflevector(v, v, 0, 1, 2, 3) + __builtin_shufflevector(v, v, 4, 5, 6, 7);
-    q = q + __builtin_shufflevector(q, q, 2, 3, 0, 1);
-    return q[0] + q[1];
-}
+#define LANES V8 /* pixels of one tile row processed together (AVX2: one 256-bit register) */
 
 /* exp(x) for x <= 0 (Cephes expf: range reduction by ln 2, degree-6 polynomial, ~1 ulp). */
 static inline v8f vexp(v8f x) {
