@@ -1,16 +1,19 @@
 /*
  * Tile-based rasterization of projected 2D Gaussians, forward and hand-written backward,
- * parallel over 16x16 tiles (threads.h: the tiles are shared dynamically, the most crowded first). Loaded through ctypes by splatrl/gs/raster.py; all
- * arrays are contiguous float32 / int32 buffers owned by the caller (torch tensors).
+ * parallel over 16x16 tiles (threads.h: the tiles are shared dynamically, the most crowded first).
+ * Loaded through ctypes by splatrl/gs/raster.py; all arrays are contiguous float32 / int32 buffers
+ * owned by the caller (torch tensors).
  *
  * Conventions (the 3DGS / gsplat ones, see docs/conventions.md):
  *   pixel (x, y) has its centre at (x + 0.5, y + 0.5);
  *   d = mean2d - pixel, power = 0.5 * (a dx^2 + c dy^2) + b dx dy with conic (a, b, c) = Sigma2d^-1;
  *   alpha = min(0.999, opacity * exp(-power)); contributions with alpha < 1/255 are skipped;
  *   a pixel stops at the first Gaussian whose inclusion would take its transmittance below 1e-4.
- * Each tile row is processed LANES pixels at a time, over the tile-list entries whose pixel box
- * (from the radii) covers that row and lane group; forward and backward build the same lists and
- * share gauss_alpha, so both make bit-identical decisions about which contributions exist.
+ * Pixels are processed LANES at a time over the tile-list entries whose pixel box (from the radii)
+ * covers them: the forward in 4 x 2 blocks, the backward in rows of 8 (lane groups: the order in
+ * which it sums each Gaussian's gradient over pixels). Both compute power, alpha and the
+ * transmittance of each pixel with the same operations (gauss_alpha_of), so they make
+ * bit-identical decisions about which contributions exist.
  * Gaussians arrive already sorted front to back (`order`), so every tile list is depth sorted.
  * The per-Gaussian half-extents `radii` [n, 2] (x, y) [px] must bound the region where
  * alpha >= 1/255; then the
@@ -183,8 +186,8 @@ int64_t gs_bin(int64_t n, const float *means2d, const float *radii, const int64_
 typedef struct {
     float *mx, *my, *a, *b, *c, *op, *cut, *col; /* col: [count, C] */
     int32_t *x0, *x1, *y0, *y1;
-    /* the entries (ascending: front to back) whose box covers pixel row y0 + r of the tile are
-     * row_ids[row_start[r] .. row_start[r + 1]) */
+    /* the entries (ascending: front to back) whose box covers a pixel row of the tile's band r of
+     * forward blocks are row_ids[row_start[r] .. row_start[r + 1]) */
     int32_t row_start[TILE + 1], *row_ids;
 } TileCache;
 
@@ -295,34 +298,35 @@ static void cache_fill(TileCache *tc, const int32_t *ids, int count, int C, cons
     }
 }
 
-/* Fill the per-row entry lists of a tile whose first pixel row is ty (a counting sort by row:
- * cheaper than scanning the whole tile list once per row). */
-static void row_lists(TileCache *tc, int count, int ty) {
+/* The forward's lane blocks: BLOCK_W x BLOCK_H pixels (a square-ish block fits the small Gaussians
+ * better than a row of LANES: fewer blocks meet each Gaussian). Every pixel's arithmetic is the
+ * same in any block shape, so the image does not depend on it. */
+#define BLOCK_W 4
+#define BLOCK_H (LANES / BLOCK_W)
+#define BANDS (TILE / BLOCK_H) /* rows of blocks per tile */
+
+/* Fill the per-band entry lists of a tile whose first pixel row is ty: the entries whose box
+ * covers a row of band r (rows ty + BLOCK_H r ..), front to back (a counting sort by band:
+ * cheaper than scanning the whole tile list once per band). */
+static void band_lists(TileCache *tc, int count, int ty) {
     int32_t *start = tc->row_start;
     memset(start, 0, sizeof(tc->row_start));
     for (int k = 0; k < count; ++k) {
         const int r0 = tc->y0[k] > ty ? tc->y0[k] - ty : 0, r1 = tc->y1[k] < ty + TILE - 1 ? tc->y1[k] - ty : TILE - 1;
-        for (int r = r0; r <= r1; ++r) start[r + 1] += 1;
+        for (int b = r0 / BLOCK_H; b <= r1 / BLOCK_H; ++b) start[b + 1] += 1;
     }
-    for (int r = 0; r < TILE; ++r) start[r + 1] += start[r];
-    int32_t cursor[TILE];
+    for (int b = 0; b < BANDS; ++b) start[b + 1] += start[b];
+    int32_t cursor[BANDS];
     memcpy(cursor, start, sizeof(cursor));
     for (int k = 0; k < count; ++k) {
         const int r0 = tc->y0[k] > ty ? tc->y0[k] - ty : 0, r1 = tc->y1[k] < ty + TILE - 1 ? tc->y1[k] - ty : TILE - 1;
-        for (int r = r0; r <= r1; ++r) tc->row_ids[cursor[r]++] = k;
+        for (int b = r0 / BLOCK_H; b <= r1 / BLOCK_H; ++b) tc->row_ids[cursor[b]++] = k;
     }
 }
 
 /* Whether entry k's box misses the lane group of pixels x0 .. x0 + LANES - 1. */
 static inline int misses_lanes(const TileCache *tc, int k, int x0) {
     return tc->x1[k] < x0 || tc->x0[k] > x0 + LANES - 1;
-}
-
-/* power = 0.5 (a dx^2 + c dy^2) + b dx dy of tile-list entry k at LANES pixels (px, py), with dx, dy. */
-static inline v8f gauss_power(const TileCache *tc, int k, v8f px, float py, v8f *dx, float *dy) {
-    *dx = tc->mx[k] - px;
-    *dy = tc->my[k] - py;
-    return 0.5f * (tc->a[k] * *dx * *dx + tc->c[k] * *dy * *dy) + tc->b[k] * *dx * *dy;
 }
 
 /* Alpha min(ALPHA_MAX, o exp(-power)) of entry k; *G gets exp(-power), *clamped the lanes at ALPHA_MAX. */
@@ -333,42 +337,32 @@ static inline v8f gauss_alpha_of(const TileCache *tc, int k, v8f power, v8f *G, 
     return vsel(*clamped, vsplat(ALPHA_MAX), raw);
 }
 
-/*
- * Alpha of tile-list entry k at LANES pixels (px, py). *keep gets the lanes where the contribution
- * exists (alpha >= 1/255), *G the Gaussian falloff exp(-power), *clamped the lanes at ALPHA_MAX.
- * Returns 0 (and leaves the outputs undefined) when no lane of `lanes` has a contribution.
- */
-static inline int gauss_alpha(const TileCache *tc, int k, v8f px, float py, v8i lanes, v8f *alpha,
-                              v8f *G, v8i *keep, v8i *clamped, v8f *dx, float *dy) {
-    const v8f power = gauss_power(tc, k, px, py, dx, dy);
-    v8i m = lanes & (power <= tc->cut[k]);
-    if (!vany(m)) return 0;
-    *alpha = gauss_alpha_of(tc, k, power, G, clamped);
-    m &= *alpha >= ALPHA_MIN;
-    *keep = m;
-    return vany(m);
-}
-
 static inline v8f lane_offsets(void) { return (v8f){0.5f, 1.5f, 2.5f, 3.5f, 4.5f, 5.5f, 6.5f, 7.5f}; }
 
-/* Composite the LANES pixels xg.. of row y from the tile entries `row` [nr] covering that row. */
-static inline __attribute__((always_inline)) void forward_group(const TileCache *tc, const int32_t *row, int nr,
-                                                               int count, int C, int xg, int y, int width,
+/* Composite the block of pixels (xb.., yb..) (lane l: column xb + l % BLOCK_W, row yb + l / BLOCK_W)
+ * from the tile entries `band` [nr] covering its rows. */
+static inline __attribute__((always_inline)) void forward_block(const TileCache *tc, const int32_t *band, int nr,
+                                                               int count, int C, int xb, int yb, int width, int height,
                                                                float *out_img, float *out_T, int32_t *out_last) {
-    const v8i lane_id = {0, 1, 2, 3, 4, 5, 6, 7};
-    const float py = (float)y + 0.5f;
-    const v8f px = (float)xg + lane_offsets();
-    const v8i inside = lane_id < vsplati(width - xg);
+    const v8i col = {0, 1, 2, 3, 0, 1, 2, 3}, row = {0, 0, 0, 0, 1, 1, 1, 1};
+    v8f px, py; /* pixel centres, as (float) x + 0.5f in the row form */
+    for (int l = 0; l < LANES; ++l) px[l] = (float)(xb + col[l]) + 0.5f, py[l] = (float)(yb + row[l]) + 0.5f;
+    const v8i inside = (col < vsplati(width - xb)) & (row < vsplati(height - yb));
     v8f T = vsplat(1.0f), acc[MAX_CHANNELS];
     for (int ch = 0; ch < C; ++ch) acc[ch] = vsplat(0.0f);
     v8i last = vsplati(count), done = ~inside;
     for (int j = 0; j < nr; ++j) {
-        const int k = row[j];
-        if (misses_lanes(tc, k, xg)) continue;
-        v8f alpha, G, dx;
-        v8i m, clamped;
-        float dy;
-        if (!gauss_alpha(tc, k, px, py, ~done, &alpha, &G, &m, &clamped, &dx, &dy)) continue;
+        const int k = band[j];
+        if (tc->x1[k] < xb || tc->x0[k] > xb + BLOCK_W - 1) continue; /* (the band's entries cover its rows) */
+        const v8f dx = tc->mx[k] - px, dy = tc->my[k] - py;
+        const v8f power = 0.5f * (tc->a[k] * dx * dx + tc->c[k] * dy * dy) + tc->b[k] * dx * dy;
+        v8i m = ~done & (power <= tc->cut[k]);
+        if (!vany(m)) continue;
+        v8f G;
+        v8i clamped;
+        const v8f alpha = gauss_alpha_of(tc, k, power, &G, &clamped);
+        m &= alpha >= ALPHA_MIN;
+        if (!vany(m)) continue;
         const v8f next_T = T * (1.0f - alpha);
         const v8i stop = m & (next_T < T_MIN); /* these lanes stop before blending k */
         last = vseli(stop, vsplati(k), last);
@@ -379,8 +373,9 @@ static inline __attribute__((always_inline)) void forward_group(const TileCache 
         T = vsel(m, next_T, T);
         if (vall(done)) break;
     }
-    for (int l = 0; l < LANES && xg + l < width; ++l) {
-        const size_t p = (size_t)y * width + xg + l;
+    for (int l = 0; l < LANES; ++l) {
+        if (!inside[l]) continue;
+        const size_t p = (size_t)(yb + row[l]) * width + xb + col[l];
         for (int ch = 0; ch < C; ++ch) out_img[p * C + ch] = acc[ch][l];
         out_T[p] = T[l];
         out_last[p] = last[l];
@@ -425,20 +420,21 @@ static void forward_tile(void *ctx, int64_t item) {
         return;
     }
     cache_fill(&tc, job->ids + start, count, C, job->means2d, job->radii, job->conics, job->opac, job->colors);
-    row_lists(&tc, count, y0);
+    band_lists(&tc, count, y0);
     float *out_img = job->out_img, *out_T = job->out_T;
     int32_t *out_last = job->out_last;
-    for (int y = y0; y < y0 + TILE && y < height; ++y) {
-        const int32_t *row = tc.row_ids + tc.row_start[y - y0], nr = tc.row_start[y - y0 + 1] - tc.row_start[y - y0];
-        for (int xg = x0; xg < x0 + TILE && xg < width; xg += LANES) {
+    for (int yb = y0; yb < y0 + TILE && yb < height; yb += BLOCK_H) {
+        const int b = (yb - y0) / BLOCK_H;
+        const int32_t *band = tc.row_ids + tc.row_start[b], nr = tc.row_start[b + 1] - tc.row_start[b];
+        for (int xb = x0; xb < x0 + TILE && xb < width; xb += BLOCK_W) {
             /* C = 3 (colour, as in training) and 4 (colour + depth) as constants: accumulators
              * in registers */
             if (C == 3)
-                forward_group(&tc, row, nr, count, 3, xg, y, width, out_img, out_T, out_last);
+                forward_block(&tc, band, nr, count, 3, xb, yb, width, height, out_img, out_T, out_last);
             else if (C == 4)
-                forward_group(&tc, row, nr, count, 4, xg, y, width, out_img, out_T, out_last);
+                forward_block(&tc, band, nr, count, 4, xb, yb, width, height, out_img, out_T, out_last);
             else
-                forward_group(&tc, row, nr, count, C, xg, y, width, out_img, out_T, out_last);
+                forward_block(&tc, band, nr, count, C, xb, yb, width, height, out_img, out_T, out_last);
         }
     }
 }
@@ -583,7 +579,7 @@ static inline __attribute__((always_inline)) void backward_entries(const TileCac
             gxs[nc] = gx, ev.dx[nc] = dx, ev.adx[nc] = a * dx, ev.bdx[nc] = b * dx;
             ++nc;
         }
-        /* the visits passing the power cut (as gauss_power: 0.5 (a dx dx + c dy dy) + b dx dy) */
+        /* the visits passing the power cut (power = 0.5 (a dx dx + c dy dy) + b dx dy, as in forward_block) */
         const int r0 = tc->y0[k] > y0 ? tc->y0[k] - y0 : 0, r1 = tc->y1[k] - y0 < rows - 1 ? tc->y1[k] - y0 : rows - 1;
         ev.n = 0;
         for (int r = r0; r <= r1 && nc > 0; ++r) {
@@ -591,7 +587,7 @@ static inline __attribute__((always_inline)) void backward_entries(const TileCac
             for (int i = 0; i < nc; ++i) {
                 const int G = r * GROUPS_X + gxs[i];
                 if (k >= bs.kmax[G]) continue;
-                const v8f power = 0.5f * (ev.adx[i] * ev.dx[i] + cdy2) + ev.bdx[i] * dy;
+                const v8f power = 0.5f * (ev.adx[i] * ev.dx[i] + cdy2) + ev.bdx[i] * dy; /* as the forward's */
                 const v8i m = (vsplati(k) < bs.last[G]) & (power <= cut);
                 if (!vany(m)) continue;
                 ev.G[ev.n] = G, ev.col[ev.n] = i, ev.dy[ev.n] = dy, ev.power[ev.n] = power, ev.m[ev.n] = m;
