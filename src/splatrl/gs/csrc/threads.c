@@ -18,6 +18,7 @@
 #include <signal.h>
 #include <stdatomic.h>
 #include <time.h>
+#include <unistd.h>
 
 #include "threads.h"
 
@@ -43,9 +44,12 @@ static struct {
 
 int gs_region_threads(int nthreads) {
     if (nthreads > 0) return nthreads;
+#ifdef __linux__
     cpu_set_t set;
     if (sched_getaffinity(0, sizeof set, &set) == 0 && CPU_COUNT(&set) > 0) return CPU_COUNT(&set);
-    return 1;
+#endif
+    const long n = sysconf(_SC_NPROCESSORS_ONLN);
+    return n > 0 ? (int)n : 1;
 }
 
 int gs_num_threads(void) { return gs_region_threads(0); }
