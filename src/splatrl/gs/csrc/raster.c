@@ -1,16 +1,19 @@
 /*
  * Tile-based rasterization of projected 2D Gaussians, forward and hand-written backward,
- * parallel over 16x16 tiles with OpenMP. Loaded through ctypes by splatrl/gs/raster.py; all
- * arrays are contiguous float32 / int32 buffers owned by the caller (torch tensors).
+ * parallel over 16x16 tiles (threads.h: the tiles are shared dynamically, the most crowded first).
+ * Loaded through ctypes by splatrl/gs/raster.py; all arrays are contiguous float32 / int32 buffers
+ * owned by the caller (torch tensors).
  *
  * Conventions (the 3DGS / gsplat ones, see docs/conventions.md):
  *   pixel (x, y) has its centre at (x + 0.5, y + 0.5);
  *   d = mean2d - pixel, power = 0.5 * (a dx^2 + c dy^2) + b dx dy with conic (a, b, c) = Sigma2d^-1;
  *   alpha = min(0.999, opacity * exp(-power)); contributions with alpha < 1/255 are skipped;
  *   a pixel stops at the first Gaussian whose inclusion would take its transmittance below 1e-4.
- * Each tile row is processed LANES pixels at a time, over the tile-list entries whose pixel box
- * (from the radii) covers that row and lane group; forward and backward build the same lists and
- * share gauss_alpha, so both make bit-identical decisions about which contributions exist.
+ * Pixels are processed LANES at a time over the tile-list entries whose pixel box (from the radii)
+ * covers them: the forward in 4 x 2 blocks, the backward in rows of 8 (lane groups: the order in
+ * which it sums each Gaussian's gradient over pixels). Both compute power, alpha and the
+ * transmittance of each pixel with the same operations (gauss_alpha_of), so they make
+ * bit-identical decisions about which contributions exist.
  * Gaussians arrive already sorted front to back (`order`), so every tile list is depth sorted.
  * The per-Gaussian half-extents `radii` [n, 2] (x, y) [px] must bound the region where
  * alpha >= 1/255; then the
@@ -19,11 +22,10 @@
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
+#include <stdatomic.h>
 #include <string.h>
-#ifdef _OPENMP
-#include <omp.h>
-#endif
 
+#include "simd.h"
 #include "threads.h"
 
 #define TILE 16
@@ -31,40 +33,7 @@
 #define ALPHA_MAX 0.999f
 #define T_MIN 1e-4f
 #define MAX_CHANNELS 16
-#define LANES 8 /* pixels of one tile row processed together (AVX2: one 256-bit register) */
-
-/* GCC/Clang vector extensions: compiled to AVX2 with -mavx2, to NEON or scalar code elsewhere. */
-typedef float v8f __attribute__((vector_size(32)));
-typedef int32_t v8i __attribute__((vector_size(32)));
-
-static inline v8f vsplat(float f) { return (v8f){f, f, f, f, f, f, f, f}; }
-static inline v8i vsplati(int32_t i) { return (v8i){i, i, i, i, i, i, i, i}; }
-/* lane-wise m ? a : b for a mask m of all-ones / all-zeros lanes (comparison results) */
-static inline v8f vsel(v8i m, v8f a, v8f b) { return (v8f)(((v8i)a & m) | ((v8i)b & ~m)); }
-static inline v8i vseli(v8i m, v8i a, v8i b) { return (a & m) | (b & ~m); }
-#ifdef __AVX__
-/* one movemask instead of a chain of lane extracts (the masks are hit once per entry and pixel group) */
-static inline int vany(v8i m) { return __builtin_ia32_movmskps256((v8f)m) != 0; }
-static inline int vall(v8i m) { return __builtin_ia32_movmskps256((v8f)m) == 0xFF; }
-#else
-static inline int vany(v8i m) {
-    int r = 0;
-    for (int l = 0; l < LANES; ++l) r |= m[l];
-    return r != 0;
-}
-static inline int vall(v8i m) {
-    int r = -1;
-    for (int l = 0; l < LANES; ++l) r &= m[l];
-    return r != 0;
-}
-#endif
-/* lane sum as a pairwise tree of shuffles (a fixed order: results do not depend on threads) */
-static inline float vhsum(v8f v) {
-    typedef float v4f __attribute__((vector_size(16)));
-    v4f q = __builtin_shufflevector(v, v, 0, 1, 2, 3) + __builtin_shufflevector(v, v, 4, 5, 6, 7);
-    q = q + __builtin_shufflevector(q, q, 2, 3, 0, 1);
-    return q[0] + q[1];
-}
+#define LANES V8 /* pixels of one tile row processed together (AVX2: one 256-bit register) */
 
 /* exp(x) for x <= 0 (Cephes expf: range reduction by ln 2, degree-6 polynomial, ~1 ulp). */
 static inline v8f vexp(v8f x) {
@@ -85,27 +54,6 @@ static inline v8f vexp(v8f x) {
     y = y * z + x + 1.0f;
     return (v8f)((v8i)y + (n << 23));
 }
-
-/* Threads for one parallel region. A num_threads clause, not omp_set_num_threads: torch shares
- * this OpenMP runtime (its bundled libgomp.so.1 satisfies our dependency), and setting the calling
- * thread's default would silently change the thread count of every later torch operation. */
-int gs_region_threads(int nthreads) {
-#ifdef _OPENMP
-    return nthreads > 0 ? nthreads : omp_get_max_threads();
-#else
-    (void)nthreads;
-    return 1;
-#endif
-}
-
-int gs_num_threads(void) {
-#ifdef _OPENMP
-    return omp_get_max_threads();
-#else
-    return 1;
-#endif
-}
-
 
 /* Inclusive tile range [t0, t1] covered by a Gaussian; returns 0 when it covers no pixel. */
 static int tile_range(float mx, float my, float rx, float ry, int width, int height, int *tx0,
@@ -238,8 +186,8 @@ int64_t gs_bin(int64_t n, const float *means2d, const float *radii, const int64_
 typedef struct {
     float *mx, *my, *a, *b, *c, *op, *cut, *col; /* col: [count, C] */
     int32_t *x0, *x1, *y0, *y1;
-    /* the entries (ascending: front to back) whose box covers pixel row y0 + r of the tile are
-     * row_ids[row_start[r] .. row_start[r + 1]) */
+    /* the entries (ascending: front to back) whose box covers a pixel row of the tile's band r of
+     * forward blocks are row_ids[row_start[r] .. row_start[r + 1]) */
     int32_t row_start[TILE + 1], *row_ids;
 } TileCache;
 
@@ -247,9 +195,9 @@ typedef struct {
  * expf) from ever rejecting a contribution that the exact test below would accept. */
 #define CUT_MARGIN 1e-3f
 
-/* Per-thread scratch kept across calls (OpenMP keeps its threads, so it is reused): allocating a
+/* Per-thread scratch kept across calls (the pool keeps its threads, so it is reused): allocating a
  * few MB afresh per call costs page faults that, measured, took longer than the arithmetic. */
-enum { SCRATCH_CACHE, SCRATCH_ACC, SCRATCH_BIN, N_SCRATCH };
+enum { SCRATCH_CACHE, SCRATCH_BIN, N_SCRATCH };
 static _Thread_local struct {
     void *p;
     size_t size;
@@ -350,21 +298,29 @@ static void cache_fill(TileCache *tc, const int32_t *ids, int count, int C, cons
     }
 }
 
-/* Fill the per-row entry lists of a tile whose first pixel row is ty (a counting sort by row:
- * cheaper than scanning the whole tile list once per row). */
-static void row_lists(TileCache *tc, int count, int ty) {
+/* The forward's lane blocks: BLOCK_W x BLOCK_H pixels (a square-ish block fits the small Gaussians
+ * better than a row of LANES: fewer blocks meet each Gaussian). Every pixel's arithmetic is the
+ * same in any block shape, so the image does not depend on it. */
+#define BLOCK_W 4
+#define BLOCK_H (LANES / BLOCK_W)
+#define BANDS (TILE / BLOCK_H) /* rows of blocks per tile */
+
+/* Fill the per-band entry lists of a tile whose first pixel row is ty: the entries whose box
+ * covers a row of band r (rows ty + BLOCK_H r ..), front to back (a counting sort by band:
+ * cheaper than scanning the whole tile list once per band). */
+static void band_lists(TileCache *tc, int count, int ty) {
     int32_t *start = tc->row_start;
     memset(start, 0, sizeof(tc->row_start));
     for (int k = 0; k < count; ++k) {
         const int r0 = tc->y0[k] > ty ? tc->y0[k] - ty : 0, r1 = tc->y1[k] < ty + TILE - 1 ? tc->y1[k] - ty : TILE - 1;
-        for (int r = r0; r <= r1; ++r) start[r + 1] += 1;
+        for (int b = r0 / BLOCK_H; b <= r1 / BLOCK_H; ++b) start[b + 1] += 1;
     }
-    for (int r = 0; r < TILE; ++r) start[r + 1] += start[r];
-    int32_t cursor[TILE];
+    for (int b = 0; b < BANDS; ++b) start[b + 1] += start[b];
+    int32_t cursor[BANDS];
     memcpy(cursor, start, sizeof(cursor));
     for (int k = 0; k < count; ++k) {
         const int r0 = tc->y0[k] > ty ? tc->y0[k] - ty : 0, r1 = tc->y1[k] < ty + TILE - 1 ? tc->y1[k] - ty : TILE - 1;
-        for (int r = r0; r <= r1; ++r) tc->row_ids[cursor[r]++] = k;
+        for (int b = r0 / BLOCK_H; b <= r1 / BLOCK_H; ++b) tc->row_ids[cursor[b]++] = k;
     }
 }
 
@@ -373,47 +329,40 @@ static inline int misses_lanes(const TileCache *tc, int k, int x0) {
     return tc->x1[k] < x0 || tc->x0[k] > x0 + LANES - 1;
 }
 
-/*
- * Alpha of tile-list entry k at LANES pixels (px, py). *keep gets the lanes where the contribution
- * exists (alpha >= 1/255), *G the Gaussian falloff exp(-power), *clamped the lanes at ALPHA_MAX.
- * Returns 0 (and leaves the outputs undefined) when no lane of `lanes` has a contribution.
- */
-static inline int gauss_alpha(const TileCache *tc, int k, v8f px, float py, v8i lanes, v8f *alpha,
-                              v8f *G, v8i *keep, v8i *clamped, v8f *dx, float *dy) {
-    *dx = tc->mx[k] - px;
-    *dy = tc->my[k] - py;
-    const v8f power = 0.5f * (tc->a[k] * *dx * *dx + tc->c[k] * *dy * *dy) + tc->b[k] * *dx * *dy;
-    v8i m = lanes & (power <= tc->cut[k]);
-    if (!vany(m)) return 0;
+/* Alpha min(ALPHA_MAX, o exp(-power)) of entry k; *G gets exp(-power), *clamped the lanes at ALPHA_MAX. */
+static inline v8f gauss_alpha_of(const TileCache *tc, int k, v8f power, v8f *G, v8i *clamped) {
     *G = vexp(-power);
     const v8f raw = tc->op[k] * *G;
     *clamped = raw > ALPHA_MAX;
-    *alpha = vsel(*clamped, vsplat(ALPHA_MAX), raw);
-    m &= *alpha >= ALPHA_MIN;
-    *keep = m;
-    return vany(m);
+    return vsel(*clamped, vsplat(ALPHA_MAX), raw);
 }
 
 static inline v8f lane_offsets(void) { return (v8f){0.5f, 1.5f, 2.5f, 3.5f, 4.5f, 5.5f, 6.5f, 7.5f}; }
 
-/* Composite the LANES pixels xg.. of row y from the tile entries `row` [nr] covering that row. */
-static inline __attribute__((always_inline)) void forward_group(const TileCache *tc, const int32_t *row, int nr,
-                                                               int count, int C, int xg, int y, int width,
+/* Composite the block of pixels (xb.., yb..) (lane l: column xb + l % BLOCK_W, row yb + l / BLOCK_W)
+ * from the tile entries `band` [nr] covering its rows. */
+static inline __attribute__((always_inline)) void forward_block(const TileCache *tc, const int32_t *band, int nr,
+                                                               int count, int C, int xb, int yb, int width, int height,
                                                                float *out_img, float *out_T, int32_t *out_last) {
-    const v8i lane_id = {0, 1, 2, 3, 4, 5, 6, 7};
-    const float py = (float)y + 0.5f;
-    const v8f px = (float)xg + lane_offsets();
-    const v8i inside = lane_id < vsplati(width - xg);
+    const v8i col = {0, 1, 2, 3, 0, 1, 2, 3}, row = {0, 0, 0, 0, 1, 1, 1, 1};
+    v8f px, py; /* pixel centres, as (float) x + 0.5f in the row form */
+    for (int l = 0; l < LANES; ++l) px[l] = (float)(xb + col[l]) + 0.5f, py[l] = (float)(yb + row[l]) + 0.5f;
+    const v8i inside = (col < vsplati(width - xb)) & (row < vsplati(height - yb));
     v8f T = vsplat(1.0f), acc[MAX_CHANNELS];
     for (int ch = 0; ch < C; ++ch) acc[ch] = vsplat(0.0f);
     v8i last = vsplati(count), done = ~inside;
     for (int j = 0; j < nr; ++j) {
-        const int k = row[j];
-        if (misses_lanes(tc, k, xg)) continue;
-        v8f alpha, G, dx;
-        v8i m, clamped;
-        float dy;
-        if (!gauss_alpha(tc, k, px, py, ~done, &alpha, &G, &m, &clamped, &dx, &dy)) continue;
+        const int k = band[j];
+        if (tc->x1[k] < xb || tc->x0[k] > xb + BLOCK_W - 1) continue; /* (the band's entries cover its rows) */
+        const v8f dx = tc->mx[k] - px, dy = tc->my[k] - py;
+        const v8f power = 0.5f * (tc->a[k] * dx * dx + tc->c[k] * dy * dy) + tc->b[k] * dx * dy;
+        v8i m = ~done & (power <= tc->cut[k]);
+        if (!vany(m)) continue;
+        v8f G;
+        v8i clamped;
+        const v8f alpha = gauss_alpha_of(tc, k, power, &G, &clamped);
+        m &= alpha >= ALPHA_MIN;
+        if (!vany(m)) continue;
         const v8f next_T = T * (1.0f - alpha);
         const v8i stop = m & (next_T < T_MIN); /* these lanes stop before blending k */
         last = vseli(stop, vsplati(k), last);
@@ -424,11 +373,79 @@ static inline __attribute__((always_inline)) void forward_group(const TileCache 
         T = vsel(m, next_T, T);
         if (vall(done)) break;
     }
-    for (int l = 0; l < LANES && xg + l < width; ++l) {
-        const size_t p = (size_t)y * width + xg + l;
+    for (int l = 0; l < LANES; ++l) {
+        if (!inside[l]) continue;
+        const size_t p = (size_t)(yb + row[l]) * width + xb + col[l];
         for (int ch = 0; ch < C; ++ch) out_img[p * C + ch] = acc[ch][l];
         out_T[p] = T[l];
         out_last[p] = last[l];
+    }
+}
+
+/* The tiles in the order the threads claim them: most (tile, Gaussian) pairs first, so the
+ * small tiles come last and even out the threads' finishing times. Returns NULL when out of memory. */
+static int32_t *tile_schedule(const int32_t *tile_offsets, int n_tiles) {
+    int32_t *order = (int32_t *)malloc(sizeof(int32_t) * (size_t)(n_tiles > 0 ? n_tiles : 1));
+    if (!order) return NULL;
+    for (int t = 0; t < n_tiles; ++t) { /* insertion sort, stable: the tiles are few */
+        const int32_t w = tile_offsets[t + 1] - tile_offsets[t];
+        int i = t;
+        for (; i > 0 && tile_offsets[order[i - 1] + 1] - tile_offsets[order[i - 1]] < w; --i) order[i] = order[i - 1];
+        order[i] = t;
+    }
+    return order;
+}
+
+/* One composite call: its arguments and the tiles in claiming order (items of gs_parallel_for). */
+typedef struct {
+    int C, width, height, tiles_x;
+    const float *means2d, *radii, *conics, *opac, *colors;
+    const int32_t *tile_offsets, *ids, *schedule;
+    float *out_img, *out_T;
+    int32_t *out_last;
+    const float *fwd_T, *grad_img, *grad_alpha; /* backward: the forward's out_T and out_last, */
+    const int32_t *fwd_last;                     /* the incoming gradients, */
+    float *slots;                                /* the per-pair slots [pairs, 6 + C] */
+    atomic_int failed;
+} CompositeJob;
+
+/* The tile of work item `item` (the schedule's order: crowded tiles first): its first entry, its
+ * entry count and its pixel origin, and its entries cached in tc. 0 when the cache cannot be
+ * allocated (the job is then marked failed). */
+static int open_tile(CompositeJob *job, int64_t item, TileCache *tc, int *start, int *count, int *x0, int *y0) {
+    const int t = job->schedule[item];
+    *start = job->tile_offsets[t], *count = job->tile_offsets[t + 1] - *start;
+    *x0 = (t % job->tiles_x) * TILE, *y0 = (t / job->tiles_x) * TILE;
+    if (!cache_alloc(tc, *count, job->C)) {
+        atomic_store(&job->failed, 1);
+        return 0;
+    }
+    cache_fill(tc, job->ids + *start, *count, job->C, job->means2d, job->radii, job->conics, job->opac, job->colors);
+    return 1;
+}
+
+static void forward_tile(void *ctx, int64_t item) {
+    CompositeJob *job = (CompositeJob *)ctx;
+    const int C = job->C, width = job->width, height = job->height;
+    int start, count, x0, y0;
+    TileCache tc;
+    if (!open_tile(job, item, &tc, &start, &count, &x0, &y0)) return;
+    band_lists(&tc, count, y0);
+    float *out_img = job->out_img, *out_T = job->out_T;
+    int32_t *out_last = job->out_last;
+    for (int yb = y0; yb < y0 + TILE && yb < height; yb += BLOCK_H) {
+        const int b = (yb - y0) / BLOCK_H;
+        const int32_t *band = tc.row_ids + tc.row_start[b], nr = tc.row_start[b + 1] - tc.row_start[b];
+        for (int xb = x0; xb < x0 + TILE && xb < width; xb += BLOCK_W) {
+            /* C = 3 (colour, as in training) and 4 (colour + depth) as constants: accumulators
+             * in registers */
+            if (C == 3)
+                forward_block(&tc, band, nr, count, 3, xb, yb, width, height, out_img, out_T, out_last);
+            else if (C == 4)
+                forward_block(&tc, band, nr, count, 4, xb, yb, width, height, out_img, out_T, out_last);
+            else
+                forward_block(&tc, band, nr, count, C, xb, yb, width, height, out_img, out_T, out_last);
+        }
     }
 }
 
@@ -444,88 +461,185 @@ int gs_forward(int64_t n, int C, const float *means2d, const float *radii, const
     if (C < 1 || C > MAX_CHANNELS) return -1;
     const int tiles_x = (width + TILE - 1) / TILE, tiles_y = (height + TILE - 1) / TILE;
     const int n_tiles = tiles_x * tiles_y;
-    int failed = 0;
-    const int nth = gs_region_threads(nthreads);
-#pragma omp parallel for schedule(dynamic, 1) reduction(| : failed) num_threads(nth)
-    for (int t = 0; t < n_tiles; ++t) {
-        const int start = tile_offsets[t], count = tile_offsets[t + 1] - start;
-        const int x0 = (t % tiles_x) * TILE, y0 = (t / tiles_x) * TILE;
-        TileCache tc;
-        if (!cache_alloc(&tc, count, C)) {
-            failed = 1;
-            continue;
-        }
-        cache_fill(&tc, ids + start, count, C, means2d, radii, conics, opac, colors);
-        row_lists(&tc, count, y0);
-        for (int y = y0; y < y0 + TILE && y < height; ++y) {
-            const int32_t *row = tc.row_ids + tc.row_start[y - y0], nr = tc.row_start[y - y0 + 1] - tc.row_start[y - y0];
-            for (int xg = x0; xg < x0 + TILE && xg < width; xg += LANES) {
-                /* C = 3 (colour, as in training) and 4 (colour + depth) as constants: accumulators
-                 * in registers */
-                if (C == 3)
-                    forward_group(&tc, row, nr, count, 3, xg, y, width, out_img, out_T, out_last);
-                else if (C == 4)
-                    forward_group(&tc, row, nr, count, 4, xg, y, width, out_img, out_T, out_last);
-                else
-                    forward_group(&tc, row, nr, count, C, xg, y, width, out_img, out_T, out_last);
-            }
-        }
-    }
-    return failed ? -1 : 0;
+    int32_t *schedule = tile_schedule(tile_offsets, n_tiles);
+    if (!schedule) return -1;
+    CompositeJob job = {C, width, height, tiles_x, means2d, radii, conics, opac, colors, tile_offsets, ids, schedule,
+                        out_img, out_T, out_last, NULL, NULL, NULL, NULL, NULL, 0};
+    gs_parallel_for(nthreads, n_tiles, forward_tile, &job);
+    free(schedule);
+    return atomic_load(&job.failed) ? -1 : 0;
 }
 
-/* Gradient contributions of the LANES pixels xg.. of row y into the per-entry lane accumulators
- * acc [count, 6 + C] (see gs_backward), walking the entries `row` [nr] back to front. */
-static inline __attribute__((always_inline)) void backward_group(const TileCache *tc, const int32_t *row, int nr,
-                                                                int C, v8f *acc, int xg, int y, int width,
-                                                                const float *out_T, const int32_t *out_last,
-                                                                const float *grad_img, const float *grad_alpha) {
+#define GROUPS_X (TILE / LANES)  /* lane groups per tile row */
+#define GROUPS (TILE * GROUPS_X) /* lane groups per tile */
+
+/* The backward's walk state of a tile's lane groups (LANES pixels of one row each): the
+ * transmittance T in front of the current entry (recovered by dividing each alpha out of T) and
+ * the colour behind it, with the forward's results and the incoming gradients. */
+typedef struct {
+    v8f T[GROUPS], T_final[GROUPS], ga[GROUPS], gi[GROUPS * MAX_CHANNELS], behind[GROUPS * MAX_CHANNELS];
+    v8i last[GROUPS];
+    int kmax[GROUPS]; /* no lane of the group blended entries >= kmax */
+} BackwardState;
+
+/* One entry's visits of the lane groups its box covers that pass the power cut, in (row, x)
+ * order: group, column slot (of the entry's dx terms), dy, power and the passing lanes. */
+typedef struct {
+    int n, G[GROUPS], col[GROUPS];
+    float dy[GROUPS];
+    v8f power[GROUPS];
+    v8i m[GROUPS];
+    /* per column slot: dx and its products with the conic */
+    v8f dx[GROUPS_X], adx[GROUPS_X], bdx[GROUPS_X];
+} EntryVisits;
+
+/* The contribution of visit v of entry k (branch-free, so that two visits run side by side): the
+ * lanes with a contribution, the group's walk state after the entry, and the gradient
+ * contributions c (d/d mx, my, conic a, b, c, opacity, colours). Every value is the operation of
+ * the per-pixel form on the same operands (the dx and dy factors computed once per entry). */
+typedef struct {
+    v8i m;
+    v8f T, behind[MAX_CHANNELS], c[6 + MAX_CHANNELS];
+} Visit;
+
+static inline __attribute__((always_inline)) void visit_entry(const TileCache *tc, int k, int C, const BackwardState *bs,
+                                                             const EntryVisits *ev, int v, Visit *out) {
+    const int G = ev->G[v], i = ev->col[v];
+    const float dy = ev->dy[v], b = tc->b[k], c = tc->c[k];
+    v8f Gf;
+    v8i clamped;
+    const v8f alpha = gauss_alpha_of(tc, k, ev->power[v], &Gf, &clamped);
+    const v8i m = ev->m[v] & (alpha >= ALPHA_MIN);
+    out->m = m;
+    const v8f inv_one_minus = 1.0f / (1.0f - alpha); /* one division for the C + 2 below */
+    const v8f T = vsel(m, bs->T[G] * inv_one_minus, bs->T[G]);
+    out->T = T;
+    const v8f w = vsel(m, alpha * T, vsplat(0.0f));
+    v8f dalpha = bs->ga[G] * bs->T_final[G] * inv_one_minus;
+    for (int ch = 0; ch < C; ++ch) {
+        const float col = tc->col[k * C + ch];
+        const v8f g = bs->gi[G * C + ch], bh = bs->behind[G * C + ch];
+        out->c[6 + ch] = w * g;
+        dalpha += g * (col * T - bh * inv_one_minus);
+        out->behind[ch] = bh + w * col;
+    }
+    /* saturated alpha passes no gradient to opacity or shape */
+    dalpha = vsel(m & ~clamped, dalpha, vsplat(0.0f));
+    out->c[5] = dalpha * Gf;
+    const v8f dpower = -dalpha * alpha, dx = ev->dx[i];
+    out->c[0] = dpower * (ev->adx[i] + b * dy);
+    out->c[1] = dpower * (ev->bdx[i] + c * dy);
+    out->c[2] = dpower * 0.5f * dx * dx;
+    out->c[3] = dpower * dx * dy;
+    out->c[4] = dpower * 0.5f * dy * dy;
+}
+
+/* A visit with a contribution (alpha >= 1/255 on some lane) takes group G past entry k and adds
+ * to the entry's lane-wise sums s; one without changes nothing, as if never made. Returns whether
+ * it contributed. */
+static inline __attribute__((always_inline)) int commit_visit(int C, BackwardState *bs, int G, const Visit *v, v8f *s) {
+    if (!vany(v->m)) return 0;
+    bs->T[G] = v->T;
+    for (int ch = 0; ch < C; ++ch) bs->behind[G * C + ch] = v->behind[ch];
+    for (int e = 0; e < 6 + C; ++e) s[e] += v->c[e];
+    return 1;
+}
+
+/*
+ * The gradient slots tile_slots [count, 6 + C] of a tile's entries, entry by entry back to front.
+ * Each entry visits the lane groups its box covers, in (row, x) order, and sums its contributions
+ * lane-wise in registers, then across lanes; a group meets its entries back to front, as in a
+ * per-pixel walk. The visits that pass the power cut are listed first and then made two at a time
+ * (independent groups: twice the work in flight), each summed in its turn, so the sums are those
+ * of one visit at a time.
+ */
+static inline __attribute__((always_inline)) void backward_entries(const TileCache *tc, int count, int C, int x0,
+                                                                  int y0, int width, int height, const float *out_T,
+                                                                  const int32_t *out_last, const float *grad_img,
+                                                                  const float *grad_alpha, float *tile_slots) {
     const int K = 6 + C;
-    const float py = (float)y + 0.5f;
-    const v8f px = (float)xg + lane_offsets();
-    v8f T_final = vsplat(1.0f), ga = vsplat(0.0f), gi[MAX_CHANNELS], behind[MAX_CHANNELS];
-    v8i last = vsplati(0);
-    int kmax = 0;
-    for (int ch = 0; ch < C; ++ch) gi[ch] = behind[ch] = vsplat(0.0f);
-    for (int l = 0; l < LANES && xg + l < width; ++l) {
-        const size_t p = (size_t)y * width + xg + l;
-        T_final[l] = out_T[p];
-        ga[l] = grad_alpha[p];
-        last[l] = out_last[p];
-        if (last[l] > kmax) kmax = last[l];
-        for (int ch = 0; ch < C; ++ch) gi[ch][l] = grad_img[p * C + ch];
-    }
-    /* Walk back to front, recovering the transmittance in front of each entry by dividing its
-     * alpha out of T. */
-    v8f T = T_final;
-    for (int j = nr - 1; j >= 0; --j) {
-        const int k = row[j];
-        if (k >= kmax || misses_lanes(tc, k, xg)) continue;
-        v8f alpha, G, dx;
-        v8i m, clamped;
-        float dy;
-        if (!gauss_alpha(tc, k, px, py, vsplati(k) < last, &alpha, &G, &m, &clamped, &dx, &dy)) continue;
-        const v8f inv_one_minus = 1.0f / (1.0f - alpha); /* one division for the C + 2 below */
-        T = vsel(m, T * inv_one_minus, T);
-        const v8f w = vsel(m, alpha * T, vsplat(0.0f));
-        v8f *s = acc + (size_t)k * K;
-        v8f dalpha = ga * T_final * inv_one_minus;
-        for (int ch = 0; ch < C; ++ch) {
-            const float col = tc->col[k * C + ch];
-            s[6 + ch] += w * gi[ch];
-            dalpha += gi[ch] * (col * T - behind[ch] * inv_one_minus);
-            behind[ch] += w * col;
+    const int rows = height - y0 < TILE ? height - y0 : TILE;
+    const int groups_x = ((width - x0 < TILE ? width - x0 : TILE) + LANES - 1) / LANES;
+    BackwardState bs;
+    EntryVisits ev;
+    for (int r = 0; r < rows; ++r)
+        for (int gx = 0; gx < groups_x; ++gx) {
+            const int G = r * GROUPS_X + gx, xg = x0 + gx * LANES, y = y0 + r;
+            bs.T_final[G] = vsplat(1.0f), bs.ga[G] = vsplat(0.0f), bs.last[G] = vsplati(0), bs.kmax[G] = 0;
+            for (int ch = 0; ch < C; ++ch) bs.gi[G * C + ch] = bs.behind[G * C + ch] = vsplat(0.0f);
+            for (int l = 0; l < LANES && xg + l < width; ++l) {
+                const size_t p = (size_t)y * width + xg + l;
+                bs.T_final[G][l] = out_T[p];
+                bs.ga[G][l] = grad_alpha[p];
+                bs.last[G][l] = out_last[p];
+                if (bs.last[G][l] > bs.kmax[G]) bs.kmax[G] = bs.last[G][l];
+                for (int ch = 0; ch < C; ++ch) bs.gi[G * C + ch][l] = grad_img[p * C + ch];
+            }
+            bs.T[G] = bs.T_final[G];
         }
-        /* saturated alpha passes no gradient to opacity or shape */
-        dalpha = vsel(m & ~clamped, dalpha, vsplat(0.0f));
-        s[5] += dalpha * G;
-        const v8f dpower = -dalpha * alpha;
-        s[0] += dpower * (tc->a[k] * dx + tc->b[k] * dy);
-        s[1] += dpower * (tc->b[k] * dx + tc->c[k] * dy);
-        s[2] += dpower * 0.5f * dx * dx;
-        s[3] += dpower * dx * dy;
-        s[4] += dpower * 0.5f * dy * dy;
+    for (int k = count - 1; k >= 0; --k) {
+        float *slot = tile_slots + (size_t)k * K;
+        const float my = tc->my[k], a = tc->a[k], b = tc->b[k], c = tc->c[k], cut = tc->cut[k];
+        /* the columns of lane groups the entry's box covers, with their dx terms */
+        int gxs[GROUPS_X], nc = 0;
+        for (int gx = 0; gx < groups_x; ++gx) {
+            const int xg = x0 + gx * LANES;
+            if (misses_lanes(tc, k, xg)) continue;
+            const v8f dx = tc->mx[k] - ((float)xg + lane_offsets());
+            gxs[nc] = gx, ev.dx[nc] = dx, ev.adx[nc] = a * dx, ev.bdx[nc] = b * dx;
+            ++nc;
+        }
+        /* the visits passing the power cut (power = 0.5 (a dx dx + c dy dy) + b dx dy, as in forward_block) */
+        const int r0 = tc->y0[k] > y0 ? tc->y0[k] - y0 : 0, r1 = tc->y1[k] - y0 < rows - 1 ? tc->y1[k] - y0 : rows - 1;
+        ev.n = 0;
+        for (int r = r0; r <= r1 && nc > 0; ++r) {
+            const float dy = my - ((float)(y0 + r) + 0.5f), cdy2 = c * dy * dy;
+            for (int i = 0; i < nc; ++i) {
+                const int G = r * GROUPS_X + gxs[i];
+                if (k >= bs.kmax[G]) continue;
+                const v8f power = 0.5f * (ev.adx[i] * ev.dx[i] + cdy2) + ev.bdx[i] * dy; /* as the forward's */
+                const v8i m = (vsplati(k) < bs.last[G]) & (power <= cut);
+                if (!vany(m)) continue;
+                ev.G[ev.n] = G, ev.col[ev.n] = i, ev.dy[ev.n] = dy, ev.power[ev.n] = power, ev.m[ev.n] = m;
+                ev.n++;
+            }
+        }
+        v8f s[6 + MAX_CHANNELS]; /* lane-wise sums */
+        for (int e = 0; e < K; ++e) s[e] = vsplat(0.0f);
+        int any = 0, v = 0;
+        for (; v + 1 < ev.n; v += 2) {
+            Visit va, vb;
+            visit_entry(tc, k, C, &bs, &ev, v, &va);
+            visit_entry(tc, k, C, &bs, &ev, v + 1, &vb);
+            any |= commit_visit(C, &bs, ev.G[v], &va, s);
+            any |= commit_visit(C, &bs, ev.G[v + 1], &vb, s);
+        }
+        if (v < ev.n) {
+            Visit va;
+            visit_entry(tc, k, C, &bs, &ev, v, &va);
+            any |= commit_visit(C, &bs, ev.G[v], &va, s);
+        }
+        /* the lane sum of sums that stayed +0 is +0 */
+        for (int e = 0; e < K; ++e) slot[e] = any ? vhsum(s[e]) : 0.0f;
     }
+}
+
+static void backward_tile(void *ctx, int64_t item) {
+    CompositeJob *job = (CompositeJob *)ctx;
+    const int C = job->C, K = 6 + C;
+    int start, count, x0, y0;
+    TileCache tc;
+    if (!open_tile(job, item, &tc, &start, &count, &x0, &y0) || count == 0) return;
+    float *tile_slots = job->slots + (size_t)start * K;
+    if (C == 3) /* as in forward_tile */
+        backward_entries(&tc, count, 3, x0, y0, job->width, job->height, job->fwd_T, job->fwd_last, job->grad_img,
+                         job->grad_alpha, tile_slots);
+    else if (C == 4)
+        backward_entries(&tc, count, 4, x0, y0, job->width, job->height, job->fwd_T, job->fwd_last, job->grad_img,
+                         job->grad_alpha, tile_slots);
+    else
+        backward_entries(&tc, count, C, x0, y0, job->width, job->height, job->fwd_T, job->fwd_last, job->grad_img,
+                         job->grad_alpha, tile_slots);
 }
 
 /*
@@ -545,38 +659,17 @@ int gs_backward(int64_t n, int C, const float *means2d, const float *radii, cons
     const int64_t pairs = tile_offsets[n_tiles];
     const int K = 6 + C; /* per pair: d/d mx, my, conic a, b, c, opacity, then colours */
     float *slots = (float *)malloc(sizeof(float) * (size_t)(pairs > 0 ? pairs : 1) * K); /* all written below */
-    if (!slots) return -1;
-    int failed = 0;
-    const int nth = gs_region_threads(nthreads);
-#pragma omp parallel for schedule(dynamic, 1) reduction(| : failed) num_threads(nth)
-    for (int t = 0; t < n_tiles; ++t) {
-        const int start = tile_offsets[t], count = tile_offsets[t + 1] - start;
-        if (count == 0) continue;
-        const int x0 = (t % tiles_x) * TILE, y0 = (t / tiles_x) * TILE;
-        TileCache tc;
-        /* lane-wise accumulators per entry, reduced across lanes once per tile */
-        v8f *acc = (v8f *)scratch(SCRATCH_ACC, sizeof(v8f) * (size_t)count * K);
-        if (!acc || !cache_alloc(&tc, count, C)) {
-            failed = 1;
-            continue;
-        }
-        memset(acc, 0, sizeof(v8f) * (size_t)count * K);
-        cache_fill(&tc, ids + start, count, C, means2d, radii, conics, opac, colors);
-        row_lists(&tc, count, y0);
-        for (int y = y0; y < y0 + TILE && y < height; ++y) {
-            const int32_t *row = tc.row_ids + tc.row_start[y - y0], nr = tc.row_start[y - y0 + 1] - tc.row_start[y - y0];
-            for (int xg = x0; xg < x0 + TILE && xg < width; xg += LANES) {
-                if (C == 3) /* as in forward_group */
-                    backward_group(&tc, row, nr, 3, acc, xg, y, width, out_T, out_last, grad_img, grad_alpha);
-                else if (C == 4)
-                    backward_group(&tc, row, nr, 4, acc, xg, y, width, out_T, out_last, grad_img, grad_alpha);
-                else
-                    backward_group(&tc, row, nr, C, acc, xg, y, width, out_T, out_last, grad_img, grad_alpha);
-            }
-        }
-        float *tile_slots = slots + (size_t)start * K;
-        for (size_t e = 0; e < (size_t)count * K; ++e) tile_slots[e] = vhsum(acc[e]);
+    int32_t *schedule = tile_schedule(tile_offsets, n_tiles);
+    if (!slots || !schedule) {
+        free(slots);
+        free(schedule);
+        return -1;
     }
+    CompositeJob job = {C, width, height, tiles_x, means2d, radii, conics, opac, colors, tile_offsets, ids, schedule,
+                        NULL, NULL, NULL, out_T, grad_img, grad_alpha, out_last, slots, 0};
+    gs_parallel_for(nthreads, n_tiles, backward_tile, &job);
+    free(schedule);
+    const int failed = atomic_load(&job.failed);
     if (failed) {
         free(slots);
         return -1;
@@ -651,14 +744,23 @@ int gs_project_state_floats(void) { return (int)(sizeof(ProjState) / sizeof(floa
 
 /* state: NULL, or [n, gs_project_state_floats()] floats that receive each Gaussian's ProjState for
  * gs_project_backward (which otherwise recomputes it). */
-void gs_project_forward(int64_t n, const float *cam_params, const float *means, const float *quats,
-                        const float *scales, const float *opac, float *means2d, float *conics,
-                        float *depths, float *radii, float *state, int nthreads) {
+#define PROJECT_CHUNK 256 /* Gaussians per work item */
+
+/* One projection call's arguments (forward and backward), for its work items. */
+typedef struct {
     Camera cam;
-    memcpy(&cam, cam_params, sizeof(Camera));
-    const int nth = gs_region_threads(nthreads);
-#pragma omp parallel for schedule(static) num_threads(nth)
-    for (int64_t g = 0; g < n; ++g) {
+    const float *means, *quats, *scales, *opac;
+    float *means2d, *conics, *depths, *radii, *state;                 /* forward */
+    const float *g_means2d, *g_conics, *g_depths;                     /* backward */
+    float *g_means, *g_quats, *g_scales;
+} ProjectJob;
+
+static void project_forward_range(void *ctx, int64_t begin, int64_t end) {
+    const ProjectJob *job = (const ProjectJob *)ctx;
+    const Camera cam = job->cam;
+    const float *means = job->means, *quats = job->quats, *scales = job->scales, *opac = job->opac;
+    float *means2d = job->means2d, *conics = job->conics, *depths = job->depths, *radii = job->radii, *state = job->state;
+    for (int64_t g = begin; g < end; ++g) {
         ProjState st;
         proj_state(&cam, means + 3 * g, quats + 4 * g, scales + 3 * g, &st);
         if (state) memcpy((ProjState *)state + g, &st, sizeof st);
@@ -685,18 +787,25 @@ void gs_project_forward(int64_t n, const float *cam_params, const float *means, 
     }
 }
 
+void gs_project_forward(int64_t n, const float *cam_params, const float *means, const float *quats,
+                        const float *scales, const float *opac, float *means2d, float *conics,
+                        float *depths, float *radii, float *state, int nthreads) {
+    ProjectJob job = {.means = means, .quats = quats, .scales = scales, .opac = opac, .means2d = means2d,
+                      .conics = conics, .depths = depths, .radii = radii, .state = state};
+    memcpy(&job.cam, cam_params, sizeof(Camera));
+    gs_parallel_range(nthreads, n, PROJECT_CHUNK, project_forward_range, &job);
+}
+
 /* Gradients w.r.t. means [n,3], quats [n,4], scales [n,3] from those w.r.t. the outputs. state: the
  * forward's (gs_project_forward with the same inputs), or NULL to recompute it here. */
-void gs_project_backward(int64_t n, const float *cam_params, const float *means, const float *quats,
-                         const float *scales, const float *state, const float *g_means2d, const float *g_conics,
-                         const float *g_depths, float *g_means, float *g_quats, float *g_scales,
-                         int nthreads) {
-    Camera cam;
-    memcpy(&cam, cam_params, sizeof(Camera));
+static void project_backward_range(void *ctx, int64_t begin, int64_t end) {
+    const ProjectJob *job = (const ProjectJob *)ctx;
+    const Camera cam = job->cam;
     const float *R = cam.R;
-    const int nth = gs_region_threads(nthreads);
-#pragma omp parallel for schedule(static) num_threads(nth)
-    for (int64_t g = 0; g < n; ++g) {
+    const float *means = job->means, *quats = job->quats, *scales = job->scales, *state = job->state;
+    const float *g_means2d = job->g_means2d, *g_conics = job->g_conics, *g_depths = job->g_depths;
+    float *g_means = job->g_means, *g_quats = job->g_quats, *g_scales = job->g_scales;
+    for (int64_t g = begin; g < end; ++g) {
         ProjState st;
         const float *s = scales + 3 * g, *q = quats + 4 * g;
         if (state)
@@ -772,4 +881,15 @@ void gs_project_backward(int64_t n, const float *cam_params, const float *means,
         dp[2] += g_depths[g];
         for (int i = 0; i < 3; ++i) g_means[3 * g + i] = R[i] * dp[0] + R[3 + i] * dp[1] + R[6 + i] * dp[2];
     }
+}
+
+void gs_project_backward(int64_t n, const float *cam_params, const float *means, const float *quats,
+                         const float *scales, const float *state, const float *g_means2d, const float *g_conics,
+                         const float *g_depths, float *g_means, float *g_quats, float *g_scales,
+                         int nthreads) {
+    ProjectJob job = {.means = means, .quats = quats, .scales = scales, .state = (float *)state,
+                      .g_means2d = g_means2d, .g_conics = g_conics, .g_depths = g_depths, .g_means = g_means,
+                      .g_quats = g_quats, .g_scales = g_scales};
+    memcpy(&job.cam, cam_params, sizeof(Camera));
+    gs_parallel_range(nthreads, n, PROJECT_CHUNK, project_backward_range, &job);
 }
