@@ -104,3 +104,25 @@ def test_sensitivity_dry_run_through_the_profile(tmp_path):
     datasets = int(re.search(r"^dataset_job\s+(\d+)$", out, flags=re.M).group(1))
     assert datasets < 3 * n_settings  # settings that leave the dataset alone share it
     assert not (tmp_path / "results").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("cores", [1, 2])
+def test_gs_jobs_claim_one_core_and_use_the_runs_cores(tmp_path, cores):
+    """Rows with `uses: cores` claim their `threads` (1) from the scheduler and give their command
+    the run's cores (at most --cores); other rows give their claim."""
+    rows = yaml.safe_load((ROOT / "workflow" / "stages.yaml").read_text())["stages"]
+    uses = {s for s, r in rows.items() if r.get("uses") == "cores"}
+    assert {"coarse_gs", "refine", "psnr_grid", "mesh"} <= uses and all(rows[s]["threads"] == 1 for s in uses)
+    wd = tmp_path / "wd"
+    shutil.copytree(ROOT / "config", wd / "config")
+    d = subprocess.run([sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(wd), "-n", "-p",
+                        "--cores", str(cores), "all"], capture_output=True, text=True, cwd=wd)  # fmt: skip
+    assert d.returncode == 0, (d.stdout + d.stderr)[-3000:]
+    out = d.stdout + d.stderr
+    run_cores = min(cores, os.cpu_count() or 1)
+    for stage, want in (("coarse_gs", run_cores), ("psnr_grid", run_cores), ("train_policy", 1)):
+        given = set(re.findall(rf"splatrl {stage} --job .*? --threads (\d+) ", out))
+        assert given == {str(want)}, (stage, given)
+    block = out.split("rule coarse_gs_job:", 1)[1].split("\n\n", 1)[0]
+    assert "threads:" not in block  # a claim of one thread (Snakemake prints claims above one)

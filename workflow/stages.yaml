@@ -4,7 +4,13 @@
 # `set-threads` of workflow/profiles/slurm/config.yaml (tests/test_slurm_profile.py checks that the
 # profile is what this table gives, and that every stage has a row).
 #
-#   threads: cores (this machine's cores, lowered by Snakemake to --cores) or a number
+#   threads: cores (this machine's cores, lowered by Snakemake to --cores) or a number: what the
+#            job claims from Snakemake's scheduler
+#   uses:    cores (optional): the job's C kernels run on every core the run may use (this machine's
+#            cores, at most --cores; on a cluster the CPUs of its allocation) while it claims only
+#            `threads`. For the GS stages, whose kernels share their work dynamically (2 threads
+#            beside a busy core are faster than 1: benchmarks/gs_train.py --busy 1), so that a
+#            second job can start beside them and a free core is still used when none can.
 #   local:   mem_mb, runtime [min] of a job at the default config (config/config.yaml)
 #   cluster: runtime [min], mem_mb, cpus_per_task, gpu (asks SLURM for one GPU: --gres=gpu:1), sized
 #            for the paper's scale (config/paper.yaml: 30,000 GS iterations, 256 px, up to 200k
@@ -22,7 +28,8 @@ stages:
     cluster: {runtime: 60, mem_mb: 8000, cpus_per_task: 1}
     report: {category: Dataset}
   coarse_gs:              # 30,000 iterations, up to 200k Gaussians
-    threads: cores
+    threads: 1
+    uses: cores
     local: {mem_mb: 8000, runtime: 120}
     cluster: {runtime: 240, mem_mb: 32000, cpus_per_task: 8, gpu: true}
     report: {category: Coarse GS}
@@ -31,7 +38,8 @@ stages:
     local: {mem_mb: 2000, runtime: 15}
     cluster: {runtime: 30, mem_mb: 8000, cpus_per_task: 8}
   psnr_grid:              # 24 contexts x 200 views: GS on the GPU, ground truth read from lattice_gt
-    threads: cores
+    threads: 1
+    uses: cores
     local: {mem_mb: 4000, runtime: 60}
     cluster: {runtime: 60, mem_mb: 16000, cpus_per_task: 8, gpu: true}
   reward_model:           # SH-MLP fit, 5000 epochs on 4800 samples: one thread (the fit runs single-threaded, a claimed second core idled)
@@ -53,12 +61,14 @@ stages:
     local: {mem_mb: 2000, runtime: 10}
     cluster: {runtime: 20, mem_mb: 4000, cpus_per_task: 1}
   refine:                 # the same training on the coarse set plus 31 or 62 captures
-    threads: cores
+    threads: 1
+    uses: cores
     local: {mem_mb: 8000, runtime: 120}
     cluster: {runtime: 240, mem_mb: 32000, cpus_per_task: 8, gpu: true}
     report: {category: Refined GS}
   mesh:                   # GS depth at 96 views + TSDF fusion
-    threads: cores
+    threads: 1
+    uses: cores
     local: {mem_mb: 4000, runtime: 30}
     cluster: {runtime: 60, mem_mb: 16000, cpus_per_task: 4, gpu: true}
     report: {category: Meshes}

@@ -48,10 +48,12 @@ def _parse_set(items: list[str]) -> dict:
 
 
 def _threads(n: int | None) -> None:
+    """torch's (and so the C kernels') threads: ``n``, at most the CPUs this process may run on (a
+    cluster allocation's, or fewer than the machine's under a CPU mask)."""
     if n:
         import torch
 
-        torch.set_num_threads(n)
+        torch.set_num_threads(min(n, len(os.sched_getaffinity(0))) if hasattr(os, "sched_getaffinity") else n)
 
 
 def stage_jobs(jobs: dict, stage: str) -> dict:

@@ -43,7 +43,20 @@ for _s, _r in _ROWS.items():
     if not (_t == "cores" or isinstance(_t, int) and _t >= 1) or not {"mem_mb", "runtime"} <= set((_r or {}).get("local") or {}):
         raise ValueError(f"{STAGE_TABLE_FILE}: row {_s!r}: needs threads (cores or a number >= 1) and local: "
                          f"{{mem_mb, runtime}}, got {_r!r}")
+    if (_r or {}).get("uses", "cores") != "cores":
+        raise ValueError(f"{STAGE_TABLE_FILE}: row {_s!r}: uses must be cores (or absent), got {_r['uses']!r}")
 STAGE_TABLE = {s: _ROWS[s] for s in STAGES}
+# The cores a run may use: this machine's, at most --cores (no cores: `snakemake --unlock`).
+RUN_CORES = min(JOB_THREADS, workflow.cores) if workflow.cores else JOB_THREADS
+
+
+def kernel_threads(row):
+    """The threads a job's command is given: its claim, or for a row with `uses: cores` the run's
+    cores (at least the claim: on a cluster the profile's set-threads sets the claim to the
+    allocation's CPUs). The job itself never takes more than the CPUs it may run on."""
+    if row.get("uses") == "cores":
+        return lambda wildcards, threads: max(int(threads), RUN_CORES)
+    return lambda wildcards, threads: int(threads)
 # Critical path first: a job's priority is the estimated seconds from its start to the end of the
 # longest chain of jobs that depends on it (splatrl.pipeline.critical_path), so that with free
 # cores Snakemake starts the job that holds up the end of the run soonest.

@@ -37,6 +37,7 @@ for _stage, _row in STAGE_TABLE.items():
         params:
             job=job_spec(_stage),
             stage=_stage,  # the shell command is formatted when the job runs: a loop variable would be the last stage
+            kernel_threads=kernel_threads(_row),
         log:
             stage_log(_stage),
         benchmark:
@@ -47,7 +48,7 @@ for _stage, _row in STAGE_TABLE.items():
             runtime=_row["local"]["runtime"],
         priority: job_priority(_stage)
         shell:
-            "splatrl {params.stage} --job {params.job:q} --threads {threads} > {log} 2>&1"
+            "splatrl {params.stage} --job {params.job:q} --threads {params.kernel_threads} > {log} 2>&1"
 
     rule:
         name:
