@@ -4,6 +4,7 @@ import os
 from pathlib import Path
 
 import yaml
+from snakemake.exceptions import WorkflowError
 
 from splatrl.pipeline import validate as validate_config
 from splatrl.pipeline import STAGES, all_jobs, critical_path, damaged_folders, plan
@@ -47,7 +48,11 @@ for _s, _r in _ROWS.items():
         raise ValueError(f"{STAGE_TABLE_FILE}: row {_s!r}: uses must be cores (or absent), got {_r['uses']!r}")
 STAGE_TABLE = {s: _ROWS[s] for s in STAGES}
 # The cores a run may use: this machine's, at most --cores (no cores: `snakemake --unlock`).
-RUN_CORES = min(JOB_THREADS, workflow.cores) if workflow.cores else JOB_THREADS
+try:
+    _CORES = workflow.cores
+except WorkflowError:  # no --cores given (`snakemake --unlock`): reading it raises
+    _CORES = None
+RUN_CORES = min(JOB_THREADS, _CORES) if _CORES else JOB_THREADS
 
 
 def kernel_threads(row):
