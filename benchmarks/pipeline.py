@@ -11,8 +11,12 @@ runs again). This script takes the jobs of the current plan (:func:`splatrl.pipe
 and prints per stage: jobs planned, jobs with a benchmark, summed and largest wall time [s], summed
 CPU time [s] and peak ``max_rss`` [MB]; then the totals. "span" is the elapsed time from the first
 job's start to the last job's end, from the files' modification times (end) minus their wall
-time (start): with parallel jobs it is below the summed wall time. "utilisation" is the summed
-CPU time over ``--cores`` × span (1.0: every core busy from the first job's start to the last
+time (start): with parallel jobs it is below the summed wall time. A job's CPU time is the larger
+of the benchmark's ``cpu_time`` and the stage's own ``stage_cpu_s`` (``results/<stage>/<key>/
+timings.json``, written by the runner: every thread's user + system time while the stage ran).
+Both are lower bounds: Snakemake samples ``cpu_time`` with psutil at intervals, so a job's last
+interval is lost (a 35 s job can show 15 s), and the stage's own figure leaves out the job's
+process start and imports. "utilisation" is the summed CPU time over ``--cores`` × span (1.0: every core busy from the first job's start to the last
 job's end), and "concurrency" gives the share of the span during which 0, 1, 2, ... jobs ran (from
 the same start and end times). Jobs without a file (not run yet, or run by the CLI without
 Snakemake) are counted as missing. ``--jobs`` lists every job.
@@ -55,14 +59,28 @@ def plan_time(cfg: dict) -> tuple[int, float]:
     return n, time.perf_counter() - t0
 
 
+def stage_cpu(folder: Path) -> float:
+    """``stage_cpu_s`` of a stage folder's ``timings.json`` (NaN where absent: an older runner)."""
+    import json
+
+    path = folder / "timings.json"
+    if not path.is_file():
+        return float("nan")
+    return float(json.loads(path.read_text()).get("stage_cpu_s", float("nan")))
+
+
 def collect(cfg: dict, results: Path) -> pd.DataFrame:
-    """One row per job of the plan of ``cfg``: stage, key, wall_s, cpu_s, max_rss_mb, end (NaN
-    where the job has no benchmark file)."""
+    """One row per job of the plan of ``cfg``: stage, key, wall_s, cpu_s (the larger of the
+    benchmark's and the stage's own figure), max_rss_mb, end (NaN where the job has no benchmark
+    file)."""
     from splatrl.pipeline import all_jobs, plan
 
     rows = []
     for (stage, key), _job in sorted(all_jobs(plan(cfg)).items()):
         b = read_benchmark(results / "benchmarks" / stage / f"{key}.tsv")
+        if b is not None:
+            known = [v for v in (b["cpu_s"], stage_cpu(results / stage / key)) if v == v]  # not NaN
+            b["cpu_s"] = max(known) if known else float("nan")
         rows.append({"stage": stage, "key": key, **(b or {"wall_s": float("nan"), "cpu_s": float("nan"),
                                                            "max_rss_mb": float("nan"), "end": float("nan")})})  # fmt: skip
     return pd.DataFrame(rows)

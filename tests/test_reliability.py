@@ -231,7 +231,8 @@ def test_stage_json_records_a_manifest_and_relative_inputs(target_job, tmp_path,
     for name, m in doc["manifest"].items():
         data = files[name].read_bytes()
         assert m == {"sha256": hashlib.sha256(data).hexdigest(), "size": len(data)}, name
-    assert "stage_wall_s" in json.loads((folder / "timings.json").read_text())
+    timings = json.loads((folder / "timings.json").read_text())
+    assert 0 < timings["stage_cpu_s"] <= timings["stage_wall_s"] * (os.cpu_count() or 1) + 0.1
     ds = plan(base_config)["dataset"]
     assert ds.spec(tmp_path / "results")["inputs"]["target"] == str(folder)
     assert "wall_s" not in doc  # timings live in timings.json

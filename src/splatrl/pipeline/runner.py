@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import resource
 import shutil
 import signal
 import socket
@@ -92,6 +93,12 @@ class _TermAsExit:
         return False
 
 
+def _cpu_s() -> float:
+    """User + system CPU seconds of this process (all its threads) and its waited-for children."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
 def run_spec(spec: dict) -> Path:
     """Run one job from its spec (see :meth:`Job.spec`): fill a temporary folder, rename into place.
 
@@ -101,8 +108,10 @@ def run_spec(spec: dict) -> Path:
     * Temporary folders of dead jobs of this stage are removed first (:func:`clean_stale_tmp`).
     * A failing, interrupted (Ctrl-C) or terminated (SIGTERM) stage leaves no folder at the key's
       path and removes its temporary folder; after SIGKILL the next run of the stage removes it.
-    * The stage's wall time goes to ``timings.json``; ``stage.json`` records stage, key, config,
-      inputs (as ``<stage>/<key>``), source digest and the manifest, identical across runs.
+    * The stage's wall time and CPU time (``stage_cpu_s``: user + system of every thread of this
+      process and of its waited-for children while the stage ran) go to ``timings.json``;
+      ``stage.json`` records stage, key, config, inputs (as ``<stage>/<key>``), source digest and
+      the manifest, identical across runs.
     * When another runner finished the same key first, this one's folder is dropped (both are
       the same job) and the finished folder is returned.
     * A stage whose ``run`` takes a ``scratch`` keyword gets the job's scratch folder
@@ -127,7 +136,7 @@ def run_spec(spec: dict) -> Path:
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu_s()
     try:
         with _TermAsExit():
             kwargs = {}
@@ -135,7 +144,7 @@ def run_spec(spec: dict) -> Path:
                 scratch.mkdir(exist_ok=True)
                 kwargs["scratch"] = scratch
             stage.func(spec["cfg"], {r: Path(p) for r, p in spec["inputs"].items()}, tmp, **kwargs)
-            write_timings(tmp, {"stage_wall_s": time.perf_counter() - t0})
+            write_timings(tmp, {"stage_wall_s": time.perf_counter() - t0, "stage_cpu_s": _cpu_s() - c0})
             record = {
                 "stage": stage.name,
                 "key": spec["key"],
