@@ -16,8 +16,8 @@ of the benchmark's ``cpu_time`` and the stage's own ``stage_cpu_s`` (``results/<
 timings.json``, written by the runner: every thread's user + system time while the stage ran).
 Both are lower bounds: Snakemake samples ``cpu_time`` with psutil at intervals, so a job's last
 interval is lost (a 35 s job can show 15 s), and the stage's own figure leaves out the job's
-process start and imports. "utilisation" is the summed CPU time over ``--cores`` × span (1.0: every core busy from the first job's start to the last
-job's end), and "concurrency" gives the share of the span during which 0, 1, 2, ... jobs ran (from
+process start and imports. "utilisation" is the summed CPU time over ``--cores`` × span (1.0:
+every core busy from the first job's start to the last job's end), and "concurrency" gives the share of the span during which 0, 1, 2, ... jobs ran (from
 the same start and end times). Jobs without a file (not run yet, or run by the CLI without
 Snakemake) are counted as missing. ``--jobs`` lists every job.
 """
@@ -63,7 +63,9 @@ def stage_cpu(folder: Path) -> float:
     """``stage_cpu_s`` of a stage folder's ``timings.json`` (NaN where absent: an older runner)."""
     import json
 
-    path = folder / "timings.json"
+    from splatrl.core.io import TIMINGS_FILE
+
+    path = folder / TIMINGS_FILE
     if not path.is_file():
         return float("nan")
     return float(json.loads(path.read_text()).get("stage_cpu_s", float("nan")))
@@ -76,10 +78,10 @@ def collect(cfg: dict, results: Path) -> pd.DataFrame:
     from splatrl.pipeline import all_jobs, plan
 
     rows = []
-    for (stage, key), _job in sorted(all_jobs(plan(cfg)).items()):
+    for (stage, key), job in sorted(all_jobs(plan(cfg)).items()):
         b = read_benchmark(results / "benchmarks" / stage / f"{key}.tsv")
         if b is not None:
-            known = [v for v in (b["cpu_s"], stage_cpu(results / stage / key)) if v == v]  # not NaN
+            known = [v for v in (b["cpu_s"], stage_cpu(job.path(results))) if v == v]  # not NaN
             b["cpu_s"] = max(known) if known else float("nan")
         rows.append({"stage": stage, "key": key, **(b or {"wall_s": float("nan"), "cpu_s": float("nan"),
                                                            "max_rss_mb": float("nan"), "end": float("nan")})})  # fmt: skip

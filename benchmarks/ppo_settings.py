@@ -32,6 +32,7 @@ from pathlib import Path
 import pandas as pd
 import yaml
 
+from splatrl.core.io import TIMINGS_FILE
 from splatrl.core.stagefiles import METRICS_FILE
 from splatrl.pipeline.keys import make_job
 from splatrl.pipeline.plan import plan
@@ -44,10 +45,10 @@ KINDS = {"coverage": "dataset", "splatrl": "reward_model"}  # kind: the input it
 METRICS = ("mean_return", "completion_rate", "mean_captures", "mean_delta_v", "decisions_per_s")
 
 
-def jobs_for(cfg: dict, changes: dict, seeds: list[int]) -> list[tuple[str, str, int, object]]:
+def jobs_for(cfg: dict, base: dict, changes: dict, seeds: list[int]) -> list[tuple[str, str, int, object]]:
     """(setting, kind, seed, train_policy job) for both settings, both kinds and every seed; the
-    inputs are the default run's (seed ``cfg["seed"]``) dataset and reward model."""
-    base = plan(cfg)
+    inputs are the default run's (``base``: the plan of ``cfg``, seed ``cfg["seed"]``) dataset and
+    reward model."""
     out = []
     for setting, overlay in (("default", {}), ("changed", changes)):
         for kind, role in KINDS.items():
@@ -69,7 +70,7 @@ def row(setting: str, kind: str, seed: int, folder: Path, results: Path) -> dict
     """One job's evaluation (the policy's, and the random policy's return on the same starts) and
     training decisions/s; ``folder`` relative to ``results``."""
     doc = json.loads((folder / METRICS_FILE).read_text())
-    timings = json.loads((folder / "timings.json").read_text())
+    timings = json.loads((folder / TIMINGS_FILE).read_text())
     ev = doc["policy"]
     return {"setting": setting, "kind": kind, "seed": seed, "folder": str(folder.relative_to(results)),
             **{k: ev[k] for k in METRICS[:-1]}, "decisions_per_s": timings["env_steps_per_s"],
@@ -92,8 +93,8 @@ def main() -> None:
         if not sep or key not in cfg["ppo"]:
             raise SystemExit(f"ppo_settings: --set {s!r}: expected KEY=VALUE with KEY one of {sorted(cfg['ppo'])}")
         changes[key] = yaml.safe_load(value)
-    todo = jobs_for(cfg, changes, args.seeds)
     base = plan(cfg)
+    todo = jobs_for(cfg, base, changes, args.seeds)
     for role in KINDS.values():
         if not base[role].path(args.results).is_dir():
             raise SystemExit(f"ppo_settings: {base[role].path(args.results)} ({role}) is missing: "

@@ -1,5 +1,5 @@
 """benchmarks/pipeline.py: a job's CPU time is the larger of Snakemake's sampled figure and the
-stage's own, and the utilisation follows from it."""
+stage's own."""
 
 import importlib.util
 import json
