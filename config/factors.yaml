@@ -7,7 +7,8 @@
 # number (stage mechanism). The summary (results/sensitivity/) gives, per setting, the paired
 # Splat-RL - coverage difference with its interval beside that mechanism number.
 sensitivity:
-  seeds: [0, 1, 2, 3, 4]      # >= 5 paired seeds per factor (the base's first five)
+  seeds: [4, 5, 6, 7, 8]      # >= 5 paired seeds per factor: sweep seeds whose base experiment the machine that ran
+                              # the factors had computed (a factor shares that base's jobs; a fresh machine recomputes them)
   run: null
   settings:
     default: {}                                         # the base experiment

@@ -6,7 +6,7 @@
 # detectable differences) published to results/sweep/. Ten seeds make the smallest two-sided
 # paired Wilcoxon p 2/2^10 = 0.002 (five seeds cannot go below 0.0625). About 21 CPU-minutes per
 # seed on 2 cores; seeds are independent jobs, so a cluster runs them side by side (docs/cluster.md).
-# The reduced-scale quick look is config/quick.yaml; the factors run on these seeds' first five
-# (config/factors.yaml), sharing their jobs.
+# The reduced-scale quick look is config/quick.yaml; the factors run on five of these seeds
+# (config/factors.yaml: 4-8), sharing their jobs.
 sweep:
   seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]

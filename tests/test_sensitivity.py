@@ -249,7 +249,7 @@ def test_summary_names_a_missing_mechanism(tmp_path):
 
 
 def test_the_factors_pair_with_the_sweep_and_rerun_only_what_they_change(repo_root):
-    """config/factors.yaml on top of config/sweep.yaml: every factor runs on the sweep's first five
+    """config/factors.yaml on top of config/sweep.yaml: every factor runs on five of the sweep's
     seeds, its base setting is the sweep's experiment (same keys), and factor (d) — refined models
     initialised from the coarse set's depth only — shares everything up to the rollouts."""
     cfg = load_config([repo_root / "config" / f for f in ("config.yaml", "sweep.yaml", "factors.yaml")])
@@ -259,7 +259,7 @@ def test_the_factors_pair_with_the_sweep_and_rerun_only_what_they_change(repo_ro
     assert {"refine_3x", "coverage_sun_90", "self_shadow", "captures_no_depth"} <= set(cfg["sensitivity"]["settings"])
     for s in seeds:
         assert jobs[f"table1_default_seed{s}"].key == jobs[f"table1_seed{s}"].key
-    base, d = (all_jobs({n: jobs[n]}) for n in ("table1_default_seed0", "table1_captures_no_depth_seed0"))
+    base, d = (all_jobs({n: jobs[n]}) for n in (f"table1_default_seed{seeds[0]}", f"table1_captures_no_depth_seed{seeds[0]}"))
 
     def keys(aj, stage):
         return {k for (st, k) in aj if st == stage}
