@@ -149,6 +149,7 @@ def test_mixed_signs_are_not_a_win(tmp_path, without_figure_files):
 def test_figure_and_outputs(tmp_path):
     out = run_stage(tmp_path, range(5), better_splatrl)
     assert_figure(out / "sweep_summary.png", 800, 400, pdf=True)
+    assert_figure(out / "paired_differences.png", 800, 400, pdf=True)
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["seeds"] == [0, 1, 2, 3, 4] and doc["smallest_wilcoxon_p"] == pytest.approx(0.0625)
 

@@ -15,7 +15,40 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from splatrl.stats.seeds import METRIC_LABELS, METRICS  # noqa: E402
-from splatrl.stats.sensitivity import KEY_METRICS, PRIMARY  # noqa: E402
+from splatrl.stats.sensitivity import KEY_METRICS, PRIMARY, advantage_sign  # noqa: E402
+
+
+def _metric_panels(n: int, height: float):
+    """A figure of ``n`` metric panels, 3 to a row: (fig, axes) with ``axes`` flat."""
+    ncol = 3
+    nrow = math.ceil(n / ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.6 * ncol, height * nrow), squeeze=False)
+    return fig, list(axes.flat)
+
+
+def _seed_points(ax, x: float, values: dict, seeds: list, ms: float, alpha: float, label: bool) -> None:
+    """The seeds' values at ``x`` (spread a little, one colour per seed, the same in every panel)."""
+    colours = plt.get_cmap("tab10")
+    offsets = np.linspace(-0.18, 0.18, len(seeds)) if len(seeds) > 1 else np.zeros(1)
+    for j, s in enumerate(seeds):
+        v = values.get(s, math.nan)
+        if np.isfinite(v):
+            ax.plot(x + offsets[j], v, "o", ms=ms, color=colours(j % 10), alpha=alpha,
+                    label=f"seed {s}" if label else None)  # fmt: skip
+
+
+def _save_panels(fig, axes: list, n: int, title: str, path: Path) -> None:
+    """Blank the unused panels, add the legend and ``title``, write ``path`` (PNG) and its PDF."""
+    for ax in axes[n:]:
+        ax.axis("off")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
+    fig.suptitle(title, fontsize=11)
+    fig.tight_layout(rect=(0, 0.05, 1, 0.96))
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    fig.savefig(path.with_suffix(".pdf"), metadata={"CreationDate": None})  # no timestamp: reruns give the same bytes
+    plt.close(fig)
 
 
 def plot_sweep(long: pd.DataFrame, models: pd.DataFrame, path: Path, confidence: float) -> None:
@@ -24,21 +57,14 @@ def plot_sweep(long: pd.DataFrame, models: pd.DataFrame, path: Path, confidence:
     metrics = [m for m in METRICS if m in set(models["metric"])]
     rows = list(dict.fromkeys(long["row"]))
     seeds = sorted(long["seed"].unique())
-    colours = plt.get_cmap("tab10")
-    ncol = 3
-    nrow = math.ceil(len(metrics) / ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4.6 * ncol, 3.3 * nrow), squeeze=False)
-    offsets = np.linspace(-0.18, 0.18, len(seeds)) if len(seeds) > 1 else np.zeros(1)
-    for ax, metric in zip(axes.flat, metrics):
+    fig, axes = _metric_panels(len(metrics), 3.3)
+    for ax, metric in zip(axes, metrics):
         sub = models[models["metric"] == metric].set_index("row")
         shown = [r for r in rows if r in sub.index]
         vals = long[long["metric"] == metric]
         for i, row in enumerate(shown):
-            for j, s in enumerate(seeds):
-                v = vals[(vals["row"] == row) & (vals["seed"] == s)]["value"]
-                if len(v) and np.isfinite(v.iloc[0]):
-                    ax.plot(i + offsets[j], v.iloc[0], "o", ms=4, color=colours(j % 10), alpha=0.8,
-                            label=f"seed {s}" if i == 0 else None)  # fmt: skip
+            v = vals[vals["row"] == row]
+            _seed_points(ax, i, dict(zip(v["seed"], v["value"])), seeds, 4, 0.8, i == 0)
             r = sub.loc[row]
             if np.isfinite(r["iqm_ci_low"]):
                 ax.errorbar(i + 0.32, r["iqm"], yerr=[[r["iqm"] - r["iqm_ci_low"]], [r["iqm_ci_high"] - r["iqm"]]],
@@ -50,17 +76,43 @@ def plot_sweep(long: pd.DataFrame, models: pd.DataFrame, path: Path, confidence:
         ax.set_xticks(range(len(shown)))
         ax.set_xticklabels([r.replace("_", "-") for r in shown], rotation=30, ha="right", fontsize=8)
         ax.grid(axis="y", alpha=0.3)
-    for ax in list(axes.flat)[len(metrics):]:
-        ax.axis("off")
-    handles, labels = axes.flat[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
-    fig.suptitle(f"Table 1 over {len(seeds)} seeds: per-seed values (dots), IQM with {100 * confidence:g}% "
-                 "bootstrap interval (diamond)", fontsize=11)  # fmt: skip
-    fig.tight_layout(rect=(0, 0.05, 1, 0.96))
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    fig.savefig(path.with_suffix(".pdf"), metadata={"CreationDate": None})  # no timestamp: reruns give the same bytes
-    plt.close(fig)
+    _save_panels(fig, axes, len(metrics), f"Table 1 over {len(seeds)} seeds: per-seed values (dots), IQM with "
+                 f"{100 * confidence:g}% bootstrap interval (diamond)", path)  # fmt: skip
+
+
+def plot_paired(paired: pd.DataFrame, comparisons: pd.DataFrame, path: Path, confidence: float,
+                significance: float) -> None:
+    """``paired_differences.png`` and ``.pdf``: one panel per metric; per paired comparison A − B
+    the seeds' differences as points and their mean with its Student-t interval, all signed so that
+    up means A better (the advantage: A − B, or B − A where lower is better). A filled marker is a
+    comparison significant at ``significance`` on that metric (the primary metric's raw paired-t p,
+    a secondary metric's Holm-adjusted one, as in ``summary.md``); an open marker is not."""
+    metrics = [m for m in METRICS if m in set(comparisons["metric"])]
+    names = list(dict.fromkeys(comparisons["comparison"]))
+    seeds = sorted(paired["seed"].unique())
+    fig, axes = _metric_panels(len(metrics), 3.4)
+    for ax, metric in zip(axes, metrics):
+        comp = comparisons[comparisons["metric"] == metric].set_index("comparison")
+        sign = advantage_sign(metric)
+        ax.axhline(0.0, color="0.6", lw=0.8)
+        shown = [c for c in names if c in comp.index]
+        for i, name in enumerate(shown):
+            d = paired[(paired["comparison"] == name) & (paired["metric"] == metric)]
+            _seed_points(ax, i, dict(zip(d["seed"], sign * d["difference"])), seeds, 3.5, 0.75, i == 0)
+            r = comp.loc[name]
+            mean, lo, hi = sign * r["mean_diff"], *sorted((sign * r["diff_ci_low"], sign * r["diff_ci_high"]))
+            filled = bool(np.isfinite(r["p_test"]) and r["p_test"] < significance)
+            if np.isfinite(lo):
+                ax.errorbar(i + 0.32, mean, yerr=[[mean - lo], [hi - mean]], fmt="D", ms=5, capsize=3,
+                            color="black", mfc="black" if filled else "white",
+                            label=None if i else f"mean, {100 * confidence:g}% t interval")  # fmt: skip
+        ax.set_title(f"advantage of A, {METRIC_LABELS[metric]}", fontsize=10)
+        ax.set_xticks(range(len(shown)))
+        ax.set_xticklabels([c.replace("_", "-").replace(" - ", " − ") for c in shown], rotation=30, ha="right",
+                           fontsize=7)  # fmt: skip
+        ax.grid(axis="y", alpha=0.3)
+    _save_panels(fig, axes, len(metrics), f"Paired comparisons A − B over {len(seeds)} seeds, signed so that up "
+                 f"= A better (filled: significant at {significance:g}, Holm over the secondary metrics)", path)  # fmt: skip
 
 
 def plot_sensitivity(settings_table: pd.DataFrame, comparisons: pd.DataFrame, seed_diffs: pd.DataFrame, path: Path) -> None:

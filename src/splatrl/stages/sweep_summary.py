@@ -12,7 +12,10 @@ Inputs: ``table1_seed<s>`` for every seed ``s`` of ``sweep.seeds`` (at least 2),
 * ``seed_values.csv``: every seed's value of every (model, metric), long format;
 * ``summary.md``: the tables a reader can quote and one sentence per comparison;
 * ``sweep_summary.png`` / ``.pdf``: per-seed points with IQM and interval, per metric and model
-  (:func:`splatrl.plots.stats.plot_sweep`).
+  (:func:`splatrl.plots.stats.plot_sweep`);
+* ``paired_differences.png`` / ``.pdf``: per comparison and metric, the seeds' paired differences
+  and their mean with its t interval, signed so that up favours A
+  (:func:`splatrl.plots.stats.plot_paired`).
 """
 
 from __future__ import annotations
@@ -37,6 +40,8 @@ CAPTURE_COUNTS_FILE = "captures.csv"
 SUMMARY_MD = "summary.md"
 FIGURE_FILE = "sweep_summary.png"
 """The figure (:func:`splatrl.plots.stats.plot_sweep`; a PDF beside it)."""
+PAIRED_FIGURE_FILE = "paired_differences.png"
+"""The paired comparisons' figure (:func:`splatrl.plots.stats.plot_paired`; a PDF beside it)."""
 ROLE_RE = re.compile(r"^table1_seed(\d+)$")
 
 
@@ -161,7 +166,7 @@ def summary_markdown(models: pd.DataFrame, comps: pd.DataFrame, seeds: list[int]
 
 def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     """Stage ``sweep_summary`` (see the module docstring)."""
-    from splatrl.plots.stats import plot_sweep
+    from splatrl.plots.stats import plot_paired, plot_sweep
 
     scfg = SweepConfig.from_dict(cfg["sweep"])
     folders, roles = seed_inputs(inputs)
@@ -178,5 +183,6 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     counts.to_csv(out / CAPTURE_COUNTS_FILE, float_format="%.0f")
     (out / SUMMARY_MD).write_text(summary_markdown(models, comps, seeds, scfg, counts, unmatched(long)))
     plot_sweep(long, models, out / FIGURE_FILE, scfg.confidence)
+    plot_paired(paired, comps, out / PAIRED_FIGURE_FILE, scfg.confidence, scfg.significance)
     write_json(out / METRICS_FILE, {"seeds": seeds, "n_seeds": len(seeds), "n_comparisons": int(len(comps)),
                                     "smallest_wilcoxon_p": smallest_wilcoxon_p(len(seeds))})  # fmt: skip
