@@ -10,7 +10,11 @@ Inputs: ``table1_seed<s>`` for every seed ``s`` of ``sweep.seeds`` (at least 2),
   interval, wins/losses/ties, win rate, Wilcoxon p, probability of improvement, and a sentence;
 * ``paired_differences.csv``: the per-seed values and differences behind each comparison;
 * ``seed_values.csv``: every seed's value of every (model, metric), long format;
-* ``summary.md``: the tables a reader can quote and one sentence per comparison;
+* ``image_sets.csv`` and ``image_tracking.csv`` (when the seeds' folders have capture-set
+  tables): the capture sets' image quantities over seeds, and how their paired differences track
+  the metrics' (:mod:`splatrl.stats.captures`);
+* ``summary.md``: the tables a reader can quote, one sentence per comparison and the image
+  diagnostics;
 * ``sweep_summary.png`` / ``.pdf``: per-seed points with IQM and interval, per metric and model
   (:func:`splatrl.plots.stats.plot_sweep`);
 * ``paired_differences.png`` / ``.pdf``: per comparison and metric, the seeds' paired differences
@@ -27,6 +31,8 @@ import pandas as pd
 
 from splatrl.core.io import write_json
 from splatrl.core.stagefiles import METRICS_FILE, TABLE1_FILE
+from splatrl.stats.captures import markdown as image_markdown
+from splatrl.stats.captures import read_capture_sets, set_statistics, tracking
 from splatrl.stats.config import SweepConfig
 from splatrl.stats.seeds import (METRIC_LABELS, METRICS, fmt, read_seed_tables, smallest_wilcoxon_p, summarise,
                                  unmatched)
@@ -37,6 +43,11 @@ PAIRED_FILE = "paired_differences.csv"
 SEED_VALUES_FILE = "seed_values.csv"
 CAPTURE_COUNTS_FILE = "captures.csv"
 """Captures per Table 1 row and seed (:func:`capture_counts`; not a capture set's ``captures.csv``)."""
+IMAGE_SETS_FILE = "image_sets.csv"
+"""Per capture set and image quantity, its mean and SD over seeds (:func:`splatrl.stats.captures.set_statistics`)."""
+IMAGE_TRACKING_FILE = "image_tracking.csv"
+"""Per comparison and image quantity, its paired difference and its correlation over seeds with
+the metrics' (:func:`splatrl.stats.captures.tracking`)."""
 SUMMARY_MD = "summary.md"
 FIGURE_FILE = "sweep_summary.png"
 """The figure (:func:`splatrl.plots.stats.plot_sweep`; a PDF beside it)."""
@@ -93,10 +104,12 @@ def captures_markdown(counts: pd.DataFrame) -> list[str]:
 
 
 def summary_markdown(models: pd.DataFrame, comps: pd.DataFrame, seeds: list[int], cfg: SweepConfig,
-                     counts: pd.DataFrame | None = None, excluded: list[tuple[int, str]] = ()) -> str:
-    """``summary.md``: the per-model table of each metric, the comparison tables, the sentences and
-    (with ``counts``) the captures per seed; ``excluded`` lists the (seed, row) values left out as
-    short of their budget (:func:`splatrl.stats.seeds.unmatched`)."""
+                     counts: pd.DataFrame | None = None, excluded: list[tuple[int, str]] = (),
+                     images: list[str] = ()) -> str:  # fmt: skip
+    """``summary.md``: the per-model table of each metric, the comparison tables, the sentences,
+    (with ``counts``) the captures per seed and ``images``, the lines of the image diagnostics
+    (:func:`splatrl.stats.captures.markdown`); ``excluded`` lists the (seed, row) values left out
+    as short of their budget (:func:`splatrl.stats.seeds.unmatched`)."""
     n = len(seeds)
     pct = f"{100 * cfg.confidence:g}%"
     lines = [f"# Seed sweep: {n} seeds ({', '.join(map(str, seeds))})", "",
@@ -161,6 +174,7 @@ def summary_markdown(models: pd.DataFrame, comps: pd.DataFrame, seeds: list[int]
         lines += [""] + [f"- {v}" for v in sub["verdict"]] + [""]
     if counts is not None:
         lines += captures_markdown(counts)
+    lines += list(images)
     return "\n".join(lines)
 
 
@@ -181,7 +195,13 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     seeds = sorted(folders)
     counts = capture_counts(folders)
     counts.to_csv(out / CAPTURE_COUNTS_FILE, float_format="%.0f")
-    (out / SUMMARY_MD).write_text(summary_markdown(models, comps, seeds, scfg, counts, unmatched(long)))
+    caps = read_capture_sets(folders)
+    set_stats, track = set_statistics(caps), tracking(caps, long)
+    if not caps.empty:
+        set_stats.to_csv(out / IMAGE_SETS_FILE, index=False, float_format="%.6g")
+        track.to_csv(out / IMAGE_TRACKING_FILE, index=False, float_format="%.6g")
+    (out / SUMMARY_MD).write_text(summary_markdown(models, comps, seeds, scfg, counts, unmatched(long),
+                                                   image_markdown(set_stats, track, scfg.significance)))  # fmt: skip
     plot_sweep(long, models, out / FIGURE_FILE, scfg.confidence)
     plot_paired(paired, comps, out / PAIRED_FIGURE_FILE, scfg.confidence, scfg.significance)
     write_json(out / METRICS_FILE, {"seeds": seeds, "n_seeds": len(seeds), "n_comparisons": int(len(comps)),
