@@ -90,3 +90,27 @@ def test_critical_r_and_the_file_name():
     from splatrl.stages.table1 import CAPTURE_SETS_FILE
 
     assert captures.CAPTURE_SETS_FILE == CAPTURE_SETS_FILE
+
+
+def test_a_seed_short_of_its_budget_leaves_the_tracking(tmp_path):
+    """Seed 2's Splat-RL-31 had 25 of 31 images: the tracking of its comparisons uses the other
+    seeds only (as the paired statistics do)."""
+    gaps = [-0.03, 0.01, 0.02, -0.01, 0.04]
+    inputs = {}
+    for s, gap in enumerate(gaps):
+        folder = write_table(tmp_path / f"t{s}", s)
+        t = pd.read_csv(folder / "table1.csv")
+        t["budget"] = t["captures"]
+        if s == 2:
+            t.loc[t["row"] == "splatrl_31", "captures"] = 25
+        t.to_csv(folder / "table1.csv", index=False)
+        write_sets(folder, s, gap)
+        inputs[f"table1_seed{s}"] = folder
+    out = tmp_path / "out"
+    out.mkdir()
+    sweep_summary.run({"sweep": {**SWEEP, "seeds": list(range(5))}}, inputs, out)
+    track = pd.read_csv(out / "image_tracking.csv")
+    row = track.query("comparison == 'splatrl_31 - coverage_31' and quantity == 'mean_wing_fraction'").iloc[0]
+    assert row["n_seeds"] == 4 and row["mean_diff"] == pytest.approx(np.mean([g for s, g in enumerate(gaps) if s != 2]))
+    other = track.query("comparison == 'coverage_31 - random_31'")
+    assert (other["n_seeds"] == 5).all()
