@@ -10,8 +10,9 @@ import pytest
 
 from splatrl.core.stagefiles import manifest
 from splatrl.pipeline import Job, run_spec
-from splatrl.record import RECORD_FILE, SUMMARY_DIR, check, read_record, record_study
-from test_stats import SWEEP, better_splatrl, write_table
+from splatrl.record import INTERIM_DIR, RECORD_FILE, SUMMARY_DIR, check, read_record, record_study
+from test_sensitivity import _mechanism_folder
+from test_stats import SWEEP, base_values, better_splatrl, write_table
 
 ROOT = Path(__file__).resolve().parents[1]
 RECORDS = sorted(p.parent for p in (ROOT / "docs" / "results").glob(f"*/{RECORD_FILE}"))
@@ -54,7 +55,7 @@ def test_a_sweep_is_recorded_seed_by_seed_and_its_summary_recomputed(tmp_path):
     t.loc[t["row"] == "splatrl_31", "chamfer"] *= 1.5
     t.to_csv(dest / "table1_seed1" / "table1.csv", index=False)
     diffs = check(dest)
-    assert any(d.startswith("summary.csv") for d in diffs) and any(d.startswith("comparisons.csv") for d in diffs)
+    assert any(d.startswith("summary/summary.csv") for d in diffs) and any(d.startswith("summary/comparisons.csv") for d in diffs)
     from splatrl.cli import main
 
     assert main(["record-check", str(dest)]) == 1
@@ -79,6 +80,51 @@ def test_a_study_resumed_at_a_later_commit_keeps_its_earlier_seeds(tmp_path, mon
     # another experiment (config) may not be mixed into this record
     with pytest.raises(ValueError, match="another configuration"):
         record_study("sweep", {"seed": 1}, later, tmp_path / "results_b", dest, "test", repo=ROOT)
+
+
+def _finished(job: Job, results: Path, write) -> Job:
+    folder = write(job.path(results))
+    (folder / "stage.json").write_text(json.dumps({"manifest": manifest(folder)}))
+    return job
+
+
+@pytest.mark.slow
+def test_a_sensitivity_record_summarises_its_complete_settings_in_the_meantime(tmp_path):
+    """Settings default and near complete, far missing a seed: the record's interim summary covers
+    default and near (far listed as not run), check() recomputes it, and the full summary replaces
+    it once everything is in."""
+    from splatrl.stages import sensitivity_summary
+
+    results, dest = tmp_path / "results", tmp_path / "rec"
+    seeds = [0, 1, 2]
+    settings = {"default": {}, "near": {"a": 1}, "far": {"b": 2}}
+    inputs = {}
+    for i, name in enumerate(settings):
+        inputs[f"mechanism_{name}"] = _finished(Job(stage="mechanism", cfg={}, key=f"mech{i:06d}"), results,
+                                                lambda p, m=0.5 + 0.1 * i: _mechanism_folder(p, m))  # fmt: skip
+        for s in seeds:
+            job = Job(stage="table1", cfg={}, key=f"t{i}{s:05d}")
+            wing = base_values(s)["wing_chamfer"] * (0.9 - 0.2 * i)
+            if not (name == "far" and s == 2):
+                job = _finished(job, results, lambda p, s=s, w=wing: write_table(p, s, {"wing_chamfer": w}))
+            inputs[f"table1_{name}_seed{s}"] = job
+    cfg = {"sweep": SWEEP, "variant": {"settings": settings, "run": list(settings), "seeds": seeds}}
+    jobs = {"sensitivity_summary": Job(stage="sensitivity_summary", cfg=cfg, inputs=inputs, key="sens00001")}
+    doc = record_study("sensitivity", {"seed": 0}, jobs, results, dest, "test", repo=ROOT)
+    assert doc["missing"] == ["table1_far_seed2"] and not doc["summary"]
+    assert doc["interim"]["run"] == ["default", "near"] and doc["interim"]["not_run"] == ["far"]
+    comps = pd.read_csv(dest / INTERIM_DIR / "comparisons.csv")
+    assert set(comps["setting"]) == {"default", "near"}
+    assert check(dest) == []
+    t = pd.read_csv(dest / "table1_near_seed1" / "table1.csv")
+    t.loc[t["row"] == "splatrl_31", "wing_chamfer"] *= 3.0
+    t.to_csv(dest / "table1_near_seed1" / "table1.csv", index=False)
+    assert any(d.startswith(f"{INTERIM_DIR}/comparisons.csv") for d in check(dest))
+    # the last seed and the summary job: the full summary replaces the interim one
+    _finished(inputs["table1_far_seed2"], results, lambda p: write_table(p, 2, {"wing_chamfer": 0.05}))
+    run_spec(jobs["sensitivity_summary"].spec(results))
+    doc = record_study("sensitivity", {"seed": 0}, jobs, results, dest, "test", repo=ROOT)
+    assert doc["summary"] and "interim" not in doc and not (dest / INTERIM_DIR).exists() and check(dest) == []
 
 
 def test_recording_refuses_a_damaged_folder(tmp_path):

@@ -181,17 +181,18 @@ def _record_check(args) -> int:
     import shutil
     import tempfile
 
-    from splatrl.record import SUMMARY_DIR, check, resummarise
+    from splatrl.record import INTERIM_DIR, SUMMARY_DIR, check, read_record, resummarise
 
     bad = 0
     for dest in map(Path, args.records):
         diffs = check(dest)
         if diffs and args.rewrite:
+            folder = SUMMARY_DIR if read_record(dest)["summary"] else INTERIM_DIR
             with tempfile.TemporaryDirectory() as tmp:
-                fresh = resummarise(dest, Path(tmp) / SUMMARY_DIR)
-                shutil.rmtree(dest / SUMMARY_DIR)
-                shutil.copytree(fresh, dest / SUMMARY_DIR)
-            print(f"{dest}: summary rewritten by the current code ({len(diffs)} file(s) had changed)")
+                fresh = resummarise(dest, Path(tmp) / folder, interim=folder == INTERIM_DIR)
+                shutil.rmtree(dest / folder)
+                shutil.copytree(fresh, dest / folder)
+            print(f"{dest}: {folder} rewritten by the current code ({len(diffs)} file(s) had changed)")
             continue
         bad += bool(diffs)
         print(f"{dest}: " + ("the recorded summary matches the current code" if not diffs else "; ".join(diffs)))

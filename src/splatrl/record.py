@@ -37,6 +37,8 @@ from splatrl.core.stagefiles import MECHANISM_FILE, METRICS_FILE, STAGE_FILE, TA
 RECORD_FILE = "RECORD.json"
 CONFIG_FILE = "config.yaml"  # the exact merged config of the study
 SUMMARY_DIR = "summary"
+INTERIM_DIR = "interim"
+"""A sensitivity record's summary of the settings complete so far, while others are missing."""
 KINDS = {"sweep": "sweep_summary", "sensitivity": "sensitivity_summary"}
 """Study kind -> the summary job (and stage) whose inputs and outputs a record keeps."""
 SUMMARY_SUFFIXES = (".csv", ".md", ".json", ".png")
@@ -99,8 +101,9 @@ def record_study(kind: str, cfg: dict, jobs: dict, results: Path, dest: Path, co
     state = stage_state(src)
     if state not in ("missing", "complete"):
         raise ValueError(f"record: the summary at {src} is {state}; rerun it before recording")
-    if (dest / SUMMARY_DIR).exists():
-        shutil.rmtree(dest / SUMMARY_DIR)  # a summary of other inputs would not match the record
+    for stale in (SUMMARY_DIR, INTERIM_DIR):  # a summary of other inputs would not match the record
+        if (dest / stale).exists():
+            shutil.rmtree(dest / stale)
     doc = {
         "kind": kind, "summary_stage": name, "summary_key": summary.key, "summary_cfg": summary.cfg,
         "commit": commit, "uncommitted_changes": bool(_git(root, "status", "--porcelain", "src")),
@@ -108,8 +111,15 @@ def record_study(kind: str, cfg: dict, jobs: dict, results: Path, dest: Path, co
         "recorded_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "command": command, "roles": recorded, "missing": missing, "summary": False,
     }  # fmt: skip
+    if missing and kind == "sensitivity":
+        doc["interim"] = interim_plan(doc)
     (dest / CONFIG_FILE).write_text(yaml.safe_dump(cfg, sort_keys=False))
-    (dest / RECORD_FILE).write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
+    _write_record(dest, doc)
+    if doc.get("interim"):
+        with tempfile.TemporaryDirectory() as tmp:
+            fresh = resummarise(dest, Path(tmp) / INTERIM_DIR, interim=True)
+            _replace(dest / INTERIM_DIR, [f for f in sorted(fresh.iterdir()) if f.suffix in SUMMARY_SUFFIXES
+                                          and f.name not in UNMANIFESTED])  # fmt: skip
     if not missing:
         if state == "complete" and all(c == commit for c in role_commits.values()):
             _replace(dest / SUMMARY_DIR, [f for f in sorted(src.iterdir()) if f.suffix in SUMMARY_SUFFIXES
@@ -120,8 +130,14 @@ def record_study(kind: str, cfg: dict, jobs: dict, results: Path, dest: Path, co
                 _replace(dest / SUMMARY_DIR, [f for f in sorted(fresh.iterdir()) if f.suffix in SUMMARY_SUFFIXES
                                               and f.name not in UNMANIFESTED])  # fmt: skip
         doc["summary"] = True
-        (dest / RECORD_FILE).write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
+        _write_record(dest, doc)
     return doc
+
+
+def _write_record(dest: Path, doc: dict) -> None:
+    """``RECORD.json``: its fields sorted, the values inside them in their own order (a
+    sensitivity study's settings are listed, and summarised, in the config's order)."""
+    (dest / RECORD_FILE).write_text(json.dumps({k: doc[k] for k in sorted(doc)}, indent=2) + "\n")
 
 
 def _earlier_roles(dest: Path, kind: str, cfg: dict) -> dict[str, str]:
@@ -157,30 +173,61 @@ def read_record(dest: Path) -> dict:
     return json.loads(path.read_text())
 
 
-def resummarise(dest: Path, out: Path) -> Path:
-    """Run the record's summary stage with the current code on the recorded inputs into ``out``."""
+def interim_plan(doc: dict) -> dict | None:
+    """For a sensitivity record with inputs missing: the settings to summarise in the meantime,
+    ``{"cfg": summary cfg, "roles": [...], "run": [...], "not_run": [...]}``, or None. A setting is
+    summarised when every seed's table and its mechanism are recorded; the interim needs the base
+    (``default``) and at least one other such setting. Its summary cfg is the study's with
+    ``variant.settings`` cut to the settings whose mechanism is recorded and ``variant.run`` to the
+    complete ones, so the summary stage's code runs on it unchanged."""
+    variant = doc["summary_cfg"].get("variant", {})
+    settings, seeds = variant.get("settings", {}), variant.get("seeds", [])
+    have = set(doc["roles"])
+    mechs = [n for n in settings if f"mechanism_{n}" in have]
+    ran = [n for n in (variant.get("run") or list(settings))
+           if n in mechs and all(f"table1_{n}_seed{s}" in have for s in seeds)]  # fmt: skip
+    if "default" not in ran or len(ran) < 2:
+        return None
+    cfg = {**doc["summary_cfg"], "variant": {**variant, "settings": {n: settings[n] for n in mechs}, "run": ran}}
+    roles = sorted([f"mechanism_{n}" for n in mechs] + [f"table1_{n}_seed{s}" for n in ran for s in seeds])
+    return {"cfg": cfg, "roles": roles, "run": ran,
+            "not_run": [n for n in (variant.get("run") or list(settings)) if n not in ran]}  # fmt: skip
+
+
+def resummarise(dest: Path, out: Path, interim: bool = False) -> Path:
+    """Run the record's summary stage with the current code on the recorded inputs into ``out``
+    (``interim``: on the settings of its :func:`interim_plan`)."""
     doc = read_record(dest)
-    if doc["missing"]:
+    if interim:
+        plan = interim_plan(doc)
+        if plan is None:
+            raise ValueError(f"record {dest}: no setting besides the base has all its seeds recorded; no interim summary")
+        cfg, roles = plan["cfg"], plan["roles"]
+    elif doc["missing"]:
         raise ValueError(f"record {dest}: inputs {doc['missing']} are not recorded yet; no summary can be made")
+    else:
+        cfg, roles = doc["summary_cfg"], doc["roles"]
     run = importlib.import_module(f"splatrl.stages.{doc['summary_stage']}").run
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    run(doc["summary_cfg"], {role: Path(dest) / role for role in doc["roles"]}, out)
+    run(cfg, {role: Path(dest) / role for role in roles}, out)
     return out
 
 
 def check(dest: Path) -> list[str]:
-    """Differences between the recorded summary and one recomputed from the recorded inputs by the
-    current code ([] when they agree): one line per summary file that differs, is missing or is new."""
+    """Differences between the recorded summary (or a sensitivity record's interim summary) and
+    one recomputed from the recorded inputs by the current code ([] when they agree): one line per
+    summary file that differs, is missing or is new."""
     doc = read_record(dest)
-    if not doc["summary"]:
+    folder = SUMMARY_DIR if doc["summary"] else INTERIM_DIR if doc.get("interim") else None
+    if folder is None:
         return []
     with tempfile.TemporaryDirectory() as tmp:
-        fresh = resummarise(dest, Path(tmp) / "summary")
-        old = {f.name: f for f in (Path(dest) / SUMMARY_DIR).iterdir() if f.suffix in COMPARED_SUFFIXES}
+        fresh = resummarise(dest, Path(tmp) / folder, interim=folder == INTERIM_DIR)
+        old = {f.name: f for f in (Path(dest) / folder).iterdir() if f.suffix in COMPARED_SUFFIXES}
         new = {f.name: f for f in fresh.iterdir() if f.suffix in COMPARED_SUFFIXES and f.name != STAGE_FILE}
-        diffs = [f"{n}: recorded but no longer written" for n in sorted(set(old) - set(new))]
-        diffs += [f"{n}: written by the current code but not recorded" for n in sorted(set(new) - set(old))]
-        diffs += [f"{n}: differs from the recomputed file" for n in sorted(set(old) & set(new))
+        diffs = [f"{folder}/{n}: recorded but no longer written" for n in sorted(set(old) - set(new))]
+        diffs += [f"{folder}/{n}: written by the current code but not recorded" for n in sorted(set(new) - set(old))]
+        diffs += [f"{folder}/{n}: differs from the recomputed file" for n in sorted(set(old) & set(new))
                   if old[n].read_bytes() != new[n].read_bytes()]  # fmt: skip
     return diffs
