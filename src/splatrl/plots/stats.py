@@ -26,23 +26,30 @@ def _metric_panels(n: int, height: float):
     return fig, list(axes.flat)
 
 
-def _seed_points(ax, x: float, values: dict, seeds: list, ms: float, alpha: float, label: bool) -> None:
+def _seed_points(ax, x: float, values: dict, seeds: list, ms: float, alpha: float) -> None:
     """The seeds' values at ``x`` (spread a little, one colour per seed, the same in every panel)."""
     colours = plt.get_cmap("tab10")
     offsets = np.linspace(-0.18, 0.18, len(seeds)) if len(seeds) > 1 else np.zeros(1)
     for j, s in enumerate(seeds):
         v = values.get(s, math.nan)
         if np.isfinite(v):
-            ax.plot(x + offsets[j], v, "o", ms=ms, color=colours(j % 10), alpha=alpha,
-                    label=f"seed {s}" if label else None)  # fmt: skip
+            ax.plot(x + offsets[j], v, "o", ms=ms, color=colours(j % 10), alpha=alpha)
 
 
-def _save_panels(fig, axes: list, n: int, title: str, path: Path) -> None:
-    """Blank the unused panels, add the legend and ``title``, write ``path`` (PNG) and its PDF."""
+def _save_panels(fig, axes: list, n: int, seeds: list, title: str, path: Path) -> None:
+    """Blank the unused panels, add the legend (every seed's colour, whether or not the first
+    panel shows it, then the first panel's labelled markers) and ``title``, write ``path`` (PNG)
+    and its PDF."""
+    from matplotlib.lines import Line2D
+
     for ax in axes[n:]:
         ax.axis("off")
-    handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
+    colours = plt.get_cmap("tab10")
+    handles = [Line2D([], [], ls="", marker="o", ms=4, color=colours(j % 10)) for j in range(len(seeds))]
+    labels = [f"seed {s}" for s in seeds]
+    more, more_labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles + more, labels + more_labels, loc="lower center", ncol=len(labels) + len(more_labels),
+               fontsize=8, frameon=False)  # fmt: skip
     fig.suptitle(title, fontsize=11)
     fig.tight_layout(rect=(0, 0.05, 1, 0.96))
     path = Path(path)
@@ -64,7 +71,7 @@ def plot_sweep(long: pd.DataFrame, models: pd.DataFrame, path: Path, confidence:
         vals = long[long["metric"] == metric]
         for i, row in enumerate(shown):
             v = vals[vals["row"] == row]
-            _seed_points(ax, i, dict(zip(v["seed"], v["value"])), seeds, 4, 0.8, i == 0)
+            _seed_points(ax, i, dict(zip(v["seed"], v["value"])), seeds, 4, 0.8)
             r = sub.loc[row]
             if np.isfinite(r["iqm_ci_low"]):
                 ax.errorbar(i + 0.32, r["iqm"], yerr=[[r["iqm"] - r["iqm_ci_low"]], [r["iqm_ci_high"] - r["iqm"]]],
@@ -76,7 +83,7 @@ def plot_sweep(long: pd.DataFrame, models: pd.DataFrame, path: Path, confidence:
         ax.set_xticks(range(len(shown)))
         ax.set_xticklabels([r.replace("_", "-") for r in shown], rotation=30, ha="right", fontsize=8)
         ax.grid(axis="y", alpha=0.3)
-    _save_panels(fig, axes, len(metrics), f"Table 1 over {len(seeds)} seeds: per-seed values (dots), IQM with "
+    _save_panels(fig, axes, len(metrics), seeds, f"Table 1 over {len(seeds)} seeds: per-seed values (dots), IQM with "
                  f"{100 * confidence:g}% bootstrap interval (diamond)", path)  # fmt: skip
 
 
@@ -98,7 +105,7 @@ def plot_paired(paired: pd.DataFrame, comparisons: pd.DataFrame, path: Path, con
         shown = [c for c in names if c in comp.index]
         for i, name in enumerate(shown):
             d = paired[(paired["comparison"] == name) & (paired["metric"] == metric)]
-            _seed_points(ax, i, dict(zip(d["seed"], sign * d["difference"])), seeds, 3.5, 0.75, i == 0)
+            _seed_points(ax, i, dict(zip(d["seed"], sign * d["difference"])), seeds, 3.5, 0.75)
             r = comp.loc[name]
             mean, lo, hi = sign * r["mean_diff"], *sorted((sign * r["diff_ci_low"], sign * r["diff_ci_high"]))
             filled = bool(np.isfinite(r["p_test"]) and r["p_test"] < significance)
@@ -111,7 +118,7 @@ def plot_paired(paired: pd.DataFrame, comparisons: pd.DataFrame, path: Path, con
         ax.set_xticklabels([c.replace("_", "-").replace(" - ", " − ") for c in shown], rotation=30, ha="right",
                            fontsize=7)  # fmt: skip
         ax.grid(axis="y", alpha=0.3)
-    _save_panels(fig, axes, len(metrics), f"Paired comparisons A − B over {len(seeds)} seeds, signed so that up "
+    _save_panels(fig, axes, len(metrics), seeds, f"Paired comparisons A − B over {len(seeds)} seeds, signed so that up "
                  f"= A better (filled: significant at {significance:g}, Holm over the secondary metrics)", path)  # fmt: skip
 
 
