@@ -144,21 +144,30 @@ def plot_sensitivity(settings_table: pd.DataFrame, comparisons: pd.DataFrame, se
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=2, fontsize=8, frameon=False)
     prim = (comparisons[(comparisons["a"] == PRIMARY[0]) & (comparisons["b"] == PRIMARY[1])]
             if not comparisons.empty else comparisons)  # fmt: skip
+    # settings with the same mechanism number (the same geometry) side by side, not on top of each other
+    ran = list(dict.fromkeys(prim["setting"])) if not prim.empty else []
+    mech = dict(zip(settings_table["setting"], settings_table["mechanism"]))
+    span = max([mech[n] for n in ran], default=0.0) - min([mech[n] for n in ran], default=0.0)
+    step = 0.02 * span if span > 0 else 0.005
+    tie = {n: sum(1 for m in ran[:k] if np.isclose(mech[m], mech[n])) for k, n in enumerate(ran)}
+    dx = {n: step * tie[n] for n in ran}
     for i, metric in enumerate(KEY_METRICS):
         a = fig.add_subplot(grid[i // 2, 1 + i % 2])
         a.axhline(0.0, color="0.6", lw=0.8)
         if not prim.empty:
             g = prim[prim["metric"] == metric]
             d = seed_diffs[seed_diffs["metric"] == metric]
-            a.scatter(d["mechanism"], d["advantage"], s=10, color="0.5", alpha=0.6, label="per seed")
-            a.errorbar(g["mechanism"], g["advantage"], yerr=[g["advantage"] - g["advantage_ci_low"],
+            a.scatter(d["mechanism"] + d["setting"].map(dx).fillna(0.0), d["advantage"], s=10, color="0.5", alpha=0.6,
+                      label="per seed")  # fmt: skip
+            x = g["mechanism"] + g["setting"].map(dx).fillna(0.0)
+            a.errorbar(x, g["advantage"], yerr=[g["advantage"] - g["advantage_ci_low"],
                        g["advantage_ci_high"] - g["advantage"]], fmt="o", color="tab:red", capsize=3,
                        label="mean, Student-t interval")  # fmt: skip
-            for r in g.itertuples():
-                a.annotate(r.setting, (r.mechanism, r.advantage), fontsize=7, xytext=(4, 3), textcoords="offset points")
+            for xi, r in zip(x, g.itertuples()):
+                a.annotate(r.setting, (xi, r.advantage), fontsize=7, xytext=(4, 3), textcoords="offset points")
         else:
             a.text(0.5, 0.5, "no setting ran", ha="center", va="center", transform=a.transAxes)
-        a.set_xlabel("mechanism number")
+        a.set_xlabel("mechanism number (ties side by side)", fontsize=8)
         a.set_ylabel(f"advantage, {METRIC_LABELS[metric]}")
         a.set_title(f"Splat-RL-31 vs coverage-31: {METRIC_LABELS[metric]}", fontsize=9)
         if i == 0 and not prim.empty:
