@@ -272,3 +272,28 @@ def test_the_factors_pair_with_the_sweep_and_rerun_only_what_they_change(repo_ro
         assert len(keys(base, stage) & keys(d, stage)) == shared and len(keys(d, stage)) == total, stage
     assert keys(base, "refine").isdisjoint(keys(d, "refine")) and len(keys(d, "refine")) == len(keys(base, "refine")) == 5
     assert cfg["sensitivity"]["settings"]["refine_3x"]["refine"]["iterations"] == 3 * cfg["gs"]["iterations"]
+
+
+def test_factor_effects_pair_each_setting_with_the_base_by_seed():
+    """The change of the advantage is the setting's minus the base's at each seed (a seed only one
+    of them has is left out), with numpy/scipy's mean, t interval and p-values."""
+    from scipy import stats
+
+    from splatrl.stats.sensitivity import factor_effects
+
+    base = {0: 0.002, 1: 0.001, 2: 0.003, 3: 0.0015}
+    change = {0: -0.001, 1: -0.0005, 2: -0.002, 3: 0.0001}
+    rows = [{"setting": "default", "metric": "chamfer", "seed": s, "advantage": a} for s, a in base.items()]
+    rows += [{"setting": "x", "metric": "chamfer", "seed": s, "advantage": base[s] + c} for s, c in change.items()]
+    rows += [{"setting": "x", "metric": "chamfer", "seed": 9, "advantage": 5.0}]  # no base at seed 9
+    eff = factor_effects(pd.DataFrame(rows), 0.95)
+    r = eff.iloc[0]
+    d = np.array(list(change.values()))
+    assert (r["setting"], r["metric"], r["n_seeds"], r["seeds"]) == ("x", "chamfer", 4, "0 1 2 3")
+    assert r["change"] == pytest.approx(d.mean()) and r["seeds_increased"] == 1
+    assert r["ttest_p"] == pytest.approx(stats.ttest_1samp(d, 0.0).pvalue)
+    assert r["wilcoxon_p"] == pytest.approx(stats.wilcoxon(d).pvalue)
+    half = stats.t.ppf(0.975, 3) * d.std(ddof=1) / 2
+    assert (r["change_ci_low"], r["change_ci_high"]) == pytest.approx((d.mean() - half, d.mean() + half))
+    assert r["advantage_default"] == pytest.approx(np.mean(list(base.values())))
+    assert factor_effects(pd.DataFrame(rows[4:]), 0.95).empty  # without the base nothing is compared

@@ -111,6 +111,44 @@ def study(tables: dict[str, dict[int, Path]], mechs: dict[str, Path], settings: 
 
 
 
+def factor_effects(seed_diffs: pd.DataFrame, confidence: float) -> pd.DataFrame:
+    """Does a setting change Splat-RL's advantage? Per setting other than ``default`` and per
+    metric: over the seeds both ran (each with both models at their budget), the per-seed change
+    of the primary comparison's advantage from the base (setting − default, paired by seed), its
+    mean with a Student-t interval, the two-sided paired t-test p and the exact Wilcoxon p
+    (uncorrected), and the mean advantages at those seeds. Empty without the base."""
+    from scipy import stats
+
+    from splatrl.stats.seeds import t_interval
+
+    cols = ["setting", "metric", "n_seeds", "seeds", "advantage_default", "advantage_setting", "change",
+            "change_ci_low", "change_ci_high", "ttest_p", "wilcoxon_p", "seeds_increased"]  # fmt: skip
+    if seed_diffs.empty or "default" not in set(seed_diffs["setting"]):
+        return pd.DataFrame(columns=cols)
+    adv = seed_diffs.pivot_table(index=["metric", "seed"], columns="setting", values="advantage")
+    out = []
+    for name in [n for n in dict.fromkeys(seed_diffs["setting"]) if n != "default"]:
+        for metric in dict.fromkeys(seed_diffs["metric"]):
+            if metric not in adv.index.get_level_values(0):
+                continue
+            g = adv.loc[metric, ["default", name]].dropna()
+            d = (g[name] - g["default"]).to_numpy(float)
+            n = len(d)
+            lo, hi = t_interval(d, confidence) if n >= 2 else (math.nan, math.nan)
+            tp = wp = math.nan
+            if n >= 2 and np.ptp(d) > 0:
+                tp = float(stats.ttest_1samp(d, 0.0).pvalue)
+            if n >= 1:
+                wp = 1.0 if not np.any(d) else float(stats.wilcoxon(d, alternative="two-sided").pvalue)
+            out.append({"setting": name, "metric": metric, "n_seeds": n, "seeds": " ".join(map(str, g.index)),
+                        "advantage_default": float(g["default"].mean()) if n else math.nan,
+                        "advantage_setting": float(g[name].mean()) if n else math.nan,
+                        "change": float(d.mean()) if n else math.nan, "change_ci_low": float(lo),
+                        "change_ci_high": float(hi), "ttest_p": tp, "wilcoxon_p": wp,
+                        "seeds_increased": int((d > 0).sum())})  # fmt: skip
+    return pd.DataFrame(out, columns=cols)
+
+
 def correlations(comparisons: pd.DataFrame) -> pd.DataFrame:
     """Spearman's rho (and its p) between ``mechanism`` and the primary comparison's ``advantage``
     per metric, over the settings that ran; NaN with fewer than 3 settings or a constant column."""
@@ -136,9 +174,10 @@ def _f(v, digits: int = 3) -> str:
 
 
 def markdown(settings_table: pd.DataFrame, comparisons: pd.DataFrame, corr: pd.DataFrame, seeds: list[int],
-             significance: float) -> str:  # fmt: skip
+             significance: float, effects: pd.DataFrame | None = None) -> str:  # fmt: skip
     """``sensitivity.md``: the settings with their mechanism numbers, the primary comparison per
-    setting and key metric, its verdicts, and the correlation with the mechanism number."""
+    setting and key metric, its verdicts, each setting's change of the advantage from the base
+    (``effects``, :func:`factor_effects`), and the correlation with the mechanism number."""
     lines = ["# Sensitivity study", "",
              f"One factor at a time; each setting that ran is the whole experiment at seeds {seeds}. "
              "Mechanism number = of the (view, Sun) pairs that see the withheld wing lit (in range), the fraction "
@@ -172,6 +211,25 @@ def markdown(settings_table: pd.DataFrame, comparisons: pd.DataFrame, corr: pd.D
         lines += ["", "### What each setting supports", ""]
         for r in prim[prim["metric"].isin(KEY_METRICS)].itertuples():
             lines.append(f"- **{r.setting}**: {r.verdict}")
+        if effects is not None and not effects.empty:
+            lines += ["", "## Does the setting change Splat-RL's advantage?", "",
+                      "Per seed, the setting's advantage minus the base's (`default`) at that seed; mean over the "
+                      "seeds both ran, Student-t interval, two-sided paired t p (W: Wilcoxon), seeds where the "
+                      "setting increased the advantage. Uncorrected for the settings × metrics shown.", "",
+                      "| setting | " + " | ".join(METRIC_LABELS[m] for m in KEY_METRICS) + " |",
+                      "|---|" + "---|" * len(KEY_METRICS)]  # fmt: skip
+            for name, g in effects.groupby("setting", sort=False):
+                cells = []
+                for m in KEY_METRICS:
+                    r = g[g["metric"] == m]
+                    if r.empty:
+                        cells.append("–")
+                        continue
+                    r = r.iloc[0]
+                    cells.append(f"{_f(r.advantage_default)} → {_f(r.advantage_setting)}: {_f(r.change)} "
+                                 f"[{_f(r.change_ci_low)}, {_f(r.change_ci_high)}], p {_f(r.ttest_p)} "
+                                 f"(W {_f(r.wilcoxon_p)}), {int(r.seeds_increased)}/{int(r.n_seeds)}")  # fmt: skip
+                lines.append(f"| {name} | " + " | ".join(cells) + " |")
         lines += ["", "## Advantage against the mechanism number", ""]
         for r in corr.itertuples():
             if np.isfinite(r.spearman_rho):
