@@ -181,7 +181,8 @@ def _record_check(args) -> int:
     import shutil
     import tempfile
 
-    from splatrl.record import INTERIM_DIR, SUMMARY_DIR, check, read_record, resummarise
+    from splatrl.core.stagefiles import UNMANIFESTED
+    from splatrl.record import INTERIM_DIR, SUMMARY_DIR, SUMMARY_SUFFIXES, check, read_record, resummarise
 
     bad = 0
     for dest in map(Path, args.records):
@@ -191,7 +192,10 @@ def _record_check(args) -> int:
             with tempfile.TemporaryDirectory() as tmp:
                 fresh = resummarise(dest, Path(tmp) / folder, interim=folder == INTERIM_DIR)
                 shutil.rmtree(dest / folder)
-                shutil.copytree(fresh, dest / folder)
+                (dest / folder).mkdir()
+                for f in sorted(fresh.iterdir()):  # what splatrl record keeps of a summary
+                    if f.suffix in SUMMARY_SUFFIXES and f.name not in UNMANIFESTED:
+                        shutil.copyfile(f, dest / folder / f.name)
             print(f"{dest}: {folder} rewritten by the current code ({len(diffs)} file(s) had changed)")
             continue
         bad += bool(diffs)

@@ -173,6 +173,15 @@ def _f(v, digits: int = 3) -> str:
     return fmt(v, digits)
 
 
+def _metric_cells(g: pd.DataFrame, cell) -> list[str]:
+    """One table cell per :data:`KEY_METRICS` metric: ``cell(row)`` of ``g``'s row for it, or "–"."""
+    cells = []
+    for m in KEY_METRICS:
+        r = g[g["metric"] == m]
+        cells.append("–" if r.empty else cell(next(r.itertuples())))
+    return cells
+
+
 def markdown(settings_table: pd.DataFrame, comparisons: pd.DataFrame, corr: pd.DataFrame, seeds: list[int],
              significance: float, effects: pd.DataFrame | None = None) -> str:  # fmt: skip
     """``sensitivity.md``: the settings with their mechanism numbers, the primary comparison per
@@ -198,15 +207,8 @@ def markdown(settings_table: pd.DataFrame, comparisons: pd.DataFrame, corr: pd.D
         head = "| setting | mechanism | " + " | ".join(METRIC_LABELS[m] for m in KEY_METRICS) + " |"
         lines += [head, "|---|---|" + "---|" * len(KEY_METRICS)]
         for name, g in prim.groupby("setting", sort=False):
-            cells = []
-            for m in KEY_METRICS:
-                r = g[g["metric"] == m]
-                if r.empty:
-                    cells.append("–")
-                    continue
-                r = r.iloc[0]
-                cells.append(f"{_f(r.advantage)} [{_f(r.advantage_ci_low)}, {_f(r.advantage_ci_high)}], "
-                             f"p {_f(r.ttest_p)} (W {_f(r.wilcoxon_p)}), {int(r.wins)}/{int(r.n_seeds)}")  # fmt: skip
+            cells = _metric_cells(g, lambda r: f"{_f(r.advantage)} [{_f(r.advantage_ci_low)}, {_f(r.advantage_ci_high)}], "
+                                               f"p {_f(r.ttest_p)} (W {_f(r.wilcoxon_p)}), {int(r.wins)}/{int(r.n_seeds)}")  # fmt: skip
             lines.append(f"| {name} | {_f(g['mechanism'].iloc[0])} | " + " | ".join(cells) + " |")
         lines += ["", "### What each setting supports", ""]
         for r in prim[prim["metric"].isin(KEY_METRICS)].itertuples():
@@ -219,16 +221,10 @@ def markdown(settings_table: pd.DataFrame, comparisons: pd.DataFrame, corr: pd.D
                       "| setting | " + " | ".join(METRIC_LABELS[m] for m in KEY_METRICS) + " |",
                       "|---|" + "---|" * len(KEY_METRICS)]  # fmt: skip
             for name, g in effects.groupby("setting", sort=False):
-                cells = []
-                for m in KEY_METRICS:
-                    r = g[g["metric"] == m]
-                    if r.empty:
-                        cells.append("–")
-                        continue
-                    r = r.iloc[0]
-                    cells.append(f"{_f(r.advantage_default)} → {_f(r.advantage_setting)}: {_f(r.change)} "
-                                 f"[{_f(r.change_ci_low)}, {_f(r.change_ci_high)}], p {_f(r.ttest_p)} "
-                                 f"(W {_f(r.wilcoxon_p)}), {int(r.seeds_increased)}/{int(r.n_seeds)}")  # fmt: skip
+                cells = _metric_cells(g, lambda r: f"{_f(r.advantage_default)} → {_f(r.advantage_setting)}: "
+                                                   f"{_f(r.change)} [{_f(r.change_ci_low)}, {_f(r.change_ci_high)}], "
+                                                   f"p {_f(r.ttest_p)} (W {_f(r.wilcoxon_p)}), "
+                                                   f"{int(r.seeds_increased)}/{int(r.n_seeds)}")  # fmt: skip
                 lines.append(f"| {name} | " + " | ".join(cells) + " |")
         lines += ["", "## Advantage against the mechanism number", ""]
         for r in corr.itertuples():
