@@ -1,7 +1,7 @@
 """Small synthetic stage folders for plot tests: rollout/control folders and PSNR grids.
 
 The rollout folder format is the one of the ``rollout`` stage (captures.csv, trajectory.csv,
-decisions.csv, waypoints.csv, metrics.json, images/); the values are made up but shaped like
+decisions.csv, metrics.json, images/); the values are made up but shaped like
 real ones: a bounded HCW relative orbit sampled every 10 s, captures along it, a 24-context
 PSNR grid on a Fibonacci lattice with NaN PSNR in eclipse.
 """
@@ -36,8 +36,16 @@ def fib(n: int) -> np.ndarray:
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
 
 
+def coarse_views(n: int = 12) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The fixture dataset's coarse training views: view directions [n, 3] on a lattice, body-frame
+    Sun directions [n, 3] along the orbit and eclipse flags [n] (every fourth view eclipsed)."""
+    nu = 2 * np.pi * np.arange(n) / n
+    return fib(n), sun_body(nu), np.arange(n) % 4 == 3
+
+
 def write_dataset_meta(folder: Path) -> dict:
-    """``meta.json`` with the keys the figures read (cone along +z, 5/6 of the sphere withheld)."""
+    """``meta.json`` with the keys the figures read (cone along +z, 5/6 of the sphere withheld) and
+    the coarse training views' camera record ``transforms_train.json`` (:func:`coarse_views`)."""
     folder.mkdir(parents=True, exist_ok=True)
     nu = 2 * np.pi * np.arange(N_CONTEXTS) / N_CONTEXTS
     meta = {
@@ -52,6 +60,9 @@ def write_dataset_meta(folder: Path) -> dict:
         "target_radius": 0.94,
     }
     (folder / "meta.json").write_text(json.dumps(meta))
+    views, suns, eclipse = coarse_views()
+    frames = [{"view_dir": v.tolist(), "sun_dir": s.tolist(), "eclipse": bool(e)} for v, s, e in zip(views, suns, eclipse)]
+    (folder / "transforms_train.json").write_text(json.dumps({"frames": frames}))
     return meta
 
 
@@ -88,7 +99,7 @@ def _image(path: Path, brightness: float) -> None:
 
 def write_rollout(
     folder: Path, kind: str, seed: int, t0_s: float = 0.0, amp_m: float = 60.0, dynamics: bool = True,
-    n_captures: int = 31, n_waypoints: int = 100, iteration: int = 1,
+    n_captures: int = 31, iteration: int = 1,
 ) -> dict:
     """A rollout (``dynamics``) or control folder; returns its tables by file name."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -124,16 +135,10 @@ def write_rollout(
         "delta_v_used": np.cumsum(rng.uniform(0, 0.05, n_captures)) if dynamics else 0.0,
         "forced": 0, "psnr_pre": rng.uniform(18, 30, n_captures), "lit_fraction": lit, "mean_brightness": bright,
         "wing_fraction": rng.uniform(0, 0.3, n_captures), "wing_lit_fraction": rng.uniform(0, 1, n_captures),
-        "waypoints_new": rng.integers(0, 3, n_captures) if kind == "coverage" else 0, "image": images,
+        "image": images,
     })  # fmt: skip
     captures.to_csv(folder / "captures.csv", index=False)
-    normals = fib(n_waypoints)
-    initial = rng.uniform(size=n_waypoints) < 0.2
-    final = initial | (rng.uniform(size=n_waypoints) < 0.4)
-    waypoints = pd.DataFrame({"x": normals[:, 0], "y": normals[:, 1], "z": normals[:, 2],
-                              "initial": initial.astype(int), "final": final.astype(int)})  # fmt: skip
-    waypoints.to_csv(folder / "waypoints.csv", index=False)
-    tables = {"captures.csv": captures, "waypoints.csv": waypoints}
+    tables = {"captures.csv": captures}
     if dynamics:
         traj = pd.DataFrame({"time_s": t, "x": pos[:, 0], "y": pos[:, 1], "z": pos[:, 2],
                              "vx": vel[:, 0], "vy": vel[:, 1], "vz": vel[:, 2]})  # fmt: skip

@@ -11,15 +11,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rollout_fixture import N_VIEWS, write_psnr_grid, write_rollout
+from rollout_fixture import N_VIEWS, coarse_views, write_dataset_meta, write_psnr_grid, write_rollout
 from splatrl.env.config import CoverageConfig
 from splatrl.orbit.config import OrbitConfig
 from splatrl.reward.psnr_change import (delta_psnr, in_cone, lit_contexts, mean_psnr_per_view, per_view_mean,
                                         psnr_change_summary)
-from splatrl.rl.captures import CAPTURE_COLUMNS
+from splatrl.rl.captures import CAPTURE_COLUMNS, compare_capture_sets, waypoint_coverage
 from splatrl.rl.controls import control_captures
-from splatrl.rl.rollouts import (Rollout, best_capture, load_rollout, read_table, rollout_summary, rule_inspected,
-                                 waypoint_classes)
+from splatrl.rl.rollouts import Rollout, best_capture, load_rollout, read_table, rollout_summary, waypoint_classes
 
 
 @pytest.fixture(scope="module")
@@ -88,9 +87,10 @@ def test_psnr_change_summary_against_numpy(grids):
 @pytest.fixture(scope="module")
 def folders(tmp_path_factory):
     root = tmp_path_factory.mktemp("rollouts")
-    write_rollout(root / "r1", "splatrl", seed=2, n_waypoints=50)
-    write_rollout(root / "r2", "splatrl", seed=3, n_waypoints=50)
-    write_rollout(root / "ctl", "random", seed=4, dynamics=False, n_waypoints=50)
+    write_rollout(root / "r1", "splatrl", seed=2)
+    write_rollout(root / "r2", "splatrl", seed=3)
+    write_rollout(root / "ctl", "random", seed=4, dynamics=False)
+    write_dataset_meta(root / "dataset")
     return root
 
 
@@ -120,18 +120,38 @@ def test_waypoint_classes_give_the_first_rollout_to_inspect_each(folders):
     assert waypoint_classes([a, b]).tolist() == [1, 2, 3, 0, 2]
     with pytest.raises(ValueError, match="has 4 waypoints"):
         waypoint_classes([a, _with_waypoints(r2, [0] * 4, [0] * 4)])
+    with pytest.raises(ValueError, match=r"rollouts \['r2'\] were loaded without a coverage rule"):
+        waypoint_classes([a, r2])
 
 
-def test_rule_inspected_reapplies_the_coverage_rule(folders):
-    r = load_rollout(folders / "r1", "r1")
+def test_waypoint_coverage_applies_the_rule_to_the_coarse_views_then_along_the_captures(folders):
     cfg = CoverageConfig(n_waypoints=50, view_angle_deg=40.0, sun_angle_deg=70.0)
+    r = load_rollout(folders / "r1", "r1", coverage=(folders / "dataset", cfg))
     n = r.waypoints[["x", "y", "z"]].to_numpy()
-    view_ok = r.captures[["view_x", "view_y", "view_z"]].to_numpy() @ n.T >= np.cos(np.radians(40.0))
-    sun_ok = r.captures[["sun_x", "sun_y", "sun_z"]].to_numpy() @ n.T >= np.cos(np.radians(70.0))
-    expect = (view_ok & sun_ok).any(axis=0) | r.waypoints["initial"].astype(bool).to_numpy()
-    assert rule_inspected(r, cfg).tolist() == expect.tolist()
-    with pytest.raises(ValueError, match="coverage.n_waypoints is 100"):
-        rule_inspected(r, CoverageConfig.default(n_waypoints=100))
+    assert len(n) == 50 and np.allclose(np.linalg.norm(n, axis=1), 1.0)
+
+    def rule(views, suns):
+        return (views @ n.T >= np.cos(np.radians(40.0))) & (suns @ n.T >= np.cos(np.radians(70.0)))
+
+    views, suns, eclipse = coarse_views()
+    initial = rule(views[~eclipse], suns[~eclipse]).any(axis=0)  # eclipsed coarse views inspect nothing
+    hits = rule(r.captures[["view_x", "view_y", "view_z"]].to_numpy(), r.captures[["sun_x", "sun_y", "sun_z"]].to_numpy())
+    assert r.waypoints["initial"].astype(bool).tolist() == initial.tolist()
+    assert r.waypoints["final"].astype(bool).tolist() == (initial | hits.any(axis=0)).tolist()
+    # counted along the set: a capture's new waypoints are those no earlier view inspected
+    before = initial.copy()
+    for k, hit in enumerate(hits):
+        assert r.captures["waypoints_new"].iloc[k] == (hit & ~before).sum()
+        before |= hit
+    assert r.captures["waypoints_new"].sum() == r.waypoints["final"].sum() - r.waypoints["initial"].sum() > 0
+    # a looser Sun angle never inspects less; no capture, nothing beyond the coarse views
+    loose, _ = waypoint_coverage(r.captures, folders / "dataset", CoverageConfig(n_waypoints=50, view_angle_deg=40.0,
+                                                                                  sun_angle_deg=90.0))  # fmt: skip
+    assert (loose["final"] >= r.waypoints["final"]).all() and loose["final"].sum() > r.waypoints["final"].sum()
+    empty, new = waypoint_coverage(r.captures.iloc[:0], folders / "dataset", cfg)
+    assert len(new) == 0 and empty["final"].tolist() == empty["initial"].tolist()
+    summary, _ = compare_capture_sets({"r1": folders / "r1"}, [0.0, 0.0, 1.0], 30.0, folders / "dataset", cfg)
+    assert summary.loc[0, "waypoints_final"] == pytest.approx(r.waypoints["final"].mean())
 
 
 def test_best_capture_and_the_rollout_summary(folders):
@@ -142,14 +162,16 @@ def test_best_capture_and_the_rollout_summary(folders):
     assert best_capture(Rollout("t", r.folder, tied, r.waypoints, None, {})) == 0  # the first of a tie
     nan = r.captures.assign(lit_fraction=np.nan)
     assert best_capture(Rollout("n", r.folder, nan, r.waypoints, None, {})) is None
-    doc = rollout_summary(r, CoverageConfig.default(n_waypoints=50))
+    doc = rollout_summary(r)
+    assert "waypoints_final" not in doc  # loaded without a rule
     metrics = json.loads((folders / "r1" / "metrics.json").read_text())
     rng_m = np.linalg.norm(r.trajectory[["x", "y", "z"]].to_numpy(), axis=1)
     assert doc["best_image"] == r.captures["image"].iloc[int(np.argmax(lit))]
     assert doc["delta_v_used_mps"] == metrics["delta_v_used"] and doc["duration_s"] == metrics["duration_s"]
     assert (doc["range_min_m"], doc["range_max_m"]) == pytest.approx((rng_m.min(), rng_m.max()))
-    ctl = rollout_summary(load_rollout(folders / "ctl", "ctl", dynamics=False), CoverageConfig.default(n_waypoints=50))
-    assert "range_min_m" not in ctl and ctl["n_captures"] == 31
+    rule = (folders / "dataset", CoverageConfig.default(n_waypoints=50))
+    ctl = rollout_summary(load_rollout(folders / "ctl", "ctl", dynamics=False, coverage=rule))
+    assert "range_min_m" not in ctl and ctl["n_captures"] == 31 and ctl["waypoints_final"] >= ctl["waypoints_initial"]
 
 
 def test_control_captures_are_requests_of_either_kind():

@@ -9,8 +9,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rollout_fixture import N_VIEWS, write_figure_inputs
+from rollout_fixture import N_VIEWS, coarse_views, write_figure_inputs
 from splatrl.config import default_config
+from splatrl.env.coverage import fibonacci_waypoints
 from splatrl.stages.figures import run
 from conftest import assert_figure, no_figure_files
 
@@ -76,31 +77,36 @@ def test_psnr_change_numbers(figures_run):
 
 def test_policy_numbers(figures_run):
     roles, _, doc = figures_run
+    cos_view, cos_sun = np.cos(np.radians(30.0)), np.cos(np.radians(60.0))  # the default rule (_run_figures)
+    n = fibonacci_waypoints(100)  # its 100 waypoints
+
+    def rule(views, suns):
+        return (views @ n.T >= cos_view) & (suns @ n.T >= cos_sun)
+
+    views, suns, eclipse = coarse_views()
+    initial = rule(views[~eclipse], suns[~eclipse]).any(axis=0)
+    assert 0 < initial.sum() < len(n)
     for key, role in (("coverage", "rollout_coverage"), ("splatrl_1", "rollout_splatrl_1"),
                       ("splatrl_2", "rollout_splatrl_2"), ("random", "control_random")):  # fmt: skip
         caps = pd.read_csv(roles[role] / "captures.csv")
-        wp = pd.read_csv(roles[role] / "waypoints.csv")
         got = doc["policies"][key]
         assert got["n_captures"] == len(caps)
         assert got["mean_lit_fraction"] == pytest.approx(caps["lit_fraction"].mean())
         assert got["mean_brightness"] == pytest.approx(caps["mean_brightness"].mean())
         assert got["best_capture_index"] == int(caps["index"][caps["lit_fraction"].idxmax()])
-        assert got["waypoints_initial"] == int(wp["initial"].sum())
-        assert got["waypoints_final"] == int(wp["final"].sum())
-        n = wp[["x", "y", "z"]].to_numpy()
-        view_ok = caps[["view_x", "view_y", "view_z"]].to_numpy() @ n.T >= np.cos(np.radians(30.0))
-        sun_ok = caps[["sun_x", "sun_y", "sun_z"]].to_numpy() @ n.T >= np.cos(np.radians(60.0))
-        seen = (view_ok & sun_ok).any(axis=0)
-        assert got["waypoints_final_by_rule"] == int((seen | wp["initial"].astype(bool)).sum())
+        assert got["waypoints_initial"] == int(initial.sum())  # the same coarse views for every set
+        seen = rule(caps[["view_x", "view_y", "view_z"]].to_numpy(), caps[["sun_x", "sun_y", "sun_z"]].to_numpy())
+        assert got["waypoints_final"] == int((seen.any(axis=0) | initial).sum())
     assert "range_min_m" not in doc["policies"]["random"]  # the control has no trajectory
 
 
 def test_missing_column_and_role_are_named(tmp_path):
     roles = write_figure_inputs(tmp_path / "in")
+    cfg = {k: default_config()[k] for k in ("env", "coverage")}
     caps = pd.read_csv(roles["rollout_splatrl_1"] / "captures.csv").drop(columns="lit_fraction")
     caps.to_csv(roles["rollout_splatrl_1"] / "captures.csv", index=False)
     with pytest.raises(ValueError, match=r"captures.csv: missing column\(s\) \['lit_fraction'\]"):
-        run({}, roles, tmp_path)
+        run(cfg, roles, tmp_path)
     del roles["rollout_coverage"]
     with pytest.raises(ValueError, match="rollout_coverage"):
-        run({}, roles, tmp_path)
+        run(cfg, roles, tmp_path)

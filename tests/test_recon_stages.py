@@ -9,6 +9,7 @@ import pytest
 import trimesh
 from conftest import assert_figure, no_figure_files
 
+from splatrl.env.coverage import fibonacci_waypoints
 from splatrl.recon.table import COLUMNS, PAPER_TABLE1, ROWS
 
 MESH_CFG = {"n_views": 16, "width": 48, "height": 48, "depth": "median", "median_bins": 16, "alpha_threshold": 0.5,
@@ -19,8 +20,9 @@ PSNR = {"psnr_in_cone": 21.5, "psnr_out_cone": 30.25, "psnr_pooled_in_cone": 20.
 
 @pytest.fixture(scope="module")
 def folders(tmp_path_factory, target):
-    """target/ (the default spacecraft), dataset/ (meta.json only) and gs/: a Gaussian model made
-    of small opaque Gaussians on the target's surface, with a GS-stage metrics.json."""
+    """target/ (the default spacecraft), dataset/ (meta.json and one coarse training view's camera
+    record, looking down the +z axis in sunlight) and gs/: a Gaussian model made of small opaque
+    Gaussians on the target's surface, with a GS-stage metrics.json."""
     from splatrl.gs.model import GaussianModel
     from splatrl.recon.metrics import sample_surface
     from splatrl.target import save_target
@@ -32,6 +34,8 @@ def folders(tmp_path_factory, target):
     (root / "dataset" / "meta.json").write_text(json.dumps(
         {"camera_distance": 20.0, "target_radius": target.radius, "width": 48, "height": 48,
          "cone_axis": [0.0, 0.0, 1.0], "cone_half_angle_deg": 90.0}))  # fmt: skip
+    (root / "dataset" / "transforms_train.json").write_text(json.dumps(
+        {"frames": [{"view_dir": [0.0, 0.0, 1.0], "sun_dir": [0.0, 0.0, 1.0], "eclipse": False}]}))  # fmt: skip
     pts, _ = sample_surface(target.mesh, 6000, seed=5)
     model = GaussianModel.from_points(pts, np.full((len(pts), 3), 0.5), scales=np.full(len(pts), 0.012),
                                       opacity=0.95, sh_degree=0)  # fmt: skip
@@ -114,6 +118,18 @@ def test_mesh_stage_rejects_truncation_below_voxel(folders, tmp_path):
                  "dataset": folders / "dataset"}, tmp_path)  # fmt: skip
 
 
+RULE = {"n_waypoints": 40, "view_angle_deg": 30.0, "sun_angle_deg": 60.0}
+
+
+def _rule_hits(z: float, normals: np.ndarray) -> np.ndarray:
+    """Waypoints the fixture's 31 views about ``z`` = ±1 (Sun behind the camera) inspect under RULE."""
+    k = np.arange(31)
+    view = np.stack([0.3 * np.cos(k), 0.3 * np.sin(k), np.full(31, z)], 1)
+    view /= np.linalg.norm(view, axis=1, keepdims=True)
+    return ((view @ normals.T >= np.cos(np.radians(RULE["view_angle_deg"])))
+            & (view @ normals.T >= np.cos(np.radians(RULE["sun_angle_deg"])))).any(axis=0)  # fmt: skip
+
+
 def _table_inputs(folders, root: Path, chamfers: dict) -> dict:
     inputs = {"target": folders / "target", "dataset": folders / "dataset"}
     for key in ROWS:
@@ -140,10 +156,10 @@ def _table_inputs(folders, root: Path, chamfers: dict) -> dict:
         k = np.arange(n)
         view = np.stack([0.3 * np.cos(k), 0.3 * np.sin(k), np.full(n, z)], 1)
         view /= np.linalg.norm(view, axis=1, keepdims=True)
-        pd.DataFrame({"view_x": view[:, 0], "view_y": view[:, 1], "view_z": view[:, 2], "psnr_pre": 25.0,
+        pd.DataFrame({"view_x": view[:, 0], "view_y": view[:, 1], "view_z": view[:, 2],
+                      "sun_x": view[:, 0], "sun_y": view[:, 1], "sun_z": view[:, 2], "psnr_pre": 25.0,
                       "lit_fraction": 0.5, "mean_brightness": 0.1 * (len(inputs) % 7), "wing_fraction": 0.2,
                       "wing_lit_fraction": 0.4, "forced": 0}).to_csv(d / "captures.csv", index=False)  # fmt: skip
-        pd.DataFrame({"initial": [1, 0, 0, 0], "final": [1, 1, 0, 0]}).to_csv(d / "waypoints.csv", index=False)
         inputs[role] = d
     return inputs
 
@@ -155,7 +171,7 @@ def test_table1_rows_columns_paper_values_and_ordering(folders, tmp_path):
             "splatrl_geo_31": 0.028, "gt_floor": 0.002}  # fmt: skip
     (tmp_path / "in").mkdir()
     (tmp_path / "out").mkdir()
-    table1.run({}, _table_inputs(folders, tmp_path / "in", good), tmp_path / "out")
+    table1.run({"coverage": RULE}, _table_inputs(folders, tmp_path / "in", good), tmp_path / "out")
     t = pd.read_csv(tmp_path / "out" / "table1.csv")
     assert list(t.columns) == COLUMNS
     assert list(t["row"]) == list(ROWS)
@@ -177,7 +193,15 @@ def test_table1_rows_columns_paper_values_and_ordering(folders, tmp_path):
     assert list(sets.index) == ["coverage", "splatrl-1", "splatrl-2", "splatrl-geo", "random (control)"]
     assert rows.loc["splatrl_geo_31", "captures"] == 31 and rows.loc["splatrl_geo_31", "delta_v_mps"] == 0.75
     assert sets.loc["splatrl-1", "in_cone_fraction"] == 1.0 and sets.loc["coverage", "in_cone_fraction"] == 0.0
-    assert sets.loc["splatrl-2", "n_captures"] == 30 and sets.loc["coverage", "waypoints_final"] == 0.5
+    assert sets.loc["splatrl-2", "n_captures"] == 30
+    # waypoints under the config's rule, the same for every set: the coarse view (+z, lit) inspects
+    # the pole's waypoints, the Splat-RL sets (about +z) a ring around them, coverage (about -z) the south's
+    normals = fibonacci_waypoints(RULE["n_waypoints"])
+    initial = normals[:, 2] >= np.cos(np.radians(RULE["view_angle_deg"]))
+    north, south = _rule_hits(1.0, normals), _rule_hits(-1.0, normals)
+    assert initial.any() and (north & ~initial).any() and (south & ~initial).any()
+    assert sets.loc["splatrl-1", "waypoints_final"] == pytest.approx((initial | north).mean())
+    assert sets.loc["coverage", "waypoints_final"] == pytest.approx((initial | south).mean())
     overlap = pd.read_csv(tmp_path / "out" / "capture_overlap.csv", index_col=0)
     assert overlap.loc["splatrl-1", "splatrl-2"] == 1.0 and overlap.loc["splatrl-1", "coverage"] == 0.0
     assert_figure(tmp_path / "out" / "fig8_depth.png", 500, 800, pdf=True)  # 5 rows x 3 views
@@ -186,7 +210,7 @@ def test_table1_rows_columns_paper_values_and_ordering(folders, tmp_path):
     (tmp_path / "in2").mkdir()
     (tmp_path / "out2").mkdir()
     with no_figure_files():  # this run's table only
-        table1.run({}, _table_inputs(folders, tmp_path / "in2", bad), tmp_path / "out2")
+        table1.run({"coverage": RULE}, _table_inputs(folders, tmp_path / "in2", bad), tmp_path / "out2")
     md = (tmp_path / "out2" / "table1.md").read_text()
     assert "does not hold in this run on chamfer (0.0350 / 0.0300 / 0.0400)" in md
 

@@ -137,15 +137,20 @@ def test_plan_shares_what_a_setting_does_not_change(repo_root):
     # Coverage's Sun angle: dataset, coarse GS and the reward model are shared.
     for stage in ("dataset", "coarse_gs", "reward_model"):
         assert keys(base, stage) & keys(cov, stage), stage
-    # ... and the first Splat-RL policy, which never reads the coverage rule (the second one learns
-    # from a rollout, which records waypoint hits); the coverage policy is not.
-    splat = {j.key for (st, _), j in aj[base].items() if st == "train_policy" and j.cfg["variant"] ==
-             {"kind": "splatrl", "iteration": 1}}  # fmt: skip
-    assert len(splat) == 1 and splat <= keys(cov, "train_policy")
-    covp = {j.key for (st, _), j in aj[base].items() if st == "train_policy" and j.cfg["variant"]["kind"] == "coverage"}
-    assert not (covp & keys(cov, "train_policy"))
+    # ... and everything of the Splat-RL policies and the controls: their policies (both
+    # iterations), rollouts, captures and refined models never read the coverage rule, which only
+    # the coverage policy's jobs and table1/figures (the waypoint diagnostic) read.
+    def kind_keys(name, stage, kind):
+        return {j.key for (st, _), j in aj[name].items() if st == stage and (j.cfg.get("variant") or {}).get("kind") == kind}
+
+    for stage in ("train_policy", "rollout"):
+        splat = kind_keys(base, stage, "splatrl")
+        assert len(splat) >= 3 and splat == kind_keys(cov, stage, "splatrl"), stage  # iteration 1, geometry, iteration 2
+        assert not (kind_keys(base, stage, "coverage") & kind_keys(cov, stage, "coverage")), stage
+    assert keys(base, "control") and keys(base, "control") == keys(cov, "control")  # the random control
+    assert len(keys(base, "refine") - keys(cov, "refine")) == 1  # only coverage-31 is refined again
     assert all("coverage" not in j.cfg for (st, _), j in aj[cov].items()
-               if st == "train_policy" and j.cfg["variant"]["kind"] == "splatrl")  # fmt: skip
+               if st in ("train_policy", "rollout") and j.cfg["variant"]["kind"] == "splatrl")  # fmt: skip
     # Refinement iterations: the policies and rollouts are shared, the refinements are not.
     assert keys(base, "train_policy") & keys(ref, "train_policy")
     assert not (keys(base, "refine") & keys(ref, "refine"))

@@ -109,11 +109,12 @@ STAGES: dict[str, Stage] = {
             reads=("env", "orbit", "coverage", "rollout", "render", "seed"),
             inputs=("policy", "gs", "target", "dataset"),
             optional=("reward_model", "previous"),
+            unread_by_kind=(("splatrl", ("coverage",)),),
             doc="deterministic 31-capture evaluation episode of a policy, captures rendered in the dataset format",
         ),
         Stage(
             "control",
-            reads=("env", "orbit", "coverage", "render", "seed"),
+            reads=("env", "orbit", "render", "seed"),
             inputs=("gs", "target", "dataset"),
             optional=("psnr_grid",),
             doc="random-31 / oracle-31: 31 lit, mutually novel views without dynamics (random: a control; oracle: "
@@ -142,7 +143,7 @@ STAGES: dict[str, Stage] = {
         ),
         Stage(
             "table1",
-            reads=(),
+            reads=("coverage",),
             inputs=table1_roles(),
             doc="the paper's Table 1 as measured, beside the published rows; Fig. 8 depth maps",
         ),

@@ -5,11 +5,14 @@ A capture set folder holds ``images/train/*.png``, ``depth/train/*.png`` and
 ``transforms_train.json`` exactly as a dataset split (so :func:`splatrl.render.dataset.load_views`
 reads it and a GS stage trains on it as on the coarse set), plus
 
-* ``captures.csv`` (:data:`CAPTURE_COLUMNS`), one row per successful capture in order, and
-* ``waypoints.csv`` (:data:`WAYPOINT_COLUMNS`): the coverage waypoints (x, y, z unit normals),
-  ``initial`` (inspected by the coarse training views) and ``final`` (inspected once this set's
-  captures are added), under the coverage rule, for every kind of capture set, so all are
-  compared on the same waypoints.
+* ``captures.csv`` (:data:`CAPTURE_COLUMNS`), one row per successful capture in order.
+
+The coverage rule's view of a set (which waypoints the coarse views and then the captures
+inspect, :func:`waypoint_coverage`) is computed where it is read (``table1``, ``figures``), from
+``captures.csv`` and the dataset, under the one coverage rule for every kind of set. A capture
+stage never reads the rule, so a setting that changes only the rule (the sensitivity study's
+looser Sun angle) reruns the coverage policy and leaves every other policy's and control's
+captures, and the models refined from them, shared with the base.
 
 Images are ray traced at the dataset's resolution and zoom framing under the Sun direction of the
 capture (range only decides validity, not the image).
@@ -31,15 +34,14 @@ from splatrl.render.dataset import DatasetConfig, read_meta, view_geometry, writ
 from splatrl.render.raytrace import GroundTruthRenderer
 
 CAPTURES_FILE = "captures.csv"
-WAYPOINTS_FILE = "waypoints.csv"
 WAYPOINT_COLUMNS = ("x", "y", "z", "initial", "final")
-"""Per coverage waypoint of ``waypoints.csv``: unit normal x, y, z and 0/1 flags ``initial`` and ``final``."""
+"""Per coverage waypoint (:func:`waypoint_coverage`): unit normal x, y, z and 0/1 flags ``initial`` and ``final``."""
 BUDGET_SPLIT = "train"  # the split name the capture images are written under (dataset format)
 
 CAPTURE_COLUMNS = [
     "index", "step", "time_s", "true_anomaly", "x", "y", "z", "range_m", "view_x", "view_y", "view_z",
     "sun_x", "sun_y", "sun_z", "reward_seen", "delta_v_used", "forced", "psnr_pre", "lit_fraction",
-    "mean_brightness", "wing_fraction", "wing_lit_fraction", "waypoints_new", "image",
+    "mean_brightness", "wing_fraction", "wing_lit_fraction", "image",
 ]  # fmt: skip
 """Per capture: decision ``step``, ``time_s`` [s] since the first rollout began, ``true_anomaly``
 [rad], LVLH position x, y, z [m] and ``range_m``, body-frame unit ``view_*`` (target → chaser) and
@@ -48,9 +50,7 @@ CAPTURE_COLUMNS = [
 policy planned with at that view against the ground truth, ``lit_fraction`` (target pixels in
 direct sunlight / target pixels), ``mean_brightness`` (mean RGB of target pixels, 0..1),
 ``wing_fraction`` (target pixels showing the withheld wing / target pixels), ``wing_lit_fraction``
-(lit wing pixels / wing pixels; 0 when no wing is seen), ``waypoints_new`` (coverage waypoints the
-capture newly inspects under the coverage rule, counted along the set, after the initial coverage),
-``image`` (path of its PNG)."""
+(lit wing pixels / wing pixels; 0 when no wing is seen), ``image`` (path of its PNG)."""
 
 WITHHELD_PART = "wing_pos"  # the target part the withheld cone is centred on
 
@@ -90,12 +90,12 @@ def image_measures(output: dict, wing_faces: np.ndarray) -> dict:
     }
 
 
-def write_capture_set(out: Path, captures: pd.DataFrame, target, render_cfg: dict, dataset_dir: Path, gs_model,
-                      coverage_cfg: CoverageConfig) -> pd.DataFrame:
+def write_capture_set(out: Path, captures: pd.DataFrame, target, render_cfg: dict, dataset_dir: Path,
+                      gs_model) -> pd.DataFrame:
     """Render ``captures`` (rows with view_*, sun_*, true_anomaly; other :data:`CAPTURE_COLUMNS`
     where known) into ``out`` in the dataset format, measure each image (:func:`image_measures`
-    and the pre-capture PSNR of ``gs_model``), write ``captures.csv`` and ``waypoints.csv``; returns
-    the completed capture table."""
+    and the pre-capture PSNR of ``gs_model``), write ``captures.csv``; returns the completed
+    capture table."""
     out = Path(out)
     dcfg = dataset_config(dataset_dir)
     views = captures[["view_x", "view_y", "view_z"]].to_numpy(float)
@@ -116,22 +116,30 @@ def write_capture_set(out: Path, captures: pd.DataFrame, target, render_cfg: dic
     for col, values in pd.DataFrame(measures).items():
         table[col] = values.to_numpy()
     table["index"] = np.arange(len(table))
-    initial = initial_coverage(*view_geometry(dataset_dir, "train"), coverage_cfg)
-    normals = fibonacci_waypoints(coverage_cfg.n_waypoints)
-    inspected, new = initial.copy(), []
-    for v, s in zip(views, suns):  # along the set, as the coverage env counts them
-        hit = inspected_by(v[None], s[None], normals, coverage_cfg)[0] & ~inspected
-        new.append(int(hit.sum()))
-        inspected |= hit
-    table["waypoints_new"] = new
     for col in CAPTURE_COLUMNS:
         if col not in table:
             table[col] = np.nan if col not in ("forced",) else 0
     table = table[CAPTURE_COLUMNS]
     table.to_csv(out / CAPTURES_FILE, index=False, float_format="%.9g")
-    values = (normals[:, 0], normals[:, 1], normals[:, 2], initial.astype(int), inspected.astype(int))
-    pd.DataFrame(dict(zip(WAYPOINT_COLUMNS, values))).to_csv(out / WAYPOINTS_FILE, index=False, float_format="%.9g")
     return table
+
+
+def waypoint_coverage(captures: pd.DataFrame, dataset_dir: Path, cfg: CoverageConfig) -> tuple[pd.DataFrame, np.ndarray]:
+    """The coverage rule ``cfg`` applied to a capture set: the waypoints (:data:`WAYPOINT_COLUMNS`;
+    ``initial``: inspected by the dataset's coarse training views, ``final``: once the set's
+    captures are added) and, per capture row in order, the waypoints it newly inspects (int [K],
+    counted along the set as the coverage env counts them)."""
+    initial = initial_coverage(*view_geometry(dataset_dir, "train"), cfg)
+    normals = fibonacci_waypoints(cfg.n_waypoints)
+    views = captures[["view_x", "view_y", "view_z"]].to_numpy(float).reshape(-1, 3)
+    suns = captures[["sun_x", "sun_y", "sun_z"]].to_numpy(float).reshape(-1, 3)
+    hits = inspected_by(views, suns, normals, cfg)
+    inspected, new = initial.copy(), np.zeros(len(views), int)
+    for k, hit in enumerate(hits):
+        new[k] = int((hit & ~inspected).sum())
+        inspected |= hit
+    values = (normals[:, 0], normals[:, 1], normals[:, 2], initial.astype(int), inspected.astype(int))
+    return pd.DataFrame(dict(zip(WAYPOINT_COLUMNS, values))), new
 
 
 def capture_set_summary(table: pd.DataFrame, waypoints: pd.DataFrame | None = None) -> dict:
@@ -155,18 +163,20 @@ def angular_overlap(a: np.ndarray, b: np.ndarray, deg: float = 15.0) -> float:
     return float(((a @ b.T).max(axis=1) >= np.cos(np.radians(deg))).mean())
 
 
-def compare_capture_sets(folders: dict[str, Path], cone_axis, cone_half_angle_deg: float, deg: float = 15.0):
+def compare_capture_sets(folders: dict[str, Path], cone_axis, cone_half_angle_deg: float, dataset_dir: Path,
+                         coverage_cfg: CoverageConfig, deg: float = 15.0):
     """Whether capture sets looked at different things: per set (label → capture-set folder), the
     means of :func:`capture_set_summary`, the share of captures inside the withheld cone and the
-    final waypoint coverage; and the matrix ``overlap[a][b]`` = share of a's captures within
-    ``deg`` degrees of one of b's. Returns (summary DataFrame, overlap DataFrame)."""
+    final waypoint coverage under ``coverage_cfg`` (:func:`waypoint_coverage` on ``dataset_dir``'s
+    coarse views); and the matrix ``overlap[a][b]`` = share of a's captures within ``deg`` degrees
+    of one of b's. Returns (summary DataFrame, overlap DataFrame)."""
     axis = np.asarray(cone_axis, float)
     dirs, rows = {}, []
     for label, folder in folders.items():
         table = pd.read_csv(Path(folder) / CAPTURES_FILE)
         dirs[label] = table[["view_x", "view_y", "view_z"]].to_numpy(float)
         in_cone = np.degrees(np.arccos(np.clip(dirs[label] @ axis, -1, 1))) < cone_half_angle_deg
-        rows.append({"set": label, **capture_set_summary(table, pd.read_csv(Path(folder) / WAYPOINTS_FILE)),
+        rows.append({"set": label, **capture_set_summary(table, waypoint_coverage(table, dataset_dir, coverage_cfg)[0]),
                      "in_cone_fraction": float(in_cone.mean()) if len(in_cone) else 0.0})  # fmt: skip
     overlap = pd.DataFrame({b: {a: angular_overlap(dirs[a], dirs[b], deg) for a in dirs} for b in dirs})
     overlap.index.name = f"share of row set within {deg:g} deg of column set"

@@ -1,9 +1,9 @@
 """Rollout and control folders as tables, and what they show: when each coverage waypoint was first
-inspected, the coverage rule re-applied to the captures, the best-lit capture, and the per-folder
+inspected (the coverage rule applied to the captures), the best-lit capture, and the per-folder
 summary of ``figures.json``.
 
 A rollout folder (stage ``rollout``) is a capture set (:mod:`splatrl.rl.captures`: ``captures.csv``,
-``waypoints.csv``, images) plus the episode's tables :data:`TRAJECTORY_FILE`,
+images) plus the episode's tables :data:`TRAJECTORY_FILE`,
 :data:`DECISIONS_FILE` and :data:`ATTEMPTS_FILE` and its ``metrics.json``; a control folder (stage
 ``control``) is a capture set and ``metrics.json`` without dynamics.
 """
@@ -21,8 +21,7 @@ from PIL import Image
 
 from splatrl.core.stagefiles import METRICS_FILE
 from splatrl.env.config import CoverageConfig
-from splatrl.env.coverage import inspected_by
-from splatrl.rl.captures import CAPTURE_COLUMNS, CAPTURES_FILE, WAYPOINT_COLUMNS, WAYPOINTS_FILE
+from splatrl.rl.captures import CAPTURE_COLUMNS, CAPTURES_FILE, waypoint_coverage
 
 TRAJECTORY_FILE = "trajectory.csv"
 """A rollout folder's dense trajectory (:data:`TRAJECTORY_COLUMNS`, every ``rollout.dense_dt_s``)."""
@@ -40,7 +39,9 @@ class Rollout:
 
     captures: one row per successful capture (:data:`splatrl.rl.captures.CAPTURE_COLUMNS`),
         sorted by ``index``; positions [m] LVLH = body frame, directions unit body frame.
-    waypoints: [W] rows of unit normals x, y, z and 0/1 flags initial, final.
+    waypoints: [W] rows of unit normals x, y, z and 0/1 flags initial, final under the coverage
+        rule (:func:`splatrl.rl.captures.waypoint_coverage`); captures then has ``waypoints_new``
+        (waypoints each capture newly inspects). None when loaded without a rule.
     trajectory: dense LVLH samples (:data:`TRAJECTORY_COLUMNS`); None for a control, which has no
         dynamics.  metrics: the folder's ``metrics.json``.
     """
@@ -48,7 +49,7 @@ class Rollout:
     label: str
     folder: Path
     captures: pd.DataFrame
-    waypoints: pd.DataFrame
+    waypoints: pd.DataFrame | None
     trajectory: pd.DataFrame | None
     metrics: dict
 
@@ -72,19 +73,24 @@ def read_table(path: Path, columns: Sequence[str]) -> pd.DataFrame:
     return table
 
 
-def load_rollout(folder: Path, label: str, dynamics: bool = True) -> Rollout:
-    """Load a rollout folder (``dynamics``: with :data:`TRAJECTORY_FILE`) or a control folder (without)."""
+def load_rollout(folder: Path, label: str, dynamics: bool = True, coverage: tuple[Path, CoverageConfig] | None = None) -> Rollout:
+    """Load a rollout folder (``dynamics``: with :data:`TRAJECTORY_FILE`) or a control folder
+    (without); with ``coverage`` = (dataset folder, rule), its waypoints under that rule."""
     folder = Path(folder)
     metrics_path = folder / METRICS_FILE
     if not metrics_path.exists():
         raise FileNotFoundError(f"{metrics_path} not found: {folder} is not a finished rollout/control folder")
     captures = read_table(folder / CAPTURES_FILE, CAPTURE_COLUMNS).sort_values("index").reset_index(drop=True)
     trajectory = read_table(folder / TRAJECTORY_FILE, TRAJECTORY_COLUMNS) if dynamics else None
+    waypoints = None
+    if coverage is not None:
+        waypoints, new = waypoint_coverage(captures, *coverage)
+        captures = captures.assign(waypoints_new=new)
     return Rollout(
         label=label,
         folder=folder,
         captures=captures,
-        waypoints=read_table(folder / WAYPOINTS_FILE, WAYPOINT_COLUMNS),
+        waypoints=waypoints,
         trajectory=trajectory,
         metrics=json.loads(metrics_path.read_text()),
     )
@@ -101,28 +107,18 @@ def waypoint_classes(rollouts: Sequence[Rollout]) -> np.ndarray:
 
     Uses each folder's ``final`` flags; the initial flags are the first rollout's.
     """
+    missing = [r.label for r in rollouts if r.waypoints is None]
+    if missing:
+        raise ValueError(f"rollouts {missing} were loaded without a coverage rule (load_rollout(coverage=...))")
     wp0 = rollouts[0].waypoints
     cls = np.where(wp0["initial"].to_numpy(bool), 1, 0)
     for k, r in enumerate(rollouts):
         if len(r.waypoints) != len(wp0):
             raise ValueError(
-                f"{r.folder}/{WAYPOINTS_FILE} has {len(r.waypoints)} waypoints, "
-                f"{rollouts[0].folder}/{WAYPOINTS_FILE} {len(wp0)}"
+                f"{r.label} ({r.folder}) has {len(r.waypoints)} waypoints, {rollouts[0].label} ({rollouts[0].folder}) {len(wp0)}"
             )
         cls = np.where((cls == 0) & r.waypoints["final"].to_numpy(bool), k + 2, cls)
     return cls
-
-
-def rule_inspected(rollout: Rollout, cfg: CoverageConfig) -> np.ndarray:
-    """bool [W]: waypoints inspected initially or by the rollout's captures under the coverage rule."""
-    normals = vectors(rollout.waypoints)
-    if len(normals) != cfg.n_waypoints:
-        raise ValueError(
-            f"{rollout.folder}/{WAYPOINTS_FILE} has {len(normals)} waypoints, coverage.n_waypoints is {cfg.n_waypoints}"
-        )
-    caps = rollout.captures
-    hits = inspected_by(vectors(caps, "view"), vectors(caps, "sun"), normals, cfg).any(axis=0)
-    return rollout.waypoints["initial"].to_numpy(bool) | hits
 
 
 def best_capture(rollout: Rollout) -> int | None:
@@ -131,11 +127,11 @@ def best_capture(rollout: Rollout) -> int | None:
     return int(np.nanargmax(lit)) if np.isfinite(lit).any() else None
 
 
-def rollout_summary(r: Rollout, cov: CoverageConfig) -> dict:
+def rollout_summary(r: Rollout) -> dict:
     """What one folder's captures show (a ``policies`` entry of ``figures.json``): capture count,
     mean lit fraction and brightness, the best-lit capture (:func:`best_capture`), waypoints
-    inspected initially, finally (the folder's flags) and finally by :func:`rule_inspected`, ΔV
-    [m/s] and duration [s] from ``metrics.json``; with a trajectory its range span [m]."""
+    inspected initially and finally (when loaded with a coverage rule), ΔV [m/s] and duration [s]
+    from ``metrics.json``; with a trajectory its range span [m]."""
     caps = r.captures
     row = best_capture(r)
     doc = {
@@ -145,14 +141,11 @@ def rollout_summary(r: Rollout, cov: CoverageConfig) -> dict:
         "best_capture_index": None if row is None else int(caps["index"].iloc[row]),
         "best_lit_fraction": None if row is None else float(caps["lit_fraction"].iloc[row]),
         "best_image": None if row is None else str(caps["image"].iloc[row]),
-        "waypoints_initial": int(r.waypoints["initial"].sum()),
-        "waypoints_final": int(r.waypoints["final"].sum()),
-        "waypoints_final_by_rule": int(rule_inspected(r, cov).sum()),
         "delta_v_used_mps": r.metrics.get("delta_v_used"),
         "duration_s": r.metrics.get("duration_s"),
     }
-    if "waypoints_new" in caps.columns:
-        doc["waypoints_new_sum"] = int(caps["waypoints_new"].fillna(0).sum())  # should equal final − initial
+    if r.waypoints is not None:
+        doc |= {"waypoints_initial": int(r.waypoints["initial"].sum()), "waypoints_final": int(r.waypoints["final"].sum())}
     if r.trajectory is not None:
         rng_m = np.linalg.norm(vectors(r.trajectory), axis=1)
         doc |= {"range_min_m": float(rng_m.min()), "range_max_m": float(rng_m.max())}

@@ -20,13 +20,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pandas as pd
 
 from splatrl.core.io import write_json
 from splatrl.core.stagefiles import METRICS_FILE
-from splatrl.env.config import CoverageConfig, EnvConfig
+from splatrl.env.config import EnvConfig
 from splatrl.orbit.config import OrbitConfig
-from splatrl.rl.captures import WAYPOINTS_FILE, capture_set_summary, write_capture_set
+from splatrl.rl.captures import capture_set_summary, write_capture_set
 from splatrl.rl.controls import KINDS, LABELS, control_captures, read_grid_for_oracle
 
 
@@ -49,10 +48,9 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     caps, extra = control_captures(kind, ecfg.budget, ecfg.novelty_deg, seed, orbit=orbit, grid=grid)
     out = Path(out)
     gs = GaussianModel.load(Path(inputs["gs"]) / MODEL_FILE)
-    table = write_capture_set(out, caps, load_target(inputs["target"]), cfg["render"], Path(inputs["dataset"]), gs,
-                              CoverageConfig.from_dict(cfg["coverage"]))  # fmt: skip
+    table = write_capture_set(out, caps, load_target(inputs["target"]), cfg["render"], Path(inputs["dataset"]), gs)
     write_json(out / METRICS_FILE, {
         "kind": kind, "iteration": 1, "seed": seed, "label": LABELS[kind],
         "delta_v_used": 0.0, "delta_v_total": 0.0, "event": "", "budget": int(ecfg.budget), **extra,
-        **capture_set_summary(table, pd.read_csv(out / WAYPOINTS_FILE)),
+        **capture_set_summary(table),
     })  # fmt: skip

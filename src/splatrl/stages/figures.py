@@ -31,13 +31,15 @@ OPTIONAL_ROLES = figure_roles()[1]
 NOTE = ("ΔPSNR = PSNR_model − PSNR_coarse [dB] per (lit Sun context, view); per view the mean over "
         "lit contexts; sphere/cone means are means over the lattice's view directions (equal-area). "
         "In cone: angle to cone_axis <= cone_half_angle_deg. Lit fraction and brightness are of the "
-        "target pixels of each captured image; waypoints_final_by_rule re-applies the coverage rule "
-        "to the captures (initial included) as a check of waypoints.csv's final flags.")  # fmt: skip
+        "target pixels of each captured image; waypoints_initial / waypoints_final count the coverage "
+        "waypoints the coarse views and then the captures inspect under the config's coverage rule, "
+        "the same rule for every kind of capture set.")  # fmt: skip
 
 
-def load_inputs(inputs: dict[str, Path]) -> tuple[dict, dict, dict]:
-    """(PSNR-grid tables by model name, rollouts by figure key, the dataset's meta) of the stage's
-    inputs; the controls of :data:`OPTIONAL_ROLES` may be absent (``random``: the control folder)."""
+def load_inputs(inputs: dict[str, Path], cov: CoverageConfig) -> tuple[dict, dict, dict]:
+    """(PSNR-grid tables by model name, rollouts by figure key with their waypoints under ``cov``,
+    the dataset's meta) of the stage's inputs; the controls of :data:`OPTIONAL_ROLES` may be absent
+    (``random``: the control folder)."""
     from splatrl.reward.evaluate import load_psnr_grid
     from splatrl.rl.rollouts import load_rollout
 
@@ -49,9 +51,10 @@ def load_inputs(inputs: dict[str, Path]) -> tuple[dict, dict, dict]:
     if not meta_path.exists():
         raise FileNotFoundError(f"{meta_path} not found: the dataset folder is incomplete")
     grids = {k: load_psnr_grid(inputs[r]) for k, r in GRID_ROLES.items() if inputs.get(r) is not None}
-    rollouts = {k: load_rollout(inputs[r], k) for k, r in ROLLOUT_ROLES.items()}
+    rule = (Path(inputs["dataset"]), cov)
+    rollouts = {k: load_rollout(inputs[r], k, coverage=rule) for k, r in ROLLOUT_ROLES.items()}
     if inputs.get("control_random") is not None:
-        rollouts["random"] = load_rollout(inputs["control_random"], "random", dynamics=False)
+        rollouts["random"] = load_rollout(inputs["control_random"], "random", dynamics=False, coverage=rule)
     return grids, rollouts, read_meta(inputs["dataset"])
 
 
@@ -116,7 +119,7 @@ def draw_figures(grids: dict, rollouts: dict, deltas: dict, cone, r_inspect_m: f
                    "psnr_color_limits_db": list(psnr_limits([coarse_psnr]))}  # fmt: skip
 
 
-def figures_doc(grids: dict, rollouts: dict, deltas: dict, cone, cov: CoverageConfig, files: list, shown: dict) -> dict:
+def figures_doc(grids: dict, rollouts: dict, deltas: dict, cone, files: list, shown: dict) -> dict:
     """The ``figures.json`` document: the drawn ``files``, the PSNR change
     (:func:`~splatrl.reward.psnr_change.psnr_change_summary`), each rollout's summary
     (:func:`~splatrl.rl.rollouts.rollout_summary`), the lattice and cone, and the colour limits and
@@ -128,7 +131,7 @@ def figures_doc(grids: dict, rollouts: dict, deltas: dict, cone, cov: CoverageCo
     return {
         "files": files,
         "psnr": psnr_change_summary(grids, deltas, cone),
-        "policies": {k: rollout_summary(r, cov) for k, r in rollouts.items()},
+        "policies": {k: rollout_summary(r) for k, r in rollouts.items()},
         "n_views": int(len(coarse_dirs)),
         "n_views_in_cone": int(in_cone(coarse_dirs, *cone).sum()),
         "cone_axis": cone[0].tolist(),
@@ -154,10 +157,10 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     """
     from splatrl.reward.psnr_change import delta_psnr
 
-    grids, rollouts, meta = load_inputs(inputs)
     r_inspect_m, cov = EnvConfig.from_dict(cfg["env"]).r_inspect_m, CoverageConfig.from_dict(cfg["coverage"])
+    grids, rollouts, meta = load_inputs(inputs, cov)
     cone = (np.asarray(meta["cone_axis"], float), float(meta["cone_half_angle_deg"]))
     deltas = {n: delta_psnr(grids[n], grids["coarse"], n) for n in GRID_NAMES if n in grids}
     out = Path(out)
     files, shown = draw_figures(grids, rollouts, deltas, cone, r_inspect_m, out)
-    write_json(out / FIGURES_FILE, figures_doc(grids, rollouts, deltas, cone, cov, files, shown))
+    write_json(out / FIGURES_FILE, figures_doc(grids, rollouts, deltas, cone, files, shown))

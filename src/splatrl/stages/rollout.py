@@ -31,8 +31,8 @@ import pandas as pd
 
 from splatrl.core.io import write_json
 from splatrl.core.stagefiles import METRICS_FILE
-from splatrl.env.config import CoverageConfig, EnvConfig
-from splatrl.rl.captures import WAYPOINTS_FILE, capture_set_summary, write_capture_set
+from splatrl.env.config import EnvConfig
+from splatrl.rl.captures import capture_set_summary, write_capture_set
 from splatrl.rl.config import RolloutConfig
 from splatrl.rl.opportunities import capture_opportunities
 from splatrl.rl.rollouts import ATTEMPTS_FILE, DECISIONS_FILE, TRAJECTORY_COLUMNS, TRAJECTORY_FILE
@@ -138,8 +138,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     })  # fmt: skip
     out = Path(out)
     gs = GaussianModel.load(Path(inputs["gs"]) / MODEL_FILE)
-    table = write_capture_set(out, captures, load_target(inputs["target"]), cfg["render"], Path(inputs["dataset"]),
-                              gs, CoverageConfig.from_dict(cfg["coverage"]))  # fmt: skip
+    table = write_capture_set(out, captures, load_target(inputs["target"]), cfg["render"], Path(inputs["dataset"]), gs)
     dec = dec.assign(time_s=dec["time_s"] + t_offset)
     dec.to_csv(out / DECISIONS_FILE, index=False, float_format="%.9g")
     traj = pd.DataFrame(res.dense, columns=list(TRAJECTORY_COLUMNS))
@@ -159,6 +158,6 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
         "final_state": res.final_state.tolist(), "final_true_anomaly": float(env.true_anomaly),
         "total_reward": res.total_reward, "completion_rule": {"time_limit_orbits": ecfg.max_orbits,
                                                               "extra_orbits": rcfg.extra_orbits},
-        **capture_set_summary(table, pd.read_csv(out / WAYPOINTS_FILE)),
+        **capture_set_summary(table),
         "after_last_capture": after,
     })  # fmt: skip

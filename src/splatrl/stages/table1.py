@@ -2,7 +2,8 @@
 (depth maps of the coarse and refined models and the ground truth around the withheld panel).
 
 Outputs: table1.csv, table1.md (with a line saying whether the paper's ordering holds),
-fig8_depth.png/.pdf, timings.json. Reads no config section.
+fig8_depth.png/.pdf, timings.json. Reads ``coverage`` (the rule under which capture_sets.csv counts
+the waypoints every capture set inspects).
 """
 
 from __future__ import annotations
@@ -89,13 +90,16 @@ def model_captures(rollouts: dict[str, tuple[int, float, int]]) -> dict[str, tup
     return out
 
 
-def write_capture_comparison(inputs: dict[str, Path], meta: dict, out: Path) -> None:
+def write_capture_comparison(inputs: dict[str, Path], meta: dict, coverage: dict, out: Path) -> None:
     """capture_sets.csv / capture_overlap.csv / capture_sets.md: did the policies look at
-    different things (brightness, lit and wing fractions, in-cone share, pairwise 15° overlap)?"""
+    different things (brightness, lit and wing fractions, in-cone share, waypoints under the
+    ``coverage`` rule, pairwise 15° overlap)?"""
+    from splatrl.env.config import CoverageConfig
     from splatrl.rl.captures import compare_capture_sets
 
     summary, overlap = compare_capture_sets({k: inputs[r] for k, r in CAPTURE_SETS.items()}, meta["cone_axis"],
-                                            float(meta["cone_half_angle_deg"]))  # fmt: skip
+                                            float(meta["cone_half_angle_deg"]), Path(inputs["dataset"]),
+                                            CoverageConfig.from_dict(coverage))  # fmt: skip
     summary.to_csv(out / CAPTURE_SETS_FILE, index=False, float_format="%.6g")
     overlap.to_csv(out / CAPTURE_OVERLAP_FILE, float_format="%.4g")
     cols = ["set", "n_captures", "n_forced", "in_cone_fraction", "mean_lit_fraction", "mean_brightness",
@@ -148,5 +152,5 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     plot_fig8(rows, titles, out / "fig8_depth.png",
               suptitle="Fig. 8: expected depth (α ≥ 0.5) around the withheld panel")  # fmt: skip
     write_json(out / ORDERING_FILE, {"paper_ordering_holds": holds, "note": note})
-    write_capture_comparison(inputs, meta, out)
+    write_capture_comparison(inputs, meta, cfg["coverage"], out)
     write_timings(out, {"fig8_s": time.perf_counter() - t0, "stage_s": time.perf_counter() - t_start})
