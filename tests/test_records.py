@@ -82,6 +82,28 @@ def test_a_study_resumed_at_a_later_commit_keeps_its_earlier_seeds(tmp_path, mon
         record_study("sweep", {"seed": 1}, later, tmp_path / "results_b", dest, "test", repo=ROOT)
 
 
+def test_a_study_may_add_seeds_to_its_record_and_nothing_else(tmp_path, monkeypatch):
+    import splatrl.record as record
+
+    dest = tmp_path / "rec"
+    cfg = {"seed": 0, "sweep": {**SWEEP, "seeds": [0, 1]}}
+    record_study("sweep", cfg, _sweep_jobs(tmp_path / "a", [0, 1], finished={0, 1}), tmp_path / "a", dest, "test", repo=ROOT)
+    commit_a = read_record(dest)["commit"]
+    monkeypatch.setattr(record, "_git", lambda root, *a: "c" * 40 if a[0] == "rev-parse" else "")
+    wider = {"seed": 0, "sweep": {**SWEEP, "seeds": [0, 1, 2, 3]}}
+    doc = record_study("sweep", wider, _sweep_jobs(tmp_path / "b", [0, 1, 2, 3], finished={2}), tmp_path / "b", dest,
+                       "test", repo=ROOT)  # fmt: skip
+    assert doc["roles"] == ["table1_seed0", "table1_seed1", "table1_seed2"] and doc["missing"] == ["table1_seed3"]
+    assert doc["role_commits"]["table1_seed0"] == commit_a and doc["role_commits"]["table1_seed2"] == "c" * 40
+    assert check(dest) == []
+    with pytest.raises(ValueError, match=r"seeds \[3\] recorded there are not in this study"):
+        record_study("sweep", {"seed": 0, "sweep": {**SWEEP, "seeds": [0, 1, 2]}}, _sweep_jobs(tmp_path / "c", [0, 1, 2], set()),
+                     tmp_path / "c", dest, "test", repo=ROOT)  # fmt: skip
+    with pytest.raises(ValueError, match="another configuration"):
+        record_study("sweep", {"seed": 0, "sweep": {**SWEEP, "seeds": [0, 1, 2, 3, 4], "confidence": 0.9}},
+                     _sweep_jobs(tmp_path / "d", [0, 1, 2, 3, 4], set()), tmp_path / "d", dest, "test", repo=ROOT)  # fmt: skip
+
+
 def _finished(job: Job, results: Path, write) -> Job:
     folder = write(job.path(results))
     (folder / "stage.json").write_text(json.dumps({"manifest": manifest(folder)}))

@@ -15,13 +15,15 @@ record that drifts from the statistics code fails loudly instead of lying quietl
 Recording is incremental: ``splatrl record`` copies whatever input folders are finished (a study
 can be committed seed by seed and resumed where its record stops) and the summary once it exists.
 A study resumed at a later commit (whose source digests give its jobs other keys) keeps the seeds
-recorded before with their own commits (``role_commits``), provided the merged config is the same;
-once every input is recorded, the summary is then computed by the summary stage's code from the
-record itself.
+recorded before with their own commits (``role_commits``), provided the merged config is the same
+but for the study's seed list, which may grow (:data:`SEEDS_KEYS`: a study extended by more seeds
+keeps the ones it has); once every input is recorded, the summary is then computed by the summary
+stage's code from the record itself.
 """
 
 from __future__ import annotations
 
+import copy
 import datetime
 import importlib
 import json
@@ -41,6 +43,9 @@ INTERIM_DIR = "interim"
 """A sensitivity record's summary of the settings complete so far, while others are missing."""
 KINDS = {"sweep": "sweep_summary", "sensitivity": "sensitivity_summary"}
 """Study kind -> the summary job (and stage) whose inputs and outputs a record keeps."""
+SEEDS_KEYS = {"sweep": ("sweep", "seeds"), "sensitivity": ("sensitivity", "seeds")}
+"""Study kind -> (section, key) of its seed list in the merged config: the one part of the config
+that a resumed record may change, and only by adding seeds."""
 SUMMARY_SUFFIXES = (".csv", ".md", ".json", ".png")
 COMPARED_SUFFIXES = (".csv", ".md", ".json")
 """Summary files :func:`check` compares byte for byte (figures are redrawn, not compared)."""
@@ -142,17 +147,34 @@ def _write_record(dest: Path, doc: dict) -> None:
 
 def _earlier_roles(dest: Path, kind: str, cfg: dict) -> dict[str, str]:
     """Roles that an earlier ``splatrl record`` of the same study put in ``dest``, with the commit
-    each was recorded at ({} for a new record). Resuming a study at a later commit keeps them; a
-    record of another kind or another merged config raises ValueError (its seeds are another
+    each was recorded at ({} for a new record). Resuming a study at a later commit keeps them, and so
+    does extending it by more seeds (:data:`SEEDS_KEYS`); a record of another kind, of another merged
+    config or of seeds this study no longer has raises ValueError (its seeds are another
     experiment's and must not be mixed into this one)."""
     if not (dest / RECORD_FILE).is_file():
         return {}
     doc = read_record(dest)
     old_cfg = yaml.safe_load((dest / CONFIG_FILE).read_text()) if (dest / CONFIG_FILE).is_file() else None
-    if doc.get("kind") != kind or old_cfg != yaml.safe_load(yaml.safe_dump(cfg, sort_keys=False)):
-        raise ValueError(f"record: {dest} holds a {doc.get('kind')} record of another configuration "
-                         f"(its {CONFIG_FILE}); record this study into a new folder")  # fmt: skip
+    new_cfg = yaml.safe_load(yaml.safe_dump(cfg, sort_keys=False))
+    if doc.get("kind") != kind or not isinstance(old_cfg, dict):
+        raise ValueError(f"record: {dest} holds a {doc.get('kind')} record without this study's {CONFIG_FILE}; "
+                         f"record this {kind} study into a new folder")  # fmt: skip
+    (old_rest, old_seeds), (new_rest, new_seeds) = _without_seeds(old_cfg, kind), _without_seeds(new_cfg, kind)
+    if old_rest != new_rest or (old_seeds != new_seeds and not (
+            isinstance(old_seeds, list) and isinstance(new_seeds, list) and set(old_seeds) <= set(new_seeds))):
+        gone = sorted(set(old_seeds) - set(new_seeds)) if isinstance(old_seeds, list) and isinstance(new_seeds, list) else []
+        why = f"seeds {gone} recorded there are not in this study" if old_rest == new_rest and gone else "another configuration"
+        raise ValueError(f"record: {dest} holds a {doc.get('kind')} record of {why} (its {CONFIG_FILE}); "
+                         f"record this study into a new folder (a study may only add seeds)")  # fmt: skip
     return {role: doc.get("role_commits", {}).get(role, doc["commit"]) for role in doc["roles"]}
+
+
+def _without_seeds(cfg: dict, kind: str) -> tuple[dict, object]:
+    """(the merged config without the study's seed list, that list or None)."""
+    section, key = SEEDS_KEYS[kind]
+    rest = copy.deepcopy(cfg)
+    seeds = rest[section].pop(key, None) if isinstance(rest.get(section), dict) else None
+    return rest, seeds
 
 
 def _replace(folder: Path, files: list[Path]) -> None:
