@@ -112,14 +112,15 @@ def _finished(job: Job, results: Path, write) -> Job:
 
 @pytest.mark.slow
 def test_a_sensitivity_record_summarises_its_complete_settings_in_the_meantime(tmp_path):
-    """Settings default and near complete, far missing a seed: the record's interim summary covers
-    default and near (far listed as not run), check() recomputes it, and the full summary replaces
-    it once everything is in."""
+    """Settings default and near complete, far missing a seed, one with a single seed: the record's
+    interim summary covers default, near and far over the seeds each has (one, which cannot give a
+    paired interval, listed as not run), check() recomputes it, and the full summary replaces it
+    once everything is in."""
     from splatrl.stages import sensitivity_summary
 
     results, dest = tmp_path / "results", tmp_path / "rec"
     seeds = [0, 1, 2]
-    settings = {"default": {}, "near": {"a": 1}, "far": {"b": 2}}
+    settings = {"default": {}, "near": {"a": 1}, "far": {"b": 2}, "one": {"c": 3}}
     inputs = {}
     for i, name in enumerate(settings):
         inputs[f"mechanism_{name}"] = _finished(Job(stage="mechanism", cfg={}, key=f"mech{i:06d}"), results,
@@ -127,16 +128,20 @@ def test_a_sensitivity_record_summarises_its_complete_settings_in_the_meantime(t
         for s in seeds:
             job = Job(stage="table1", cfg={}, key=f"t{i}{s:05d}")
             wing = base_values(s)["wing_chamfer"] * (0.9 - 0.2 * i)
-            if not (name == "far" and s == 2):
+            if not (name == "far" and s == 2) and not (name == "one" and s > 0):
                 job = _finished(job, results, lambda p, s=s, w=wing: write_table(p, s, {"wing_chamfer": w}))
             inputs[f"table1_{name}_seed{s}"] = job
     cfg = {"sweep": SWEEP, "variant": {"settings": settings, "run": list(settings), "seeds": seeds}}
     jobs = {"sensitivity_summary": Job(stage="sensitivity_summary", cfg=cfg, inputs=inputs, key="sens00001")}
     doc = record_study("sensitivity", {"seed": 0}, jobs, results, dest, "test", repo=ROOT)
-    assert doc["missing"] == ["table1_far_seed2"] and not doc["summary"]
-    assert doc["interim"]["run"] == ["default", "near"] and doc["interim"]["not_run"] == ["far"]
+    assert doc["missing"] == ["table1_far_seed2", "table1_one_seed1", "table1_one_seed2"] and not doc["summary"]
+    assert doc["interim"]["run"] == ["default", "near", "far"] and doc["interim"]["not_run"] == ["one"]
+    assert doc["interim"]["seeds"] == {"default": [0, 1, 2], "near": [0, 1, 2], "far": [0, 1]}
     comps = pd.read_csv(dest / INTERIM_DIR / "comparisons.csv")
-    assert set(comps["setting"]) == {"default", "near"}
+    assert set(comps["setting"]) == {"default", "near", "far"}
+    assert set(comps.loc[comps["setting"] == "far", "n_seeds"]) == {2} and set(comps.loc[comps["setting"] == "near", "n_seeds"]) == {3}
+    effects = pd.read_csv(dest / INTERIM_DIR / "factor_effects.csv")
+    assert set(effects.loc[effects["setting"] == "far", "n_seeds"]) == {2}  # paired with the base where both ran
     assert check(dest) == []
     t = pd.read_csv(dest / "table1_near_seed1" / "table1.csv")
     t.loc[t["row"] == "splatrl_31", "wing_chamfer"] *= 3.0
@@ -144,6 +149,8 @@ def test_a_sensitivity_record_summarises_its_complete_settings_in_the_meantime(t
     assert any(d.startswith(f"{INTERIM_DIR}/comparisons.csv") for d in check(dest))
     # the last seed and the summary job: the full summary replaces the interim one
     _finished(inputs["table1_far_seed2"], results, lambda p: write_table(p, 2, {"wing_chamfer": 0.05}))
+    for s in (1, 2):
+        _finished(inputs[f"table1_one_seed{s}"], results, lambda p, s=s: write_table(p, s, {}))
     run_spec(jobs["sensitivity_summary"].spec(results))
     doc = record_study("sensitivity", {"seed": 0}, jobs, results, dest, "test", repo=ROOT)
     assert doc["summary"] and "interim" not in doc and not (dest / INTERIM_DIR).exists() and check(dest) == []

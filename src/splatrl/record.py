@@ -195,25 +195,33 @@ def read_record(dest: Path) -> dict:
     return json.loads(path.read_text())
 
 
+INTERIM_MIN_SEEDS = 2
+"""Seeds a setting needs recorded to enter the interim summary (a paired interval needs two)."""
+
+
 def interim_plan(doc: dict) -> dict | None:
     """For a sensitivity record with inputs missing: the settings to summarise in the meantime,
-    ``{"cfg": summary cfg, "roles": [...], "run": [...], "not_run": [...]}``, or None. A setting is
-    summarised when every seed's table and its mechanism are recorded; the interim needs the base
-    (``default``) and at least one other such setting. Its summary cfg is the study's with
-    ``variant.settings`` cut to the settings whose mechanism is recorded and ``variant.run`` to the
-    complete ones, so the summary stage's code runs on it unchanged."""
+    ``{"cfg": summary cfg, "roles": [...], "run": [...], "not_run": [...], "seeds": {setting:
+    [seeds recorded]}}``, or None. A setting is summarised over the seeds recorded so far once its
+    mechanism and at least :data:`INTERIM_MIN_SEEDS` seeds' tables are recorded (the summary's
+    settings table gives each setting's seed count, and its paired statistics use the seeds both
+    sides have); the interim needs the base (``default``) and at least one other such setting. Its
+    summary cfg is the study's with ``variant.settings`` cut to the settings whose mechanism is
+    recorded and ``variant.run`` to the summarised ones, so the summary stage's code runs on it
+    unchanged."""
     variant = doc["summary_cfg"].get("variant", {})
     settings, seeds = variant.get("settings", {}), variant.get("seeds", [])
     have = set(doc["roles"])
     mechs = [n for n in settings if f"mechanism_{n}" in have]
-    ran = [n for n in (variant.get("run") or list(settings))
-           if n in mechs and all(f"table1_{n}_seed{s}" in have for s in seeds)]  # fmt: skip
+    order = variant.get("run") or list(settings)
+    recorded = {n: [s for s in seeds if f"table1_{n}_seed{s}" in have] for n in order}
+    ran = [n for n in order if n in mechs and len(recorded[n]) >= INTERIM_MIN_SEEDS]
     if "default" not in ran or len(ran) < 2:
         return None
     cfg = {**doc["summary_cfg"], "variant": {**variant, "settings": {n: settings[n] for n in mechs}, "run": ran}}
-    roles = sorted([f"mechanism_{n}" for n in mechs] + [f"table1_{n}_seed{s}" for n in ran for s in seeds])
-    return {"cfg": cfg, "roles": roles, "run": ran,
-            "not_run": [n for n in (variant.get("run") or list(settings)) if n not in ran]}  # fmt: skip
+    roles = sorted([f"mechanism_{n}" for n in mechs] + [f"table1_{n}_seed{s}" for n in ran for s in recorded[n]])
+    return {"cfg": cfg, "roles": roles, "run": ran, "not_run": [n for n in order if n not in ran],
+            "seeds": {n: recorded[n] for n in ran}}  # fmt: skip
 
 
 def resummarise(dest: Path, out: Path, interim: bool = False) -> Path:
@@ -223,7 +231,8 @@ def resummarise(dest: Path, out: Path, interim: bool = False) -> Path:
     if interim:
         plan = interim_plan(doc)
         if plan is None:
-            raise ValueError(f"record {dest}: no setting besides the base has all its seeds recorded; no interim summary")
+            raise ValueError(f"record {dest}: no setting besides the base has {INTERIM_MIN_SEEDS} seeds recorded; "
+                             f"no interim summary")  # fmt: skip
         cfg, roles = plan["cfg"], plan["roles"]
     elif doc["missing"]:
         raise ValueError(f"record {dest}: inputs {doc['missing']} are not recorded yet; no summary can be made")

@@ -188,7 +188,8 @@ def markdown(settings_table: pd.DataFrame, comparisons: pd.DataFrame, corr: pd.D
     setting and key metric, its verdicts, each setting's change of the advantage from the base
     (``effects``, :func:`factor_effects`), and the correlation with the mechanism number."""
     lines = ["# Sensitivity study", "",
-             f"One factor at a time; each setting that ran is the whole experiment at seeds {seeds}. "
+             f"One factor at a time; each setting that ran is the whole experiment at seeds {seeds} (or, in a "
+             "record's interim summary, at those of them recorded so far: column 'ran (seeds)'). "
              "Mechanism number = of the (view, Sun) pairs that see the withheld wing lit (in range), the fraction "
              "the coverage rule admits (geometry only). Advantage = Splat-RL-31 − coverage-31 signed so that "
              "positive favours Splat-RL; brackets: Student-t interval of the mean paired difference over seeds; p: "
