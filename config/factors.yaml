@@ -7,8 +7,10 @@
 # number (stage mechanism). The summary (results/sensitivity/) gives, per setting, the paired
 # Splat-RL - coverage difference with its interval beside that mechanism number.
 sensitivity:
-  seeds: [4, 5, 6, 7, 8]      # >= 5 paired seeds per factor: sweep seeds whose base experiment the machine that ran
-                              # the factors had computed (a factor shares that base's jobs; a fresh machine recomputes them)
+  seeds: [4, 5, 6, 7, 8, 9]   # >= 5 paired seeds per factor: sweep seeds whose base experiment the machine that ran
+                              # the factors had computed (a factor shares that base's jobs; a fresh machine recomputes them).
+                              # Six, because at seed 5 the base's coverage-31 stops at 29 captures, which drops that seed
+                              # from the Splat-RL-31 - coverage-31 pairs (seed 9 was added to a record that held 4-8)
   run: null
   settings:
     default: {}                                         # the base experiment
