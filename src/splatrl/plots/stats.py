@@ -151,6 +151,11 @@ def plot_sensitivity(settings_table: pd.DataFrame, comparisons: pd.DataFrame, se
     step = 0.02 * span if span > 0 else 0.005
     tie = {n: sum(1 for m in ran[:k] if np.isclose(mech[m], mech[n])) for k, n in enumerate(ran)}
     dx = {n: step * tie[n] for n in ran}
+    # the x range spans the mechanism numbers with a margin, so that ties spread side by side do not
+    # read as different mechanism numbers
+    lo = min([mech[n] for n in ran], default=0.0)
+    hi = max([mech[n] + dx[n] for n in ran], default=1.0)
+    pad = max(0.15 * span, 0.03)
     for i, metric in enumerate(KEY_METRICS):
         a = fig.add_subplot(grid[i // 2, 1 + i % 2])
         a.axhline(0.0, color="0.6", lw=0.8)
@@ -167,6 +172,8 @@ def plot_sensitivity(settings_table: pd.DataFrame, comparisons: pd.DataFrame, se
                 a.annotate(r.setting, (xi, r.advantage), fontsize=7, xytext=(4, 3), textcoords="offset points")
         else:
             a.text(0.5, 0.5, "no setting ran", ha="center", va="center", transform=a.transAxes)
+        if ran:
+            a.set_xlim(lo - pad, hi + pad)
         a.set_xlabel("mechanism number (ties side by side)", fontsize=8)
         a.set_ylabel(f"advantage, {METRIC_LABELS[metric]}")
         a.set_title(f"Splat-RL-31 vs coverage-31: {METRIC_LABELS[metric]}", fontsize=9)
