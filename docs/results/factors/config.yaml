@@ -172,6 +172,7 @@ sensitivity:
   - 6
   - 7
   - 8
+  - 9
   settings:
     default: {}
     refine_3x:
