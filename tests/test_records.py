@@ -82,6 +82,34 @@ def test_a_study_resumed_at_a_later_commit_keeps_its_earlier_seeds(tmp_path, mon
         record_study("sweep", {"seed": 1}, later, tmp_path / "results_b", dest, "test", repo=ROOT)
 
 
+def test_a_seed_recomputed_at_a_later_commit_says_whether_it_reproduced_its_record(tmp_path, monkeypatch, capsys):
+    import splatrl.record as record
+
+    dest = tmp_path / "rec"
+    first = _sweep_jobs(tmp_path / "a", [0, 1], finished={0, 1})
+    record_study("sweep", {"seed": 0}, first, tmp_path / "a", dest, "test", repo=ROOT)
+    commit_a = read_record(dest)["commit"]
+    doc = record_study("sweep", {"seed": 0}, first, tmp_path / "a", dest, "test", repo=ROOT)
+    assert doc["reproduced"] == {} and doc["replaced"] == {}  # recorded again at the same commit: nothing to say
+    # a later commit recomputes both seeds: seed 0 to the same bytes, seed 1 to other bytes
+    monkeypatch.setattr(record, "_git", lambda root, *a: "d" * 40 if a[0] == "rev-parse" else "")
+    later = _sweep_jobs(tmp_path / "b", [0, 1], finished={0, 1})
+    t = pd.read_csv(tmp_path / "b" / "table1" / "table000001" / "table1.csv")
+    t.loc[t["row"] == "coverage_31", "chamfer"] *= 1.01
+    t.to_csv(tmp_path / "b" / "table1" / "table000001" / "table1.csv", index=False)
+    folder = tmp_path / "b" / "table1" / "table000001"
+    (folder / "stage.json").write_text(json.dumps({"manifest": manifest(folder)}))
+    doc = record_study("sweep", {"seed": 0}, later, tmp_path / "b", dest, "test", repo=ROOT)
+    assert doc["reproduced"] == {"table1_seed0": [commit_a]} and doc["replaced"] == {"table1_seed1": [commit_a]}
+    assert "table1_seed1 recomputed at dddddddddd differs from its record" in capsys.readouterr().err
+    assert doc["role_commits"] == {"table1_seed0": "d" * 40, "table1_seed1": "d" * 40}
+    assert pd.read_csv(dest / "table1_seed1" / "table1.csv").equals(t)  # the record holds the new folder
+    # the history stays when the study is recorded again
+    assert read_record(dest)["reproduced"] == {"table1_seed0": [commit_a]}
+    doc = record_study("sweep", {"seed": 0}, later, tmp_path / "b", dest, "test", repo=ROOT)
+    assert doc["reproduced"] == {"table1_seed0": [commit_a]} and doc["replaced"] == {"table1_seed1": [commit_a]}
+
+
 def test_a_study_may_add_seeds_to_its_record_and_nothing_else(tmp_path, monkeypatch):
     import splatrl.record as record
 

@@ -7,7 +7,8 @@ sweep; ``table1_<setting>_seed<s>/`` and ``mechanism_<setting>/`` for a sensitiv
 summary stage's outputs in ``summary/``, the exact merged config (``config.yaml``) and
 ``RECORD.json`` (the commit, whether its tree had uncommitted changes, the command, the date, the
 summary job's config slice, which roles are still missing, and the commit each recorded role came
-from). Because the layout is the summary
+from; a role recomputed at a later commit lists, under ``reproduced``, the earlier commits whose
+recorded bytes it reproduced, or under ``replaced`` those it did not). Because the layout is the summary
 stage's own input layout, :func:`resummarise` reruns that stage's ``run`` on the record with the
 current code, and :func:`check` compares the result with the recorded summary file by file: a
 record that drifts from the statistics code fails loudly instead of lying quietly.
@@ -29,6 +30,7 @@ import importlib
 import json
 import shutil
 import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -85,6 +87,9 @@ def record_study(kind: str, cfg: dict, jobs: dict, results: Path, dest: Path, co
     root = Path(repo) if repo is not None else Path(__file__).resolve().parents[2]
     commit = _git(root, "rev-parse", "HEAD")
     before = _earlier_roles(dest, kind, cfg)
+    old_doc = read_record(dest) if before else {}
+    reproduced = {r: list(c) for r, c in old_doc.get("reproduced", {}).items()}
+    replaced = {r: list(c) for r, c in old_doc.get("replaced", {}).items()}
     recorded, missing, role_commits = [], [], {}
     kept = input_files()
     for role, job in sorted(summary.inputs.items()):
@@ -99,7 +104,15 @@ def record_study(kind: str, cfg: dict, jobs: dict, results: Path, dest: Path, co
             continue
         if state != "complete":
             raise ValueError(f"record: input {role!r} at {src} is {state}; rerun it before recording")
-        _replace(dest / role, [src / f for f in kept if (src / f).is_file()])
+        files = [src / f for f in kept if (src / f).is_file()]
+        if role in before and before[role] != commit and (dest / role).is_dir():  # recomputed at another commit
+            same = _same_files(dest / role, files)
+            history = reproduced if same else replaced
+            history[role] = sorted({*history.get(role, []), before[role]})
+            if not same:
+                print(f"record: {role} recomputed at {commit[:10]} differs from its record at {before[role][:10]}; "
+                      f"the record now holds the new folder (RECORD.json 'replaced')", file=sys.stderr)  # fmt: skip
+        _replace(dest / role, files)
         recorded.append(role)
         role_commits[role] = commit
     src = summary.path(results)
@@ -115,6 +128,7 @@ def record_study(kind: str, cfg: dict, jobs: dict, results: Path, dest: Path, co
         "role_commits": role_commits, "commits": sorted(set(role_commits.values())),
         "recorded_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "command": command, "roles": recorded, "missing": missing, "summary": False,
+        "reproduced": reproduced, "replaced": replaced,
     }  # fmt: skip
     if missing and kind == "sensitivity":
         doc["interim"] = interim_plan(doc)
@@ -137,6 +151,12 @@ def record_study(kind: str, cfg: dict, jobs: dict, results: Path, dest: Path, co
         doc["summary"] = True
         _write_record(dest, doc)
     return doc
+
+
+def _same_files(folder: Path, files: list[Path]) -> bool:
+    """Whether ``folder`` holds exactly ``files``, byte for byte."""
+    have = sorted(f.name for f in folder.iterdir() if f.is_file())
+    return have == sorted(f.name for f in files) and all((folder / f.name).read_bytes() == f.read_bytes() for f in files)
 
 
 def _write_record(dest: Path, doc: dict) -> None:
