@@ -18,16 +18,18 @@ ROOT = Path(__file__).resolve().parents[1]
 RECORDS = sorted(p.parent for p in (ROOT / "docs" / "results").glob(f"*/{RECORD_FILE}"))
 
 
-def _finished_table(results: Path, seed: int) -> Job:
-    job = Job(stage="table1", cfg={}, key=f"table{seed:06d}")
+def _finished_table(results: Path, seed: int, tag: str = "") -> Job:
+    job = Job(stage="table1", cfg={}, key=f"table{tag}{seed:06d}")
     folder = write_table(job.path(results), seed, better_splatrl(seed))
     (folder / "stage.json").write_text(json.dumps({"manifest": manifest(folder)}))
     return job
 
 
-def _sweep_jobs(results: Path, seeds, finished) -> dict:
-    inputs = {f"table1_seed{s}": (_finished_table(results, s) if s in finished else
-                                  Job(stage="table1", cfg={}, key=f"table{s:06d}")) for s in seeds}  # fmt: skip
+def _sweep_jobs(results: Path, seeds, finished, tag: str = "") -> dict:
+    """The sweep summary job over ``seeds``, the tables of ``finished`` written (``tag`` in their keys:
+    another tag, other jobs, as at a commit whose sources changed)."""
+    inputs = {f"table1_seed{s}": (_finished_table(results, s, tag) if s in finished else
+                                  Job(stage="table1", cfg={}, key=f"table{tag}{s:06d}")) for s in seeds}  # fmt: skip
     cfg = {"sweep": {**SWEEP, "seeds": list(seeds)}}
     return {"sweep_summary": Job(stage="sweep_summary", cfg=cfg, inputs=inputs, key="summary00001")}
 
@@ -91,13 +93,18 @@ def test_a_seed_recomputed_at_a_later_commit_says_whether_it_reproduced_its_reco
     commit_a = read_record(dest)["commit"]
     doc = record_study("sweep", {"seed": 0}, first, tmp_path / "a", dest, "test", repo=ROOT)
     assert doc["reproduced"] == {} and doc["replaced"] == {}  # recorded again at the same commit: nothing to say
-    # a later commit recomputes both seeds: seed 0 to the same bytes, seed 1 to other bytes
+    # a later commit whose sources do not touch the tables' jobs records the same jobs: nothing to say
+    monkeypatch.setattr(record, "_git", lambda root, *a: "e" * 40 if a[0] == "rev-parse" else "")
+    doc = record_study("sweep", {"seed": 0}, first, tmp_path / "a", dest, "test", repo=ROOT)
+    assert doc["reproduced"] == {} and doc["role_keys"] == {"table1_seed0": "table000000", "table1_seed1": "table000001"}
+    commit_a = "e" * 40
+    # a later commit whose sources give other jobs recomputes both seeds: seed 0 to the same bytes, seed 1 to others
     monkeypatch.setattr(record, "_git", lambda root, *a: "d" * 40 if a[0] == "rev-parse" else "")
-    later = _sweep_jobs(tmp_path / "b", [0, 1], finished={0, 1})
-    t = pd.read_csv(tmp_path / "b" / "table1" / "table000001" / "table1.csv")
+    later = _sweep_jobs(tmp_path / "b", [0, 1], finished={0, 1}, tag="b")
+    folder = tmp_path / "b" / "table1" / "tableb000001"
+    t = pd.read_csv(folder / "table1.csv")
     t.loc[t["row"] == "coverage_31", "chamfer"] *= 1.01
-    t.to_csv(tmp_path / "b" / "table1" / "table000001" / "table1.csv", index=False)
-    folder = tmp_path / "b" / "table1" / "table000001"
+    t.to_csv(folder / "table1.csv", index=False)
     (folder / "stage.json").write_text(json.dumps({"manifest": manifest(folder)}))
     doc = record_study("sweep", {"seed": 0}, later, tmp_path / "b", dest, "test", repo=ROOT)
     assert doc["reproduced"] == {"table1_seed0": [commit_a]} and doc["replaced"] == {"table1_seed1": [commit_a]}

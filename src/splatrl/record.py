@@ -7,8 +7,10 @@ sweep; ``table1_<setting>_seed<s>/`` and ``mechanism_<setting>/`` for a sensitiv
 summary stage's outputs in ``summary/``, the exact merged config (``config.yaml``) and
 ``RECORD.json`` (the commit, whether its tree had uncommitted changes, the command, the date, the
 summary job's config slice, which roles are still missing, and the commit each recorded role came
-from; a role recomputed at a later commit lists, under ``reproduced``, the earlier commits whose
-recorded bytes it reproduced, or under ``replaced`` those it did not). Because the layout is the summary
+from, ``role_commits``, and the content key of its job, ``role_keys``; a role recomputed by
+another job, at a later commit whose sources give it another key, lists under ``reproduced`` the
+earlier commits whose recorded bytes it reproduced, or under ``replaced`` those it did not).
+Because the layout is the summary
 stage's own input layout, :func:`resummarise` reruns that stage's ``run`` on the record with the
 current code, and :func:`check` compares the result with the recorded summary file by file: a
 record that drifts from the statistics code fails loudly instead of lying quietly.
@@ -90,7 +92,8 @@ def record_study(kind: str, cfg: dict, jobs: dict, results: Path, dest: Path, co
     old_doc = read_record(dest) if before else {}
     reproduced = {r: list(c) for r, c in old_doc.get("reproduced", {}).items()}
     replaced = {r: list(c) for r, c in old_doc.get("replaced", {}).items()}
-    recorded, missing, role_commits = [], [], {}
+    old_keys = old_doc.get("role_keys", {})
+    recorded, missing, role_commits, role_keys = [], [], {}, {}
     kept = input_files()
     for role, job in sorted(summary.inputs.items()):
         src = job.path(results)
@@ -99,13 +102,16 @@ def record_study(kind: str, cfg: dict, jobs: dict, results: Path, dest: Path, co
             if role in before and (dest / role).is_dir():  # recorded earlier (at its own commit)
                 recorded.append(role)
                 role_commits[role] = before[role]
+                if role in old_keys:
+                    role_keys[role] = old_keys[role]
             else:
                 missing.append(role)
             continue
         if state != "complete":
             raise ValueError(f"record: input {role!r} at {src} is {state}; rerun it before recording")
         files = [src / f for f in kept if (src / f).is_file()]
-        if role in before and before[role] != commit and (dest / role).is_dir():  # recomputed at another commit
+        recomputed = role in before and before[role] != commit and old_keys.get(role) != job.key
+        if recomputed and (dest / role).is_dir():  # another job (other sources or config) for this role
             same = _same_files(dest / role, files)
             history = reproduced if same else replaced
             history[role] = sorted({*history.get(role, []), before[role]})
@@ -115,6 +121,7 @@ def record_study(kind: str, cfg: dict, jobs: dict, results: Path, dest: Path, co
         _replace(dest / role, files)
         recorded.append(role)
         role_commits[role] = commit
+        role_keys[role] = job.key
     src = summary.path(results)
     state = stage_state(src)
     if state not in ("missing", "complete"):
@@ -125,7 +132,7 @@ def record_study(kind: str, cfg: dict, jobs: dict, results: Path, dest: Path, co
     doc = {
         "kind": kind, "summary_stage": name, "summary_key": summary.key, "summary_cfg": summary.cfg,
         "commit": commit, "uncommitted_changes": bool(_git(root, "status", "--porcelain", "src")),
-        "role_commits": role_commits, "commits": sorted(set(role_commits.values())),
+        "role_commits": role_commits, "role_keys": role_keys, "commits": sorted(set(role_commits.values())),
         "recorded_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "command": command, "roles": recorded, "missing": missing, "summary": False,
         "reproduced": reproduced, "replaced": replaced,
