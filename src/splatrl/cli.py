@@ -178,11 +178,9 @@ def _record(args) -> int:
 def _record_check(args) -> int:
     """Recompute each record's summary from its recorded inputs with the current code: report (or
     with --rewrite, replace) a recorded summary that differs."""
-    import shutil
     import tempfile
 
-    from splatrl.core.stagefiles import UNMANIFESTED
-    from splatrl.record import INTERIM_DIR, SUMMARY_DIR, SUMMARY_SUFFIXES, check, read_record, resummarise
+    from splatrl.record import INTERIM_DIR, SUMMARY_DIR, check, read_record, replace_folder, resummarise, summary_files
 
     bad = 0
     for dest in map(Path, args.records):
@@ -191,11 +189,7 @@ def _record_check(args) -> int:
             folder = SUMMARY_DIR if read_record(dest)["summary"] else INTERIM_DIR
             with tempfile.TemporaryDirectory() as tmp:
                 fresh = resummarise(dest, Path(tmp) / folder, interim=folder == INTERIM_DIR)
-                shutil.rmtree(dest / folder)
-                (dest / folder).mkdir()
-                for f in sorted(fresh.iterdir()):  # what splatrl record keeps of a summary
-                    if f.suffix in SUMMARY_SUFFIXES and f.name not in UNMANIFESTED:
-                        shutil.copyfile(f, dest / folder / f.name)
+                replace_folder(dest / folder, summary_files(fresh))  # what splatrl record keeps of a summary
             print(f"{dest}: {folder} rewritten by the current code ({len(diffs)} file(s) had changed)")
             continue
         bad += bool(diffs)

@@ -118,7 +118,7 @@ def record_study(kind: str, cfg: dict, jobs: dict, results: Path, dest: Path, co
             if not same:
                 print(f"record: {role} recomputed at {commit[:10]} differs from its record at {before[role][:10]}; "
                       f"the record now holds the new folder (RECORD.json 'replaced')", file=sys.stderr)  # fmt: skip
-        _replace(dest / role, files)
+        replace_folder(dest / role, files)
         recorded.append(role)
         role_commits[role] = commit
         role_keys[role] = job.key
@@ -144,20 +144,23 @@ def record_study(kind: str, cfg: dict, jobs: dict, results: Path, dest: Path, co
     if doc.get("interim"):
         with tempfile.TemporaryDirectory() as tmp:
             fresh = resummarise(dest, Path(tmp) / INTERIM_DIR, interim=True)
-            _replace(dest / INTERIM_DIR, [f for f in sorted(fresh.iterdir()) if f.suffix in SUMMARY_SUFFIXES
-                                          and f.name not in UNMANIFESTED])  # fmt: skip
+            replace_folder(dest / INTERIM_DIR, summary_files(fresh))
     if not missing:
         if state == "complete" and all(c == commit for c in role_commits.values()):
-            _replace(dest / SUMMARY_DIR, [f for f in sorted(src.iterdir()) if f.suffix in SUMMARY_SUFFIXES
-                                          and f.name not in UNMANIFESTED])  # fmt: skip
+            replace_folder(dest / SUMMARY_DIR, summary_files(src))
         else:  # inputs recorded at other commits: the summary stage's code on the record itself
             with tempfile.TemporaryDirectory() as tmp:
                 fresh = resummarise(dest, Path(tmp) / SUMMARY_DIR)
-                _replace(dest / SUMMARY_DIR, [f for f in sorted(fresh.iterdir()) if f.suffix in SUMMARY_SUFFIXES
-                                              and f.name not in UNMANIFESTED])  # fmt: skip
+                replace_folder(dest / SUMMARY_DIR, summary_files(fresh))
         doc["summary"] = True
         _write_record(dest, doc)
     return doc
+
+
+def summary_files(folder: Path) -> list[Path]:
+    """What a record keeps of a summary stage's folder: its tables, texts and PNG figures, without
+    the stage's own bookkeeping (``stage.json``, timings) or PDFs."""
+    return [f for f in sorted(folder.iterdir()) if f.suffix in SUMMARY_SUFFIXES and f.name not in UNMANIFESTED]
 
 
 def _same_files(folder: Path, files: list[Path]) -> bool:
@@ -204,7 +207,7 @@ def _without_seeds(cfg: dict, kind: str) -> tuple[dict, object]:
     return rest, seeds
 
 
-def _replace(folder: Path, files: list[Path]) -> None:
+def replace_folder(folder: Path, files: list[Path]) -> None:
     """``folder`` holding exactly copies of ``files`` (written aside, then renamed into place)."""
     tmp = folder.with_name(f".tmp-{folder.name}")
     shutil.rmtree(tmp, ignore_errors=True)
