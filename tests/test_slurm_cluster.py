@@ -103,8 +103,10 @@ def test_a_job_failing_inside_slurm_is_reported_and_leaves_nothing(slurm_run, cl
     wd, _, _ = slurm_run
     res = wd / "results"
     table = next(res.glob("table1/*/stage.json")).parent
-    manifest = json.loads((table / "stage.json").read_text())["manifest"]
-    metrics = next(res.glob("metrics/*/metrics.json"))
+    record = json.loads((table / "stage.json").read_text())
+    manifest = record["manifest"]
+    # a metrics folder table1 reads (not every one is: oracle-31's metrics are no row of Table 1)
+    metrics = res / record["inputs"]["metrics_coverage_31"] / "metrics.json"
     good = metrics.read_bytes()
     shutil.rmtree(table)
     try:
