@@ -302,3 +302,30 @@ def test_factor_effects_pair_each_setting_with_the_base_by_seed():
     assert (r["change_ci_low"], r["change_ci_high"]) == pytest.approx((d.mean() - half, d.mean() + half))
     assert r["advantage_default"] == pytest.approx(np.mean(list(base.values())))
     assert factor_effects(pd.DataFrame(rows[4:]), 0.95).empty  # without the base nothing is compared
+
+
+@pytest.mark.parametrize("change", [
+    [-1.0, -0.5, -2.0, 0.125, 0.375],  # an ordinary change (binary fractions: exact sums)
+    [0.0, 0.0, 0.0, 0.0, 0.0],  # a factor that leaves the metric alone (ΔV under refine_3x): p 1
+    [0.25, 0.25, 0.25, 0.25, 0.25],  # identical non-zero changes: no variance, certain sign
+])  # fmt: skip
+def test_factor_effects_test_a_change_as_every_paired_comparison_tests_a_difference(change):
+    """The change from the base goes through the same tests as a paired comparison A − B
+    (``stats.seeds.compare``), edge cases included: one set of semantics for every paired p."""
+    from splatrl.stats.seeds import compare
+    from splatrl.stats.sensitivity import factor_effects
+
+    base = [2.0, 1.0, 3.0, 1.5, 2.5]
+    rows = [{"setting": "default", "metric": "chamfer", "seed": s, "advantage": a} for s, a in enumerate(base)]
+    rows += [{"setting": "x", "metric": "chamfer", "seed": s, "advantage": a + c}
+             for s, (a, c) in enumerate(zip(base, change))]  # fmt: skip
+    r = factor_effects(pd.DataFrame(rows), 0.95).iloc[0]
+    d = np.array([rows[5 + s]["advantage"] for s in range(5)]) - np.array(base)
+    c = compare(d, np.zeros(5), lower_is_better=False, reps=10, confidence=0.95, rng=np.random.default_rng(0))
+    assert r["ttest_p"] == pytest.approx(c["ttest_p"]) and r["wilcoxon_p"] == pytest.approx(c["wilcoxon_p"])
+    assert (r["change_ci_low"], r["change_ci_high"]) == pytest.approx((c["diff_ci_low"], c["diff_ci_high"]))
+    assert np.isfinite(r["ttest_p"])  # never NaN with 5 seeds, whatever the changes
+    if not any(change):
+        assert r["ttest_p"] == 1.0 and r["wilcoxon_p"] == 1.0
+    elif len(set(change)) == 1:
+        assert r["ttest_p"] == 0.0

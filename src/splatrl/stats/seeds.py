@@ -242,6 +242,36 @@ def poi_along(x: np.ndarray, y: np.ndarray, axis: int = -1) -> np.ndarray:
     return u / (np.shape(x)[axis] * np.shape(y)[axis])
 
 
+def paired_tests(d, confidence: float) -> dict:
+    """The tests of paired differences ``d`` [n] (finite floats), shared by every paired
+    comparison of the project (:func:`compare`, ``stats.sensitivity.factor_effects``): n, sd,
+    the Student-t interval of the mean (``ci_low``/``ci_high``, :func:`t_interval`; NaN below 2
+    values), the two-sided one-sample t-test p (``ttest_p``: 1 when every difference is 0, 0 when
+    they are identical and non-zero (no variance, a certain sign), NaN for one value) and the exact
+    two-sided Wilcoxon signed-rank p (``wilcoxon_p``: 1 when every difference is 0, NaN without
+    values), and ``nonzero`` (the count of non-zero differences)."""
+    from scipy import stats
+
+    d = np.asarray(d, float)
+    n = int(len(d))
+    nonzero = int(np.sum(d != 0))
+    sd = float(np.std(d, ddof=1)) if n > 1 else math.nan
+    lo, hi = (float(v) for v in t_interval(d, confidence)) if n >= 2 else (math.nan, math.nan)
+    if n == 0:
+        w_p = math.nan
+    else:
+        w_p = 1.0 if nonzero == 0 else float(stats.wilcoxon(d, alternative="two-sided").pvalue)
+    if nonzero == 0 and n:
+        t_p = 1.0
+    elif n < 2:
+        t_p = math.nan
+    elif sd == 0:
+        t_p = 0.0
+    else:
+        t_p = float(stats.ttest_1samp(d, 0.0).pvalue)
+    return {"n": n, "sd": sd, "ci_low": lo, "ci_high": hi, "ttest_p": t_p, "wilcoxon_p": w_p, "nonzero": nonzero}
+
+
 def compare(a, b, lower_is_better: bool, reps: int, confidence: float, rng) -> dict:
     """Paired comparison A − B over seeds: ``a``, ``b`` [n_seeds] finite floats, seed by seed.
 
@@ -255,32 +285,21 @@ def compare(a, b, lower_is_better: bool, reps: int, confidence: float, rng) -> d
     differences could give), poi (rliable's P(A better than B), on negated values when lower is
     better) with poi_ci_low/high (independent bootstrap of A's and B's seeds, as rliable does).
     """
-    from scipy import stats
-
     a, b = np.asarray(a, float), np.asarray(b, float)
     if a.shape != b.shape or a.ndim != 1:
         raise ValueError(f"compare: a and b must be paired [n_seeds] arrays, got {a.shape} and {b.shape}")
     d = a - b
     sign = -1.0 if lower_is_better else 1.0  # "better" = larger after this sign
     wins, losses = int(np.sum(sign * d > 0)), int(np.sum(sign * d < 0))
-    nonzero = int(np.sum(d != 0))
-    p = 1.0 if nonzero == 0 else float(stats.wilcoxon(d, alternative="two-sided").pvalue)
     ga, gb = sign * a, sign * b
     poi_lo, poi_hi = _interval((ga, gb), poi_along, reps, confidence, rng, vectorized=True)
-    lo, hi = (float(v) for v in t_interval(d, confidence))
-    n = int(len(d))
-    sd = float(np.std(d, ddof=1)) if n > 1 else math.nan
-    if nonzero == 0:
-        t_p = 1.0
-    elif n < 2 or sd == 0:
-        t_p = 0.0 if n >= 2 else math.nan  # identical non-zero differences: no variance, certain sign
-    else:
-        t_p = float(stats.ttest_1samp(d, 0.0).pvalue)
+    t = paired_tests(d, confidence)
+    n, sd = t["n"], t["sd"]
     return {"n_seeds": n, "mean_a": float(np.mean(a)), "mean_b": float(np.mean(b)), "mean_diff": float(np.mean(d)),
-            "median_diff": float(np.median(d)), "sd_diff": sd, "diff_ci_low": lo, "diff_ci_high": hi,
-            "ttest_p": t_p, "mde": detectable_difference(sd, n), "wins": wins,
+            "median_diff": float(np.median(d)), "sd_diff": sd, "diff_ci_low": t["ci_low"], "diff_ci_high": t["ci_high"],
+            "ttest_p": t["ttest_p"], "mde": detectable_difference(sd, n), "wins": wins,
             "losses": losses, "ties": n - wins - losses, "win_rate": wins / n if n else math.nan,
-            "wilcoxon_p": p, "min_p": smallest_wilcoxon_p(nonzero), "poi": _poi(ga, gb),
+            "wilcoxon_p": t["wilcoxon_p"], "min_p": smallest_wilcoxon_p(t["nonzero"]), "poi": _poi(ga, gb),
             "poi_ci_low": poi_lo, "poi_ci_high": poi_hi}  # fmt: skip
 
 

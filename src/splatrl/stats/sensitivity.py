@@ -24,7 +24,7 @@ import pandas as pd
 
 from splatrl.core.stagefiles import MECHANISM_FILE
 from splatrl.design import COMPARISON_ORDER
-from splatrl.stats.seeds import LOWER_IS_BETTER, METRIC_LABELS, fmt, read_seed_tables, summarise
+from splatrl.stats.seeds import LOWER_IS_BETTER, METRIC_LABELS, fmt, paired_tests, read_seed_tables, summarise
 
 KEY_METRICS = ("wing_chamfer", "psnr_in_cone", "wing_completeness", "chamfer")
 """Metrics the summary table and figure show (every metric is in the CSV)."""
@@ -116,10 +116,8 @@ def factor_effects(seed_diffs: pd.DataFrame, confidence: float) -> pd.DataFrame:
     metric: over the seeds both ran (each with both models at their budget), the per-seed change
     of the primary comparison's advantage from the base (setting − default, paired by seed), its
     mean with a Student-t interval, the two-sided paired t-test p and the exact Wilcoxon p
-    (uncorrected), and the mean advantages at those seeds. Empty without the base."""
-    from scipy import stats
-
-    from splatrl.stats.seeds import t_interval
+    (uncorrected; :func:`splatrl.stats.seeds.paired_tests`, the tests of every paired comparison),
+    and the mean advantages at those seeds. Empty without the base."""
 
     cols = ["setting", "metric", "n_seeds", "seeds", "advantage_default", "advantage_setting", "change",
             "change_ci_low", "change_ci_high", "ttest_p", "wilcoxon_p", "seeds_increased"]  # fmt: skip
@@ -134,17 +132,12 @@ def factor_effects(seed_diffs: pd.DataFrame, confidence: float) -> pd.DataFrame:
             g = adv.loc[metric, ["default", name]].dropna()
             d = (g[name] - g["default"]).to_numpy(float)
             n = len(d)
-            lo, hi = t_interval(d, confidence) if n >= 2 else (math.nan, math.nan)
-            tp = wp = math.nan
-            if n >= 2 and np.ptp(d) > 0:
-                tp = float(stats.ttest_1samp(d, 0.0).pvalue)
-            if n >= 1:
-                wp = 1.0 if not np.any(d) else float(stats.wilcoxon(d, alternative="two-sided").pvalue)
+            t = paired_tests(d, confidence)
             out.append({"setting": name, "metric": metric, "n_seeds": n, "seeds": " ".join(map(str, g.index)),
                         "advantage_default": float(g["default"].mean()) if n else math.nan,
                         "advantage_setting": float(g[name].mean()) if n else math.nan,
-                        "change": float(d.mean()) if n else math.nan, "change_ci_low": float(lo),
-                        "change_ci_high": float(hi), "ttest_p": tp, "wilcoxon_p": wp,
+                        "change": float(d.mean()) if n else math.nan, "change_ci_low": t["ci_low"],
+                        "change_ci_high": t["ci_high"], "ttest_p": t["ttest_p"], "wilcoxon_p": t["wilcoxon_p"],
                         "seeds_increased": int((d > 0).sum())})  # fmt: skip
     return pd.DataFrame(out, columns=cols)
 
