@@ -1,10 +1,17 @@
 """The workflow through a real SLURM cluster: a single-node cluster started by
-``workflow/scripts/slurm_local.sh`` (munged, slurmctld, slurmd), the tiny DAG submitted job by job
-with sbatch by Snakemake's SLURM executor (the project's profile, sized for this node), its outputs
-compared byte for byte with a local run, and a job made to fail inside SLURM.
+``workflow/scripts/slurm_local.sh`` (munged, slurmctld, slurmd), a part of the tiny DAG submitted
+job by job with sbatch by Snakemake's SLURM executor (the project's profile, sized for this node),
+its outputs compared byte for byte with the local tiny run, and a job made to fail inside SLURM.
 
-Slow (two tiny DAGs, one through the scheduler). Needs SLURM installed (``slurm_local.sh install``,
-which ``.ci/run`` runs) and root (it starts the daemons); otherwise it skips and says why.
+The part is the two chains that end in the metrics of Splat-RL-31 and of random-31: 15 jobs, one
+or more of every stage rule whose job runs on a compute node except ``table1`` and ``figures``
+(every rule is the same generated template, only its resources differ). The whole tiny DAG (47
+jobs) costs about 16 minutes through the plugin's polling; ``workflow/scripts/slurm_compare.sh all
+config/tiny.yaml`` runs and compares it (docs/cluster.md).
+
+Slow (the local tiny DAG, and the part through the scheduler). Needs SLURM installed
+(``slurm_local.sh install``, which ``.ci/run`` runs) and root (it starts the daemons); otherwise it
+skips and says why.
 """
 
 import json
@@ -17,10 +24,12 @@ from pathlib import Path
 import pytest
 
 from e2e_helpers import new_workdir, snakemake
+from splatrl.pipeline import load_config, ordered, plan
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "workflow" / "scripts" / "slurm_local.sh"
 pytestmark = [pytest.mark.slow, pytest.mark.e2e]
+ENDS = ("metrics_splatrl_31", "metrics_random_31")  # the jobs whose chains go through SLURM
 
 
 def _why_not() -> str | None:
@@ -75,52 +84,64 @@ def _completed(state: Path) -> list[str]:
     return [line for line in log.read_text().splitlines() if "JobState=COMPLETED" in line] if log.exists() else []
 
 
+def _part() -> tuple[list[str], set[str]]:
+    """The Snakemake targets of :data:`ENDS` (their folders) and every ``stage/key`` their chains
+    hold, from the tiny config's plan."""
+    jobs = plan(load_config([ROOT / "config" / "config.yaml", ROOT / "config" / "tiny.yaml"]))
+    targets = [jobs[name].path(Path("results")).as_posix() for name in ENDS]
+    chain = {f"{j.stage}/{j.key}" for name in ENDS for j in ordered(jobs[name])}
+    return targets, chain
+
+
 @pytest.fixture(scope="module")
 def slurm_run(cluster, tmp_path_factory):
     env, profile, state = cluster
     wd = new_workdir(tmp_path_factory, "slurm_tiny")
+    targets, chain = _part()
     before = len(_completed(state))
-    p = snakemake(wd, "--profile", str(profile), "all", "--configfile", "config/tiny.yaml", env=env, timeout=2400)
-    return wd, p, _completed(state)[before:]
+    p = snakemake(wd, "--profile", str(profile), *targets, "--configfile", "config/tiny.yaml", env=env, timeout=2400)
+    return wd, p, _completed(state)[before:], targets, chain
 
 
-def test_the_tiny_dag_runs_through_slurm_and_matches_a_local_run(slurm_run, tiny_run):
-    wd, p, completed = slurm_run
+def test_a_part_of_the_tiny_dag_runs_through_slurm_and_matches_the_local_run(slurm_run, tiny_run):
+    wd, p, completed, _, chain = slurm_run
     via_slurm, here = _manifests(wd / "results"), _manifests(tiny_run / "results")
-    assert via_slurm.keys() == here.keys() and len(here) > 30
-    differ = sorted(k for k in here if via_slurm[k] != here[k])
+    assert via_slurm.keys() == chain and len(chain) == 15 and chain <= here.keys()
+    stages = {k.split("/")[0] for k in chain}
+    assert stages == {"target", "dataset", "coarse_gs", "lattice_gt", "psnr_grid", "reward_model", "train_policy",
+                      "rollout", "control", "refine", "mesh", "metrics"}, stages  # fmt: skip
+    differ = sorted(k for k in chain if via_slurm[k] != here[k])
     assert not differ, f"stage folders whose files differ between SLURM and local runs: {differ}"
-    # one SLURM job per Snakemake job: every stage folder and the `paper` copy went through sbatch
-    assert len(completed) == len(here) + 1, (len(completed), len(here))
+    # one SLURM job per Snakemake job: every stage folder went through sbatch
+    assert len(completed) == len(chain), (len(completed), len(chain))
     assert "with SLURM jobid" in p.stdout + p.stderr
 
 
 def test_a_job_failing_inside_slurm_is_reported_and_leaves_nothing(slurm_run, cluster):
-    """table1's input altered in place (same size, other bytes): the pre-run check (sizes) passes,
-    the job's own digest check fails inside SLURM. Snakemake names the job's log; no folder is left
-    at its key; with the input restored, a rerun completes with the same files."""
+    """metrics' input (the mesh folder) altered in place (same size, other bytes): the pre-run check
+    (sizes) passes, the job's own digest check fails inside SLURM. Snakemake names the job's log; no
+    folder is left at its key; with the input restored, a rerun completes with the same files."""
     env, profile, _ = cluster
-    wd, _, _ = slurm_run
+    wd, _, _, targets, _ = slurm_run
     res = wd / "results"
-    table = next(res.glob("table1/*/stage.json")).parent
-    record = json.loads((table / "stage.json").read_text())
+    folder = wd / targets[0]
+    record = json.loads((folder / "stage.json").read_text())
     manifest = record["manifest"]
-    # a metrics folder table1 reads (not every one is: oracle-31's metrics are no row of Table 1)
-    metrics = res / record["inputs"]["metrics_coverage_31"] / "metrics.json"
-    good = metrics.read_bytes()
-    shutil.rmtree(table)
+    damaged = res / record["inputs"]["mesh"] / "metrics.json"
+    good = damaged.read_bytes()
+    shutil.rmtree(folder)
     try:
-        metrics.write_bytes(good.replace(b"0", b"1", 1) if b"0" in good else good[::-1])
-        assert metrics.stat().st_size == len(good)
-        p = snakemake(wd, "--profile", str(profile), "all", "--configfile", "config/tiny.yaml", env=env, check=False)
+        damaged.write_bytes(good.replace(b"0", b"1", 1) if b"0" in good else good[::-1])
+        assert damaged.stat().st_size == len(good)
+        p = snakemake(wd, "--profile", str(profile), *targets, "--configfile", "config/tiny.yaml", env=env, check=False)
         text = p.stdout + p.stderr
         assert p.returncode != 0
-        assert f"results/logs/table1/{table.name}.log" in text and "Error in rule table1_job" in text
+        assert f"results/logs/metrics/{folder.name}.log" in text and "Error in rule metrics_job" in text
         assert "SLURM" in text
-        assert not table.exists() and not list((res / "table1").glob(".tmp-*"))
-        log = (wd / "results" / "logs" / "table1" / f"{table.name}.log").read_text()
-        assert "metrics.json" in log  # the job said which file was damaged
+        assert not folder.exists() and not list((res / "metrics").glob(".tmp-*"))
+        log = (res / "logs" / "metrics" / f"{folder.name}.log").read_text()
+        assert "metrics.json" in log and record["inputs"]["mesh"] in log  # the job said which file was damaged
     finally:
-        metrics.write_bytes(good)
-    snakemake(wd, "--profile", str(profile), "all", "--configfile", "config/tiny.yaml", env=env)
-    assert json.loads((table / "stage.json").read_text())["manifest"] == manifest
+        damaged.write_bytes(good)
+    snakemake(wd, "--profile", str(profile), *targets, "--configfile", "config/tiny.yaml", env=env)
+    assert json.loads((folder / "stage.json").read_text())["manifest"] == manifest

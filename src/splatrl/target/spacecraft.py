@@ -16,13 +16,15 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
-import trimesh
 
 from splatrl.config import Section
 from splatrl.core.stagefiles import read_stage_json, stage_file_error
+
+if TYPE_CHECKING:  # trimesh (with scipy and networkx, about 0.7 s) is imported where a mesh is built or read:
+    import trimesh  # the config check and `splatrl <stage>` of a stage that never reads the target skip it
 
 AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -101,6 +103,8 @@ def _part(mesh: trimesh.Trimesh, label: str):
 
 def build_target(cfg: TargetConfig) -> Target:
     """Build the spacecraft. Canonical frame: wings along z, panel normals along x, bus axis along x."""
+    import trimesh
+
     r_bus = cfg.bus_diameter_m / 2.0
     h = cfg.bus_height_m
     parts = []
@@ -209,6 +213,8 @@ def save_target(target: Target, out: Path) -> None:
 def load_target(target_dir: Path) -> Target:
     """Load a target written by :func:`save_target` (stage folder ``results/target/<key>``)."""
     import zipfile
+
+    import trimesh
 
     target_dir = Path(target_dir)
     meta = read_stage_json(target_dir / TARGET_FILE, "the target record (JSON with label_names, radius, span, "
