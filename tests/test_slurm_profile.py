@@ -113,7 +113,7 @@ def test_gs_jobs_claim_one_core_and_use_the_runs_cores(tmp_path, cores):
     the run's cores (at most --cores); other rows give their claim."""
     rows = yaml.safe_load((ROOT / "workflow" / "stages.yaml").read_text())["stages"]
     uses = {s for s, r in rows.items() if r.get("uses") == "cores"}
-    assert {"coarse_gs", "refine", "psnr_grid", "mesh"} <= uses and all(rows[s]["threads"] == 1 for s in uses)
+    assert {"coarse_gs", "lattice_gt", "refine", "psnr_grid", "mesh"} <= uses and all(rows[s]["threads"] == 1 for s in uses)
     wd = tmp_path / "wd"
     shutil.copytree(ROOT / "config", wd / "config")
     d = subprocess.run([sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(wd), "-n", "-p",
@@ -121,7 +121,7 @@ def test_gs_jobs_claim_one_core_and_use_the_runs_cores(tmp_path, cores):
     assert d.returncode == 0, (d.stdout + d.stderr)[-3000:]
     out = d.stdout + d.stderr
     run_cores = min(cores, os.cpu_count() or 1)
-    for stage, want in (("coarse_gs", run_cores), ("psnr_grid", run_cores), ("train_policy", 1)):
+    for stage, want in (("coarse_gs", run_cores), ("lattice_gt", run_cores), ("psnr_grid", run_cores), ("train_policy", 1)):
         given = set(re.findall(rf"splatrl {stage} --job .*? --threads (\d+) ", out))
         assert given == {str(want)}, (stage, given)
     block = out.split("rule coarse_gs_job:", 1)[1].split("\n\n", 1)[0]

@@ -34,7 +34,8 @@ stages:
     cluster: {runtime: 240, mem_mb: 32000, cpus_per_task: 8, gpu: true}
     report: {category: Coarse GS}
   lattice_gt:             # the lattice's ground truth, once per dataset: lit contexts x 200 views ray traced
-    threads: cores
+    threads: 1            # on the critical path (psnr_grid reads it): claiming every core kept it waiting
+    uses: cores           # for a free machine behind one-core jobs (115 s at 33fb8d6's default run)
     local: {mem_mb: 2000, runtime: 15}
     cluster: {runtime: 30, mem_mb: 8000, cpus_per_task: 8}
   psnr_grid:              # 24 contexts x 200 views: GS on the GPU, ground truth read from lattice_gt
