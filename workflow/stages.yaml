@@ -10,7 +10,10 @@
 #            cores, at most --cores; on a cluster the CPUs of its allocation) while it claims only
 #            `threads`. For the GS stages, whose kernels share their work dynamically (2 threads
 #            beside a busy core are faster than 1: benchmarks/gs_train.py --busy 1), so that a
-#            second job can start beside them and a free core is still used when none can.
+#            second job can start beside them and a free core is still used when none can; and
+#            for lattice_gt, which the critical path waits for: a job claiming every core starts
+#            only when no other job runs (at 180 s of the default run where it was ready at 11 s;
+#            beside coarse_gs on the run's cores it took 16.9 s: docs/results/speed/).
 #   local:   mem_mb, runtime [min] of a job at the default config (config/config.yaml)
 #   cluster: runtime [min], mem_mb, cpus_per_task, gpu (asks SLURM for one GPU: --gres=gpu:1), sized
 #            for the paper's scale (config/paper.yaml: 30,000 GS iterations, 256 px, up to 200k
@@ -34,8 +37,8 @@ stages:
     cluster: {runtime: 240, mem_mb: 32000, cpus_per_task: 8, gpu: true}
     report: {category: Coarse GS}
   lattice_gt:             # the lattice's ground truth, once per dataset: lit contexts x 200 views ray traced
-    threads: 1            # on the critical path (psnr_grid reads it): claiming every core kept it waiting
-    uses: cores           # for a free machine behind one-core jobs (115 s at 33fb8d6's default run)
+    threads: 1            # on the critical path (psnr_grid reads it); see `uses` above
+    uses: cores
     local: {mem_mb: 2000, runtime: 15}
     cluster: {runtime: 30, mem_mb: 8000, cpus_per_task: 8}
   psnr_grid:              # 24 contexts x 200 views: GS on the GPU, ground truth read from lattice_gt

@@ -24,7 +24,7 @@ from splatrl.config import Section
 from splatrl.core.stagefiles import read_stage_json, stage_file_error
 
 if TYPE_CHECKING:  # trimesh (with scipy and networkx, about 0.7 s) is imported where a mesh is built or read:
-    import trimesh  # the config check and `splatrl <stage>` of a stage that never reads the target skip it
+    import trimesh  # a stage job that never builds or reads the target (GS training, policies) skips it
 
 AXES = {"x": 0, "y": 1, "z": 2}
 
