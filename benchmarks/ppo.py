@@ -1,17 +1,22 @@
 """Policy-training throughput: decisions/s of the project's sMDP PPO beside stock SB3 on the same env.
 
-Both train with the default config's PPO settings (``config/config.yaml``: 4 copies, 512 steps per
-copy per rollout, minibatch 256, 10 epochs, one thread) on the same env and seed; "project" is
-``train_policy(..., fast=True)`` (SerialVecEnv, SMDPPPO's fast rollout and update paths) and
-"stock" is ``fast=False`` (DummyVecEnv, SB3's own collect_rollouts and train). The two end with the
-same weights, which the script checks. It prints wall-clock and process-CPU decisions/s (the CPU
-figure is the steadier one on a busy machine), the CPU µs per decision spent collecting rollouts
-(policy step, env step, buffer, callbacks) and in the PPO update, and the project/stock ratio;
-runs alternate, best of ``--repeats``.
+All train with the default config's PPO settings (``config/config.yaml``: 4 copies, 512 steps per
+copy per rollout, minibatch 256, 10 epochs, one thread) on the same env and seed:
+
+* "stock SB3": ``fast=False`` (DummyVecEnv, SB3's own collect_rollouts and train);
+* "sb3 exact": ``ppo.implementation: sb3`` (SerialVecEnv, SMDPPPO's exact fast paths), which must
+  end with stock SB3's weights (the script checks);
+* "numpy": ``ppo.implementation: numpy``, the default (:mod:`splatrl.rl.fused`: the same algorithm
+  in numpy; float-level differences, so its weights are not compared).
+
+It prints wall-clock and process-CPU decisions/s (the CPU figure is the steadier one on a busy
+machine), the CPU µs per decision spent collecting rollouts (policy step, env step, buffer,
+callbacks) and in the PPO update, and each path's ratio to stock; runs alternate, best of
+``--repeats``.
 
 ``--set KEY=VALUE`` (repeatable; ``ppo`` section keys, e.g. ``--set n_envs=16 --set n_steps=128``)
-also times the project at those settings and prints its ratio to stock SB3 at the default ones: what
-a setting change would buy (a changed setting trains differently, so no weights are compared).
+also times the default implementation at those settings and prints its ratio to stock SB3 at the
+default ones: what a setting change would buy.
 
     .venv/bin/python benchmarks/ppo.py [--decisions 32768] [--repeats 2] [--kind coverage|splatrl] [--set KEY=VALUE ...]
 """
@@ -75,10 +80,11 @@ def main() -> None:
     cfg = load_config([ROOT / "config" / "config.yaml"])
     ppo = dataclasses.replace(PPOConfig.from_dict(cfg["ppo"]), total_timesteps=args.decisions, checkpoint_interval=0)
     changes = {k: yaml.safe_load(v) for k, v in (s.split("=", 1) for s in args.set)}
-    runs = {"stock SB3": (ppo, False), "project": (ppo, True)}
+    sb3 = dataclasses.replace(ppo, implementation="sb3")
+    runs = {"stock SB3": (sb3, False), "sb3 exact": (sb3, True), "numpy": (dataclasses.replace(ppo, implementation="numpy"), True)}
     if changes:
         changed = dataclasses.replace(ppo, **{k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()})
-        runs["project*"] = (changed, True)
+        runs["default*"] = (changed, True)
     make_env = make_env_factory(cfg, args.kind)
     one(make_env, dataclasses.replace(ppo, total_timesteps=ppo.n_envs * ppo.n_steps), True)  # imports, caches
     best: dict[str, tuple[float, ...]] = {}  # name: (best wall, then the CPU, collection, update of the best CPU run)
@@ -89,19 +95,19 @@ def main() -> None:
             digests[name].add(digest)
             w, *b = best.get(name, (wall, *cpu))
             best[name] = (min(w, wall), *min(b, cpu))
-    if len(digests["stock SB3"] | digests["project"]) != 1:
-        raise SystemExit(f"ppo benchmark: the two paths ended with different weights {digests}")
+    if len(digests["stock SB3"] | digests["sb3 exact"]) != 1:
+        raise SystemExit(f"ppo benchmark: stock SB3 and the exact path ended with different weights {digests}")
     n = args.decisions
     for name, (w, c, collect, update) in best.items():
         print(f"{name:10s} {n / w:8.0f} decisions/s wall  {n / c:8.0f} decisions/s CPU  "
               f"(collection {collect / n * 1e6:5.1f} + update {update / n * 1e6:5.1f} µs CPU per decision; "
               f"{args.kind}, {n} decisions, best of {args.repeats})")
-    (ws, cs, *_), (wf, cf, *_) = best["stock SB3"], best["project"]
-    print(f"project / stock: {ws / wf:.2f}x wall, {cs / cf:.2f}x CPU; same final weights ({digests['project'].pop()})")
-    if changes:
-        wc, cc, *_ = best["project*"]
-        print(f"project* = project at {', '.join(f'{k}={v}' for k, v in changes.items())}: "
-              f"{ws / wc:.2f}x wall, {cs / cc:.2f}x CPU of stock SB3 at the default settings")
+    ws, cs, *_ = best["stock SB3"]
+    for name in [k for k in best if k != "stock SB3"]:
+        w, c, *_ = best[name]
+        what = {"sb3 exact": f"; the same final weights as stock ({digests[name].pop()})",
+                "default*": " at " + ", ".join(f"{k}={v}" for k, v in changes.items())}.get(name, "")
+        print(f"{name} / stock: {ws / w:.2f}x wall, {cs / c:.2f}x CPU{what}")
 
 
 if __name__ == "__main__":

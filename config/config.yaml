@@ -142,6 +142,8 @@ ppo:                          # sMDP PPO (paper: "Proximal Policy Optimization";
   eval_episodes: 50           # evaluation episodes from random starts after training
   eval_seed: 777
   threads: 1
+  implementation: numpy       # numpy: SB3's PPO algorithm and settings in numpy (equal in distribution, ~3x faster;
+                              # docs/results/ppo_equivalence/) | sb3: SB3's own arithmetic, bit for bit
   checkpoint_interval: 100000 # timesteps between resumable checkpoints (at rollout ends); 0 = off
 
 rollout:                      # paper: "Matched-Budget Rollout and Reconstruction Update"

@@ -1,4 +1,4 @@
-"""The fast PPO path changes no number: SerialVecEnv equals DummyVecEnv step for step, and a
+"""The exact fast PPO path (``ppo.implementation: sb3``) changes no number: SerialVecEnv equals DummyVecEnv step for step, and a
 training through SMDPPPO's fast rollout and update paths (direct layer calls, no Normal object,
 the transitions written into the buffer, Adam's foreach step and the gradient clipping without
 their bookkeeping) ends with exactly the weights, optimizer state, logged values, curve and
@@ -98,7 +98,8 @@ def test_fast_training_is_bit_identical_to_stock_sb3(kind, tmp_path, monkeypatch
     """Four rollouts of 0.3-orbit episodes: time-limit bootstraps, terminations and auto-resets
     inside rollouts, a minibatch size that does not divide the rollout (384 = 4 × 96)."""
     make = make_env_factory(SHORT, kind)
-    cfg = PPOConfig.default(**{"total_timesteps": 1536, "n_envs": 3, "n_steps": 128, "batch_size": 96, "n_epochs": 3})
+    cfg = PPOConfig.default(**{"total_timesteps": 1536, "n_envs": 3, "n_steps": 128, "batch_size": 96, "n_epochs": 3,
+                               "implementation": "sb3"})
     fast, curve_f, zip_f = _train(make, cfg, True, tmp_path, "fast", monkeypatch)
     stock, curve_s, zip_s = _train(make, cfg, False, tmp_path, "stock", monkeypatch)
     assert isinstance(fast.env, SerialVecEnv) and type(stock.env) is DummyVecEnv and mirrors_sb3(fast)
@@ -123,8 +124,8 @@ def test_fast_update_mirrors_sb3s_other_ppo_options(options, monkeypatch):
     for fast in (True, False):
         env = (SerialVecEnv if fast else DummyVecEnv)([make] * 2)
         env.seed(5)
-        model = SMDPPPO("MlpPolicy", env, beta=SHORT["ppo"]["beta"], fast=fast, n_steps=96, n_epochs=4, seed=5,
-                        device="cpu", **options)
+        model = SMDPPPO("MlpPolicy", env, beta=SHORT["ppo"]["beta"], fast=fast, implementation="sb3", n_steps=96,
+                        n_epochs=4, seed=5, device="cpu", **options)
         with monkeypatch.context() as m:
             if fast:
                 _no_sb3_loops(m)

@@ -40,7 +40,13 @@ class PPOConfig(Section):
     eval_seed: int
     """Seed of the evaluation episodes' initial states (the same for every policy)."""
     threads: int
-    """torch threads for the PPO update (small MLPs: one thread is fastest on a busy 2-core machine)."""
+    """torch's and numpy's BLAS threads for the PPO update (small MLPs: one thread is fastest on a
+    busy 2-core machine)."""
+    implementation: str
+    """How PPO's arithmetic runs: ``numpy`` (:mod:`splatrl.rl.fused`: the same algorithm and
+    settings as SB3's PPO written out in numpy, equal to it in distribution,
+    ``docs/results/ppo_equivalence/``) or ``sb3`` (SB3's own arithmetic, bit for bit: the
+    reference the equivalence study compares with)."""
     checkpoint_interval: int
     """Timesteps between checkpoints of the training state (at rollout boundaries) into the job's
     scratch folder, from which a rerun of a killed job resumes (0: none). It does not change the

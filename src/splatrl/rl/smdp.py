@@ -61,8 +61,12 @@ from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.common.utils import explained_variance
 from torch import nn
 
-LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))  # torch.distributions.Normal.log_prob's constant
-ENTROPY_CONST = 0.5 + 0.5 * math.log(2 * math.pi)  # Normal.entropy's, in its evaluation order
+from splatrl.rl.fused import ENTROPY_CONST, LOG_SQRT_2PI, FusedUpdate, NumpyPolicy, fused_layers
+
+IMPLEMENTATIONS = ("numpy", "sb3")
+"""``ppo.implementation``: "numpy" (:mod:`splatrl.rl.fused`: the same algorithm and settings in
+numpy, equal to SB3 in distribution, not bit for bit) or "sb3" (SB3's arithmetic, bit for bit:
+the exact fast paths of this module, or SB3's own code with ``fast=False``)."""
 _ROLLOUT_FIELDS = ("observations", "actions", "values", "log_probs", "advantages", "returns")  # RolloutBuffer.get's
 
 
@@ -293,7 +297,10 @@ class SMDPPPO(PPO):
     collects rollouts and trains on the bit-identical fast paths where :func:`mirrors_sb3`;
     False always uses SB3's. Other arguments are SB3 PPO's."""
 
-    def __init__(self, policy, env, beta: float | None = None, fast: bool = True, **kwargs):
+    def __init__(self, policy, env, beta: float | None = None, fast: bool = True, implementation: str = "numpy",
+                 **kwargs):
+        if implementation not in IMPLEMENTATIONS:
+            raise ValueError(f"SMDPPPO: implementation must be one of {IMPLEMENTATIONS}, got {implementation!r}")
         if "gamma" in kwargs:
             raise ValueError("SMDPPPO: the discount is exp(-beta * tau); pass beta, not gamma")
         if beta is None and kwargs.get("_init_setup_model", True):  # SB3's load sets the saved beta itself
@@ -302,10 +309,17 @@ class SMDPPPO(PPO):
         kwargs["rollout_buffer_kwargs"] = {"beta": beta, **kwargs.get("rollout_buffer_kwargs", {})}
         self.beta = None if beta is None else float(beta)
         self.fast = bool(fast)
+        self.implementation = implementation
         super().__init__(policy, env, gamma=1.0, **kwargs)
 
     def _fast_collect(self) -> bool:
         return self.fast and mirrors_sb3(self)
+
+    def _numpy_path(self) -> bool:
+        """Whether rollouts and updates run on :mod:`splatrl.rl.fused` (``implementation``
+        "numpy", the fast paths on, a tanh MLP policy in float32 and torch's plain Adam)."""
+        return getattr(self, "implementation", "sb3") == "numpy" and self._fast_collect() \
+            and fused_layers(self.policy) is not None and _plain_adam(self.policy.optimizer)  # fmt: skip
 
     def learn(self, total_timesteps: int, callback=None, **kwargs):
         # SB3's rollout path learns τ_t through a callback; the fast path records it itself
@@ -327,14 +341,18 @@ class SMDPPPO(PPO):
         n_steps = 0
         rollout_buffer.reset()
         callback.on_rollout_start()
-        act = _Actor(self.policy, env.num_envs)
+        numpy_path = self._numpy_path()
+        act = NumpyPolicy(self.policy) if numpy_path else _Actor(self.policy, env.num_envs)
         low, high = self.action_space.low, self.action_space.high
         buf = rollout_buffer
         action_shape = (buf.n_envs, buf.action_dim)
         while n_steps < n_rollout_steps:
-            with th.inference_mode():  # no_grad without the view and version tracking: the same values
+            if numpy_path:
                 actions, values, log_probs = act(self._last_obs)
-            actions = actions.cpu().numpy()
+            else:
+                with th.inference_mode():  # no_grad without the view and version tracking: the same values
+                    actions, values, log_probs = act(self._last_obs)
+                actions, values, log_probs = actions.cpu().numpy(), values.cpu().numpy().flatten(), log_probs.cpu().numpy()
             clipped_actions = np.clip(actions, low, high)
             new_obs, rewards, dones, infos = env.step(clipped_actions)
             self.num_timesteps += env.num_envs
@@ -350,9 +368,12 @@ class SMDPPPO(PPO):
                 raw = np.array(rewards, np.float64)
                 for idx, done in enumerate(dones):  # SB3's time-limit bootstrap with V(terminal obs)
                     if done and infos[idx].get("terminal_observation") is not None and infos[idx].get("TimeLimit.truncated", False):
-                        terminal_obs = self.policy.obs_to_tensor(infos[idx]["terminal_observation"])[0]
-                        with th.no_grad():
-                            terminal_value = self.policy.predict_values(terminal_obs)[0]
+                        if numpy_path:
+                            terminal_value = act.values(infos[idx]["terminal_observation"][None])[0]
+                        else:
+                            terminal_obs = self.policy.obs_to_tensor(infos[idx]["terminal_observation"])[0]
+                            with th.no_grad():
+                                terminal_value = self.policy.predict_values(terminal_obs)[0]
                         rewards[idx] += self.gamma * terminal_value
                 stored = smdp_rewards(rewards, raw, taus, truncated, buf.beta)
             pos = buf.pos
@@ -360,15 +381,18 @@ class SMDPPPO(PPO):
             buf.actions[pos] = actions.reshape(action_shape)
             buf.rewards[pos] = stored
             buf.episode_starts[pos] = self._last_episode_starts
-            buf.values[pos] = values.cpu().numpy().flatten()
-            buf.log_probs[pos] = log_probs.cpu().numpy()
+            buf.values[pos] = values
+            buf.log_probs[pos] = log_probs
             buf.taus[pos] = taus
             buf.pos += 1
             buf.full = buf.pos == buf.buffer_size
             self._last_obs = new_obs
             self._last_episode_starts = dones
-        with th.no_grad():
-            values = self.policy.predict_values(th.as_tensor(new_obs, device=self.device))
+        if numpy_path:
+            values = th.from_numpy(act.values(new_obs))
+        else:
+            with th.no_grad():
+                values = self.policy.predict_values(th.as_tensor(new_obs, device=self.device))
         rollout_buffer.compute_returns_and_advantage(last_values=values, dones=dones)
         callback.update_locals(locals())
         callback.on_rollout_end()
@@ -382,6 +406,8 @@ class SMDPPPO(PPO):
         ``Normal`` log-density and entropy written out, in SB3's and torch's order), loss,
         target-KL stop, backward, gradient clipping (:func:`_clip_grad_norm`), Adam step
         (:class:`_AdamStep`) and logged values; otherwise SB3's own."""
+        if self._numpy_path():
+            return self._train_numpy()
         if not (self._fast_collect() and _plain_adam(self.policy.optimizer)):
             return super().train()
         p = self.policy
@@ -460,19 +486,69 @@ class SMDPPPO(PPO):
             if not continue_training:
                 break
 
+        self._record_train(entropy_losses, pg_losses, value_losses, approx_kl_divs, clip_fractions, loss.item(),
+                           clip_range, clip_range_vf if self.clip_range_vf is not None else None)
+
+    def _record_train(self, entropy_losses, pg_losses, value_losses, approx_kl_divs, clip_fractions, loss: float,
+                      clip_range, clip_range_vf) -> None:
+        """The values SB3's ``PPO.train`` logs at the end of an update."""
+        buf = self.rollout_buffer
         explained_var = explained_variance(buf.values.flatten(), buf.returns.flatten())
         self.logger.record("train/entropy_loss", np.mean(entropy_losses))
         self.logger.record("train/policy_gradient_loss", np.mean(pg_losses))
         self.logger.record("train/value_loss", np.mean(value_losses))
         self.logger.record("train/approx_kl", np.mean(approx_kl_divs))
         self.logger.record("train/clip_fraction", np.mean(clip_fractions))
-        self.logger.record("train/loss", loss.item())
+        self.logger.record("train/loss", loss)
         self.logger.record("train/explained_variance", explained_var)
-        self.logger.record("train/std", th.exp(p.log_std).mean().item())
+        self.logger.record("train/std", th.exp(self.policy.log_std).mean().item())
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/clip_range", clip_range)
-        if self.clip_range_vf is not None:
+        if clip_range_vf is not None:
             self.logger.record("train/clip_range_vf", clip_range_vf)
+
+    def _train_numpy(self) -> None:
+        """``PPO.train`` on :class:`~splatrl.rl.fused.FusedUpdate`: the same epochs, the same
+        minibatch order (one ``np.random.permutation`` per epoch), loss, target-KL stop, gradient
+        clip and Adam, and the same logged values, computed in numpy."""
+        p = self.policy
+        p.set_training_mode(True)
+        self._update_learning_rate(p.optimizer)
+        clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]
+        clip_range_vf = None if self.clip_range_vf is None else self.clip_range_vf(self._current_progress_remaining)  # type: ignore[operator]
+        update = FusedUpdate(p, p.optimizer)
+        buf = self.rollout_buffer
+        n = buf.buffer_size * buf.n_envs
+        batch_size = n if self.batch_size is None else self.batch_size
+        logs: dict[str, list] = {k: [] for k in ("entropy_loss", "policy_loss", "value_loss", "clip_fraction")}
+        loss = float("nan")
+        continue_training = True
+        for epoch in range(self.n_epochs):
+            approx_kl_divs = []
+            indices = _epoch_order(buf)
+            obs_all, act_all = buf.observations, buf.actions.astype(np.float32, copy=False)
+            val_all, logp_all, adv_all, ret_all = (buf.__dict__[k].reshape(-1) for k in _ROLLOUT_FIELDS[2:])
+            for start in range(0, n, batch_size):
+                b = indices[start : start + batch_size]
+                out = update.loss_and_grad(obs_all[b], act_all[b], val_all[b], logp_all[b], adv_all[b], ret_all[b],
+                                           clip_range, clip_range_vf, self.normalize_advantage, self.ent_coef,
+                                           self.vf_coef)  # fmt: skip
+                for k in logs:
+                    logs[k].append(out[k])
+                loss = out["loss"]
+                approx_kl_divs.append(out["approx_kl"])
+                if self.target_kl is not None and out["approx_kl"] > 1.5 * self.target_kl:
+                    continue_training = False
+                    if self.verbose >= 1:
+                        print(f"Early stopping at step {epoch} due to reaching max kl: {out['approx_kl']:.2f}")
+                    break
+                update.clip_and_step(self.max_grad_norm)
+            self._n_updates += 1
+            if not continue_training:
+                break
+        update.finish()
+        self._record_train(logs["entropy_loss"], logs["policy_loss"], logs["value_loss"], approx_kl_divs,
+                           logs["clip_fraction"], loss, clip_range, clip_range_vf)
 
 
 def _epoch_order(buf: RolloutBuffer) -> np.ndarray:

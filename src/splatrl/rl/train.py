@@ -35,6 +35,7 @@ from splatrl.orbit.sun import in_eclipse, sun_direction_body
 from splatrl.rl.config import PPOConfig
 from splatrl.render.dataset import view_geometry
 from splatrl.reward.model import REWARD_MAP_FILE, SunSHRewardMap
+from splatrl.rl.fused import blas_threads
 from splatrl.rl.smdp import SMDPPPO
 from splatrl.rl.vec_env import SerialVecEnv
 
@@ -193,9 +194,11 @@ def train_policy(make_env: Callable[[], InspectionEnv], cfg: PPOConfig, seed: in
     ``cfg.checkpoint_interval``; 0: none) at rollout boundaries. When it holds a checkpoint of the
     same run, training continues from it to ``cfg.total_timesteps`` and, on CPU, ends with the same
     weights as an uninterrupted run. The wall seconds returned are this process's.
+    ``cfg.implementation`` chooses PPO's arithmetic (:data:`splatrl.rl.smdp.IMPLEMENTATIONS`).
     ``fast`` (default): :class:`SerialVecEnv`, :class:`SMDPPPO`'s fast rollout and update paths
-    and a progress bar advanced per rollout; False: ``DummyVecEnv`` and SB3's own code throughout.
-    Both give the same weights, curve and policy.zip bytes (``tests/test_ppo_fast.py``).
+    and a progress bar advanced per rollout; False: ``DummyVecEnv`` and SB3's own code throughout
+    (SB3's arithmetic whatever ``cfg.implementation`` says). With ``implementation: sb3`` both give
+    the same weights, curve and policy.zip bytes (``tests/test_ppo_fast.py``).
     """
     interval = cfg.checkpoint_interval if checkpoint_interval is None else int(checkpoint_interval)
     torch.set_num_threads(cfg.threads)
@@ -210,7 +213,7 @@ def train_policy(make_env: Callable[[], InspectionEnv], cfg: PPOConfig, seed: in
             env.close()
             env = state["venv"]
     model = SMDPPPO(
-        "MlpPolicy", env, beta=cfg.beta, fast=fast, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
+        "MlpPolicy", env, beta=cfg.beta, fast=fast, implementation=cfg.implementation, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
         learning_rate=cfg.learning_rate, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range, ent_coef=cfg.ent_coef,
         vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm, policy_kwargs={"net_arch": list(cfg.net_arch)},
         tensorboard_log=None if tensorboard_dir is None else str(tensorboard_dir), seed=seed, device="cpu", verbose=0,
@@ -228,8 +231,9 @@ def train_policy(make_env: Callable[[], InspectionEnv], cfg: PPOConfig, seed: in
     if fast and progress_bar:  # the bar advanced per rollout (fast=False: SB3's, per vector step)
         callbacks.append(RolloutProgressBar())
     t0 = time.perf_counter()
-    model.learn(cfg.total_timesteps - model.num_timesteps, callback=callbacks, progress_bar=progress_bar and not fast,
-                tb_log_name="ppo", reset_num_timesteps=state is None)
+    with blas_threads(cfg.threads):
+        model.learn(cfg.total_timesteps - model.num_timesteps, callback=callbacks,
+                    progress_bar=progress_bar and not fast, tb_log_name="ppo", reset_num_timesteps=state is None)
     return model, log.curve(), time.perf_counter() - t0
 
 

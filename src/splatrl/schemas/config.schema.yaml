@@ -184,7 +184,7 @@ properties:
     description: sMDP PPO settings shared by every policy (splatrl.rl.config.PPOConfig).
     type: object
     additionalProperties: false
-    required: [total_timesteps, n_envs, n_steps, batch_size, n_epochs, learning_rate, gae_lambda, clip_range, ent_coef, vf_coef, max_grad_norm, beta, net_arch, eval_episodes, eval_seed, threads, checkpoint_interval]
+    required: [total_timesteps, n_envs, n_steps, batch_size, n_epochs, learning_rate, gae_lambda, clip_range, ent_coef, vf_coef, max_grad_norm, beta, net_arch, eval_episodes, eval_seed, threads, implementation, checkpoint_interval]
     properties:
       total_timesteps: {type: integer, minimum: 1}
       n_envs: {type: integer, minimum: 1, maximum: 256}
@@ -202,6 +202,7 @@ properties:
       eval_episodes: {type: integer, minimum: 1}
       eval_seed: {type: integer, minimum: 0}
       threads: {type: integer, minimum: 1}
+      implementation: {enum: [numpy, sb3]}
       checkpoint_interval: {type: integer, minimum: 0}
   rollout:
     description: The deterministic evaluation episode whose captures refine the GS model (splatrl.rl.config.RolloutConfig).
