@@ -1,0 +1,156 @@
+"""The numpy PPO path against SB3's arithmetic, in distribution: ``docs/results/ppo_equivalence/``.
+
+For each seed, the default experiment's coverage and Splat-RL (iteration 1) policies are trained
+twice, with ``ppo.implementation: numpy`` (the default) and ``sb3`` (SB3's arithmetic bit for
+bit), on the same upstream stages (the seed's dataset, coarse GS model and reward map: nothing
+upstream of ``train_policy`` reads ``ppo``), then rolled out as the experiment does. Paired over
+seeds, per policy kind: the evaluation return (50 episodes from random starts,
+``train_policy``'s ``metrics.json``), and of the deterministic 31-capture rollout the captures
+made, the ΔV used and the mean pre-capture PSNR of its captures (``captures.csv``).
+
+    python workflow/scripts/ppo_equivalence.py run --seeds 0 1 2 3 4 [--cores 2]   # Snakemake, results/
+    python workflow/scripts/ppo_equivalence.py collect --to docs/results/ppo_equivalence
+    python workflow/scripts/ppo_equivalence.py summarise docs/results/ppo_equivalence   # runs.csv -> summary
+
+``summarise`` is a pure function of ``runs.csv`` (``tests/test_ppo_equivalence_record.py``
+recomputes it from the record and compares).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[2]
+KINDS = {"coverage": "coverage", "splatrl": "splatrl_1"}  # policy kind: its job suffix in the plan
+IMPLEMENTATIONS = ("numpy", "sb3")
+METRICS = {  # column: (what, relative criterion applies)
+    "eval_return": ("mean evaluation return (50 episodes)", True),
+    "rollout_captures": ("captures of the 31-capture rollout", False),
+    "rollout_delta_v": ("ΔV of the rollout [m/s]", False),
+    "rollout_psnr_pre": ("mean pre-capture PSNR of the rollout's captures [dB]", False),
+}
+RUN_COLUMNS = ["kind", "seed", "implementation", *METRICS, "train_key", "rollout_key"]
+RETURN_TOLERANCE = 0.05  # each mean return within 5 % of SB3's
+
+
+def _config(seed: int, implementation: str) -> dict:
+    from splatrl.config import deep_update
+    from splatrl.pipeline import load_config
+
+    return deep_update(load_config([ROOT / "config" / "config.yaml"]),
+                       {"seed": int(seed), "ppo": {"implementation": implementation}})  # fmt: skip
+
+
+def _jobs(seed: int, implementation: str) -> dict:
+    from splatrl.pipeline import plan
+
+    jobs = plan(_config(seed, implementation))
+    return {kind: (jobs[f"train_policy_{v}"], jobs[f"rollout_{v}"]) for kind, v in KINDS.items()}
+
+
+def run(seeds: list[int], cores: int) -> None:
+    """One Snakemake run per seed and implementation, targets the two policies' rollout folders."""
+    for seed in seeds:
+        for impl in IMPLEMENTATIONS:
+            targets = [str(Path("results") / roll.stage / roll.key) for _, roll in _jobs(seed, impl).values()]
+            overlay = ROOT / "results" / f".ppo_equivalence_{impl}.yaml"
+            overlay.parent.mkdir(exist_ok=True)
+            overlay.write_text(json.dumps({"ppo": {"implementation": impl}}))
+            cmd = ["snakemake", "--cores", str(cores), "--configfile", str(overlay), "--config", f"seed={seed}",
+                   "--quiet", "rules", *targets]  # fmt: skip
+            print(f"ppo_equivalence: seed {seed} {impl}: {' '.join(cmd)}", flush=True)
+            subprocess.run(cmd, cwd=ROOT, check=True)
+
+
+def collect(seeds: list[int], dest: Path, results: Path) -> pd.DataFrame:
+    """``runs.csv``: one row per policy kind, seed and implementation, from the stage folders."""
+    from splatrl.core.stagefiles import read_stage_json, verify_stage_folder
+
+    rows = []
+    for seed in seeds:
+        for impl in IMPLEMENTATIONS:
+            for kind, (train, roll) in _jobs(seed, impl).items():
+                tdir, rdir = results / train.stage / train.key, results / roll.stage / roll.key
+                verify_stage_folder(tdir), verify_stage_folder(rdir)
+                ev = read_stage_json(tdir / "metrics.json", "train_policy's evaluation", ("policy",))["policy"]
+                rm = read_stage_json(rdir / "metrics.json", "the rollout's metrics", ("n_captures", "delta_v_used"))
+                caps = pd.read_csv(rdir / "captures.csv")
+                rows.append({"kind": kind, "seed": seed, "implementation": impl, "eval_return": ev["mean_return"],
+                             "rollout_captures": rm["n_captures"], "rollout_delta_v": rm["delta_v_used"],
+                             "rollout_psnr_pre": float(caps["psnr_pre"].mean()) if len(caps) else math.nan,
+                             "train_key": train.key, "rollout_key": roll.key})  # fmt: skip
+    df = pd.DataFrame(rows, columns=RUN_COLUMNS)
+    dest.mkdir(parents=True, exist_ok=True)
+    df.to_csv(dest / "runs.csv", index=False, float_format="%.10g")
+    return df
+
+
+def summarise(runs: pd.DataFrame) -> pd.DataFrame:
+    """Per kind and metric: the two means, the paired difference numpy − sb3 with its 95 % t
+    interval and t-test p (``splatrl.stats.seeds.paired_tests``), whether the interval includes 0
+    and, for the return, whether numpy's mean is within 5 % of SB3's."""
+    from splatrl.stats.seeds import paired_tests
+
+    out = []
+    for kind in KINDS:
+        sub = runs[runs["kind"] == kind]
+        wide = {impl: sub[sub["implementation"] == impl].set_index("seed").sort_index() for impl in IMPLEMENTATIONS}
+        seeds = sorted(set(wide["numpy"].index) & set(wide["sb3"].index))
+        for metric, (what, relative) in METRICS.items():
+            a, b = wide["numpy"].loc[seeds, metric].to_numpy(float), wide["sb3"].loc[seeds, metric].to_numpy(float)
+            t = paired_tests(a - b, 0.95)
+            row = {"kind": kind, "metric": metric, "n_seeds": len(seeds), "mean_numpy": a.mean(), "mean_sb3": b.mean(),
+                   "diff_mean": (a - b).mean(), "ci_low": t["ci_low"], "ci_high": t["ci_high"], "ttest_p": t["ttest_p"],
+                   "ci_includes_0": bool(t["ci_low"] <= 0 <= t["ci_high"]) if t["nonzero"] else True}  # fmt: skip
+            row["rel_diff"] = row["diff_mean"] / abs(row["mean_sb3"]) if row["mean_sb3"] else math.nan
+            row["within_5pct"] = bool(abs(row["rel_diff"]) <= RETURN_TOLERANCE) if relative else None
+            out.append(row)
+    return pd.DataFrame(out)
+
+
+def write_summary(dest: Path) -> pd.DataFrame:
+    runs = pd.read_csv(dest / "runs.csv")
+    s = summarise(runs)
+    s.to_csv(dest / "summary.csv", index=False, float_format="%.6g")
+    lines = ["| kind | metric | seeds | numpy | sb3 | numpy − sb3 [95 % CI] | t p | CI ∋ 0 | within 5 % |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in s.itertuples():
+        w = "" if r.within_5pct is None or (isinstance(r.within_5pct, float) and math.isnan(r.within_5pct)) else ("yes" if r.within_5pct else "**no**")
+        lines.append(f"| {r.kind} | {r.metric} | {r.n_seeds} | {r.mean_numpy:.4g} | {r.mean_sb3:.4g} | {r.diff_mean:+.3g} "
+                     f"[{r.ci_low:+.3g}, {r.ci_high:+.3g}] | {r.ttest_p:.3g} | {'yes' if r.ci_includes_0 else '**no**'} | {w} |")  # fmt: skip
+    (dest / "summary.md").write_text("\n".join(lines) + "\n")
+    return s
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run")
+    r.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    r.add_argument("--cores", type=int, default=2)
+    c = sub.add_parser("collect")
+    c.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    c.add_argument("--to", type=Path, required=True)
+    c.add_argument("--results", type=Path, default=ROOT / "results")
+    s = sub.add_parser("summarise")
+    s.add_argument("record", type=Path)
+    args = ap.parse_args(argv)
+    if args.cmd == "run":
+        run(args.seeds, args.cores)
+    elif args.cmd == "collect":
+        collect(args.seeds, args.to, args.results)
+        print(write_summary(args.to).to_string())
+    else:
+        print(write_summary(args.record).to_string())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
