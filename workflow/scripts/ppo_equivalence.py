@@ -63,8 +63,7 @@ def run(seeds: list[int], cores: int) -> None:
             overlay = ROOT / "results" / f".ppo_equivalence_{impl}.yaml"
             overlay.parent.mkdir(exist_ok=True)
             overlay.write_text(json.dumps({"ppo": {"implementation": impl}}))
-            cmd = ["snakemake", "--cores", str(cores), "--configfile", str(overlay), "--config", f"seed={seed}",
-                   "--quiet", "rules", *targets]  # fmt: skip
+            cmd = ["snakemake", *targets, "--cores", str(cores), "--configfile", str(overlay), "--config", f"seed={seed}"]
             print(f"ppo_equivalence: seed {seed} {impl}: {' '.join(cmd)}", flush=True)
             subprocess.run(cmd, cwd=ROOT, check=True)
 
