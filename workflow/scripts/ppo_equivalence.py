@@ -88,6 +88,13 @@ def collect(seeds: list[int], dest: Path, results: Path) -> pd.DataFrame:
     df = pd.DataFrame(rows, columns=RUN_COLUMNS)
     dest.mkdir(parents=True, exist_ok=True)
     df.to_csv(dest / "runs.csv", index=False, float_format="%.10g")
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()
+    cpu = next((l.split(":", 1)[1].strip() for l in Path("/proc/cpuinfo").read_text().splitlines()
+                if l.startswith("model name")), "unknown")  # fmt: skip
+    (dest / "RECORD.json").write_text(json.dumps({
+        "commit": commit, "seeds": seeds, "implementations": list(IMPLEMENTATIONS), "kinds": KINDS, "cpu": cpu,
+        "command": f"python workflow/scripts/ppo_equivalence.py run --seeds {' '.join(map(str, seeds))}",
+    }, indent=2) + "\n")  # fmt: skip
     return df
 
 
