@@ -3,6 +3,14 @@
 # results/<stage>/<key>/ (see src/splatrl/pipeline/).
 from snakemake.utils import min_version
 
+# The pinned numeric recipe (src/splatrl/core/numerics.py; README "Floats across machines") goes
+# into this process's environment, which every job inherits: local jobs, and SLURM jobs, which
+# sbatch starts with --export=ALL. (Snakemake itself loaded numpy already; it computes no results.)
+# SPLATRL_NUMERICS=native turns it off, for this run's jobs and keys alike.
+from splatrl.core import numerics as _numerics
+
+_numerics.apply()
+
 min_version("9.0")
 
 

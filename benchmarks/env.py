@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import time
 
+import splatrl  # noqa: F401  (before numpy/torch: the pinned numeric recipe, splatrl.core.numerics)
 import numpy as np
 
 from splatrl.env import CoverageInspectionEnv, SplatRLInspectionEnv

@@ -27,6 +27,7 @@ import argparse
 import sys
 from pathlib import Path
 
+import splatrl  # noqa: F401  (before numpy/torch: the pinned numeric recipe, splatrl.core.numerics)
 import numpy as np
 import torch
 import yaml

@@ -29,6 +29,7 @@ import sys
 import time
 from pathlib import Path
 
+import splatrl  # noqa: F401  (before numpy/torch: the pinned numeric recipe, splatrl.core.numerics)
 import numpy as np
 import torch
 

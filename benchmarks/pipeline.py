@@ -28,6 +28,7 @@ import argparse
 import sys
 from pathlib import Path
 
+import splatrl  # noqa: F401  (before numpy/torch: the pinned numeric recipe, splatrl.core.numerics)
 import pandas as pd
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import time
 
+import splatrl  # noqa: F401  (before numpy/torch: the pinned numeric recipe, splatrl.core.numerics)
 import torch
 
 from splatrl.gs.raster import num_threads, rasterize, set_num_threads

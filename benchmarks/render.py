@@ -6,6 +6,7 @@
 import argparse
 import time
 
+import splatrl  # noqa: F401  (before numpy/torch: the pinned numeric recipe, splatrl.core.numerics)
 import numpy as np
 
 from splatrl.config import default_config

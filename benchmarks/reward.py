@@ -30,6 +30,7 @@ and the grid itself.
 import argparse
 import time
 
+import splatrl  # noqa: F401  (before numpy/torch: the pinned numeric recipe, splatrl.core.numerics)
 import numpy as np
 
 

@@ -5,6 +5,11 @@ from pathlib import Path
 
 import pytest
 
+# The pinned numeric recipe before anything imports numpy or torch (pytest and its plugins do not:
+# tests/test_numerics.py checks that this process computes under it); the subprocesses the tests
+# start inherit it.
+import splatrl  # noqa: F401
+
 ROOT = Path(__file__).resolve().parents[1]
 # Tests share 2 cores with whatever else runs; keep torch from oversubscribing.
 os.environ.setdefault("OMP_NUM_THREADS", "2")

@@ -140,7 +140,12 @@ def test_rendering_without_depth_gives_the_same_image_and_gradients(backend):
     assert with_d["depth"] is not None and without["depth"] is None
     assert torch.equal(with_d["rgb"], without["rgb"]) and torch.equal(with_d["alpha"], without["alpha"])
     for a, b in zip(g_d, g_n):
-        assert torch.equal(a, b)
+        if backend == "cpu":  # the C kernels (the training path): bit for bit
+            assert torch.equal(a, b)
+        else:  # torch's reference composite reduces 4 channels (colours + depth) or 3: under ATen's
+            # AVX2 kernels (the pinned numeric recipe) their gradients differ in the last bits (1e-7 of
+            # the largest); under AVX-512 they happened to agree
+            torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-7 * float(a.abs().max()))
 
 
 def test_photometric_loss_does_not_depend_on_the_thread_count():

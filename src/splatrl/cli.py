@@ -24,6 +24,7 @@ from pathlib import Path
 import yaml
 
 from splatrl.config import ConfigError, deep_update
+from splatrl.core.numerics import NumericsError
 from splatrl.core.stagefiles import STAGE_FILE, UNMANIFESTED, StageFileError, stage_state
 from splatrl.pipeline import STAGES, load_config, ordered, plan, run_spec
 
@@ -197,6 +198,32 @@ def _record_check(args) -> int:
     return 1 if bad else 0
 
 
+def _manifest(args) -> int:
+    """``write``: list every stage folder of the config's plan (key, manifest digest, each file's
+    SHA-256) into a file; ``check``: compare the folders under --results with such a list, naming
+    each folder and file that differs or is missing (exit status 1 on any difference)."""
+    from splatrl.record import check_folders, folder_list
+
+    cfg = load_config([args.base, *args.configfile], _parse_set(args.set))
+    jobs = plan(cfg)
+    if args.action == "write":
+        command = "splatrl manifest write " + " ".join([f"--to {args.to}", *[f"--configfile {p}" for p in args.configfile],
+                                                        *[f"--set {x}" for x in args.set]])  # fmt: skip
+        doc = folder_list(jobs, args.results, command)
+        args.to.parent.mkdir(parents=True, exist_ok=True)
+        args.to.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
+        print(f"{args.to}: {len(doc['folders'])} stage folder(s) of {args.results} (numerics {doc['numerics']})")
+        return 0
+    doc = json.loads(args.list.read_text())
+    diffs = check_folders(doc, args.results, jobs)
+    for line in diffs:
+        print(line)
+    n = len(doc["folders"])
+    print(f"{args.list}: " + (f"all {n} stage folders of {args.results} match" if not diffs
+                              else f"{len(diffs)} of {n} recorded stage folder(s) differ or are missing"))
+    return 1 if diffs else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="splatrl", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True, metavar="<stage>|plan")
@@ -230,6 +257,16 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("records", nargs="+", help="record folders")
     sp.add_argument("--rewrite", action="store_true", help="replace a differing summary by the recomputed one")
     sp.set_defaults(func=_record_check)
+    sp = sub.add_parser("manifest", help="write a run's list of stage folders (keys, file digests), or check a run against one")
+    msub = sp.add_subparsers(dest="action", required=True)
+    mp = msub.add_parser("write", help="list every stage folder of the plan with its manifest digests")
+    common(mp)
+    mp.add_argument("--to", type=Path, required=True, help="the list to write (e.g. docs/results/default/folders.json)")
+    mp.set_defaults(func=_manifest)
+    mp = msub.add_parser("check", help="compare the stage folders under --results with a list; exit 1 on a difference")
+    common(mp)
+    mp.add_argument("list", type=Path, help="a list written by `splatrl manifest write`")
+    mp.set_defaults(func=_manifest)
     sp = sub.add_parser("publish", help="copy tables and figures of stage folders into one folder (results/paper)")
     sp.add_argument("folders", nargs="+", help="finished stage folders")
     sp.add_argument("--to", required=True, help="destination folder (replaced)")
@@ -241,7 +278,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ConfigError, FileNotFoundError, StageFileError) as e:
+    except (ConfigError, FileNotFoundError, StageFileError, NumericsError) as e:
         print(f"splatrl: error: {e}", file=sys.stderr)
         return 2
     except FloatingPointError as e:  # NonFiniteError and the GS loss guard: a diverged stage, named

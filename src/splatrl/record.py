@@ -292,3 +292,94 @@ def check(dest: Path) -> list[str]:
         diffs += [f"{folder}/{n}: differs from the recomputed file" for n in sorted(set(old) & set(new))
                   if old[n].read_bytes() != new[n].read_bytes()]  # fmt: skip
     return diffs
+
+
+FOLDERS_FILE = "folders.json"
+"""A run's list of stage folders (``splatrl manifest write``): what another machine's run is
+compared with, folder for folder (``splatrl manifest check``)."""
+
+
+def _manifest_digest(files: dict[str, str]) -> str:
+    """SHA-256 of a folder's ``{relative name: sha256}`` (sorted JSON): equal exactly when every
+    manifested file has the same bytes (``stage.json`` and ``timings.json`` are not among them)."""
+    import hashlib
+
+    return hashlib.sha256(json.dumps(files, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def _job_names(jobs: dict) -> dict[tuple[str, str], list[str]]:
+    """(stage, key) -> the plan's names of that job (a job upstream of named ones only: its stage)."""
+    from splatrl.pipeline import all_jobs
+
+    names: dict[tuple[str, str], list[str]] = {}
+    for name, job in jobs.items():
+        names.setdefault((job.stage, job.key), []).append(name)
+    return {sk: sorted(names.get(sk, [job.stage])) for sk, job in all_jobs(jobs).items()}
+
+
+def folder_list(jobs: dict, results: Path, command: str = "") -> dict:
+    """Every stage folder of the plan ``jobs`` under ``results`` as :data:`FOLDERS_FILE` records
+    it: by ``<stage>/<key>`` its stage, job names, key, manifest digest and each file's SHA-256,
+    with the numeric mode (:func:`splatrl.core.numerics.recipe_id`) the keys were computed under.
+    Each folder is verified against its manifest first; a missing or altered one raises
+    :class:`~splatrl.core.stagefiles.StageFileError` naming it (a list is of a whole, finished run)."""
+    from splatrl.core import numerics
+    from splatrl.core.stagefiles import StageFileError, verify_stage_folder
+
+    folders, missing = {}, []
+    for (stage, key), names in sorted(_job_names(jobs).items()):
+        path = Path(results) / stage / key
+        if not path.exists():
+            missing.append(f"{path} ({', '.join(names)})")
+            continue
+        files = {rel: meta["sha256"] for rel, meta in sorted(verify_stage_folder(path)["manifest"].items())}
+        folders[f"{stage}/{key}"] = {"stage": stage, "jobs": names, "key": key, "digest": _manifest_digest(files),
+                                     "files": files}
+    if missing:
+        raise StageFileError(f"{len(missing)} stage folder(s) of the plan are missing; finish the run first:\n  "
+                             + "\n  ".join(missing))
+    return {"numerics": numerics.recipe_id(), "command": command, "commit": _git(Path.cwd(), "rev-parse", "HEAD"),
+            "folders": folders}
+
+
+def check_folders(doc: dict, results: Path, jobs: dict | None = None) -> list[str]:
+    """Differences between a :func:`folder_list` ``doc`` and the stage folders under ``results``
+    ([] when every recorded folder is there with the same bytes): one line per folder that is
+    missing, incomplete or altered, or whose files differ (naming each file that differs, is
+    missing or is new). With ``jobs`` (the current plan) a missing folder whose job the plan keys
+    otherwise says so (the code, the config or the numeric mode changed), and the planned folder's
+    files are compared instead."""
+    from splatrl.core.stagefiles import StageFileError, verify_stage_folder
+
+    planned: dict[str, str] = {}
+    if jobs is not None:
+        for (stage, key), names in _job_names(jobs).items():
+            for name in names:
+                planned[name] = f"{stage}/{key}"
+    diffs = []
+    for where, rec in sorted(doc["folders"].items()):
+        label = f"{where} ({', '.join(rec['jobs'])})"
+        path = Path(results) / where
+        note = ""
+        if not path.exists():
+            other = {planned[n] for n in rec["jobs"] if n in planned} - {where}
+            if len(other) != 1 or not (Path(results) / next(iter(other))).exists():
+                hint = f"; the current plan keys it {', '.join(sorted(other))}" if other else ""
+                diffs.append(f"{label}: missing{hint}")
+                continue
+            where = next(iter(other))
+            path, note = Path(results) / where, f" [the current plan keys it {where}]"
+        try:
+            files = {rel: meta["sha256"] for rel, meta in verify_stage_folder(path)["manifest"].items()}
+        except StageFileError as e:
+            diffs.append(f"{label}: incomplete or altered ({e})")
+            continue
+        if _manifest_digest(files) == rec["digest"] and not note:
+            continue
+        old = rec["files"]
+        parts = [f"{n} differs" for n in sorted(set(old) & set(files)) if old[n] != files[n]]
+        parts += [f"{n} missing" for n in sorted(set(old) - set(files))]
+        parts += [f"{n} new" for n in sorted(set(files) - set(old))]
+        if parts or note:
+            diffs.append(f"{label}{note}: " + ("; ".join(parts) if parts else "same files"))
+    return diffs

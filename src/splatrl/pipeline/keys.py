@@ -1,7 +1,12 @@
 """Content keys: a job's config slice, the digest of the source it runs, its key; the job graph.
 
 A key is a short SHA-256 of the config values the stage reads, the keys of its input jobs (by
-role) and :func:`source_digest` of the stage's module (see :mod:`splatrl.pipeline`)."""
+role), :func:`source_digest` of the stage's module and the numeric mode
+(:func:`splatrl.core.numerics.recipe_id`: ``pinned-<hash of the recipe>`` or ``native``; see
+:mod:`splatrl.pipeline`). The mode is in the key because the same stage computes other bytes under
+it: a pinned folder is the same on every x86-64 machine, a native one only on CPUs like the one that
+wrote it, so the two must never share a folder (a native run next to a pinned one, or a change of
+the recipe, writes new folders instead of mixing them)."""
 
 from __future__ import annotations
 
@@ -18,6 +23,7 @@ from pathlib import Path
 
 import splatrl
 from splatrl.config import ConfigError, canonical
+from splatrl.core import numerics
 from splatrl.pipeline.registry import STAGES, Stage
 
 KEY_LENGTH = 12
@@ -37,10 +43,12 @@ class Job:
         return Path(results) / self.stage / self.key
 
     def spec(self, results: Path) -> dict:
-        """What a runner needs: stage, key, config slice, input folders, output folder."""
+        """What a runner needs: stage, key, config slice, input folders, output folder, and the
+        numeric mode the key was computed under (the runner refuses another)."""
         return {
             "stage": self.stage,
             "key": self.key,
+            "numerics": numerics.recipe_id(),
             "cfg": self.cfg,
             "inputs": {role: str(j.path(results)) for role, j in self.inputs.items()},
             "out": str(self.path(results)),
@@ -227,6 +235,7 @@ def job_key(stage: Stage, cfg_slice: dict, inputs: dict[str, Job]) -> str:
         "cfg": cfg_slice,
         "inputs": {role: j.key for role, j in sorted(inputs.items())},
         "source": source_digest(stage.module),
+        "numerics": numerics.recipe_id(),
     }
     blob = json.dumps(doc, sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:KEY_LENGTH]

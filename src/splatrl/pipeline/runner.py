@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import splatrl
+from splatrl.core import numerics
 from splatrl.core.io import write_timings
 from splatrl.core.stagefiles import STAGE_FILE, manifest, verify_stage_folder
 from splatrl.pipeline.keys import source_digest
@@ -111,7 +112,12 @@ def run_spec(spec: dict) -> Path:
     * The stage's wall time and CPU time (``stage_cpu_s``: user + system of every thread of this
       process and of its waited-for children while the stage ran) go to ``timings.json``;
       ``stage.json`` records stage, key, config, inputs (as ``<stage>/<key>``), source digest and
-      the manifest, identical across runs.
+      the manifest, identical across runs, and ``numerics``: the process's numeric mode, the
+      recipe's variables as in force and the kernels torch and numpy report
+      (:func:`splatrl.core.numerics.record`; the OpenBLAS variables are the machine's).
+    * Under the pinned numeric mode a process that does not compute under the recipe (a variable
+      missing, numpy or torch loaded before it) raises :class:`~splatrl.core.numerics.NumericsError`
+      before the stage starts, as does a spec planned under another mode than this process's.
     * When another runner finished the same key first, this one's folder is dropped (both are
       the same job) and the finished folder is returned.
     * A stage whose ``run`` takes a ``scratch`` keyword gets the job's scratch folder
@@ -121,6 +127,11 @@ def run_spec(spec: dict) -> Path:
     """
     stage = STAGES[spec["stage"]]
     out = Path(spec["out"])
+    planned = spec.get("numerics")
+    if planned is not None and planned != numerics.recipe_id():
+        raise numerics.NumericsError(f"stage {stage.name}: the job was planned under numerics {planned!r}, this "
+                                     f"process runs {numerics.recipe_id()!r} ({numerics.MODE_VAR}); run both alike")
+    in_force = numerics.require(f"stage {stage.name}")
     scratch = scratch_path(out)
     if out.exists():
         verify_stage_folder(out)
@@ -154,6 +165,7 @@ def run_spec(spec: dict) -> Path:
                 "python": sys.version.split()[0],
                 "splatrl": splatrl.__version__,
                 "manifest": manifest(tmp),
+                "numerics": in_force,
             }
             (tmp / STAGE_FILE).write_text(json.dumps(record, indent=2, sort_keys=True))
             try:
