@@ -113,6 +113,13 @@ geo_grid:                     # geometric error on the PSNR grid's lattice (beyo
   error_high: 0.5             # reward 1 at or above it (half the visible target lit and wrong)
   median_bins: 16             # depth bins of the GS median depth (as mesh.median_bins)
 
+fisher_grid:                  # FisherRF's expected information gain (Jiang et al., ECCV 2024) on the PSNR grid's lattice
+                              # (beyond the paper: the reward of splatrl-fisher, the scores of fisher-greedy)
+  prior_lambda: 1.0e-6        # FisherRF: EIG = sum H_view / (H_train + lambda), its code's --reg_lambda 1e-6
+  exclude: []                 # parameters left out (FisherRF's code leaves out rotations: [quats]); []: all
+  reward_low_quantile: 0.05   # eq. (10)'s map on 10 log10(EIG): reward 0 at or below this quantile of the lit pairs
+  reward_high_quantile: 0.95  # reward 1 at or above this one
+
 reward_model:                 # paper: "Spherical-Harmonics", eqs. (5)-(6)
   degree: 4                   # paper: L = 4, 25 coefficients
   hidden: 64                  # paper: 3 hidden layers of width 64, SiLU

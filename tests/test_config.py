@@ -285,6 +285,7 @@ RULE_CASES = {
     ("mesh.truncation", "mesh.voxel_size"): {"mesh": {"voxel_size": 0.05, "truncation": 0.01}},
     ("sweep.seeds",): {"sweep": {"seeds": [3]}},
     ("dataset.camera_distance_m", "target"): {"dataset": {"camera_distance_m": 2.0}, "target": {"span_m": 5.0}},
+    ("fisher_grid.reward_low_quantile", "fisher_grid.reward_high_quantile"): {"fisher_grid": {"reward_low_quantile": 0.9, "reward_high_quantile": 0.5}},
     ("reward_model.val_contexts", "dataset.n_sun_contexts", "orbit"): {
         "dataset": {"n_sun_contexts": 8}, "reward_model": {"val_contexts": [0, 1, 2, 6, 7]}},
     ("metrics.withheld_part",): {"metrics": {"withheld_part": "wing"}},

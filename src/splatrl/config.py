@@ -307,6 +307,12 @@ def _geo_band(low, high):
     return f"must be below geo_grid.error_high ({high})" if not low < high else None
 
 
+@cross_rule("fisher_grid.reward_low_quantile", "fisher_grid.reward_high_quantile")
+def _fisher_band(low, high):
+    """fisher_grid.reward_low_quantile < fisher_grid.reward_high_quantile (reward 0 at low, 1 at high)"""
+    return f"must be below fisher_grid.reward_high_quantile ({high})" if not low < high else None
+
+
 @cross_rule("reward_model.val_contexts", "dataset.n_sun_contexts")
 def _val_contexts_in_range(val, n):
     """every reward_model.val_contexts index in 0..dataset.n_sun_contexts-1, and one context left to train"""
@@ -377,6 +383,7 @@ VALUE_RULES: tuple[CrossRule, ...] = (
     _cap_above_init,
     _psnr_band,
     _geo_band,
+    _fisher_band,
     _val_contexts_in_range,
     _inspect_beyond_collision,
     _keepin_beyond_inspect,

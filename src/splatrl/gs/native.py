@@ -77,6 +77,8 @@ def lib() -> ctypes.CDLL:
         lib.gs_forward.restype = i32
         lib.gs_backward.argtypes = [i64, i32, p, p, p, p, p, p, p, i32, i32, p, p, p, p, p, p, p, p, i32]
         lib.gs_backward.restype = i32
+        lib.gs_backward_fisher.argtypes = [i64, i32, p, p, p, p, p, p, p, i32, i32, p, p, p, p, p, p, i32]
+        lib.gs_backward_fisher.restype = i32
         lib.gs_project_state_floats.argtypes = []
         lib.gs_project_state_floats.restype = i32
         lib.gs_project_forward.argtypes = [i64, p, p, p, p, p, p, p, p, p, p, i32]

@@ -283,6 +283,45 @@ def composite_forward(proj: dict, opacities: torch.Tensor, colors: torch.Tensor,
     return img, T
 
 
+FISHER_GEO = ("mx", "my", "conic_a", "conic_b", "conic_c", "opacity")
+"""The screen-space values of each Gaussian that :func:`composite_fisher`'s sums are over."""
+
+
+def composite_fisher(proj: dict, opacities: torch.Tensor, colors: torch.Tensor, width: int, height: int,
+                     background: torch.Tensor | None = None) -> dict:
+    """The C compositor's Fisher mode (csrc/raster.c, gs_backward_fisher), no autograd: for one
+    view, per Gaussian the sums over pixels p and channels ch of the squared derivatives of the
+    rendered colour C_p,ch (background ``background`` [C] or None: black), in the form from which
+    each Gaussian parameter's diagonal follows exactly (:func:`splatrl.reward.fisher.fisher_diagonal`).
+
+    At a pixel the derivative of C_p,ch w.r.t. a Gaussian's screen-space values z (:data:`FISHER_GEO`)
+    is one term, dalpha_ch(p) v(p) with v the same for every channel, and w.r.t. its colour col_ch
+    it is w(p) = alpha T. Returns dict ``M`` [N,6,6] = Σ_p (Σ_ch dalpha_ch²) v vᵀ (symmetric),
+    ``X`` [N,C,6] = Σ_p dalpha_ch w v and ``S`` [N] = Σ_p w², at the projection ``proj`` of
+    :func:`project_forward` with ``colors`` [N,C] (contiguous float32) as :func:`rasterize`
+    composites them on the ``"cpu"`` backend.
+    """
+    lib = native.lib()
+    n, C = colors.shape
+    T, last = torch.empty(height, width), torch.empty(height, width, dtype=torch.int32)
+    img = torch.empty(height, width, C)
+    args = (proj["means2d"].data_ptr(), proj["radii"].data_ptr(), proj["conics"].data_ptr(), opacities.data_ptr(),
+            colors.data_ptr(), proj["offsets"].data_ptr(), proj["ids"].data_ptr(), width, height)  # fmt: skip
+    if lib.gs_forward(n, C, *args, img.data_ptr(), T.data_ptr(), last.data_ptr(), native.threads()) != 0:
+        raise MemoryError("gs_forward failed (out of memory)")
+    bg = None if background is None else background.detach().float().reshape(C).contiguous()
+    geo, cross, w2 = torch.empty(n, 21), torch.empty(n, 6 * C), torch.empty(n)
+    rc = lib.gs_backward_fisher(n, C, *args, T.data_ptr(), last.data_ptr(), None if bg is None else bg.data_ptr(),
+                                geo.data_ptr(), cross.data_ptr(), w2.data_ptr(), native.threads())  # fmt: skip
+    if rc != 0:
+        raise MemoryError("gs_backward_fisher failed (out of memory)")
+    iu = torch.triu_indices(6, 6)
+    M = torch.zeros(n, 6, 6)
+    M[:, iu[0], iu[1]] = geo
+    M[:, iu[1], iu[0]] = geo
+    return {"M": M, "X": cross.reshape(n, C, 6), "S": w2, "image": img, "T": T}
+
+
 def _composite_torch(means2d, conics, opacities, colors, radii, depths, width: int, height: int):
     """Pure-PyTorch reference compositing, dense within each 16x16 tile.
 

@@ -1,5 +1,5 @@
 """Typed configs of the two reward stages, built from the YAML sections ``psnr_grid``,
-``geo_grid`` and ``reward_model``.
+``geo_grid``, ``fisher_grid`` and ``reward_model``.
 
 The values come from the config (the paper's are noted on each field: sections "PSNR-Derived
 Reward" and "Spherical-Harmonics"); :meth:`~splatrl.config.Section.from_dict` rejects unknown and
@@ -55,6 +55,29 @@ class GeoGridConfig(Section):
     must exceed ``error_low``."""
     median_bins: int
     """Depth bins of the GS median depth (as ``mesh.median_bins``), >= 2."""
+
+
+@dataclass(frozen=True)
+class FisherGridConfig(Section):
+    """Config of the information-gain grid (:mod:`splatrl.reward.fisher`, FisherRF's EIG) on the
+    PSNR grid's lattice: the reward of ``splatrl-fisher`` and the scores of ``fisher-greedy``."""
+
+    section: ClassVar[str] = "fisher_grid"
+
+    prior_lambda: float
+    """λ of EIG = Σ_θ H_view(θ) / (H_train(θ) + λ), > 0: FisherRF's prior term (its code's
+    ``--reg_lambda``, default 1e-6, which this keeps)."""
+    exclude: list[str]
+    """Model parameters left out of the sums (names of :data:`splatrl.gs.model.PARAM_NAMES`);
+    empty: all of them, as FisherRF's paper (its code's default leaves out ``rotation``: ``quats`` here)."""
+    reward_low_quantile: float
+    """Eq. (10)'s map on 10·log10(EIG): the quantile of the lit pairs mapped to reward 0, in [0, 1)."""
+    reward_high_quantile: float
+    """... and to reward 1, in (0, 1]; must exceed ``reward_low_quantile``."""
+
+    def __post_init__(self):
+        super().__post_init__()
+        object.__setattr__(self, "exclude", list(self.exclude))  # a tuple from code stays a list
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ description: >
   each parameter is noted in config/config.yaml.
 type: object
 additionalProperties: false
-required: [seed, target, orbit, render, dataset, env, coverage, gs, psnr_grid, geo_grid, reward_model, ppo,
+required: [seed, target, orbit, render, dataset, env, coverage, gs, psnr_grid, geo_grid, fisher_grid, reward_model, ppo,
            rollout, refine, mesh, metrics, sweep, completion, sensitivity, iteration2]
 definitions:
   axis: {type: string, enum: [x, y, z]}
@@ -166,6 +166,19 @@ properties:
       error_low: {type: number, minimum: 0, exclusiveMaximum: 1}
       error_high: {type: number, exclusiveMinimum: 0, maximum: 1}
       median_bins: {type: integer, minimum: 2, maximum: 64}
+  fisher_grid:
+    description: FisherRF's expected information gain on the PSNR grid's lattice, the reward of splatrl-fisher (splatrl.reward.FisherGridConfig).
+    type: object
+    additionalProperties: false
+    required: [prior_lambda, exclude, reward_low_quantile, reward_high_quantile]
+    properties:
+      prior_lambda: {type: number, exclusiveMinimum: 0}
+      exclude:
+        type: array
+        uniqueItems: true
+        items: {type: string, enum: [means, log_scales, quats, opacity_logits, albedo_logits, normals, sun_vis, specular_logits, sh_rest, sh_dc]}
+      reward_low_quantile: {type: number, minimum: 0, exclusiveMaximum: 1}
+      reward_high_quantile: {type: number, exclusiveMinimum: 0, maximum: 1}
   reward_model:
     description: Sun-conditioned SH MLP, eqs. (5)-(6) (splatrl.reward.RewardModelConfig).
     type: object

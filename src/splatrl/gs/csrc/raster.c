@@ -405,8 +405,9 @@ typedef struct {
     int32_t *out_last;
     const float *fwd_T, *grad_img, *grad_alpha; /* backward: the forward's out_T and out_last, */
     const int32_t *fwd_last;                     /* the incoming gradients, */
-    float *slots;                                /* the per-pair slots [pairs, 6 + C] */
+    float *slots;                                /* the per-pair slots [pairs, 6 + C] (Fisher: FISHER_K(C)) */
     atomic_int failed;
+    const float *bg;                             /* Fisher mode: the background [C], or NULL */
 } CompositeJob;
 
 /* The tile of work item `item` (the schedule's order: crowded tiles first): its first entry, its
@@ -502,19 +503,34 @@ typedef struct {
     v8f T, behind[MAX_CHANNELS], c[6 + MAX_CHANNELS];
 } Visit;
 
+/* The compositing values of visit v of entry k: alpha, exp(-power) Gf, the lanes clamped at
+ * ALPHA_MAX and those with a contribution m, 1 / (1 - alpha), the transmittance T in front of the
+ * entry and the blending weight w = alpha T (0 off m). */
+typedef struct {
+    v8f alpha, Gf, inv_one_minus, T, w;
+    v8i m, clamped;
+} VisitAlpha;
+
+static inline __attribute__((always_inline)) void visit_alpha(const TileCache *tc, int k, const BackwardState *bs,
+                                                             const EntryVisits *ev, int v, VisitAlpha *a) {
+    const int G = ev->G[v];
+    a->alpha = gauss_alpha_of(tc, k, ev->power[v], &a->Gf, &a->clamped);
+    a->m = ev->m[v] & (a->alpha >= ALPHA_MIN);
+    a->inv_one_minus = 1.0f / (1.0f - a->alpha); /* one division for the C + 2 uses */
+    a->T = vsel(a->m, bs->T[G] * a->inv_one_minus, bs->T[G]);
+    a->w = vsel(a->m, a->alpha * a->T, vsplat(0.0f));
+}
+
 static inline __attribute__((always_inline)) void visit_entry(const TileCache *tc, int k, int C, const BackwardState *bs,
                                                              const EntryVisits *ev, int v, Visit *out) {
     const int G = ev->G[v], i = ev->col[v];
     const float dy = ev->dy[v], b = tc->b[k], c = tc->c[k];
-    v8f Gf;
-    v8i clamped;
-    const v8f alpha = gauss_alpha_of(tc, k, ev->power[v], &Gf, &clamped);
-    const v8i m = ev->m[v] & (alpha >= ALPHA_MIN);
+    VisitAlpha va;
+    visit_alpha(tc, k, bs, ev, v, &va);
+    const v8f alpha = va.alpha, Gf = va.Gf, inv_one_minus = va.inv_one_minus, T = va.T, w = va.w;
+    const v8i m = va.m, clamped = va.clamped;
     out->m = m;
-    const v8f inv_one_minus = 1.0f / (1.0f - alpha); /* one division for the C + 2 below */
-    const v8f T = vsel(m, bs->T[G] * inv_one_minus, bs->T[G]);
     out->T = T;
-    const v8f w = vsel(m, alpha * T, vsplat(0.0f));
     v8f dalpha = bs->ga[G] * bs->T_final[G] * inv_one_minus;
     for (int ch = 0; ch < C; ++ch) {
         const float col = tc->col[k * C + ch];
@@ -545,79 +561,176 @@ static inline __attribute__((always_inline)) int commit_visit(int C, BackwardSta
     return 1;
 }
 
+static inline __attribute__((always_inline)) void backward_init(int C, int x0, int y0, int width, int rows,
+                                                               int groups_x, const float *out_T,
+                                                               const int32_t *out_last, const float *grad_img,
+                                                               const float *grad_alpha, BackwardState *bs) {
+    for (int r = 0; r < rows; ++r)
+        for (int gx = 0; gx < groups_x; ++gx) {
+            const int G = r * GROUPS_X + gx, xg = x0 + gx * LANES, y = y0 + r;
+            bs->T_final[G] = vsplat(1.0f), bs->ga[G] = vsplat(0.0f), bs->last[G] = vsplati(0), bs->kmax[G] = 0;
+            for (int ch = 0; ch < C; ++ch) bs->gi[G * C + ch] = bs->behind[G * C + ch] = vsplat(0.0f);
+            for (int l = 0; l < LANES && xg + l < width; ++l) {
+                const size_t p = (size_t)y * width + xg + l;
+                bs->T_final[G][l] = out_T[p];
+                if (grad_alpha) bs->ga[G][l] = grad_alpha[p];
+                bs->last[G][l] = out_last[p];
+                if (bs->last[G][l] > bs->kmax[G]) bs->kmax[G] = bs->last[G][l];
+                if (grad_img)
+                    for (int ch = 0; ch < C; ++ch) bs->gi[G * C + ch][l] = grad_img[p * C + ch];
+            }
+            bs->T[G] = bs->T_final[G];
+        }
+}
+
+/* The visits of entry k (tile origin x0, y0; rows x groups_x lane groups) into ev: the columns of
+ * lane groups its box covers, with their dx terms, then the visits passing the power cut
+ * (power = 0.5 (a dx dx + c dy dy) + b dx dy, as in forward_block), in (row, x) order. */
+static inline __attribute__((always_inline)) void list_visits(const TileCache *tc, int k, int x0, int y0, int rows,
+                                                             int groups_x, const BackwardState *bs, EntryVisits *ev) {
+    const float my = tc->my[k], a = tc->a[k], b = tc->b[k], c = tc->c[k], cut = tc->cut[k];
+    int gxs[GROUPS_X], nc = 0;
+    for (int gx = 0; gx < groups_x; ++gx) {
+        const int xg = x0 + gx * LANES;
+        if (misses_lanes(tc, k, xg)) continue;
+        const v8f dx = tc->mx[k] - ((float)xg + lane_offsets());
+        gxs[nc] = gx, ev->dx[nc] = dx, ev->adx[nc] = a * dx, ev->bdx[nc] = b * dx;
+        ++nc;
+    }
+    const int r0 = tc->y0[k] > y0 ? tc->y0[k] - y0 : 0, r1 = tc->y1[k] - y0 < rows - 1 ? tc->y1[k] - y0 : rows - 1;
+    ev->n = 0;
+    for (int r = r0; r <= r1 && nc > 0; ++r) {
+        const float dy = my - ((float)(y0 + r) + 0.5f), cdy2 = c * dy * dy;
+        for (int i = 0; i < nc; ++i) {
+            const int G = r * GROUPS_X + gxs[i];
+            if (k >= bs->kmax[G]) continue;
+            const v8f power = 0.5f * (ev->adx[i] * ev->dx[i] + cdy2) + ev->bdx[i] * dy; /* as the forward's */
+            const v8i m = (vsplati(k) < bs->last[G]) & (power <= cut);
+            if (!vany(m)) continue;
+            ev->G[ev->n] = G, ev->col[ev->n] = i, ev->dy[ev->n] = dy, ev->power[ev->n] = power, ev->m[ev->n] = m;
+            ev->n++;
+        }
+    }
+}
+
+/* ---------------------------------------------------------------------------------------------
+ * Fisher mode: per Gaussian, the sums over pixels p and colour channels ch of the squared
+ * derivatives of the rendered colour C_p,ch (FisherRF's diagonal Fisher approximation), in the
+ * form that the per-Gaussian parameters' diagonals follow from exactly.
+ *
+ * At pixel p the derivative of C_p,ch w.r.t. entry k's screen-space values z = (mx, my, conic a, b,
+ * c, opacity) is one term, dalpha_ch(p) * v(p), with v = (-alpha (a dx + b dy), -alpha (b dx + c dy),
+ * -alpha dx^2 / 2, -alpha dx dy, -alpha dy^2 / 2, exp(-power)) the same for every channel (0 where
+ * alpha is clamped at ALPHA_MAX, as the loss backward) and dalpha_ch = col_ch T - (behind_ch +
+ * bg_ch T_final) / (1 - alpha); w.r.t. k's colour col_ch' it is w(p) = alpha T when ch' = ch, else
+ * 0. A Gaussian parameter theta enters through z (projection) and col (appearance), both per
+ * Gaussian, so dC_p,ch/dtheta = J_z(theta) . u + J_col,ch(theta) w with u = dalpha_ch v; its
+ * square summed over p and ch is, exactly,
+ *     J_z^T M J_z + 2 sum_ch J_z^T X_ch J_col,ch + S sum_ch J_col,ch^2,
+ * M = sum_p (sum_ch dalpha_ch^2) v v^T (21 entries: the upper triangle, row-major),
+ * X_ch = sum_p dalpha_ch w v (6 per channel), S = sum_p w^2.
+ * The slots per pair hold these FISHER_K(C) = 22 + 6 C sums.
+ * --------------------------------------------------------------------------------------------- */
+#define FISHER_K(C) (22 + 6 * (C))
+#define FISHER_KMAX FISHER_K(MAX_CHANNELS)
+
+typedef struct {
+    v8i m;
+    v8f T, behind[MAX_CHANNELS], c[FISHER_KMAX];
+} FisherVisit;
+
+static inline __attribute__((always_inline)) void visit_fisher(const TileCache *tc, int k, int C, const float *bg,
+                                                              const BackwardState *bs, const EntryVisits *ev, int v,
+                                                              FisherVisit *out) {
+    VisitAlpha a;
+    visit_alpha(tc, k, bs, ev, v, &a);
+    out->m = a.m, out->T = a.T;
+    const int G = ev->G[v];
+    const v8i shape = a.m & ~a.clamped; /* saturated alpha: no derivative w.r.t. opacity or shape */
+    const v8f zero = vsplat(0.0f), na = -a.alpha, dx = ev->dx[ev->col[v]];
+    const float dy = ev->dy[v];
+    v8f vv[6];
+    vv[0] = vsel(shape, na * (ev->adx[ev->col[v]] + tc->b[k] * dy), zero);
+    vv[1] = vsel(shape, na * (ev->bdx[ev->col[v]] + tc->c[k] * dy), zero);
+    vv[2] = vsel(shape, na * 0.5f * dx * dx, zero);
+    vv[3] = vsel(shape, na * dx * dy, zero);
+    vv[4] = vsel(shape, na * 0.5f * dy * dy, zero);
+    vv[5] = vsel(shape, a.Gf, zero);
+    v8f q = zero;
+    for (int ch = 0; ch < C; ++ch) {
+        const float col = tc->col[k * C + ch];
+        const v8f bh = bs->behind[G * C + ch];
+        v8f da = col * a.T - bh * a.inv_one_minus;
+        if (bg) da -= bg[ch] * bs->T_final[G] * a.inv_one_minus;
+        da = vsel(a.m, da, zero);
+        q += da * da;
+        const v8f dw = da * a.w;
+        for (int e = 0; e < 6; ++e) out->c[21 + 6 * ch + e] = dw * vv[e];
+        out->behind[ch] = bh + a.w * col;
+    }
+    int e = 0;
+    for (int r = 0; r < 6; ++r) {
+        const v8f qr = q * vv[r];
+        for (int t = r; t < 6; ++t) out->c[e++] = qr * vv[t];
+    }
+    out->c[21 + 6 * C] = a.w * a.w;
+}
+
+static inline __attribute__((always_inline)) int commit_fisher(int C, BackwardState *bs, int G, const FisherVisit *v,
+                                                              v8f *s) {
+    if (!vany(v->m)) return 0;
+    bs->T[G] = v->T;
+    for (int ch = 0; ch < C; ++ch) bs->behind[G * C + ch] = v->behind[ch];
+    for (int e = 0; e < FISHER_K(C); ++e) s[e] += v->c[e];
+    return 1;
+}
+
 /*
  * The gradient slots tile_slots [count, 6 + C] of a tile's entries, entry by entry back to front.
  * Each entry visits the lane groups its box covers, in (row, x) order, and sums its contributions
  * lane-wise in registers, then across lanes; a group meets its entries back to front, as in a
  * per-pixel walk. The visits that pass the power cut are listed first and then made two at a time
  * (independent groups: twice the work in flight), each summed in its turn, so the sums are those
- * of one visit at a time.
+ * of one visit at a time. With `fisher` (a constant at each call) the slots are [count,
+ * FISHER_K(C)] of the Fisher mode instead (grad_img and grad_alpha unused; bg [C] or NULL), one
+ * visit at a time.
  */
 static inline __attribute__((always_inline)) void backward_entries(const TileCache *tc, int count, int C, int x0,
                                                                   int y0, int width, int height, const float *out_T,
                                                                   const int32_t *out_last, const float *grad_img,
-                                                                  const float *grad_alpha, float *tile_slots) {
-    const int K = 6 + C;
+                                                                  const float *grad_alpha, const float *bg, int fisher,
+                                                                  float *tile_slots) {
+    const int K = fisher ? FISHER_K(C) : 6 + C;
     const int rows = height - y0 < TILE ? height - y0 : TILE;
     const int groups_x = ((width - x0 < TILE ? width - x0 : TILE) + LANES - 1) / LANES;
     BackwardState bs;
     EntryVisits ev;
-    for (int r = 0; r < rows; ++r)
-        for (int gx = 0; gx < groups_x; ++gx) {
-            const int G = r * GROUPS_X + gx, xg = x0 + gx * LANES, y = y0 + r;
-            bs.T_final[G] = vsplat(1.0f), bs.ga[G] = vsplat(0.0f), bs.last[G] = vsplati(0), bs.kmax[G] = 0;
-            for (int ch = 0; ch < C; ++ch) bs.gi[G * C + ch] = bs.behind[G * C + ch] = vsplat(0.0f);
-            for (int l = 0; l < LANES && xg + l < width; ++l) {
-                const size_t p = (size_t)y * width + xg + l;
-                bs.T_final[G][l] = out_T[p];
-                bs.ga[G][l] = grad_alpha[p];
-                bs.last[G][l] = out_last[p];
-                if (bs.last[G][l] > bs.kmax[G]) bs.kmax[G] = bs.last[G][l];
-                for (int ch = 0; ch < C; ++ch) bs.gi[G * C + ch][l] = grad_img[p * C + ch];
-            }
-            bs.T[G] = bs.T_final[G];
-        }
+    backward_init(C, x0, y0, width, rows, groups_x, out_T, out_last, grad_img, grad_alpha, &bs);
     for (int k = count - 1; k >= 0; --k) {
         float *slot = tile_slots + (size_t)k * K;
-        const float my = tc->my[k], a = tc->a[k], b = tc->b[k], c = tc->c[k], cut = tc->cut[k];
-        /* the columns of lane groups the entry's box covers, with their dx terms */
-        int gxs[GROUPS_X], nc = 0;
-        for (int gx = 0; gx < groups_x; ++gx) {
-            const int xg = x0 + gx * LANES;
-            if (misses_lanes(tc, k, xg)) continue;
-            const v8f dx = tc->mx[k] - ((float)xg + lane_offsets());
-            gxs[nc] = gx, ev.dx[nc] = dx, ev.adx[nc] = a * dx, ev.bdx[nc] = b * dx;
-            ++nc;
-        }
-        /* the visits passing the power cut (power = 0.5 (a dx dx + c dy dy) + b dx dy, as in forward_block) */
-        const int r0 = tc->y0[k] > y0 ? tc->y0[k] - y0 : 0, r1 = tc->y1[k] - y0 < rows - 1 ? tc->y1[k] - y0 : rows - 1;
-        ev.n = 0;
-        for (int r = r0; r <= r1 && nc > 0; ++r) {
-            const float dy = my - ((float)(y0 + r) + 0.5f), cdy2 = c * dy * dy;
-            for (int i = 0; i < nc; ++i) {
-                const int G = r * GROUPS_X + gxs[i];
-                if (k >= bs.kmax[G]) continue;
-                const v8f power = 0.5f * (ev.adx[i] * ev.dx[i] + cdy2) + ev.bdx[i] * dy; /* as the forward's */
-                const v8i m = (vsplati(k) < bs.last[G]) & (power <= cut);
-                if (!vany(m)) continue;
-                ev.G[ev.n] = G, ev.col[ev.n] = i, ev.dy[ev.n] = dy, ev.power[ev.n] = power, ev.m[ev.n] = m;
-                ev.n++;
-            }
-        }
-        v8f s[6 + MAX_CHANNELS]; /* lane-wise sums */
+        list_visits(tc, k, x0, y0, rows, groups_x, &bs, &ev);
+        v8f s[FISHER_KMAX]; /* lane-wise sums (the loss backward: the first 6 + C) */
         for (int e = 0; e < K; ++e) s[e] = vsplat(0.0f);
         int any = 0, v = 0;
-        for (; v + 1 < ev.n; v += 2) {
-            Visit va, vb;
-            visit_entry(tc, k, C, &bs, &ev, v, &va);
-            visit_entry(tc, k, C, &bs, &ev, v + 1, &vb);
-            any |= commit_visit(C, &bs, ev.G[v], &va, s);
-            any |= commit_visit(C, &bs, ev.G[v + 1], &vb, s);
-        }
-        if (v < ev.n) {
-            Visit va;
-            visit_entry(tc, k, C, &bs, &ev, v, &va);
-            any |= commit_visit(C, &bs, ev.G[v], &va, s);
+        if (fisher) {
+            for (; v < ev.n; ++v) {
+                FisherVisit fv;
+                visit_fisher(tc, k, C, bg, &bs, &ev, v, &fv);
+                any |= commit_fisher(C, &bs, ev.G[v], &fv, s);
+            }
+        } else {
+            for (; v + 1 < ev.n; v += 2) {
+                Visit va, vb;
+                visit_entry(tc, k, C, &bs, &ev, v, &va);
+                visit_entry(tc, k, C, &bs, &ev, v + 1, &vb);
+                any |= commit_visit(C, &bs, ev.G[v], &va, s);
+                any |= commit_visit(C, &bs, ev.G[v + 1], &vb, s);
+            }
+            if (v < ev.n) {
+                Visit va;
+                visit_entry(tc, k, C, &bs, &ev, v, &va);
+                any |= commit_visit(C, &bs, ev.G[v], &va, s);
+            }
         }
         /* the lane sum of sums that stayed +0 is +0 */
         for (int e = 0; e < K; ++e) slot[e] = any ? vhsum(s[e]) : 0.0f;
@@ -633,13 +746,35 @@ static void backward_tile(void *ctx, int64_t item) {
     float *tile_slots = job->slots + (size_t)start * K;
     if (C == 3) /* as in forward_tile */
         backward_entries(&tc, count, 3, x0, y0, job->width, job->height, job->fwd_T, job->fwd_last, job->grad_img,
-                         job->grad_alpha, tile_slots);
+                         job->grad_alpha, NULL, 0, tile_slots);
     else if (C == 4)
         backward_entries(&tc, count, 4, x0, y0, job->width, job->height, job->fwd_T, job->fwd_last, job->grad_img,
-                         job->grad_alpha, tile_slots);
+                         job->grad_alpha, NULL, 0, tile_slots);
     else
         backward_entries(&tc, count, C, x0, y0, job->width, job->height, job->fwd_T, job->fwd_last, job->grad_img,
-                         job->grad_alpha, tile_slots);
+                         job->grad_alpha, NULL, 0, tile_slots);
+}
+
+/* Runs tile_fn over the tiles of `job` (crowded tiles first) with per-pair slots [pairs, K]
+ * allocated here: returns them (the caller frees them), or NULL when out of memory. */
+static float *run_slots(CompositeJob *job, int n_tiles, int K, void (*tile_fn)(void *, int64_t), int nthreads) {
+    const int64_t pairs = job->tile_offsets[n_tiles];
+    float *slots = (float *)malloc(sizeof(float) * (size_t)(pairs > 0 ? pairs : 1) * K); /* all written */
+    int32_t *schedule = tile_schedule(job->tile_offsets, n_tiles);
+    if (!slots || !schedule) {
+        free(slots);
+        free(schedule);
+        return NULL;
+    }
+    job->slots = slots, job->schedule = schedule;
+    gs_parallel_for(nthreads, n_tiles, tile_fn, job);
+    free(schedule);
+    job->schedule = NULL;
+    if (atomic_load(&job->failed)) {
+        free(slots);
+        return NULL;
+    }
+    return slots;
 }
 
 /*
@@ -658,22 +793,10 @@ int gs_backward(int64_t n, int C, const float *means2d, const float *radii, cons
     const int n_tiles = tiles_x * tiles_y;
     const int64_t pairs = tile_offsets[n_tiles];
     const int K = 6 + C; /* per pair: d/d mx, my, conic a, b, c, opacity, then colours */
-    float *slots = (float *)malloc(sizeof(float) * (size_t)(pairs > 0 ? pairs : 1) * K); /* all written below */
-    int32_t *schedule = tile_schedule(tile_offsets, n_tiles);
-    if (!slots || !schedule) {
-        free(slots);
-        free(schedule);
-        return -1;
-    }
-    CompositeJob job = {C, width, height, tiles_x, means2d, radii, conics, opac, colors, tile_offsets, ids, schedule,
-                        NULL, NULL, NULL, out_T, grad_img, grad_alpha, out_last, slots, 0};
-    gs_parallel_for(nthreads, n_tiles, backward_tile, &job);
-    free(schedule);
-    const int failed = atomic_load(&job.failed);
-    if (failed) {
-        free(slots);
-        return -1;
-    }
+    CompositeJob job = {C, width, height, tiles_x, means2d, radii, conics, opac, colors, tile_offsets, ids, NULL,
+                        NULL, NULL, NULL, out_T, grad_img, grad_alpha, out_last, NULL, 0};
+    float *slots = run_slots(&job, n_tiles, K, backward_tile, nthreads);
+    if (!slots) return -1;
     memset(g_means2d, 0, sizeof(float) * (size_t)n * 2);
     memset(g_conics, 0, sizeof(float) * (size_t)n * 3);
     memset(g_opac, 0, sizeof(float) * (size_t)n);
@@ -688,6 +811,56 @@ int gs_backward(int64_t n, int C, const float *means2d, const float *radii, cons
         g_conics[3 * g + 2] += s[4];
         g_opac[g] += s[5];
         for (int ch = 0; ch < C; ++ch) g_colors[(size_t)g * C + ch] += s[6 + ch];
+    }
+    free(slots);
+    return 0;
+}
+
+static void fisher_tile(void *ctx, int64_t item) {
+    CompositeJob *job = (CompositeJob *)ctx;
+    const int C = job->C;
+    int start, count, x0, y0;
+    TileCache tc;
+    if (!open_tile(job, item, &tc, &start, &count, &x0, &y0) || count == 0) return;
+    float *tile_slots = job->slots + (size_t)start * FISHER_K(C);
+    if (C == 3) /* the rendered colour: a constant channel count */
+        backward_entries(&tc, count, 3, x0, y0, job->width, job->height, job->fwd_T, job->fwd_last, NULL, NULL, job->bg, 1,
+                         tile_slots);
+    else
+        backward_entries(&tc, count, C, x0, y0, job->width, job->height, job->fwd_T, job->fwd_last, NULL, NULL, job->bg, 1,
+                         tile_slots);
+}
+
+/*
+ * Fisher backward (the Fisher mode of backward_entries): for one rendered view (gs_forward's out_T, out_last with
+ * the same inputs) and background bg [C] (NULL: black), the per-Gaussian sums over pixels and
+ * channels f_geo [n, 21] (M: the upper triangle of the 6 x 6 matrix over mx, my, conic a, b, c,
+ * opacity, row-major), f_cross [n, 6 C] (X_ch, channel-major) and f_w2 [n] (S). Summed per Gaussian
+ * in list order from per-pair slots, as gs_backward: independent of threads and schedule.
+ * Returns 0, or -1 if C is out of range / out of memory.
+ */
+int gs_backward_fisher(int64_t n, int C, const float *means2d, const float *radii, const float *conics,
+                       const float *opac, const float *colors, const int32_t *tile_offsets, const int32_t *ids,
+                       int width, int height, const float *out_T, const int32_t *out_last, const float *bg,
+                       float *f_geo, float *f_cross, float *f_w2, int nthreads) {
+    if (C < 1 || C > MAX_CHANNELS) return -1;
+    const int tiles_x = (width + TILE - 1) / TILE, tiles_y = (height + TILE - 1) / TILE;
+    const int n_tiles = tiles_x * tiles_y;
+    const int64_t pairs = tile_offsets[n_tiles];
+    const int K = FISHER_K(C);
+    CompositeJob job = {C, width, height, tiles_x, means2d, radii, conics, opac, colors, tile_offsets, ids, NULL,
+                        NULL, NULL, NULL, out_T, NULL, NULL, out_last, NULL, 0, bg};
+    float *slots = run_slots(&job, n_tiles, K, fisher_tile, nthreads);
+    if (!slots) return -1;
+    memset(f_geo, 0, sizeof(float) * (size_t)n * 21);
+    memset(f_cross, 0, sizeof(float) * (size_t)n * 6 * C);
+    memset(f_w2, 0, sizeof(float) * (size_t)n);
+    for (int64_t e = 0; e < pairs; ++e) {
+        const int32_t g = ids[e];
+        const float *s = slots + (size_t)e * K;
+        for (int j = 0; j < 21; ++j) f_geo[(size_t)g * 21 + j] += s[j];
+        for (int j = 0; j < 6 * C; ++j) f_cross[(size_t)g * 6 * C + j] += s[21 + j];
+        f_w2[g] += s[21 + 6 * C];
     }
     free(slots);
     return 0;
