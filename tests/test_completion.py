@@ -85,7 +85,7 @@ def test_the_recorded_completion_study_matches_its_rows():
     from pathlib import Path
 
     folder = Path(__file__).resolve().parents[1] / "docs" / "results" / "completion"
-    table = cs.read_record(folder)
+    table = cs.read_completion_record(folder)
     assert (folder / cs.RECORD_SUMMARY).read_text() == cs.completion_markdown(table)
     assert (table["captures_total"] == table["captures_1"] + table["captures_2"]).all()
     assert (table["complete"] == (table["captures_total"] >= table["budget_total"])).all()

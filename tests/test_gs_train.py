@@ -10,7 +10,7 @@ import torch.nn.functional as F
 
 from splatrl.config import deep_update, default_config
 from splatrl.gs.model import GaussianModel
-from splatrl.gs.train import CURVE_COLUMNS, evaluate, ssim, train
+from splatrl.gs.train import GS_CURVE_COLUMNS, evaluate, ssim, train
 from synthetic_gs import teacher_views
 from splatrl.render.dataset import Views
 from conftest import assert_figure
@@ -35,7 +35,7 @@ def trained(views):
 
 def test_training_fits_and_densifies(views, trained):
     model, curve = trained
-    assert list(curve.columns) == list(CURVE_COLUMNS) and len(curve) == 6
+    assert list(curve.columns) == list(GS_CURVE_COLUMNS) and len(curve) == 6
     assert curve["loss"].iloc[-1] < 0.6 * curve["loss"].iloc[0]
     assert model.num_gaussians > 300  # densification added Gaussians
     assert model.active_sh_degree == model.sh_degree == 3
@@ -177,7 +177,7 @@ def test_init_views_seed_the_initial_points_and_key_the_checkpoint(views, monkey
     from splatrl.gs.config import GSConfig
 
     g = GSConfig.from_dict(cfg)
-    assert gt.checkpoint_digest(views, g, 3) != gt.checkpoint_digest(views, g, 3, init_views=first)
+    assert gt.gs_checkpoint_digest(views, g, 3) != gt.gs_checkpoint_digest(views, g, 3, init_views=first)
     assert init_views_of({"refine": {"init_views": "coarse"}}, first, views) is first
     assert init_views_of({"refine": {"init_views": "all"}}, first, views) is views
     with pytest.raises(ValueError, match="init_views"):

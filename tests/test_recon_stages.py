@@ -149,7 +149,7 @@ def _table_inputs(folders, root: Path, chamfers: dict) -> dict:
                         ("control_random", 31, 0.0)):  # fmt: skip
         d = root / role
         d.mkdir()
-        (d / "metrics.json").write_text(json.dumps({"n_captures": n, "delta_v_used": dv}))
+        (d / "metrics.json").write_text(json.dumps({"n_captures": n, "delta_v_used": dv, "budget": 31}))
         # Capture sets: the two Splat-RL sets look at the north cap (z > 0, inside the 90° cone),
         # coverage and the control at the south; brightness 0.1 · set number.
         z = 1.0 if "splatrl" in role else -1.0

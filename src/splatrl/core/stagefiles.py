@@ -26,6 +26,9 @@ and ``mechanism`` writes one; later stages read those of rollouts, controls, GS 
 TABLE1_FILE = "table1.csv"
 """Table 1 of stage ``table1`` (:func:`splatrl.recon.table.build_table1`), here because the seed
 statistics (:mod:`splatrl.stats.seeds`) read it from a layer that cannot import :mod:`splatrl.recon`."""
+CAPTURE_SETS_FILE = "capture_sets.csv"
+"""Per capture set of stage ``table1``: :func:`splatrl.rl.captures.compare_capture_sets`'s summary
+(read again by the sweep's capture-set statistics, :mod:`splatrl.stats.captures`)."""
 MECHANISM_FILE = "mechanism.json"
 """The numbers of stage ``mechanism`` (:func:`splatrl.stats.mechanism.mechanism_numbers`), here
 because the sensitivity statistics and the study records read them without the ray tracer."""

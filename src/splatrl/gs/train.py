@@ -28,7 +28,7 @@ from splatrl.gs.config import GSConfig
 from splatrl.gs.model import GaussianModel, SH_C0
 from splatrl.gs.raster import quat_to_rotmat
 
-CURVE_COLUMNS = ("iteration", "loss", "l1", "psnr_train", "psnr_eval", "n_gaussians", "elapsed_s")
+GS_CURVE_COLUMNS = ("iteration", "loss", "l1", "psnr_train", "psnr_eval", "n_gaussians", "elapsed_s")
 
 
 # ---------------------------------------------------------------------------------------- loss
@@ -537,14 +537,14 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True, checkpo
         checkpoint_dir: folder for the run's checkpoint (:data:`CHECKPOINT_FILE`), or None (no
             checkpoints). Every ``checkpoint_interval`` iterations the whole training state
             (:class:`TrainingState`) is written there atomically. When the folder holds a
-            checkpoint of the same run (:func:`checkpoint_digest`), training resumes after its iteration and, on CPU, ends with
+            checkpoint of the same run (:func:`gs_checkpoint_digest`), training resumes after its iteration and, on CPU, ends with
             the same bytes as an uninterrupted run; a mismatching one is ignored with a note.
         checkpoint_interval: iterations between checkpoints (0: none); None: ``cfg.checkpoint_interval``.
         init_views: the views whose depth maps seed the initial points (``gs.init: depth``); None:
             ``views`` (e.g. a refinement whose captures carry no depth passes the coarse set).
 
     Returns:
-        (model, curve) with curve a DataFrame of :data:`CURVE_COLUMNS`, one row per ``log_interval``.
+        (model, curve) with curve a DataFrame of :data:`GS_CURVE_COLUMNS`, one row per ``log_interval``.
 
     Raises:
         FloatingPointError: if the loss becomes NaN or infinite (names the iteration).
@@ -570,7 +570,7 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True, checkpo
         if checkpoint_dir is not None and interval > 0:
             ckpt_path = Path(checkpoint_dir) / CHECKPOINT_FILE
             Path(checkpoint_dir).mkdir(parents=True, exist_ok=True)
-            digest = checkpoint_digest(views, cfg, seed, eval_views, init_views)
+            digest = gs_checkpoint_digest(views, cfg, seed, eval_views, init_views)
             if state.load(ckpt_path, digest):
                 print(f"gs train: resumed from checkpoint {ckpt_path} at iteration {state.iteration} "
                       f"of {cfg.iterations} ({state.model.num_gaussians} Gaussians)", flush=True)
@@ -624,7 +624,7 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True, checkpo
             if ckpt_path is not None and it % interval == 0:
                 state.save(ckpt_path, digest)
         bar.close()
-    return model, pd.DataFrame(state.rows, columns=list(CURVE_COLUMNS))
+    return model, pd.DataFrame(state.rows, columns=list(GS_CURVE_COLUMNS))
 
 
 # ---------------------------------------------------------------------------------------- checkpoints
@@ -639,7 +639,7 @@ def _views_digest(h, views) -> None:
         h.update(a.tobytes())
 
 
-def checkpoint_digest(views, cfg: GSConfig, seed: int, eval_views=None, init_views=None) -> str:
+def gs_checkpoint_digest(views, cfg: GSConfig, seed: int, eval_views=None, init_views=None) -> str:
     """SHA-256 of what determines a training run: the config (without ``checkpoint_interval``,
     which does not change the result), the seed, the training views, the evaluation views and the
     initialisation views when they are not the training views.
@@ -657,5 +657,5 @@ def checkpoint_digest(views, cfg: GSConfig, seed: int, eval_views=None, init_vie
     return h.hexdigest()
 
 
-__all__ = ["train", "TrainingState", "evaluate", "FusedAdam", "CHECKPOINT_FILE", "checkpoint_digest", "ssim", "photometric_loss", "photometric_loss_reference", "backproject_depths", "initial_model", "Densifier",
-           "make_optimizer", "means_lr", "CURVE_COLUMNS", "SH_C0"]
+__all__ = ["train", "TrainingState", "evaluate", "FusedAdam", "CHECKPOINT_FILE", "gs_checkpoint_digest", "ssim", "photometric_loss", "photometric_loss_reference", "backproject_depths", "initial_model", "Densifier",
+           "make_optimizer", "means_lr", "GS_CURVE_COLUMNS", "SH_C0"]

@@ -6,8 +6,8 @@ A stage's output folder is ``results/<stage>/<key>/``. The key is a short SHA-25
   (b) the keys of its input jobs (by role), and
   (c) a digest of the source files of the package modules it runs: the stage function's module
       and every ``splatrl`` module it imports, transitively (found statically, function-level
-      imports included), with the package ``__init__`` files and non-Python sources (C, schema)
-      of each package involved,
+      imports included), with the package ``__init__`` files and the C sources of each package
+      involved (not the config schema: it only validates, and a value it admits is in (a)),
 
 so changing a value reruns exactly the stages that read it and those below, and setting it back
 finds the old folder again. Snakemake (``workflow/rules/common.smk``) and the ``splatrl`` CLI both
@@ -46,7 +46,10 @@ from splatrl.pipeline.plan import (
     experiment_jobs,
     load_config,
     plan,
-    refine_models,
+    grid_job,
+    plan_source,
+    refine_job,
+    reward_model_job,
     sensitivity_jobs,
     sweep_jobs,
     setting_config,
@@ -59,6 +62,6 @@ __all__ = [
     "EST_S", "KEY_LENGTH", "SCRATCH_PREFIX", "SENSITIVITY_RESERVED", "SOURCE_SUFFIXES", "STAGES", "TMP_PREFIX",
     "Job", "Stage", "all_jobs", "clean_stale_tmp", "completion_jobs", "config_slice", "critical_path",
     "config_value", "damaged_folders", "evaluation", "experiment", "experiment_jobs", "job_key", "load_config", "make_job",
-    "ordered", "plan", "refine_models", "run_spec", "scratch_path", "sensitivity_jobs", "setting_config",
+    "ordered", "plan", "plan_source", "grid_job", "refine_job", "reward_model_job", "run_spec", "scratch_path", "sensitivity_jobs", "setting_config",
     "source_digest", "source_files", "sweep_jobs", "validate",
 ]  # fmt: skip

@@ -1,18 +1,22 @@
 """The experiment's design, top to bottom: which jobs one config plans.
 
 :func:`plan` is the entry (Snakemake's ``workflow/rules/common.smk`` and the ``splatrl`` CLI both
-call it): the experiment at the config's seed (:func:`experiment_jobs`: the coarse chain, both
-policies and the geometry-aware one, the controls, the refined models of
-:data:`splatrl.design.MODELS`, the second Splat-RL iteration, meshes, metrics, Table 1 and the
-figures), then the seed sweep, the sensitivity study and the completion study when the config asks
-for them. The models, capture sets and comparisons themselves are data in :mod:`splatrl.design`.
+call it): the experiment at the config's seed (:func:`experiment_jobs`: the coarse chain, then a
+loop over the rows of :mod:`splatrl.design`: every capture source of
+:data:`~splatrl.design.CAPTURE_SOURCES` with the grid and reward model it learns on, every refined
+model of :data:`~splatrl.design.MODELS` once its capture sets are planned, then meshes, metrics,
+Table 1 and the figures), then the seed sweep, the sensitivity study and the completion study when
+the config asks for them. No job of the experiment is named here: the names follow the rows.
 """
 
 from __future__ import annotations
 
 from splatrl import config
 from splatrl.config import ConfigError
-from splatrl.design import MODELS, capture_roles, gs_models, rollout_roles, table1_models
+from splatrl.core.variants import (ControlVariant, RefineVariant, RewardModelVariant, RolloutVariant,
+                                   TrainPolicyVariant)
+from splatrl.design import (CAPTURE_SOURCES, COARSE, MODELS, REWARD_FIELDS, CaptureSource, Control, Model,
+                            capture_roles, gs_models, rollout_roles, table1_models)
 from splatrl.pipeline.keys import Job, config_value, make_job, one_source_state
 from splatrl.validation import load_config, validate  # noqa: F401  (the one config check, re-exported)
 
@@ -38,71 +42,105 @@ def experiment_jobs(cfg: dict) -> dict[str, Job]:
     jobs["coarse_gs"] = make_job("coarse_gs", cfg, dataset=jobs["dataset"])
     # the lattice's ground truth, traced once for every PSNR grid (and geometric grid) on it
     jobs["lattice_gt"] = make_job("lattice_gt", cfg, target=jobs["target"], dataset=jobs["dataset"])
-    jobs["psnr_grid"] = make_job(
-        "psnr_grid", cfg, gs=jobs["coarse_gs"], target=jobs["target"], dataset=jobs["dataset"],
-        lattice_gt=jobs["lattice_gt"],
-    )
-    jobs["reward_model"] = make_job("reward_model", cfg, psnr_grid=jobs["psnr_grid"])
+    grid_job(cfg, jobs, COARSE)  # the coarse model's PSNR grid: the first reward models' and the oracle's
     experiment(cfg, jobs)
     return jobs
 
 
 def experiment(cfg: dict, jobs: dict[str, Job]) -> None:
-    """Add the paper's experiment to ``jobs`` (which holds the coarse chain): both policies, their
-    rollouts and the random control, the refined models, and the second Splat-RL iteration."""
-    common = {"target": jobs["target"], "dataset": jobs["dataset"]}
-    grid = {**common, "lattice_gt": jobs["lattice_gt"]}  # what a PSNR grid reads beside its model
-    jobs["train_policy_splatrl_1"] = make_job("train_policy", cfg, {"kind": "splatrl", "iteration": 1},
-                                              reward_model=jobs["reward_model"])
-    jobs["train_policy_coverage"] = make_job("train_policy", cfg, {"kind": "coverage", "iteration": 1},
-                                             dataset=jobs["dataset"])
-    jobs["rollout_splatrl_1"] = make_job("rollout", cfg, {"kind": "splatrl", "iteration": 1},
-                                         policy=jobs["train_policy_splatrl_1"], gs=jobs["coarse_gs"],
-                                         reward_model=jobs["reward_model"], **common)
-    jobs["rollout_coverage"] = make_job("rollout", cfg, {"kind": "coverage", "iteration": 1},
-                                        policy=jobs["train_policy_coverage"], gs=jobs["coarse_gs"], **common)
-    # Geometry-aware Splat-RL (beyond the paper): the same PPO, dynamics, start, budget and seed on the
-    # reward map of the coarse model's geometric error grid (splatrl.reward.geo).
-    jobs["reward_model_geo"] = make_job("reward_model", cfg, {"field": "geometry"}, psnr_grid=jobs["psnr_grid"])
-    geo = {"kind": "splatrl", "iteration": 1, "reward": "geometry"}
-    jobs["train_policy_splatrl_geo"] = make_job("train_policy", cfg, geo, reward_model=jobs["reward_model_geo"])
-    jobs["rollout_splatrl_geo"] = make_job("rollout", cfg, geo, policy=jobs["train_policy_splatrl_geo"],
-                                           gs=jobs["coarse_gs"], reward_model=jobs["reward_model_geo"], **common)
-    jobs["control_random"] = make_job("control", cfg, {"kind": "random"}, gs=jobs["coarse_gs"], **common)
-    # Upper reference: the 31 best lit, mutually novel views by the coarse model's measured reward.
-    jobs["control_oracle"] = make_job("control", cfg, {"kind": "oracle"}, gs=jobs["coarse_gs"],
-                                      psnr_grid=jobs["psnr_grid"], **common)
-    refine_models(cfg, jobs)  # every model whose capture sets exist now (iteration 1's and the controls')
-    # Second Splat-RL iteration: the error map of splatrl-31, a policy on it, a rollout that goes on.
-    jobs["psnr_grid_splatrl_31"] = make_job("psnr_grid", cfg, gs=jobs["refine_splatrl_31"], **grid)
-    jobs["reward_model_splatrl_31"] = make_job("reward_model", cfg, psnr_grid=jobs["psnr_grid_splatrl_31"])
-    warm = {"init_policy": jobs["train_policy_splatrl_1"]} if config_value(cfg, "iteration2.warm_start") else {}
-    variant2 = {"kind": "splatrl", "iteration": 2}
-    if config_value(cfg, "iteration2.start") == "continue":  # episodes start where the first rollout ended
-        variant2["start"] = "continue"
-    if config_value(cfg, "iteration2.prior_views") or "start" in variant2:  # iteration 1's views already taken
-        warm["previous"] = jobs["rollout_splatrl_1"]
-    jobs["train_policy_splatrl_2"] = make_job("train_policy", cfg, variant2,
-                                              reward_model=jobs["reward_model_splatrl_31"], **warm)
-    jobs["rollout_splatrl_2"] = make_job("rollout", cfg, {"kind": "splatrl", "iteration": 2},
-                                         policy=jobs["train_policy_splatrl_2"], gs=jobs["refine_splatrl_31"],
-                                         reward_model=jobs["reward_model_splatrl_31"],
-                                         previous=jobs["rollout_splatrl_1"], **common)
-    refine_models(cfg, jobs)  # the models that need the second iteration's captures
-    # Per-direction PSNR of every refined model on the same lattice (Fig. 7).
-    for name, m in MODELS.items():
-        if m.psnr_grid and m.kind == "refined" and f"psnr_grid_{name}" not in jobs:
-            jobs[f"psnr_grid_{name}"] = make_job("psnr_grid", cfg, gs=jobs[f"refine_{name}"], **grid)
+    """Add the experiment's rows to ``jobs`` (which holds the coarse chain): a loop that plans every
+    capture source of :data:`splatrl.design.CAPTURE_SOURCES` whose model and continued source are
+    planned and every refined model of :data:`splatrl.design.MODELS` whose capture sets are, until
+    all are (a later iteration's policy needs the model refined on the earlier one's captures);
+    then a PSNR grid per model that asks for one, and the evaluation."""
+    sources = dict(CAPTURE_SOURCES)
+    models = {n: m for n, m in MODELS.items() if m.kind == "refined"}
+    while sources or models:
+        ready = [s for s in sources.values() if _source_ready(s, jobs)]
+        for s in ready:
+            plan_source(cfg, jobs, s)
+            del sources[s.job]
+        built = [m for m in models.values() if all(c in jobs for c in m.captures)]
+        for m in built:
+            jobs[f"refine_{m.name}"] = refine_job(cfg, jobs, m)
+            del models[m.name]
+        if not ready and not built:
+            raise ValueError(f"splatrl.design: capture sources {sorted(sources)} and models {sorted(models)} "
+                             "wait on each other or on rows that do not exist")  # fmt: skip
+    for name, m in MODELS.items():  # per-direction PSNR of every model that asks (Fig. 7)
+        if m.psnr_grid:
+            grid_job(cfg, jobs, name)
     evaluation(cfg, jobs)
 
 
-def refine_models(cfg: dict, jobs: dict[str, Job]) -> None:
-    """Add ``refine_<name>`` for every refined model of :data:`splatrl.design.MODELS` whose capture
-    sources are all planned and that is not planned yet: the coarse set plus its captures."""
-    for name, m in MODELS.items():
-        if m.kind == "refined" and f"refine_{name}" not in jobs and all(c in jobs for c in m.captures):
-            jobs[f"refine_{name}"] = make_job("refine", cfg, {"name": m.refine_name}, dataset=jobs["dataset"],
-                                              **{role: jobs[c] for role, c in capture_roles(m).items()})  # fmt: skip
+def gs_job_name(model: str) -> str:
+    """The job of a model's GS folder: ``coarse_gs`` or ``refine_<model>``."""
+    return "coarse_gs" if MODELS[model].kind == "coarse" else f"refine_{model}"
+
+
+def grid_job(cfg: dict, jobs: dict[str, Job], model: str, stage: str = "psnr_grid") -> Job:
+    """The grid job of ``stage`` on ``model``'s GS model (``psnr_grid``, ``psnr_grid_<model>``),
+    planned once: what a grid reads beside its model is the lattice's ground truth, target and dataset."""
+    name = stage if model == COARSE else f"{stage}_{model}"
+    if name not in jobs:
+        st_inputs = {"target": jobs["target"], "dataset": jobs["dataset"], "lattice_gt": jobs["lattice_gt"]}
+        jobs[name] = make_job(stage, cfg, gs=jobs[gs_job_name(model)], **st_inputs)
+    return jobs[name]
+
+
+def reward_model_job(cfg: dict, jobs: dict[str, Job], field: str, model: str) -> Job:
+    """The reward model of ``field`` (:data:`splatrl.design.REWARD_FIELDS`) on ``model``'s grid
+    (``reward_model``, ``reward_model_<model>``, ``reward_model_<suffix>``), planned once."""
+    f = REWARD_FIELDS[field]
+    name = "_".join(["reward_model", *([model] if model != COARSE else []), *([f.suffix] if f.suffix else [])])
+    if name not in jobs:
+        variant = RewardModelVariant(field).as_dict() or None
+        jobs[name] = make_job("reward_model", cfg, variant, **{f.stage: grid_job(cfg, jobs, model, f.stage)})
+    return jobs[name]
+
+
+def _source_ready(s: CaptureSource, jobs: dict[str, Job]) -> bool:
+    """Whether a capture source's model and the source it continues are planned."""
+    cont = getattr(s.make, "continues", None)
+    return gs_job_name(s.make.model) in jobs and (cont is None or cont in jobs)
+
+
+def plan_source(cfg: dict, jobs: dict[str, Job], s: CaptureSource) -> None:
+    """Add the jobs of capture source ``s``: a control's selection (``control_<name>``), or a
+    policy's reward model (Splat-RL), training (``train_policy_<name>``) and rollout (``rollout_<name>``).
+    A policy that continues another starts from its rollout's end with its views (``previous``),
+    warm-started from its policy when ``iteration2.warm_start``."""
+    common = {"target": jobs["target"], "dataset": jobs["dataset"]}
+    gs = jobs[gs_job_name(s.make.model)]
+    if isinstance(s.make, Control):
+        grid = {"psnr_grid": grid_job(cfg, jobs, s.make.model)} if s.make.reads_grid else {}
+        jobs[s.job] = make_job("control", cfg, ControlVariant(s.make.rule).as_dict(), gs=gs, **grid, **common)
+        return
+    p = s.make
+    objective = ({"reward_model": reward_model_job(cfg, jobs, p.reward, p.model)} if p.kind == "splatrl"
+                 else {"dataset": jobs["dataset"]})  # fmt: skip
+    train_inputs, start, previous = dict(objective), "random", {}
+    if p.continues:
+        prev = CAPTURE_SOURCES[p.continues]
+        previous = {"previous": jobs[p.continues]}
+        if config_value(cfg, "iteration2.warm_start"):
+            train_inputs["init_policy"] = jobs[f"train_policy_{prev.name}"]
+        if config_value(cfg, "iteration2.start") == "continue":  # episodes start where the earlier rollout ended
+            start = "continue"
+        if config_value(cfg, "iteration2.prior_views") or start == "continue":  # its views already taken
+            train_inputs.update(previous)
+    train = TrainPolicyVariant(p.kind, p.iteration, p.reward, start)
+    jobs[f"train_policy_{s.name}"] = make_job("train_policy", cfg, train.as_dict(), **train_inputs)
+    roll = RolloutVariant(p.kind, p.iteration, p.reward)
+    reward = {k: v for k, v in objective.items() if k == "reward_model"}
+    jobs[s.job] = make_job("rollout", cfg, roll.as_dict(), policy=jobs[f"train_policy_{s.name}"], gs=gs,
+                           **reward, **previous, **common)  # fmt: skip
+
+
+def refine_job(cfg: dict, jobs: dict[str, Job], m: Model) -> Job:
+    """The refine job of model ``m``: the coarse set plus its capture sets (``captures_1``, ...)."""
+    return make_job("refine", cfg, RefineVariant(m.refine_name).as_dict(), dataset=jobs["dataset"],
+                    **{role: jobs[c] for role, c in capture_roles(m).items()})
 
 
 def evaluation(cfg: dict, jobs: dict[str, Job]) -> None:
@@ -110,8 +148,8 @@ def evaluation(cfg: dict, jobs: dict[str, Job]) -> None:
     :data:`splatrl.design.MODELS` (the ground-truth floor's from the ray tracer's depth), Table 1
     and the figures."""
     common = {"target": jobs["target"], "dataset": jobs["dataset"]}
-    gs = {n: jobs["coarse_gs" if m.kind == "coarse" else f"refine_{n}"] for n, m in gs_models().items()}
-    grids = {n: jobs["psnr_grid" if m.kind == "coarse" else f"psnr_grid_{n}"] for n, m in MODELS.items() if m.psnr_grid}
+    gs = {n: jobs[gs_job_name(n)] for n in gs_models()}
+    grids = {n: grid_job(cfg, jobs, n) for n, m in MODELS.items() if m.psnr_grid}
     for n, m in MODELS.items():
         if m.kind == "floor":
             jobs[f"mesh_{n}"] = make_job("mesh", cfg, **common)

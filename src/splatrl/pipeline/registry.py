@@ -8,7 +8,7 @@ import importlib
 import inspect
 from dataclasses import dataclass
 
-from splatrl.design import figure_roles, table1_roles
+from splatrl.design import REWARD_FIELDS, figure_roles, table1_roles
 
 
 @dataclass(frozen=True)
@@ -94,7 +94,8 @@ STAGES: dict[str, Stage] = {
             "reward_model",
             reads=("reward_model", "seed"),
             inputs=("psnr_grid",),
-            doc="Sun-conditioned degree-4 SH reward model, fit report, polar heatmaps",
+            optional=tuple(sorted({f.stage for f in REWARD_FIELDS.values()} - {"psnr_grid"})),  # other grid stages
+            doc="Sun-conditioned degree-4 SH reward model of one reward field, fit report, polar heatmaps",
         ),
         Stage(
             "train_policy",
@@ -124,8 +125,8 @@ STAGES: dict[str, Stage] = {
             "refine",
             reads=("gs", "refine", "seed"),
             inputs=("dataset", "captures_1"),
-            optional=("captures_2",),
-            doc="GS model from scratch on the coarse set plus one or two capture sets",
+            optional=("captures_*",),
+            doc="GS model from scratch on the coarse set plus one or more capture sets (captures_1, captures_2, ...)",
         ),
         Stage(
             "mesh",

@@ -11,7 +11,7 @@ import math
 
 import pandas as pd
 
-from splatrl.design import table1_models
+from splatrl.design import METRICS, MODELS, images_label, paper_ordering, table1_models
 
 PAPER_SOURCE = "the paper's Table 1 (Chamfer / Hausdorff-95 / Hausdorff abs., normalized by the solar-panel span)"
 PAPER_TABLE1 = {n: m.paper for n, m in table1_models().items() if m.paper}
@@ -19,19 +19,11 @@ PAPER_TABLE1 = {n: m.paper for n, m in table1_models().items() if m.paper}
 from :data:`splatrl.design.MODELS`."""
 
 ROWS = {n: m.label for n, m in table1_models().items()}
-"""Row key -> label shown in the table, in table order (:data:`splatrl.design.MODELS`)."""
+"""Row key -> label shown in the table (``{images}``: the row's budget of images), in table order
+(:data:`splatrl.design.MODELS`)."""
 
-METRIC_COLUMNS = {
-    # column -> key in the metrics stage's metrics.json
-    "chamfer": "chamfer",
-    "hd95": "hd95",
-    "hd": "hd",
-    "wing_chamfer": "wing_chamfer",
-    "wing_completeness": "wing_completeness",
-    "fscore": "fscore",
-    "psnr_in_cone": "psnr_in_cone",
-    "psnr_out_cone": "psnr_out_cone",
-}
+METRIC_COLUMNS = {n: n for n, m in METRICS.items() if m.measured}
+"""Column -> key in the metrics stage's metrics.json (:data:`splatrl.design.METRICS`)."""
 COLUMNS = ["row", "method", *METRIC_COLUMNS, "captures", "budget", "delta_v_mps", "paper_chamfer", "paper_hd95",
            "paper_hd"]  # fmt: skip
 SHORT_MARK = "⚠"
@@ -60,9 +52,9 @@ def build_table1(metrics: dict[str, dict], captures: dict[str, tuple[int, float]
         for col in ("chamfer", "hd95", "hd"):
             if col not in m:
                 raise KeyError(f"metrics of row {key!r} lack {col!r}")
-        rec = {"row": key, "method": label}
-        rec.update({col: m.get(src) for col, src in METRIC_COLUMNS.items()})
         n, dv, *budget = captures.get(key, (None, None))
+        rec = {"row": key, "method": images_label(label, budget[0] if budget else n)}
+        rec.update({col: m.get(src) for col, src in METRIC_COLUMNS.items()})
         rec["captures"], rec["delta_v_mps"] = n, dv
         rec["budget"] = budget[0] if budget else n
         paper = PAPER_TABLE1.get(key)
@@ -89,23 +81,26 @@ def shortfall_note(table: pd.DataFrame) -> str:
 
 
 def ordering_check(table: pd.DataFrame) -> tuple[bool, str]:
-    """Whether the paper's ordering Splat-RL-62 < Splat-RL-31 < heuristic coverage holds on
-    Chamfer, HD95 and HD in ``table``; returns (holds, a one-line statement naming any failure,
-    and saying so when one of the three rows is short of its budget)."""
+    """Whether the paper's ordering (:func:`splatrl.design.paper_ordering`: Splat-RL-62 <
+    Splat-RL-31 < heuristic coverage) holds on Chamfer, HD95 and HD in ``table``; returns (holds, a
+    one-line statement naming any failure, and saying so when one of its rows is short of its
+    budget)."""
     rows = table.set_index("row")
-    short = set(short_rows(table)["row"]) & {"splatrl_62", "splatrl_31", "coverage_31"}
+    order = paper_ordering()
+    said, listed = ([images_label(MODELS[r].paper_name[i], rows.loc[r, "budget"]) for r in order] for i in (0, 1))
+    short = set(short_rows(table)["row"]) & set(order)
     caveat = (f" {SHORT_MARK} Unmatched: {', '.join(sorted(short))} had fewer images than the budget, so this "
               "is not the paper's matched comparison.") if short else ""  # fmt: skip
     failed = []
     for k in ORDER_KEYS:
-        a, b, c = (float(rows.loc[r, k]) for r in ("splatrl_62", "splatrl_31", "coverage_31"))
-        if not (a < b < c):
-            failed.append(f"{k} ({a:.4f} / {b:.4f} / {c:.4f})")
+        vals = [float(rows.loc[r, k]) for r in order]
+        if not all(a < b for a, b in zip(vals, vals[1:])):
+            failed.append(f"{k} ({' / '.join(f'{v:.4f}' for v in vals)})")
+    stated = " < ".join(said)
     if not failed:
-        return True, ("The paper's ordering (Splat-RL 62 < Splat-RL 31 < heuristic coverage on Chamfer, HD95 "
-                      "and HD) holds in this run." + caveat)  # fmt: skip
-    return False, ("The paper's ordering (Splat-RL 62 < Splat-RL 31 < heuristic coverage) does not hold in this "
-                   "run on " + ", ".join(failed) + " (Splat-RL 62 / Splat-RL 31 / coverage)." + caveat)  # fmt: skip
+        return True, (f"The paper's ordering ({stated} on Chamfer, HD95 and HD) holds in this run." + caveat)
+    return False, (f"The paper's ordering ({stated}) does not hold in this run on " + ", ".join(failed)
+                   + f" ({' / '.join(listed)})." + caveat)  # fmt: skip
 
 
 def _fmt(v, digits: int) -> str:
@@ -118,16 +113,17 @@ def _fmt(v, digits: int) -> str:
 
 def table1_markdown(table: pd.DataFrame, note: str) -> str:
     """Markdown of :func:`build_table1`'s table, the paper's rows as columns beside it, ``note`` below."""
-    head = ["Method", "Chamfer", "HD95", "HD", "Wing Chamfer", "Wing compl.", "F-score", "PSNR in [dB]",
-            "PSNR out [dB]", "Captures", "ΔV [m/s]", "Paper Chamfer", "Paper HD95", "Paper HD"]  # fmt: skip
+    measured = [m for m in METRICS.values() if m.measured]
+    dv = METRICS["delta_v_mps"]
+    head = ["Method", *(m.header for m in measured), "Captures", dv.header,
+            *(f"Paper {METRICS[k].header}" for k in ORDER_KEYS)]  # fmt: skip
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in table.itertuples(index=False):
         short = r.captures is not None and r.budget is not None and pd.notna(r.captures) and r.captures < r.budget
         caps = f"{int(r.captures)} of {int(r.budget)} {SHORT_MARK}" if short else _fmt(r.captures, 0)
-        cells = [f"{r.method} {SHORT_MARK}" if short else r.method, _fmt(r.chamfer, 4), _fmt(r.hd95, 4), _fmt(r.hd, 4), _fmt(r.wing_chamfer, 4),
-                 _fmt(r.wing_completeness, 3), _fmt(r.fscore, 3), _fmt(r.psnr_in_cone, 2), _fmt(r.psnr_out_cone, 2),
-                 caps, _fmt(r.delta_v_mps, 3), _fmt(r.paper_chamfer, 4), _fmt(r.paper_hd95, 4),
-                 _fmt(r.paper_hd, 4)]  # fmt: skip
+        row = r._asdict()
+        cells = [f"{r.method} {SHORT_MARK}" if short else r.method, *(_fmt(row[m.name], m.digits) for m in measured),
+                 caps, _fmt(r.delta_v_mps, dv.digits), *(_fmt(row[f"paper_{k}"], METRICS[k].digits) for k in ORDER_KEYS)]  # fmt: skip
         lines.append("| " + " | ".join(cells) + " |")
     legend = ("Distances ÷ the characteristic span D (this run) or the solar-panel span (paper columns, "
               "from the paper's Table 1); wing = the withheld +wing; F-score and wing completeness at the metrics "

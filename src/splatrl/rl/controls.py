@@ -21,11 +21,11 @@ import numpy as np
 import pandas as pd
 
 from splatrl.core.stagefiles import stage_file_error
+from splatrl.core.variants import CONTROL_RULES
 from splatrl.orbit.config import OrbitConfig
 from splatrl.orbit.sun import in_eclipse, sun_direction_body
 from splatrl.reward.psnr import GRID_FILE
 
-KINDS = ("random", "oracle")
 LABELS = {  # the "label" of a control folder's metrics.json
     "random": "control: random views, no dynamics, no policy",
     "oracle": "upper reference: greedy by the coarse model's measured PSNR-grid reward, no dynamics, no policy",
@@ -123,8 +123,8 @@ def control_captures(kind: str, n: int, novelty_deg: float, seed: int, orbit: Or
     sun_x..z, with ``step`` 0..n-1, ``delta_v_used`` 0 and ``forced`` 0; extra ``metrics.json``
     fields: for the oracle the mean grid reward of the chosen pairs and their Sun contexts).
     """
-    if kind not in KINDS:
-        raise ValueError(f"control: variant kind must be one of {KINDS}, got {kind!r}")
+    if kind not in CONTROL_RULES:
+        raise ValueError(f"control: variant kind must be one of {CONTROL_RULES}, got {kind!r}")
     extra = {}
     if kind == "random":
         caps = random_views(n, novelty_deg, orbit, seed)

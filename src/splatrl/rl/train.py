@@ -390,19 +390,15 @@ def previous_views(rollout_dir: Path) -> np.ndarray:
     return pd.read_csv(Path(rollout_dir) / CAPTURES_FILE)[["view_x", "view_y", "view_z"]].to_numpy(np.float64)
 
 
-START_MODES = ("random", "continue")
-"""Where training episodes start (``variant["start"]`` of a train_policy job): the env's random
-shell, or where the ``previous`` rollout ended (:func:`with_start`)."""
-
-
 def policy_env_factory(cfg: dict, kind: str, inputs: dict[str, Path]):
     """The env constructor of ``kind`` with its objective's input (reward model or coverage); with
     input ``previous`` (a rollout folder) every episode starts with its views in the novelty buffer
-    and, when ``cfg["variant"]["start"]`` is "continue", from the state and true anomaly where it
-    ended (the deployment condition of the second iteration)."""
-    start = (cfg.get("variant") or {}).get("start", "random")
-    if start not in START_MODES:
-        raise ValueError(f"variant start must be one of {START_MODES}, got {start!r}")
+    and, when the job's variant (:class:`~splatrl.core.variants.TrainPolicyVariant`; a rollout's
+    has no start) starts at "continue", from the state and true anomaly where it ended (the
+    deployment condition of the second iteration)."""
+    from splatrl.core.variants import TrainPolicyVariant
+
+    start = TrainPolicyVariant.from_cfg(cfg).start
     if start == "continue" and "previous" not in inputs:
         raise KeyError("variant start 'continue' needs input 'previous' (the rollout whose end it starts from)")
     if kind == "splatrl":

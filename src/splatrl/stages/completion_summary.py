@@ -18,14 +18,13 @@ run), ``completion.md`` (the counts, the runs short of the budget) and ``metrics
 from __future__ import annotations
 
 import hashlib
-import json
 import re
 from pathlib import Path
 
 import pandas as pd
 
 from splatrl.core.io import write_json
-from splatrl.core.stagefiles import METRICS_FILE
+from splatrl.core.stagefiles import METRICS_FILE, read_stage_json
 
 COMPLETION_FILE = "completion.csv"
 """One row per run (:data:`COLUMNS`)."""
@@ -60,10 +59,7 @@ def _runs(inputs: dict[str, Path]) -> dict[tuple[int, int], dict[str, Path]]:
 
 
 def _json(folder: Path) -> dict:
-    path = Path(folder) / METRICS_FILE
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} not found: {folder} is not a finished stage folder")
-    return json.loads(path.read_text())
+    return read_stage_json(Path(folder) / METRICS_FILE, f"the metrics of {folder}")
 
 
 def completion_table(inputs: dict[str, Path]) -> pd.DataFrame:
@@ -113,7 +109,7 @@ RECORD_GLOB = "seed*.csv"
 RECORD_SUMMARY = COMPLETION_MD  # a record folder's summary, as the stage's
 
 
-def read_record(folder: Path) -> pd.DataFrame:
+def read_completion_record(folder: Path) -> pd.DataFrame:
     """The rows of a completion record in the repository (``docs/results/completion``): every
     ``seed*.csv`` (one seed's rows of ``completion.csv``, committed as each seed finished), in
     seed and perturbation order."""
@@ -126,13 +122,6 @@ def read_record(folder: Path) -> pd.DataFrame:
         raise KeyError(f"{folder}: record rows lack column(s) {missing}")
     table["complete"] = table["complete"].astype(bool)
     return table[COLUMNS].sort_values(["seed", "perturb_ulp"]).reset_index(drop=True)
-
-
-def write_record_summary(folder: Path) -> str:
-    """(Re)write ``completion.md`` of a record folder from its rows with this code; returns it."""
-    text = completion_markdown(read_record(folder))
-    (Path(folder) / RECORD_SUMMARY).write_text(text)
-    return text
 
 
 def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:

@@ -23,19 +23,18 @@ from pathlib import Path
 
 from splatrl.core.io import write_json
 from splatrl.core.stagefiles import METRICS_FILE
+from splatrl.core.variants import ControlVariant
 from splatrl.env.config import EnvConfig
 from splatrl.orbit.config import OrbitConfig
 from splatrl.rl.captures import capture_set_summary, write_capture_set
-from splatrl.rl.controls import KINDS, LABELS, control_captures, read_grid_for_oracle
+from splatrl.rl.controls import LABELS, control_captures, read_grid_for_oracle
 
 
 def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     from splatrl.gs.model import MODEL_FILE, GaussianModel
     from splatrl.target import load_target
 
-    kind = cfg["variant"]["kind"]
-    if kind not in KINDS:
-        raise ValueError(f"control: variant kind must be one of {KINDS}, got {kind!r}")
+    kind = ControlVariant.from_cfg(cfg).kind
     ecfg = EnvConfig.from_dict(cfg["env"])
     seed = int(cfg["seed"])
     orbit, grid = None, None

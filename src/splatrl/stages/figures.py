@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from splatrl.core.io import write_json
-from splatrl.design import CAPTURE_SOURCES, MODELS, figure_roles, is_control_model
+from splatrl.design import (CAPTURE_SOURCES, MODELS, Policy, chain, figure_roles, images_label, is_control_model,
+                            model_images, trajectories)
 from splatrl.env.config import CoverageConfig, EnvConfig
 from splatrl.render.dataset import META_FILE, read_meta
 
@@ -24,8 +25,11 @@ GRID_NAMES = tuple(sorted((n for n, m in MODELS.items() if m.psnr_grid and m.cap
                           key=lambda n: is_control_model(MODELS[n])))  # fmt: skip
 """Refined models compared with the coarse one in Fig. 7 (random_31 is the control, optional)."""
 MODEL_LABELS = {n: MODELS[n].short for n in GRID_NAMES}
-ROLLOUT_ROLES = {s.figure: job for job, s in CAPTURE_SOURCES.items() if s.figure}
-"""Trajectories drawn in Figs. 3-6 -> input role."""
+"""Fig. 7's label of each model (``{images}``: the images it was refined on at the configured budget)."""
+ROLLOUT_ROLES = {s.drawn.key: job for job, s in trajectories().items() if s.is_policy}
+"""Trajectories drawn in Figs. 3-6 -> input role (:attr:`splatrl.design.CaptureSource.drawn`)."""
+CONTROL_ROLES = {s.drawn.key: job for job, s in trajectories().items() if not s.is_policy}
+"""Controls drawn in Fig. 6 when given (no dynamics) -> input role."""
 OPTIONAL_ROLES = figure_roles()[1]
 """The controls (and their models' grids) may be left out; the figures then show the policies only."""
 NOTE = ("ΔPSNR = PSNR_model − PSNR_coarse [dB] per (lit Sun context, view); per view the mean over "
@@ -53,65 +57,58 @@ def load_inputs(inputs: dict[str, Path], cov: CoverageConfig) -> tuple[dict, dic
     grids = {k: load_psnr_grid(inputs[r]) for k, r in GRID_ROLES.items() if inputs.get(r) is not None}
     rule = (Path(inputs["dataset"]), cov)
     rollouts = {k: load_rollout(inputs[r], k, coverage=rule) for k, r in ROLLOUT_ROLES.items()}
-    if inputs.get("control_random") is not None:
-        rollouts["random"] = load_rollout(inputs["control_random"], "random", dynamics=False, coverage=rule)
+    for k, r in CONTROL_ROLES.items():
+        if inputs.get(r) is not None:
+            rollouts[k] = load_rollout(inputs[r], k, dynamics=False, coverage=rule)
     return grids, rollouts, read_meta(inputs["dataset"])
 
 
-def draw_figures(grids: dict, rollouts: dict, deltas: dict, cone, r_inspect_m: float, out: Path) -> tuple[list, dict]:
+def draw_figures(grids: dict, rollouts: dict, deltas: dict, cone, r_inspect_m: float, out: Path,
+                 budget: int) -> tuple[list, dict]:
     """Draw Figs. 3–7 into ``out``: (file names, the colour limits and Sun contexts they used).
 
-    ``grids``: PSNR-grid tables (``coarse``, ``splatrl_31``, ...); ``rollouts``: ``coverage``,
-    ``splatrl_1``, ``splatrl_2`` (with trajectories), optionally ``splatrl_geo`` (Fig. 4b and a
-    series of Fig. 6) and ``random`` (the control); ``deltas``: model -> its
-    :func:`~splatrl.reward.psnr_change.delta_psnr` table; ``cone``: (axis [3], half angle [deg]).
+    ``grids``: PSNR-grid tables (``coarse``, ``splatrl_31``, ...); ``rollouts``: by the figure key
+    of each drawn capture source (:attr:`splatrl.design.CaptureSource.drawn`: the policies with
+    trajectories, the controls when given); ``deltas``: model -> its
+    :func:`~splatrl.reward.psnr_change.delta_psnr` table; ``cone``: (axis [3], half angle [deg]);
+    ``budget``: images per capture set (Fig. 7's labels). Each policy with a figure stem gets its
+    figure, drawn with the rollouts it continues; Fig. 6 shows every drawn set.
     """
     from splatrl.plots.paper import (TRAJ_COLORS, Series, delta_limit, pick_contexts, plot_illumination,
                                      plot_policy_figure, plot_psnr_change, plot_psnr_change_contexts, psnr_limits)
     from splatrl.reward.psnr_change import lit_contexts, mean_psnr_per_view, per_view_mean
     from splatrl.rl.rollouts import best_capture, waypoint_classes
 
-    def policy_figure(keys, maps, stem, title):
-        group = [rollouts[k] for k in keys]
-        return plot_policy_figure(group, waypoint_classes(group), maps, out / stem, title, r_inspect_m)
-
     files: list[str] = []
     coarse_dirs, coarse_psnr = mean_psnr_per_view(grids["coarse"])
-    coarse_map = ("the coarse model's PSNR map", coarse_dirs, coarse_psnr)
-    cov_r, sp1, sp2 = rollouts["coverage"], rollouts["splatrl_1"], rollouts["splatrl_2"]
-    files += policy_figure(["coverage"], [(*coarse_map, [0])], "fig3_coverage",
-                           f"Coverage policy ({len(cov_r.captures)} captures)")  # fmt: skip
-    files += policy_figure(["splatrl_1"], [(*coarse_map, [0])], "fig4_splatrl_1",
-                           f"Splat-RL, one trajectory ({len(sp1.captures)} captures)")  # fmt: skip
-    if "splatrl_geo" in rollouts:
-        files += policy_figure(["splatrl_geo"], [(*coarse_map, [0])], "fig4b_splatrl_geo",
-                               f"Splat-RL, geometric reward ({len(rollouts['splatrl_geo'].captures)} captures)")  # fmt: skip
-    sp31_dirs, sp31_psnr = mean_psnr_per_view(grids["splatrl_31"])
-    files += policy_figure(
-        ["splatrl_1", "splatrl_2"],
-        [(*coarse_map, [0, 1]),
-         ("the Splat-RL-31 model's PSNR map\n(the second trajectory's reward)", sp31_dirs, sp31_psnr, [1])],
-        "fig5_splatrl_2", f"Splat-RL, two trajectories ({len(sp1.captures)} + {len(sp2.captures)} captures)",
-    )  # fmt: skip
+    drawn = {j: s for j, s in trajectories().items() if s.drawn.key in rollouts}
+    for job, s in sorted(((j, s) for j, s in drawn.items() if s.drawn.stem), key=lambda js: js[1].drawn.stem):
+        links = [CAPTURE_SOURCES[j] for j in chain(job)]
+        group = [rollouts[c.drawn.key] for c in links]
+        maps = [("the coarse model's PSNR map", coarse_dirs, coarse_psnr, list(range(len(links))))]
+        for i, c in enumerate(links[1:], start=1):  # a continuing policy's reward: its model's PSNR map
+            maps.append((c.drawn.map_title, *mean_psnr_per_view(grids[c.make.model]), [i]))
+        counts = " + ".join(str(len(r.captures)) for r in group)
+        files += plot_policy_figure(group, waypoint_classes(group), maps, out / s.drawn.stem,
+                                    f"{s.drawn.title} ({counts} captures)", r_inspect_m)  # fmt: skip
 
-    curves = [("coverage", cov_r, 0, "tab:blue", "-"), ("Splat-RL, trajectory 1", sp1, 0, TRAJ_COLORS[0], "-"),
-              ("Splat-RL, trajectory 2", sp2, len(sp1.captures), TRAJ_COLORS[1], "-")]  # fmt: skip
-    if "splatrl_geo" in rollouts:
-        curves.append(("Splat-RL, geometric reward", rollouts["splatrl_geo"], 0, "tab:green", "-"))
-    if "random" in rollouts:
-        curves.append(("random (control, ignores dynamics)", rollouts["random"], 0, "0.45", "--"))
     series = []
-    for label, r, offset, color, ls in curves:
+    for job, s in drawn.items():
+        r = rollouts[s.drawn.key]
+        offset = sum(len(rollouts[CAPTURE_SOURCES[j].drawn.key].captures) for j in chain(job)[:-1])
+        color = s.drawn.color or TRAJ_COLORS[(s.make.iteration if isinstance(s.make, Policy) else 1) - 1]
         row = best_capture(r)
-        series.append(Series(label, r, offset, color, ls, row, None if row is None else r.image(row)))
+        series.append(Series(s.drawn.curve, r, offset, color, s.drawn.linestyle, row,
+                             None if row is None else r.image(row)))  # fmt: skip
     files += plot_illumination(series, out / "fig6_illumination")
 
     names = list(deltas)
-    mean_maps = {MODEL_LABELS[n]: per_view_mean(deltas[n], "dpsnr") for n in names}
+    images = {n: model_images(MODELS[n], budget) for n in names}
+    mean_maps = {images_label(MODEL_LABELS[n], images[n]): per_view_mean(deltas[n], "dpsnr") for n in names}
     vlim = delta_limit([d for _, d in mean_maps.values()])
     files += plot_psnr_change(mean_maps, out / "fig7_psnr_change", vlim, cone)
     contexts = pick_contexts(lit_contexts(deltas[names[0]]))
-    ctx_tables = {MODEL_LABELS[n].replace(" (2 trajectories)", ""): deltas[n] for n in names}
+    ctx_tables = {images_label(MODELS[n].panel or MODEL_LABELS[n], images[n]): deltas[n] for n in names}
     vlim_ctx = delta_limit([t["dpsnr"].to_numpy() for t in deltas.values()])
     files += plot_psnr_change_contexts(ctx_tables, contexts, out / "fig7_psnr_change_contexts", vlim_ctx, cone)
     return files, {"fig7_contexts": contexts, "delta_psnr_color_limit_db": vlim,
@@ -151,16 +148,17 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     Reads ``cfg["env"]`` (``r_inspect_m``: the sphere drawn in the 3-D trajectories) and
     ``cfg["coverage"]`` (the waypoint rule, re-applied to the captures as a check). ``inputs``:
     the PSNR-grid folders of :data:`GRID_ROLES`, the rollout folders of :data:`ROLLOUT_ROLES`,
-    ``control_random`` (a control folder) and ``dataset`` (``meta.json``: withheld cone).
-    Writes fig3_coverage, fig4_splatrl_1, fig4b_splatrl_geo, fig5_splatrl_2, fig6_illumination, fig7_psnr_change and
+    the control folders of :data:`CONTROL_ROLES` (optional) and ``dataset`` (``meta.json``: withheld cone).
+    Writes the figure of every drawn policy (its :attr:`~splatrl.design.Trajectory.stem`: fig3_coverage, fig4_splatrl_1,
+    fig4b_splatrl_geo, fig5_splatrl_2), fig6_illumination, fig7_psnr_change and
     fig7_psnr_change_contexts as .png and .pdf, and :data:`FIGURES_FILE` (the numbers behind them).
     """
     from splatrl.reward.psnr_change import delta_psnr
 
-    r_inspect_m, cov = EnvConfig.from_dict(cfg["env"]).r_inspect_m, CoverageConfig.from_dict(cfg["coverage"])
+    ecfg, cov = EnvConfig.from_dict(cfg["env"]), CoverageConfig.from_dict(cfg["coverage"])
     grids, rollouts, meta = load_inputs(inputs, cov)
     cone = (np.asarray(meta["cone_axis"], float), float(meta["cone_half_angle_deg"]))
     deltas = {n: delta_psnr(grids[n], grids["coarse"], n) for n in GRID_NAMES if n in grids}
     out = Path(out)
-    files, shown = draw_figures(grids, rollouts, deltas, cone, r_inspect_m, out)
+    files, shown = draw_figures(grids, rollouts, deltas, cone, ecfg.r_inspect_m, out, ecfg.budget)
     write_json(out / FIGURES_FILE, figures_doc(grids, rollouts, deltas, cone, files, shown))

@@ -12,14 +12,13 @@ metrics.json (vertex/triangle counts, settings), timings.json (wall seconds).
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 
 from splatrl.core.io import write_json, write_timings
-from splatrl.core.stagefiles import METRICS_FILE
+from splatrl.core.stagefiles import METRICS_FILE, read_stage_json
 from splatrl.recon.config import MeshConfig
 from splatrl.recon.tsdf import MESH_FILE, fuse_tsdf, gs_depth_maps, gt_depth_maps, mesh_views
 from splatrl.render.dataset import META_FILE
@@ -31,9 +30,7 @@ SHEET_VIEWS = 12
 def read_dataset_meta(dataset: Path) -> dict:
     """The dataset's ``meta.json`` (camera range, target radius, image size), checked."""
     path = Path(dataset) / META_FILE
-    if not path.exists():
-        raise FileNotFoundError(f"{path} not found: {dataset} is not a finished dataset stage folder")
-    meta = json.loads(path.read_text())
+    meta = read_stage_json(path, "the dataset record (JSON with camera_distance, target_radius, width, height)")
     for key in ("camera_distance", "target_radius", "width", "height"):
         if key not in meta:
             raise KeyError(f"{path} lacks key {key!r}")

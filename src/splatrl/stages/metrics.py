@@ -21,7 +21,7 @@ from pathlib import Path
 import trimesh
 
 from splatrl.core.io import TIMINGS_FILE, write_json
-from splatrl.core.stagefiles import METRICS_FILE
+from splatrl.core.stagefiles import METRICS_FILE, read_stage_json
 from splatrl.recon.config import MetricsConfig
 from splatrl.recon.metrics import evaluate_surface, sample_surface
 from splatrl.recon.shade import mesh_distance_image, wing_view_dirs
@@ -49,9 +49,7 @@ def load_mesh(folder: Path) -> trimesh.Trimesh:
 def photometric_fields(gs: Path) -> dict:
     """The PSNR fields (``psnr_*`` and view counts) of a GS stage folder's metrics.json."""
     path = Path(gs) / METRICS_FILE
-    if not path.exists():
-        raise FileNotFoundError(f"{path} not found: {gs} is not a finished GS stage folder")
-    doc = json.loads(path.read_text())
+    doc = read_stage_json(path, "a GS stage folder's metrics (JSON with psnr_* fields)")
     fields = {k: v for k, v in doc.items() if k.startswith(PHOTOMETRIC_PREFIXES)}
     if not any(k.startswith("psnr_") for k in fields):
         raise KeyError(f"{path} has no psnr_* field")
@@ -87,7 +85,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     doc = {"span_D_m": span, "withheld_part": mcfg.withheld_part, "seed": seed, **doc}
     mesh_meta = Path(inputs["mesh"]) / METRICS_FILE
     if mesh_meta.exists():
-        m = json.loads(mesh_meta.read_text())
+        m = read_stage_json(mesh_meta, "the mesh stage's metrics")
         doc["mesh"] = {k: m[k] for k in ("source", "depth_mode", "n_vertices", "n_triangles") if k in m}
     if inputs.get("gs") is not None:
         doc.update(photometric_fields(inputs["gs"]))

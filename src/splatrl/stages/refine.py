@@ -1,5 +1,5 @@
-"""Stage ``refine``: a GS model trained from scratch on the coarse training set plus one or two
-capture sets (``captures_1``, optional ``captures_2``), with the coarse settings (optimiser,
+"""Stage ``refine``: a GS model trained from scratch on the coarse training set plus one or more
+capture sets (``captures_1``, ``captures_2``, ..., in that order), with the coarse settings (optimiser,
 learning rates, densification schedule, seed, renderer); only the iteration count,
 ``refine.iterations`` (null: ``gs.iterations``), and the views whose depth maps seed the initial
 points, ``refine.init_views`` (``all``: the coarse set and the captures; ``coarse``: the coarse
@@ -17,12 +17,23 @@ import time
 from pathlib import Path
 
 from splatrl.core.io import write_timings
+from splatrl.core.variants import RefineVariant
 from splatrl.gs.config import GSConfig
 from splatrl.gs.train import train
 from splatrl.render.dataset import concat_views, load_views, read_meta
 from splatrl.stages.gs_outputs import write_model_outputs
 
-CAPTURE_ROLES = ("captures_1", "captures_2")
+CAPTURE_ROLE = "captures_"
+"""Prefix of the capture-set input roles: ``captures_1``, ``captures_2``, ... (:func:`capture_roles`)."""
+
+
+def capture_roles(inputs) -> list[str]:
+    """The capture-set roles of ``inputs`` in their order (``captures_2`` before ``captures_10``)."""
+    roles = [r for r in inputs if r.startswith(CAPTURE_ROLE)]
+    bad = [r for r in roles if not r[len(CAPTURE_ROLE):].isdigit()]
+    if bad:
+        raise KeyError(f"refine: input role(s) {bad} are not captures_<number>")
+    return sorted(roles, key=lambda r: int(r[len(CAPTURE_ROLE):]))
 
 
 def refine_config(cfg: dict) -> GSConfig:
@@ -49,12 +60,12 @@ def init_views_of(cfg: dict, coarse, views):
 def run(cfg: dict, inputs: dict[str, Path], out: Path, scratch: Path | None = None) -> None:
     """Stage refine; ``scratch`` is the job's checkpoint folder (every ``gs.checkpoint_interval``
     iterations; a rerun resumes from it), None for no checkpoints."""
-    name = cfg["variant"]["name"]
+    name = RefineVariant.from_cfg(cfg).name
     gs_cfg = refine_config(cfg)
     seed = int(cfg["seed"])
     dataset = Path(inputs["dataset"])
     coarse = load_views(dataset, "train")
-    sets = [load_views(inputs[r], "train") for r in CAPTURE_ROLES if r in inputs]
+    sets = [load_views(inputs[r], "train") for r in capture_roles(inputs)]
     if not sets:
         raise KeyError(f"refine[{name}] needs input 'captures_1', got {sorted(inputs)}")
     views = concat_views(coarse, *sets)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from splatrl.core.io import write_json, write_timings
 from splatrl.core.stagefiles import METRICS_FILE
+from splatrl.core.variants import RewardModelVariant
 from splatrl.reward.config import RewardModelConfig
 from splatrl.reward.evaluate import fit_models, grid_eclipse_gate, load_psnr_grid, score_fields, split_grid
 from splatrl.reward.geo import GEO_COLUMNS, GEO_GRID_FILE
@@ -21,8 +22,9 @@ FIT_REPORT_CONTEXT_FILE = "fit_report_per_context.csv"
 FIT_REPORT_JSON = "fit_report.json"
 """The fit's settings, scores and training histories."""
 FIELDS = {"psnr": (GRID_FILE, GRID_COLUMNS), "geometry": (GEO_GRID_FILE, GEO_COLUMNS)}
-"""Which grid of the ``psnr_grid`` folder the reward model fits (``variant["field"]``; default
-``psnr``, the paper's eq. 10 reward; ``geometry``: the geometric error grid of splatrl-geo)."""
+"""Reward field (:data:`splatrl.design.REWARD_FIELDS`, :class:`RewardModelVariant`) -> the grid file
+and columns it fits in the folder of its grid stage (``psnr``: the paper's eq. 10 reward;
+``geometry``: the geometric error grid of splatrl-geo)."""
 
 
 
@@ -41,9 +43,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     t_start = time.perf_counter()
     mcfg = RewardModelConfig.from_dict(cfg["reward_model"])
     seed = int(cfg["seed"])
-    field = (cfg.get("variant") or {}).get("field", "psnr")
-    if field not in FIELDS:
-        raise ValueError(f"reward_model: variant field must be one of {sorted(FIELDS)}, got {field!r}")
+    field = RewardModelVariant.from_cfg(cfg, FIELDS).field
     table = load_psnr_grid(inputs["psnr_grid"], *FIELDS[field])
     gate = grid_eclipse_gate(inputs["psnr_grid"], table)
     train, val = split_grid(table, mcfg.val_contexts)

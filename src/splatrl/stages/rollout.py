@@ -23,14 +23,14 @@ Outputs: the capture set (see :mod:`splatrl.rl.captures`), ``decisions.csv``, ``
 from __future__ import annotations
 
 import copy
-import json
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from splatrl.core.io import write_json
-from splatrl.core.stagefiles import METRICS_FILE
+from splatrl.core.stagefiles import METRICS_FILE, read_stage_json
+from splatrl.core.variants import RolloutVariant
 from splatrl.env.config import EnvConfig
 from splatrl.rl.captures import capture_set_summary, write_capture_set
 from splatrl.rl.config import RolloutConfig
@@ -87,7 +87,8 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     from splatrl.rl.train import POLICY_FILE, policy_env_factory
     from splatrl.target import load_target
 
-    kind, iteration = cfg["variant"]["kind"], int(cfg["variant"].get("iteration", 1))
+    variant = RolloutVariant.from_cfg(cfg)
+    kind, iteration = variant.kind, variant.iteration
     rcfg = RolloutConfig.from_dict(cfg["rollout"])
     ecfg = EnvConfig.from_dict(cfg["env"])
     seed = int(cfg["seed"])
@@ -100,7 +101,8 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     if iteration > 1:
         if "previous" not in inputs:
             raise KeyError(f"rollout iteration {iteration} needs input 'previous' (the earlier rollout)")
-        prev = json.loads((Path(inputs["previous"]) / METRICS_FILE).read_text())
+        prev = read_stage_json(Path(inputs["previous"]) / METRICS_FILE, "the earlier rollout's metrics",
+                               ("final_state", "final_true_anomaly", "end_time_s", "delta_v_total"))
         # policy_env_factory gave the env the previous rollout's views (input "previous") as the
         # novelty buffer every episode starts with; the episode continues from its final state.
         options = {"state": prev["final_state"], "true_anomaly": prev["final_true_anomaly"]}

@@ -8,15 +8,14 @@ the waypoints every capture set inspects).
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 
 from splatrl.core.io import write_json, write_timings
-from splatrl.core.stagefiles import METRICS_FILE, TABLE1_FILE
-from splatrl.design import CAPTURE_SOURCES, MODELS, rollout_roles, table1_models
+from splatrl.core.stagefiles import CAPTURE_SETS_FILE, METRICS_FILE, TABLE1_FILE, read_stage_json
+from splatrl.design import CAPTURE_SOURCES, MODELS, images_label, rollout_roles, table1_models
 from splatrl.recon.table import ROWS, build_table1, ordering_check, shortfall_note, table1_markdown
 from splatrl.render.dataset import read_meta
 
@@ -24,8 +23,6 @@ TABLE1_MD = "table1.md"
 """Table 1 as Markdown with the paper's ordering check (the CSV is :data:`splatrl.core.stagefiles.TABLE1_FILE`)."""
 ORDERING_FILE = "ordering.json"
 """Whether the paper's ordering of the rows holds, and the sentence saying so."""
-CAPTURE_SETS_FILE = "capture_sets.csv"
-"""Per capture set: :func:`splatrl.rl.captures.compare_capture_sets`'s summary."""
 CAPTURE_SETS_MD = "capture_sets.md"
 CAPTURE_OVERLAP_FILE = "capture_overlap.csv"
 """Share of one capture set's captures within 15° of another's (rows and columns: the sets)."""
@@ -33,14 +30,12 @@ CAPTURE_OVERLAP_FILE = "capture_overlap.csv"
 GS_ROWS = {n: f"gs_{n}" for n, m in MODELS.items() if m.fig8}
 """Models drawn in Fig. 8 -> their GS input role."""
 FIG8_LABELS = {n: m.fig8 for n, m in MODELS.items() if m.fig8}
+"""Models drawn in Fig. 8 -> their panel title (``{images}``: the model's budget of images)."""
 FIG8_ALPHA = 0.5  # GS depth pixels with accumulated opacity below this are drawn as background
 
 
 def _read_json(folder: Path, role: str) -> dict:
-    path = Path(folder) / METRICS_FILE
-    if not path.exists():
-        raise FileNotFoundError(f"{path} not found: inputs[{role!r}] = {folder} is not a finished stage folder")
-    return json.loads(path.read_text())
+    return read_stage_json(Path(folder) / METRICS_FILE, f"the metrics of inputs[{role!r}] = {folder}")
 
 
 def _rollout(folder: Path, role: str) -> tuple[int, float, int]:
@@ -147,7 +142,8 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     rows = {}
     for key, role in GS_ROWS.items():
         model = GaussianModel.load(Path(inputs[role]) / MODEL_FILE, device="auto")  # CUDA if the job has it
-        rows[FIG8_LABELS[key]], _ = gs_depth_maps(model, viewmats, Ks, w, h, "expected", FIG8_ALPHA)
+        label = images_label(FIG8_LABELS[key], captures.get(key, (0, 0.0, 0))[2])
+        rows[label], _ = gs_depth_maps(model, viewmats, Ks, w, h, "expected", FIG8_ALPHA)
     rows["Ground truth"] = gt_depth_maps(target, viewmats, Ks, w, h)
     plot_fig8(rows, titles, out / "fig8_depth.png",
               suptitle="Fig. 8: expected depth (α ≥ 0.5) around the withheld panel")  # fmt: skip

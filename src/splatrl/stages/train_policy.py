@@ -19,10 +19,9 @@ import numpy as np
 
 from splatrl.core.io import write_json, write_timings
 from splatrl.core.stagefiles import METRICS_FILE
+from splatrl.core.variants import TrainPolicyVariant
 from splatrl.rl.config import PPOConfig
 from splatrl.rl.train import POLICY_CURVE_FILE, POLICY_FILE, evaluate, policy_env_factory, random_policy, reachable_waypoints, save_policy, train_policy
-
-KINDS = ("splatrl", "coverage")
 
 
 def run(cfg: dict, inputs: dict[str, Path], out: Path, scratch: Path | None = None) -> None:
@@ -30,9 +29,8 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path, scratch: Path | None = No
     ``ppo.checkpoint_interval`` timesteps; a rerun resumes from it), None for no checkpoints."""
     from splatrl.plots.rl import plot_training_curve
 
-    kind = cfg["variant"]["kind"]
-    if kind not in KINDS:
-        raise ValueError(f"train_policy: variant kind must be one of {KINDS}, got {kind!r}")
+    variant = TrainPolicyVariant.from_cfg(cfg)
+    kind = variant.kind
     need = "reward_model" if kind == "splatrl" else "dataset"
     if need not in inputs:
         raise KeyError(f"train_policy[{kind}] needs input '{need}', got {sorted(inputs)}")
@@ -47,16 +45,16 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path, scratch: Path | None = No
     curve.drop(columns=["wall_s"]).to_csv(out / POLICY_CURVE_FILE, index=False, float_format="%.6g")
     env = make_env()
     doc = {
-        "kind": kind, "iteration": cfg["variant"].get("iteration", 1), "seed": seed,
+        "kind": kind, "iteration": variant.iteration, "seed": seed,
         "total_timesteps": pcfg.total_timesteps, "warm_start": init is not None,
         "policy": evaluate(env, model, pcfg.eval_episodes, pcfg.eval_seed),
         "random": evaluate(env, random_policy(pcfg.eval_seed), pcfg.eval_episodes, pcfg.eval_seed, deterministic=False),
     }  # fmt: skip
-    if "reward" in cfg["variant"]:  # splatrl-geo: the same PPO on the geometric reward map
-        doc["reward"] = cfg["variant"]["reward"]
+    if "reward" in variant.as_dict():  # e.g. splatrl-geo: the same PPO on another reward field's map
+        doc["reward"] = variant.reward
     if kind == "coverage":
         doc["waypoints_initial"] = float(np.mean(env.initial_inspected))
         doc["waypoints_reachable"] = float(np.mean(reachable_waypoints(cfg) | env.initial_inspected))
     write_json(out / METRICS_FILE, doc)
     write_timings(out, {"train_s": wall, "env_steps_per_s": pcfg.total_timesteps / wall})
-    plot_training_curve(curve, out / "train_curve.png", title=f"{kind}{' (' + doc['reward'] + ' reward)' if 'reward' in doc else ''} policy (iteration {doc['iteration']})")
+    plot_training_curve(curve, out / "train_curve.png", title=f"{variant.title} policy (iteration {variant.iteration})")

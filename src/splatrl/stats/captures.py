@@ -20,9 +20,9 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from splatrl.core.stagefiles import CAPTURE_SETS_FILE
 from splatrl.design import CAPTURE_SOURCES, MODELS, comparisons
 
-CAPTURE_SETS_FILE = "capture_sets.csv"  # the table1 stage's capture-set table (splatrl.stages.table1)
 QUANTITIES = {
     "in_cone_fraction": "in the withheld cone",
     "mean_lit_fraction": "lit fraction of the target",

@@ -36,31 +36,18 @@ import numpy as np
 import pandas as pd
 
 from splatrl.core.stagefiles import TABLE1_FILE
+from splatrl.design import METRICS as METRIC_TABLE
 from splatrl.design import comparisons, reference_comparisons
 
-LOWER_IS_BETTER = {
-    # table1.csv column -> True when a lower value is better
-    "chamfer": True,  # Chamfer distance ÷ D
-    "hd95": True,  # 95th-percentile Hausdorff distance ÷ D
-    "hd": True,  # Hausdorff distance ÷ D
-    "wing_chamfer": True,  # Chamfer distance on the withheld wing ÷ D
-    "wing_completeness": False,  # share of withheld-wing points within the threshold
-    "fscore": False,  # F-score at the metrics threshold
-    "psnr_in_cone": False,  # held-out PSNR inside the withheld cone [dB]
-    "psnr_out_cone": False,  # held-out PSNR outside it [dB]
-    "delta_v_mps": True,  # ΔV used for the captures [m/s]
-}
-METRICS = tuple(LOWER_IS_BETTER)
-METRIC_LABELS = {
-    "chamfer": "Chamfer / D", "hd95": "HD95 / D", "hd": "HD / D", "wing_chamfer": "wing Chamfer / D",
-    "wing_completeness": "wing completeness", "fscore": "F-score", "psnr_in_cone": "PSNR in cone [dB]",
-    "psnr_out_cone": "PSNR out of cone [dB]", "delta_v_mps": "ΔV [m/s]",
-}  # fmt: skip
+LOWER_IS_BETTER = {n: m.lower_is_better for n, m in METRIC_TABLE.items()}
+"""table1.csv column -> True when a lower value is better (:data:`splatrl.design.METRICS`)."""
+METRICS = tuple(METRIC_TABLE)
+METRIC_LABELS = {n: m.label for n, m in METRIC_TABLE.items()}
 
 COMPARISONS = comparisons()
 """Paired comparisons (A, B): statistics of A − B per seed (:func:`splatrl.design.comparisons`:
-the paper's claim Splat-RL-31 − coverage-31 first, then the second iteration, then each model
-against 31 random views)."""
+the paper's claim Splat-RL-31 − coverage-31 first, then the second iteration, then each model's
+:attr:`~splatrl.design.Model.compare_with`, in the table's order)."""
 REFERENCE_COMPARISONS = reference_comparisons()
 """Comparisons with the upper reference, made when the tables carry an ``oracle_31`` row."""
 
