@@ -9,10 +9,11 @@ numpy's own transcendental loops; prints JSON with a SHA-256 of each (final GS p
 weights, mesh, the dataset folder's manifest, the arrays) and the process's numeric record.
 
 ``table``: ``probe`` in a fresh process per environment: native, the recipe, and the recipe
-without one of its variables, each once with this CPU's own dispatch and once "as if on an
-AVX2-only CPU" (:data:`LESSER`: torch's capability avx2, numpy's AVX-512 targets off, MKL and
-oneDNN capped at AVX2); an output whose hash differs between the two of a pair depends on the
-CPU under that environment.
+without one of its variables, and the recipe with OpenBLAS's AVX-512 kernels
+(``OPENBLAS_CORETYPE=SkylakeX``, against Haswell), each once with this CPU's own dispatch and once
+"as if on an AVX2-only CPU" (:data:`LESSER`: torch's capability avx2, numpy's AVX-512 targets off,
+MKL and oneDNN capped at AVX2); an output whose hash differs between the two of a pair depends on
+the CPU under that environment.
 
 ``cost``: GS iterations/s (``benchmarks/gs_train.py``) and PPO decisions/s (``benchmarks/ppo.py``)
 under ``SPLATRL_NUMERICS=native`` and pinned, alternating, best of ``--repeats``, and their ratio.
@@ -136,6 +137,9 @@ def environments() -> dict[str, dict]:
     envs = {"native": native, "pinned": {}}
     for var in numerics.RECIPE:  # the recipe without var: native mode, the other variables by hand
         envs[f"pinned - {var}"] = dict(native, **{k: v for k, v in numerics.RECIPE.items() if k != var})
+    # OpenBLAS's AVX-512 kernels (what it may pick where OPENBLAS_CORETYPE is unset), against the
+    # recipe's Haswell ones on the lesser side
+    envs["pinned, OPENBLAS_CORETYPE=SkylakeX"] = {"OPENBLAS_CORETYPE": "SkylakeX"}
     return envs
 
 
@@ -144,7 +148,8 @@ def table(args) -> int:
     print("own dispatch hash, then '=' when the lesser-CPU process gives the same bytes, else '≠' and its hash")
     print(f"{'environment':34s} " + " ".join(f"{o:>17s}" for o in OUTPUTS))
     for name, env in environments().items():
-        own, lesser = run_probe(env), run_probe(dict(LESSER, **env))
+        own = run_probe(env)
+        lesser = run_probe({**LESSER, **env, **({"OPENBLAS_CORETYPE": "Haswell"} if "OPENBLAS_CORETYPE" in env else {})})
         rows.append({"environment": name, "own": own, "lesser": lesser})
         cells = []
         for o in OUTPUTS:
