@@ -23,12 +23,12 @@ from pathlib import Path
 
 import yaml
 
-from splatrl.config import ConfigError, deep_update
+from splatrl.config import DEFAULT_CONFIG_PATH, ConfigError, deep_update
 from splatrl.core.numerics import NumericsError
 from splatrl.core.stagefiles import STAGE_FILE, UNMANIFESTED, StageFileError, stage_state
 from splatrl.pipeline import STAGES, load_config, ordered, plan, run_spec
 
-DEFAULT_BASE = Path("config/config.yaml")
+DEFAULT_BASE = DEFAULT_CONFIG_PATH  # config/config.yaml, found from the package (not the working directory)
 
 
 def _parse_set(items: list[str]) -> dict:

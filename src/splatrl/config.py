@@ -46,8 +46,10 @@ from typing import Callable, ClassVar
 import yaml
 
 SCHEMA_PATH = Path(__file__).parent / "schemas" / "config.schema.yaml"
-DEFAULT_CONFIG_PATH = Path(__file__).resolve().parents[2] / "config" / "config.yaml"
-"""The repository's default config, whose values :func:`default_config` gives library calls."""
+DEFAULT_CONFIG_PATH = Path(__file__).parent / "default_config.yaml"
+"""The default config, whose values :func:`default_config` gives library calls and the ``splatrl``
+CLI takes as its base: package data (in the repository a link to ``config/config.yaml``, the file
+one edits; a wheel holds a copy), so an installed package needs no checkout."""
 
 
 class ConfigError(ValueError):
@@ -94,12 +96,12 @@ _DEFAULT_CACHE: dict = {}
 
 
 def default_config() -> dict:
-    """``config/config.yaml`` (:data:`DEFAULT_CONFIG_PATH`), schema-checked and :func:`canonical`:
+    """The default config (:data:`DEFAULT_CONFIG_PATH`: ``config/config.yaml``), schema-checked and :func:`canonical`:
     the values of a library call or test that has no config of its own (a fresh copy each call)."""
     path = DEFAULT_CONFIG_PATH
     if not path.exists():
-        raise ConfigError(f"config file {path} does not exist (the default config lives in the repository's "
-                          "config/; pass a loaded config instead)")
+        raise ConfigError(f"config file {path} does not exist (the default config is package data, a link to "
+                          "the repository's config/config.yaml; reinstall the package or pass a loaded config)")
     mtime = path.stat().st_mtime_ns
     if _DEFAULT_CACHE.get("mtime") != mtime:
         cfg = load_yaml(path)
