@@ -1,8 +1,8 @@
 """Reward-model timings: env-step queries, the default-config fit, the GS renders of the PSNR grid
 and the grid itself.
 
-    python benchmarks/reward.py [--part query|fit|render|grid|all] [--gaussians 18000] [--gs DIR]
-                                [--size 128] [--views 200] [--threads 0] [--repeats 3]
+    python benchmarks/reward.py [--part query|fit|render|grid|fisher|all] [--gaussians 18000] [--gs DIR]
+                                [--size 128] [--views 200] [--threads 0] [--repeats 3] [--train 720]
 
 * query: µs per call of ``SunSHRewardMap.reward`` / ``coefficients`` and ``real_sh_basis`` for one
   query (what the RL env does every step) and per sample for a batch of 1000 (best of 5 runs).
@@ -25,6 +25,11 @@ and the grid itself.
   ``--views`` below 200 measures a subset and also prints the times scaled to 200 views (the cost
   is linear in the view count). The GS model is a crude one of ``--gaussians`` Gaussians on the
   target's surface, or a trained one (``--gs results/coarse_gs/<key>``).
+* fisher: wall seconds of the information-gain grid (:mod:`splatrl.reward.fisher`, FisherRF's EIG)
+  at the default lattice: H_train over ``--train`` training views (measured on 8, scaled) and the
+  grid's Fisher diagonal and EIG per lit pair, against its target, today's PSNR grid's GS renders
+  (``infer.Renderer``, one call per view) plus one ordinary backward per lattice pair (the model's
+  render and a loss backward), all on ``--views`` views scaled to 200.
 """
 
 import argparse
@@ -231,15 +236,65 @@ def bench_grid(n_gaussians: int, size: int, n_views: int, gs_dir) -> None:
           f"{len(views)} median-depth renders), mean error {geo.table()['error'].mean():.3f}")
 
 
+def bench_fisher(n_gaussians: int, size: int, n_views: int, gs_dir, n_train: int) -> None:
+    """The information-gain grid's cost per grid against today's PSNR grid renders + one backward per pair."""
+    import torch
+
+    from splatrl.gs import raster
+    from splatrl.gs.infer import Renderer
+    from splatrl.reward.fisher import ViewFisher, eig
+
+    _, _, gs, contexts, camera, views, what = _grid_setup(n_gaussians, size, n_views, gs_dir)
+    lit = [c for c in contexts if not c["eclipse"]]
+    suns = np.array([c["sun_dir"] for c in lit])
+    cams = [camera(v) for v in views]
+    with raster.render_threads():
+        vf = ViewFisher(gs)
+        t0 = time.perf_counter()
+        H_train = torch.zeros(vf.N, vf.P)
+        for i in range(8):  # training views: one camera and one Sun each
+            cam = vf.camera(*camera(views[i % len(views)]), size, size)
+            H_train += vf.diagonal(cam, suns[(5 * i) % len(suns)])
+        train_view_s = (time.perf_counter() - t0) / 8
+        t0 = time.perf_counter()
+        for viewmat, K in cams:
+            cam = vf.camera(viewmat, K, size, size)
+            for s in suns:
+                eig(vf.diagonal(cam, s), H_train, 1e-6)
+        fisher_s = time.perf_counter() - t0
+        renderer = Renderer(gs)
+        t0 = time.perf_counter()
+        for viewmat, K in cams:
+            renderer.render_suns(renderer.camera(viewmat, K, size, size), suns)
+        psnr_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        for viewmat, K in cams:
+            for s in suns:
+                gs.zero_grad(set_to_none=True)
+                gs.render(viewmat, K, size, size, s, depth=False)["rgb"].sum().backward()
+        backward_s = time.perf_counter() - t0
+    n = len(cams) * len(suns)
+    scale = 200 / len(cams)
+    h_train_s = train_view_s * n_train
+    print(f"fisher {what}, {len(lit)} lit contexts x {len(cams)} views at {size}x{size} ({n} pairs; per grid: x{scale:.0f} "
+          f"to 200 views)")  # fmt: skip
+    print(f"  EIG grid: {fisher_s * scale:.1f} s per grid ({1e3 * fisher_s / n:.1f} ms per pair: projection Jacobian "
+          f"per view, colour Jacobian, forward, Fisher backward, EIG) + H_train {h_train_s:.1f} s ({n_train} training "
+          f"views at {1e3 * train_view_s:.1f} ms) = {fisher_s * scale + h_train_s:.1f} s")  # fmt: skip
+    print(f"  target: PSNR grid's GS renders {psnr_s * scale:.1f} s + one backward per pair {backward_s * scale:.1f} s "
+          f"({1e3 * backward_s / n:.1f} ms) = {(psnr_s + backward_s) * scale:.1f} s per grid")  # fmt: skip
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--part", choices=["query", "fit", "render", "grid", "all"], default="all")
+    ap.add_argument("--part", choices=["query", "fit", "render", "grid", "fisher", "all"], default="all")
     ap.add_argument("--gaussians", type=int, default=18000, help="Gaussians in the crude GS model (render, grid)")
     ap.add_argument("--gs", default=None, help="a GS stage folder (model.pt) instead of the crude model (render, grid)")
     ap.add_argument("--views", type=int, default=200, help="view directions to measure (render, grid), <= 200")
     ap.add_argument("--size", type=int, default=128, help="image side [px] (render, grid)")
     ap.add_argument("--threads", type=int, default=0, help="C kernel threads of the render part (0: torch's count)")
     ap.add_argument("--repeats", type=int, default=3, help="alternating repeats of the render part (best of)")
+    ap.add_argument("--train", type=int, default=720, help="training views of H_train (fisher; default: the dataset's)")
     args = ap.parse_args()
     views = min(max(args.views, 1), 200)
     if args.part in ("query", "all"):
@@ -250,6 +305,8 @@ def main():
         bench_render(args.gaussians, args.size, min(views, 40), args.gs, args.threads, args.repeats)
     if args.part in ("grid", "all"):
         bench_grid(args.gaussians, args.size, views, args.gs)
+    if args.part in ("fisher", "all"):
+        bench_fisher(args.gaussians, args.size, min(views, 40), args.gs, args.train)
 
 
 if __name__ == "__main__":

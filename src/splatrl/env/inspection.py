@@ -50,6 +50,14 @@ isotropic Gaussian noise of ``init_velocity_sigma_mps`` per axis; true anomaly u
 captures) that count for novelty but not against the budget; ``env.default_prior_views`` gives
 every reset without that option the same ones, and ``env.default_start`` replaces the random
 shell by one state (velocity noise added) and true anomaly.
+
+Reward fields. The Splat-RL env reads its capture reward from any :class:`~splatrl.env.reward_map.RewardMap`
+(``reward_map=``); which field it is is decided where the map is fitted, not here. The paper's PSNR
+reward (eq. 10, ``psnr_grid.csv``), the geometric reward of splatrl-geo (``geo_grid.csv``) and
+FisherRF's information gain (``fisher``: ``fisher_grid.csv`` of :mod:`splatrl.reward.fisher`,
+10·log10 EIG mapped to [0, 1] as eq. 10 maps PSNR) are each a grid on the same lattice that the
+reward stage fits with the same Sun-conditioned SH model into ``reward_model.npz``; load it with
+:meth:`splatrl.reward.model.SunSHRewardMap.load` and pass it as ``reward_map``.
 """
 
 from __future__ import annotations

@@ -283,6 +283,15 @@ def composite_forward(proj: dict, opacities: torch.Tensor, colors: torch.Tensor,
     return img, T
 
 
+def project_autograd(means, quats, scales, opacities, viewmat, K, width: int, height: int) -> dict:
+    """The C backend's projection with autograd (differentiable w.r.t. means, quats, scales, as
+    :func:`rasterize` projects on ``"cpu"``) and its tile lists: dict means2d, conics, depths,
+    radii and offsets, ids (of the detached values) for :func:`composite_fisher`."""
+    m2, cn, dp, rr = _ProjectCPU.apply(means, quats, scales, opacities, _camera_params(viewmat, K, width, height))
+    offsets, ids = _tile_lists(m2, rr, dp, width, height)
+    return {"means2d": m2, "conics": cn, "depths": dp, "radii": rr, "offsets": offsets, "ids": ids}
+
+
 FISHER_GEO = ("mx", "my", "conic_a", "conic_b", "conic_c", "opacity")
 """The screen-space values of each Gaussian that :func:`composite_fisher`'s sums are over."""
 

@@ -91,6 +91,13 @@ class ViewFisher:
         self.P, self.N = col, model.num_gaussians
         with torch.no_grad():
             self.opacities = model.opacities.detach().float().contiguous()
+        # compact Jacobian columns: the geometry's (means first) and the colour's (means first)
+        self.colour_params = [n for n in self.names if n not in GEOMETRY[1:]]  # the mean: the view direction
+        self.geo_cols = self._columns(("means", "quats", "log_scales", "opacity_logits"))
+        self.col_cols = self._columns(self.colour_params)
+
+    def _columns(self, names) -> torch.Tensor:
+        return torch.cat([torch.arange(self.layout[n].start, self.layout[n].stop) for n in names])
 
     def flat_to_params(self, flat: torch.Tensor) -> dict[str, torch.Tensor]:
         """A flat [N, P] diagonal as parameter name → tensor of that parameter's shape."""
@@ -98,8 +105,9 @@ class ViewFisher:
 
     def camera(self, viewmat, K, width: int, height: int) -> dict:
         """The projection of camera (viewmat [4,4], K [3,3]) at width × height px: the C
-        projection and tile lists, and Jz [N, 6, P] = ∂(mx, my, conic a, b, c, opacity)/∂θ."""
-        from splatrl.gs.raster import _camera_params, _ProjectCPU, _tile_lists
+        projection and tile lists, and Jz [N, 6, G] = ∂(mx, my, conic a, b, c, opacity)/∂θ over
+        the geometry's columns :attr:`geo_cols` (means, quats, log_scales, opacity_logits)."""
+        from splatrl.gs.raster import project_autograd
 
         m = self.model
         vm, Kt, center = m.camera_tensors(viewmat, K)
@@ -107,36 +115,32 @@ class ViewFisher:
         quats = m.quats.detach().clone().requires_grad_(True)
         log_scales = m.log_scales.detach().clone().requires_grad_(True)
         with torch.enable_grad():
-            m2, cn, dp, rr = _ProjectCPU.apply(means, quats, torch.exp(log_scales), self.opacities,
-                                               _camera_params(vm, Kt, width, height))  # fmt: skip
+            proj = project_autograd(means, quats, torch.exp(log_scales), self.opacities, vm, Kt, width, height)
+            m2, cn = proj["means2d"], proj["conics"]
             z = [m2[:, 0], m2[:, 1], cn[:, 0], cn[:, 1], cn[:, 2]]
-            Jz = torch.zeros(self.N, 6, self.P)
+            Jz = torch.zeros(self.N, 6, len(self.geo_cols))  # columns: self.geo_cols
             for i, zi in enumerate(z):
                 grads = torch.autograd.grad(zi.sum(), [means, quats, log_scales], retain_graph=i < len(z) - 1)
-                for name, g in zip(("means", "quats", "log_scales"), grads):
-                    Jz[:, i, self.layout[name]] = g.reshape(self.N, -1)
+                Jz[:, i, :10] = torch.cat(grads, 1)
         op = self.opacities
-        Jz[:, 5, self.layout["opacity_logits"]] = (op * (1 - op))[:, None]
-        proj = {"means2d": m2.detach().contiguous(), "conics": cn.detach().contiguous(), "depths": dp.detach(),
-                "radii": rr.contiguous()}  # fmt: skip
-        proj["offsets"], proj["ids"] = _tile_lists(proj["means2d"], proj["radii"], proj["depths"], width, height)
+        Jz[:, 5, 10] = op * (1 - op)
+        proj.update(means2d=m2.detach().contiguous(), conics=cn.detach().contiguous(), depths=proj["depths"].detach())
         return {"proj": proj, "Jz": Jz, "center": center, "width": int(width), "height": int(height)}
 
     def colour_jacobian(self, center: torch.Tensor, sun: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(colours [N,3], Jc [N, 3, P] = ∂col_ch/∂θ) at camera centre ``center`` and unit Sun ``sun``."""
+        """(colours [N,3], Jc [N, 3, Pc] = ∂col_ch/∂θ over the colour's columns :attr:`col_cols`) at
+        camera centre ``center`` and unit Sun ``sun``."""
         m = self.model
-        colour_params = [n for n in self.names if n not in GEOMETRY[1:]]  # the mean: the view direction
-        Jc = torch.zeros(self.N, 3, self.P)
+        Jc = torch.zeros(self.N, 3, len(self.col_cols))
         with torch.enable_grad():
             col = m.colors(center, sun)
             if not col.requires_grad:  # eclipse: black, whatever the parameters
                 return col.detach().float().contiguous(), Jc
-            tensors = [getattr(m, n) for n in colour_params]
+            tensors = [getattr(m, n) for n in self.colour_params]
             for ch in range(3):
                 grads = torch.autograd.grad(col[:, ch].sum(), tensors, retain_graph=ch < 2, allow_unused=True)
-                for name, g in zip(colour_params, grads):
-                    if g is not None:
-                        Jc[:, ch, self.layout[name]] = g.reshape(self.N, -1)
+                Jc[:, ch] = torch.cat([torch.zeros(self.N, int(np.prod(t.shape[1:]))) if g is None else g.reshape(self.N, -1)
+                                       for g, t in zip(grads, tensors)], 1)  # fmt: skip
         return col.detach().float().contiguous(), Jc
 
     def diagonal(self, cam: dict, sun_dir) -> torch.Tensor:
@@ -147,10 +151,12 @@ class ViewFisher:
         col, Jc = self.colour_jacobian(cam["center"], sun)
         f = composite_fisher(cam["proj"], self.opacities, col, cam["width"], cam["height"])
         Jz = cam["Jz"]
-        # Σ_{p,ch} (Jz·u + Jc_ch w)² = Jzᵀ M Jz + 2 Σ_ch Jzᵀ X_ch Jc_ch + S Σ_ch Jc_ch²
-        H = torch.einsum("nip,nij,njp->np", Jz, f["M"], Jz)
-        H += 2.0 * torch.einsum("nip,nci,ncp->np", Jz, f["X"], Jc)
-        H += f["S"][:, None] * (Jc * Jc).sum(1)
+        # Σ_{p,ch} (Jz·u + Jc_ch w)² = Jzᵀ M Jz + 2 Σ_ch Jzᵀ X_ch Jc_ch + S Σ_ch Jc_ch²; only the
+        # means are in both Jacobians (the first 3 columns of each), so only they have the cross term
+        H = torch.zeros(self.N, self.P)
+        H[:, self.geo_cols] = (Jz * torch.bmm(f["M"], Jz)).sum(1)
+        H[:, self.col_cols] += f["S"][:, None] * (Jc * Jc).sum(1)
+        H[:, self.layout["means"]] += 2.0 * (torch.bmm(f["X"], Jz[:, :, :3]) * Jc[:, :, :3]).sum(1)
         return H.clamp_min_(0.0)  # rounding of the cross term can leave -0 ulp where the sum is 0
 
 
