@@ -295,11 +295,14 @@ def test_critical_path_priorities_follow_the_longest_chain(base_config):
     """The scheduling priorities (Snakemake `priority:`): every stage has a cost estimate, and
     along the experiment's critical chain each job outranks the next and every job off it that
     could compete for a core at that point."""
-    from splatrl.pipeline import EST_S, STAGES, all_jobs, critical_path, plan
+    import yaml
 
-    assert set(EST_S) == set(STAGES)
+    from splatrl.pipeline import STAGES, all_jobs, critical_path, plan
+
+    rows = yaml.safe_load((Path(__file__).resolve().parents[1] / "workflow" / "stages.yaml").read_text())["stages"]
+    EST_S = {s: rows[s]["est_s"] for s in STAGES}  # every stage has one (KeyError otherwise)
     jobs = plan(base_config)
-    pr = critical_path(all_jobs(jobs).values())
+    pr = critical_path(all_jobs(jobs).values(), EST_S)
     p = {n: pr[(j.stage, j.key)] for n, j in jobs.items()}
     chain = ["coarse_gs", "psnr_grid", "reward_model", "train_policy_splatrl_1", "rollout_splatrl_1",
              "refine_splatrl_31", "psnr_grid_splatrl_31", "reward_model_splatrl_31", "train_policy_splatrl_2",

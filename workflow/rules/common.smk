@@ -44,6 +44,8 @@ for _s, _r in _ROWS.items():
     if not (_t == "cores" or isinstance(_t, int) and _t >= 1) or not {"mem_mb", "runtime"} <= set((_r or {}).get("local") or {}):
         raise ValueError(f"{STAGE_TABLE_FILE}: row {_s!r}: needs threads (cores or a number >= 1) and local: "
                          f"{{mem_mb, runtime}}, got {_r!r}")
+    if not isinstance((_r or {}).get("est_s"), (int, float)):
+        raise ValueError(f"{STAGE_TABLE_FILE}: row {_s!r}: needs est_s (seconds of one job at the default config)")
     if (_r or {}).get("uses", "cores") != "cores":
         raise ValueError(f"{STAGE_TABLE_FILE}: row {_s!r}: uses must be cores (or absent), got {_r['uses']!r}")
 STAGE_TABLE = {s: _ROWS[s] for s in STAGES}
@@ -65,7 +67,7 @@ def kernel_threads(row):
 # Critical path first: a job's priority is the estimated seconds from its start to the end of the
 # longest chain of jobs that depends on it (splatrl.pipeline.critical_path), so that with free
 # cores Snakemake starts the job that holds up the end of the run soonest.
-PRIORITY = critical_path(ALL_JOBS.values())
+PRIORITY = critical_path(ALL_JOBS.values(), {s: r["est_s"] for s, r in STAGE_TABLE.items()})
 
 
 def job_priority(stage):

@@ -18,7 +18,7 @@ key's path is complete, and :func:`splatrl.core.stagefiles.verify_stage_folder` 
 altered since. Timings go to ``timings.json``; every other file is a function of the key.
 
 The package in parts, lowest first: :mod:`~splatrl.pipeline.registry` (the stages: what each
-reads, its input roles, its wall estimate for scheduling), :mod:`~splatrl.pipeline.keys` (config
+reads, its input roles; the critical path that orders scheduling), :mod:`~splatrl.pipeline.keys` (config
 slices, source digests, content keys, the job graph), :mod:`~splatrl.pipeline.plan` (the
 experiment's design: which jobs one config plans, top to bottom) and
 :mod:`~splatrl.pipeline.runner` (one job's atomic run). Their public names are re-exported here.
@@ -55,11 +55,11 @@ from splatrl.pipeline.plan import (
     setting_config,
     validate,
 )
-from splatrl.pipeline.registry import EST_S, STAGES, Stage, critical_path
+from splatrl.pipeline.registry import STAGES, Stage, critical_path
 from splatrl.pipeline.runner import SCRATCH_PREFIX, TMP_PREFIX, clean_stale_tmp, run_spec, scratch_path
 
 __all__ = [
-    "EST_S", "KEY_LENGTH", "SCRATCH_PREFIX", "SENSITIVITY_RESERVED", "SOURCE_SUFFIXES", "STAGES", "TMP_PREFIX",
+    "KEY_LENGTH", "SCRATCH_PREFIX", "SENSITIVITY_RESERVED", "SOURCE_SUFFIXES", "STAGES", "TMP_PREFIX",
     "Job", "Stage", "all_jobs", "clean_stale_tmp", "completion_jobs", "config_slice", "critical_path",
     "config_value", "damaged_folders", "evaluation", "experiment", "experiment_jobs", "job_key", "load_config", "make_job",
     "ordered", "plan", "plan_source", "grid_job", "refine_job", "reward_model_job", "run_spec", "scratch_path", "sensitivity_jobs", "setting_config",

@@ -183,22 +183,11 @@ STAGES: dict[str, Stage] = {
 }
 
 
-EST_S: dict[str, float] = {
-    # rough wall seconds of one job at the default config on 2 cores (README's measured run; the
-    # ground truth stored once and the grids' forward-only renders: lattice_gt and psnr_grid scaled
-    # by their measured share of the old psnr_grid): the weights of the critical-path priorities
-    # Snakemake schedules by; no key depends on them
-    "target": 3, "dataset": 10, "coarse_gs": 50, "lattice_gt": 12, "psnr_grid": 28, "reward_model": 25,
-    "train_policy": 360,
-    "rollout": 30, "control": 15, "refine": 55, "mesh": 12, "metrics": 12, "table1": 20, "figures": 25,
-    "mechanism": 40, "sweep_summary": 10, "sensitivity_summary": 10, "completion_summary": 2,
-}  # fmt: skip
-
-
-def critical_path(jobs) -> dict[tuple[str, str], int]:
+def critical_path(jobs, est_s: dict[str, float]) -> dict[tuple[str, str], int]:
     """(stage, key) -> estimated seconds from the job's start to the end of the longest chain of
-    jobs that (transitively) depend on it, its own :data:`EST_S` included, over ``jobs`` (all
-    jobs of a plan, :func:`all_jobs`). Jobs on the critical path get the largest values; Snakemake
+    jobs that (transitively) depend on it, its own estimate included, over ``jobs`` (all jobs of a
+    plan, :func:`all_jobs`); ``est_s``: stage -> seconds of one job (``est_s`` of
+    ``workflow/stages.yaml``, the one table of per-stage times; 10 for a stage it lacks). Jobs on the critical path get the largest values; Snakemake
     uses them as priorities, so a free core goes to the job that holds up the end soonest."""
     jobs = list(jobs)
     dependents: dict[tuple[str, str], list] = {(j.stage, j.key): [] for j in jobs}
@@ -210,7 +199,7 @@ def critical_path(jobs) -> dict[tuple[str, str], int]:
     def tail(j) -> float:
         k = (j.stage, j.key)
         if k not in memo:
-            memo[k] = EST_S.get(j.stage, 10.0) + max((tail(d) for d in dependents.get(k, ())), default=0.0)
+            memo[k] = est_s.get(j.stage, 10.0) + max((tail(d) for d in dependents.get(k, ())), default=0.0)
         return memo[k]
 
     return {(j.stage, j.key): int(round(tail(j))) for j in jobs}
