@@ -3,7 +3,7 @@
 # results/<stage>/<key>/ (see src/splatrl/pipeline/).
 from snakemake.utils import min_version
 
-# The pinned numeric recipe (src/splatrl/core/numerics.py; README "Floats across machines") goes
+# The pinned numeric recipe (src/splatrl/core/numerics.py; docs/floats.md) goes
 # into this process's environment, which every job inherits: local jobs, and SLURM jobs, which
 # sbatch starts with --export=ALL. (Snakemake itself loaded numpy already; it computes no results.)
 # SPLATRL_NUMERICS=native turns it off, for this run's jobs and keys alike.

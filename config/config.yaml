@@ -228,4 +228,4 @@ iteration2:                   # the second Splat-RL iteration (paper: "iterating
   start: continue             # continue: its training episodes start where iteration 1's rollout ended (state with the
                               # env's velocity noise, true anomaly), as its rollout does; implies prior_views.
                               # random: the env's random shell. Both are read by the plan only: toggling them reruns
-                              # nothing of iteration 1. Completion measured in README ("Floats across machines")
+                              # nothing of iteration 1. Completion measured in docs/floats.md

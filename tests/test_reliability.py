@@ -1,5 +1,5 @@
 """Reliability: recovery after kills, stale temporary folders, racing runners, stage manifests,
-loaders that name damaged files and their stage, numerical guards (README "Reliability")."""
+loaders that name damaged files and their stage, numerical guards (docs/reliability.md)."""
 
 import hashlib
 import json

@@ -12,7 +12,7 @@ Conventions (frames, cameras, Gaussians, SH order, target geometry, keys): ``doc
 
 __version__ = "0.1.0"
 
-# The pinned numeric recipe (splatrl.core.numerics; README "Floats across machines") goes into
+# The pinned numeric recipe (splatrl.core.numerics; docs/floats.md) goes into
 # os.environ before any splatrl module imports numpy or torch: every `splatrl` process (the
 # entry point, each stage job, benchmarks, tests) and the processes it starts compute under it.
 from splatrl.core import numerics as _numerics  # noqa: E402  (imports only the standard library)

@@ -1,5 +1,5 @@
 """The pinned numeric recipe: which CPU kernels the numeric libraries may pick, so that a result
-does not depend on the x86-64 CPU it was computed on (README, "Floats across machines").
+does not depend on the x86-64 CPU it was computed on (docs/floats.md).
 
 numpy, torch and the BLAS libraries behind them pick their vectorised kernels at run time from
 the CPU's instruction sets; an AVX-512 CPU and an AVX2-only one then sum in other orders and
