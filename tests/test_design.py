@@ -193,3 +193,16 @@ def test_snakemake_schedules_the_added_row_with_no_rule_edited(dummy_row, tmp_pa
     out = d.stdout + d.stderr
     assert out.count("rule refine_job:") == 8 and out.count("rule mesh_job:") == 10  # 6 + 2 refinements, 8 + 2 meshes
     assert out.count("rule train_policy_job:") == 5 and out.count("rule reward_model_job:") == 4  # 4 + 1, 3 + 1
+
+
+def test_the_plans_dag_names_every_job(base_config):
+    """``splatrl plan --dot``: one node per job labelled with its job name (which model or policy it
+    is, where ``snakemake --dag`` shows only the rule and the key), one edge per input role."""
+    from splatrl.pipeline import all_jobs, plan
+    from splatrl.pipeline.plan import plan_dot
+
+    jobs = plan(base_config)
+    dot = plan_dot(jobs)
+    for name, job in jobs.items():
+        assert f'[label="{name}\\n{job.key}"]' in dot
+    assert dot.count(" -> ") == sum(len(j.inputs) for j in all_jobs(jobs).values())

@@ -119,6 +119,11 @@ def _plan(args) -> int:
     """Print every job with its state: complete, missing, or corrupt: <file> (checked against the
     manifest in the folder's stage.json). Exit status 1 when a folder is corrupt."""
     cfg = load_config([args.base, *args.configfile], _parse_set(args.set))
+    if args.dot:
+        from splatrl.pipeline.plan import plan_dot
+
+        sys.stdout.write(plan_dot(plan(cfg)))
+        return 0
     corrupt = 0
     for name, job in plan(cfg).items():
         path = job.path(args.results)
@@ -247,6 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
         sp.set_defaults(func=_run_stage, stage=name)
     sp = sub.add_parser("plan", help="print every job's content key and folder")
     common(sp)
+    sp.add_argument("--dot", action="store_true", help="print the job graph (Graphviz DOT) with every job's name instead")
     sp.set_defaults(func=_plan)
     sp = sub.add_parser("record", help="record a study's finished inputs and summary into a folder (docs/results/<study>)")
     common(sp)

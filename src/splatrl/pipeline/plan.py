@@ -17,7 +17,7 @@ from splatrl.core.variants import (ControlVariant, RefineVariant, RewardModelVar
                                    TrainPolicyVariant)
 from splatrl.design import (CAPTURE_SOURCES, COARSE, MODELS, REWARD_FIELDS, CaptureSource, Control, Model,
                             capture_roles, gs_models, rollout_roles, table1_models)
-from splatrl.pipeline.keys import Job, config_value, make_job, one_source_state
+from splatrl.pipeline.keys import Job, all_jobs, config_value, make_job, one_source_state
 from splatrl.validation import load_config, validate  # noqa: F401  (the one config check, re-exported)
 
 
@@ -166,6 +166,23 @@ def evaluation(cfg: dict, jobs: dict[str, Job]) -> None:
     jobs["figures"] = make_job("figures", cfg, dataset=jobs["dataset"], **rollouts,
                                **{f"psnr_grid_{n}": g for n, g in grids.items()})
 
+
+
+def plan_dot(jobs: dict[str, Job]) -> str:
+    """The job graph of a plan in Graphviz's DOT language, each node labelled with its job's name
+    (``refine_splatrl_62``; a job without one, e.g. a sweep seed's, with its stage) and key, each
+    edge with its input role: the DAG of ``snakemake --dag``, whose nodes name only the rule
+    (``refine_job``) and the key (``splatrl plan --dot | dot -Tsvg > dag.svg``)."""
+    names = {(j.stage, j.key): n for n, j in reversed(list(jobs.items()))}  # the first name of a shared job
+    every = all_jobs(jobs)
+    node = {k: f"n{i}" for i, k in enumerate(sorted(every))}
+    lines = ["digraph plan {", '  rankdir=LR; node [shape=box, style=rounded, fontname="sans"];']
+    for k in sorted(every):
+        lines.append(f'  {node[k]} [label="{names.get(k, k[0])}\\n{k[1]}"];')
+    for k, j in sorted(every.items()):
+        for role, dep in sorted(j.inputs.items()):
+            lines.append(f'  {node[(dep.stage, dep.key)]} -> {node[k]} [label="{role}", fontsize=8];')
+    return "\n".join(lines + ["}"]) + "\n"
 
 
 def sweep_jobs(cfg: dict, jobs: dict[str, Job]) -> None:
