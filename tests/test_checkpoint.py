@@ -74,7 +74,7 @@ def test_gs_resumed_run_equals_uninterrupted(views, tmp_path, monkeypatch, capsy
     with pytest.raises(_Interrupt):
         gs_train.train(views, cfg, 3, progress=False, checkpoint_dir=tmp_path, checkpoint_interval=20)
     assert saved == [20, 40] and (tmp_path / gs_train.CHECKPOINT_FILE).is_file()
-    doc = load_checkpoint(tmp_path / gs_train.CHECKPOINT_FILE, gs_train.checkpoint_digest(views, cfg, 3), "test")
+    doc = load_checkpoint(tmp_path / gs_train.CHECKPOINT_FILE, gs_train.gs_checkpoint_digest(views, cfg, 3), "test")
     assert list(doc) == CHECKPOINT_KEYS and doc["iteration"] == 40 and set(doc["densifier"]) == set(gs_train.Densifier.STATE)
     monkeypatch.setattr(gs_train, "save_checkpoint", save)
     capsys.readouterr()
@@ -82,7 +82,7 @@ def test_gs_resumed_run_equals_uninterrupted(views, tmp_path, monkeypatch, capsy
     assert "resumed from checkpoint" in capsys.readouterr().out
     assert list(curve["iteration"]) == list(ref_curve["iteration"]) and curve["iteration"].iloc[-1] == cfg.iterations
     _assert_same_model(ref, model)
-    cols = [c for c in gs_train.CURVE_COLUMNS if c != "elapsed_s"]
+    cols = [c for c in gs_train.GS_CURVE_COLUMNS if c != "elapsed_s"]
     assert curve[cols].equals(ref_curve[cols])
 
 
