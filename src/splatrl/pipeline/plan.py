@@ -18,6 +18,7 @@ from splatrl.core.variants import (ControlVariant, RefineVariant, RewardModelVar
 from splatrl.design import (CAPTURE_SOURCES, COARSE, MODELS, REWARD_FIELDS, CaptureSource, Control, Model,
                             capture_roles, gs_models, rollout_roles, table1_models)
 from splatrl.pipeline.keys import Job, all_jobs, config_value, make_job, one_source_state
+from splatrl.pipeline.registry import STAGES
 from splatrl.validation import load_config, validate  # noqa: F401  (the one config check, re-exported)
 
 
@@ -80,11 +81,12 @@ def gs_job_name(model: str) -> str:
 
 def grid_job(cfg: dict, jobs: dict[str, Job], model: str, stage: str = "psnr_grid") -> Job:
     """The grid job of ``stage`` on ``model``'s GS model (``psnr_grid``, ``psnr_grid_<model>``),
-    planned once: what a grid reads beside its model is the lattice's ground truth, target and dataset."""
+    planned once. A grid stage reads the model (role ``gs``) and those of the lattice's ground truth,
+    the target and the dataset that its registry entry has roles for."""
     name = stage if model == COARSE else f"{stage}_{model}"
     if name not in jobs:
-        st_inputs = {"target": jobs["target"], "dataset": jobs["dataset"], "lattice_gt": jobs["lattice_gt"]}
-        jobs[name] = make_job(stage, cfg, gs=jobs[gs_job_name(model)], **st_inputs)
+        beside = {r: jobs[r] for r in ("target", "dataset", "lattice_gt") if STAGES[stage].allows(r)}
+        jobs[name] = make_job(stage, cfg, gs=jobs[gs_job_name(model)], **beside)
     return jobs[name]
 
 
