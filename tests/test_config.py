@@ -209,6 +209,7 @@ INVALID = {
     "tsdf_band_below_voxel": ({"mesh": {"voxel_size": 0.05, "truncation": 0.01}}, "mesh.truncation",
                               "mesh.voxel_size"),
     "withheld_part_unknown": ({"metrics": {"withheld_part": "wing"}}, "metrics.withheld_part", "wing_pos"),
+    "primary_metric_unknown": ({"sweep": {"primary_metric": "psnr"}}, "sweep.primary_metric", "chamfer"),
 }
 
 
@@ -289,6 +290,7 @@ RULE_CASES = {
     ("reward_model.val_contexts", "dataset.n_sun_contexts", "orbit"): {
         "dataset": {"n_sun_contexts": 8}, "reward_model": {"val_contexts": [0, 1, 2, 6, 7]}},
     ("metrics.withheld_part",): {"metrics": {"withheld_part": "wing"}},
+    ("sweep.primary_metric",): {"sweep": {"primary_metric": "psnr"}},
 }
 
 

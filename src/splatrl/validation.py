@@ -23,6 +23,7 @@ from splatrl.config import (
     cross_rule,
     merge_config,
 )
+from splatrl.design import METRICS
 from splatrl.orbit import OrbitConfig
 from splatrl.render.dataset import sun_contexts
 from splatrl.target.spacecraft import LABEL_NAMES, TargetConfig, build_target
@@ -57,11 +58,18 @@ def _withheld_part_is_a_part(part):
     return f"is not a part of the target; parts: {', '.join(LABEL_NAMES)}" if part not in LABEL_NAMES else None
 
 
+@cross_rule("sweep.primary_metric")
+def _primary_metric_is_a_metric(metric):
+    """sweep.primary_metric is a metric of Table 1 and the sweep (splatrl.design.METRICS)"""
+    return f"is not a metric; metrics: {', '.join(METRICS)}" if metric not in METRICS else None
+
+
 CROSS_RULES: tuple[CrossRule, ...] = (
     *VALUE_RULES,
     _camera_outside_target,
     _lit_context_left_to_fit,
     _withheld_part_is_a_part,
+    _primary_metric_is_a_metric,
 )
 """Every rule between config values, each once: what :func:`validate` checks after the schema."""
 

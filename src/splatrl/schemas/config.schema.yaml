@@ -276,7 +276,7 @@ properties:
       confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
       bootstrap_seed: {type: integer, minimum: 0}
       significance: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
-      primary_metric: {enum: [chamfer, hd95, hd, wing_chamfer, wing_completeness, fscore, psnr_in_cone, psnr_out_cone, delta_v_mps]}
+      primary_metric: {type: string}  # one of splatrl.design.METRICS (a rule of splatrl.validation)
   completion:
     description: >
       Completion study of the second Splat-RL iteration (stage completion_summary): the chain up to
