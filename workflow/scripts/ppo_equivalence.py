@@ -36,7 +36,9 @@ METRICS = {  # column: (what, relative criterion applies)
     "rollout_delta_v": ("ΔV of the rollout [m/s]", False),
     "rollout_psnr_pre": ("mean pre-capture PSNR of the rollout's captures [dB]", False),
 }
-RUN_COLUMNS = ["kind", "seed", "implementation", *METRICS, "train_key", "rollout_key"]
+RUN_COLUMNS = ["kind", "seed", "implementation", *METRICS, "train_cpu_s", "train_key", "rollout_key"]
+"""``train_cpu_s``: the train_policy stage's own CPU seconds (``timings.json``; training and its
+50-episode evaluations), measured on a machine shared with other work: not part of the summary."""
 RETURN_TOLERANCE = 0.05  # each mean return within 5 % of SB3's
 
 
@@ -81,10 +83,11 @@ def collect(seeds: list[int], dest: Path, results: Path) -> pd.DataFrame:
                 ev = read_stage_json(tdir / "metrics.json", "train_policy's evaluation", ("policy",))["policy"]
                 rm = read_stage_json(rdir / "metrics.json", "the rollout's metrics", ("n_captures", "delta_v_used"))
                 caps = pd.read_csv(rdir / "captures.csv")
+                cpu = read_stage_json(tdir / "timings.json", "train_policy's timings", ("stage_cpu_s",))["stage_cpu_s"]
                 rows.append({"kind": kind, "seed": seed, "implementation": impl, "eval_return": ev["mean_return"],
                              "rollout_captures": rm["n_captures"], "rollout_delta_v": rm["delta_v_used"],
                              "rollout_psnr_pre": float(caps["psnr_pre"].mean()) if len(caps) else math.nan,
-                             "train_key": train.key, "rollout_key": roll.key})  # fmt: skip
+                             "train_cpu_s": cpu, "train_key": train.key, "rollout_key": roll.key})  # fmt: skip
     df = pd.DataFrame(rows, columns=RUN_COLUMNS)
     dest.mkdir(parents=True, exist_ok=True)
     df.to_csv(dest / "runs.csv", index=False, float_format="%.10g")
