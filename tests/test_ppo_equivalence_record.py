@@ -42,7 +42,7 @@ def test_record_pairs_five_seeds_per_kind_on_shared_upstream():
         assert len(per_impl["numpy"] & per_impl["sb3"]) >= 5, kind
         # each implementation has its own training and rollout job at every seed
         assert sub.groupby("seed")["train_key"].nunique().eq(2).all(), kind
-    meta = json.loads((RECORD / "RECORD.json").read_text())
+    meta = json.loads((RECORD / "study.json").read_text())
     assert len(meta["commit"]) == 40 and meta["command"].startswith("python workflow/scripts/ppo_equivalence.py")
 
 

@@ -12,7 +12,7 @@ made, the ΔV used and the mean pre-capture PSNR of its captures (``captures.csv
     python workflow/scripts/ppo_equivalence.py collect --to docs/results/ppo_equivalence
     python workflow/scripts/ppo_equivalence.py summarise docs/results/ppo_equivalence   # runs.csv -> summary
 
-``summarise`` is a pure function of ``runs.csv`` (``tests/test_ppo_equivalence_record.py``
+``collect`` also writes ``study.json`` (not a ``splatrl record`` RECORD.json: the study keeps no stage folders). ``summarise`` is a pure function of ``runs.csv`` (``tests/test_ppo_equivalence_record.py``
 recomputes it from the record and compares).
 """
 
@@ -94,7 +94,7 @@ def collect(seeds: list[int], dest: Path, results: Path) -> pd.DataFrame:
     commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()
     cpu = next((l.split(":", 1)[1].strip() for l in Path("/proc/cpuinfo").read_text().splitlines()
                 if l.startswith("model name")), "unknown")  # fmt: skip
-    (dest / "RECORD.json").write_text(json.dumps({
+    (dest / "study.json").write_text(json.dumps({
         "commit": commit, "seeds": seeds, "implementations": list(IMPLEMENTATIONS), "kinds": KINDS, "cpu": cpu,
         "command": f"python workflow/scripts/ppo_equivalence.py run --seeds {' '.join(map(str, seeds))}",
     }, indent=2) + "\n")  # fmt: skip
