@@ -108,3 +108,19 @@ def test_the_cli_checks_a_run_against_a_list(tmp_path):
     bad = subprocess.run(["splatrl", "manifest", "check", str(lst), "--results", str(results)], cwd=ROOT, env=env,
                          capture_output=True, text=True)
     assert bad.returncode == 1 and f"target/{target.key} (target): {name} differs" in bad.stdout, bad.stdout
+
+
+def test_tensorboard_event_logs_are_listed_but_not_compared(tmp_path):
+    """Two runs of one job write event logs named by their time, host and PID: not a difference;
+    any other file that differs still is."""
+    target = Job("target", {}, {}, "c" * 12)
+    jobs = {"target": target}
+    run1, run2 = tmp_path / "r1", tmp_path / "r2"
+    _folder(run1, target, {"policy.zip": b"w", "tensorboard/ppo_1/events.out.tfevents.1.vm.11.0": b"t1"})
+    _folder(run2, target, {"policy.zip": b"w", "tensorboard/ppo_1/events.out.tfevents.2.vm.22.0": b"t2"})
+    doc = folder_list(jobs, run1)
+    assert "tensorboard/ppo_1/events.out.tfevents.1.vm.11.0" in doc["folders"]["target/" + "c" * 12]["files"]
+    assert check_folders(doc, run2) == []
+    (target.path(run2) / "policy.zip").write_bytes(b"x")
+    _folder(run2, target, {})  # re-list the manifest with the changed file
+    assert any("policy.zip differs" in d for d in check_folders(doc, run2))

@@ -299,12 +299,28 @@ FOLDERS_FILE = "folders.json"
 compared with, folder for folder (``splatrl manifest check``)."""
 
 
+UNCOMPARED_PATTERNS = ("tensorboard/*/events.out.tfevents.*",)
+"""Files of a stage folder that are listed but not compared: TensorBoard's event logs, whose names
+hold the wall-clock time, host and PID of the run and whose records hold wall-clock times
+(TensorBoard's format), so no two runs share them; the curves they log are also in
+``train_curve.csv``, which is compared."""
+
+
+def compared(files: dict[str, str]) -> dict[str, str]:
+    """The entries of ``{relative name: sha256}`` that runs are compared on (all but
+    :data:`UNCOMPARED_PATTERNS`)."""
+    from fnmatch import fnmatch
+
+    return {n: h for n, h in files.items() if not any(fnmatch(n, p) for p in UNCOMPARED_PATTERNS)}
+
+
 def _manifest_digest(files: dict[str, str]) -> str:
-    """SHA-256 of a folder's ``{relative name: sha256}`` (sorted JSON): equal exactly when every
-    manifested file has the same bytes (``stage.json`` and ``timings.json`` are not among them)."""
+    """SHA-256 of a folder's compared ``{relative name: sha256}`` (:func:`compared`, sorted JSON):
+    equal exactly when every compared manifested file has the same bytes (``stage.json`` and
+    ``timings.json`` are not manifested)."""
     import hashlib
 
-    return hashlib.sha256(json.dumps(files, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+    return hashlib.sha256(json.dumps(compared(files), sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
 def _job_names(jobs: dict) -> dict[tuple[str, str], list[str]]:
@@ -376,7 +392,7 @@ def check_folders(doc: dict, results: Path, jobs: dict | None = None) -> list[st
             continue
         if _manifest_digest(files) == rec["digest"] and not note:
             continue
-        old = rec["files"]
+        old, files = compared(rec["files"]), compared(files)
         parts = [f"{n} differs" for n in sorted(set(old) & set(files)) if old[n] != files[n]]
         parts += [f"{n} missing" for n in sorted(set(old) - set(files))]
         parts += [f"{n} new" for n in sorted(set(files) - set(old))]
