@@ -25,6 +25,7 @@ import pytest
 
 from e2e_helpers import new_workdir, snakemake
 from splatrl.pipeline import load_config, ordered, plan
+from splatrl.record import compared
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "workflow" / "scripts" / "slurm_local.sh"
@@ -69,13 +70,11 @@ def cluster(tmp_path_factory):
 
 def _manifests(results: Path) -> dict[str, dict]:
     """stage/key -> the file manifest (name -> size, SHA-256) of every finished stage folder,
-    without TensorBoard's event files: like timings.json they record wall-clock times (and the
-    host and PID in their names), so no two runs share them."""
+    without what runs are not compared on (TensorBoard's event files: ``splatrl.record.compared``)."""
     out = {}
     for record in results.glob("*/*/stage.json"):
         files = json.loads(record.read_text())["manifest"]
-        out[f"{record.parent.parent.name}/{record.parent.name}"] = {
-            name: f for name, f in files.items() if ".tfevents." not in name}
+        out[f"{record.parent.parent.name}/{record.parent.name}"] = compared(files)
     return out
 
 

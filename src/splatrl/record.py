@@ -306,9 +306,9 @@ hold the wall-clock time, host and PID of the run and whose records hold wall-cl
 ``train_curve.csv``, which is compared."""
 
 
-def compared(files: dict[str, str]) -> dict[str, str]:
-    """The entries of ``{relative name: sha256}`` that runs are compared on (all but
-    :data:`UNCOMPARED_PATTERNS`)."""
+def compared(files: dict) -> dict:
+    """The entries of ``{relative name: digest or manifest entry}`` that runs are compared on (all
+    but :data:`UNCOMPARED_PATTERNS`): ``splatrl manifest check``, the SLURM comparisons."""
     from fnmatch import fnmatch
 
     return {n: h for n, h in files.items() if not any(fnmatch(n, p) for p in UNCOMPARED_PATTERNS)}

@@ -60,10 +60,10 @@ from pathlib import Path
 
 out, files = Path(sys.argv[1]), sys.argv[2:]
 
+from splatrl.record import compared  # leaves out TensorBoard's event files (wall-clock time, host, PID)
+
 def manifests(res: Path) -> dict:
-    # TensorBoard event files carry wall-clock times, the host and the PID: no two runs share them
-    return {f"{r.parent.parent.name}/{r.parent.name}": {n: f for n, f in json.loads(r.read_text())["manifest"].items()
-                                                       if ".tfevents." not in n}
+    return {f"{r.parent.parent.name}/{r.parent.name}": compared(json.loads(r.read_text())["manifest"])
             for r in res.glob("*/*/stage.json")}
 
 a, b = manifests(out / "local" / "results"), manifests(out / "slurm" / "results")
