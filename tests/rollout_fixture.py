@@ -179,8 +179,12 @@ def write_figure_inputs(root: Path) -> dict[str, Path]:
     write_rollout(roles["rollout_splatrl_2"], "splatrl", seed=3, t0_s=t_end, amp_m=80.0, iteration=2)
     roles["rollout_splatrl_geo"] = root / "rollout_splatrl_geo"
     write_rollout(roles["rollout_splatrl_geo"], "splatrl", seed=5, amp_m=55.0)
+    roles["rollout_splatrl_fisher"] = root / "rollout_splatrl_fisher"
+    write_rollout(roles["rollout_splatrl_fisher"], "splatrl", seed=6, amp_m=65.0)
     roles["control_random"] = root / "control_random"
     write_rollout(roles["control_random"], "random", seed=4, dynamics=False)
+    roles["control_fisher_greedy"] = root / "control_fisher_greedy"
+    write_rollout(roles["control_fisher_greedy"], "fisher_greedy", seed=7, dynamics=False)
     roles["dataset"] = root / "dataset"
     write_dataset_meta(roles["dataset"])
     return roles

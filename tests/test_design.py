@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 
 import splatrl
-from splatrl.design import CAPTURE_SOURCES, MODELS, REWARD_FIELDS, Policy, chain, comparisons, figure_roles, table1_roles
+from splatrl.design import (CAPTURE_SOURCES, MODELS, REWARD_FIELDS, Policy, chain, comparisons, figure_roles,
+                            reference_comparisons, table1_roles)
 
 ROOT = Path(__file__).resolve().parents[1]
 PKG = Path(splatrl.__file__).parent
@@ -25,8 +26,8 @@ MODELS["mixed_62"] = Model("mixed_62", "Coverage and random ({images})", "covera
 REWARD_FIELDS["psnr_copy"] = RewardField("psnr_copy", suffix="copy")
 CAPTURE_SOURCES["rollout_splatrl_copy"] = CaptureSource(
     "rollout_splatrl_copy", "splatrl-copy", Policy("splatrl", reward="psnr_copy"),
-    Trajectory("splatrl_copy", "Splat-RL, copied reward", "fig4c_splatrl_copy", "Splat-RL, copied reward",
-               color="tab:purple"))
+    Trajectory("splatrl_copy", "Splat-RL, copied reward", "fig4z_splatrl_copy", "Splat-RL, copied reward",
+               color="tab:olive"))
 MODELS["splatrl_copy_31"] = Model("splatrl_copy_31", "Splat-RL copied reward ({images})",
                                   "Splat-RL copy, {images} images", ("rollout_splatrl_copy",), psnr_grid=True,
                                   compare_with=("splatrl_31",))
@@ -60,15 +61,19 @@ PROBE = textwrap.dedent('''
         "rollout_roles": ROLLOUT_ROLES, "capture_sets": CAPTURE_SETS, "set_of": set_of("splatrl_copy_31"),
         "captures": model_captures({"rollout_coverage": (31, 2.0, 31), "rollout_splatrl_1": (31, 1.0, 31),
                                     "rollout_splatrl_2": (29, 0.5, 31), "control_random": (31, 0.0, 31),
-                                    "rollout_splatrl_geo": (31, 1.2, 31), "rollout_splatrl_copy": (30, 1.1, 31)}),
+                                    "rollout_splatrl_geo": (31, 1.2, 31), "rollout_splatrl_fisher": (31, 0.9, 31),
+                                    "control_fisher_greedy": (31, 0.0, 31), "rollout_splatrl_copy": (30, 1.1, 31)}),
     }))
 ''')
 
 
 def test_the_table_gives_todays_experiment():
     assert list(MODELS) == ["coarse", "coverage_31", "random_31", "splatrl_31", "splatrl_62", "splatrl_geo_31",
-                            "gt_floor", "oracle_31"]  # fmt: skip
-    assert {("splatrl_geo_31", "coverage_31"), ("splatrl_geo_31", "splatrl_31")} <= set(comparisons())
+                            "splatrl_fisher_31", "fisher_greedy_31", "gt_floor", "oracle_31"]  # fmt: skip
+    assert {("splatrl_geo_31", "coverage_31"), ("splatrl_geo_31", "splatrl_31"), ("splatrl_fisher_31", "splatrl_31"),
+            ("splatrl_fisher_31", "coverage_31")} <= set(comparisons())  # fmt: skip
+    assert ("fisher_greedy_31", "oracle_31") in reference_comparisons()
+    assert "metrics_fisher_greedy_31" in table1_roles() and "control_fisher_greedy" in figure_roles()[1]
     assert comparisons()[0] == ("splatrl_31", "coverage_31")  # the paper's claim is the primary comparison
     assert all(c in CAPTURE_SOURCES for m in MODELS.values() for c in m.captures)
     assert all(b in MODELS for m in MODELS.values() for b in m.compare_with + m.reference_for)

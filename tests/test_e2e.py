@@ -52,8 +52,9 @@ def test_complete_tree_schedules_nothing(tiny_run):
 
 def test_every_planned_job_completed_once(tiny_run):
     res = tiny_run / "results"
-    expect = {"target": 1, "dataset": 1, "coarse_gs": 1, "lattice_gt": 1, "psnr_grid": 5, "reward_model": 3, "train_policy": 4,
-              "rollout": 4, "control": 2, "refine": 6, "mesh": 8, "metrics": 8, "table1": 1, "figures": 1}
+    expect = {"target": 1, "dataset": 1, "coarse_gs": 1, "lattice_gt": 1, "psnr_grid": 5, "fisher_grid": 1,
+              "reward_model": 4, "train_policy": 5, "rollout": 5, "control": 3, "refine": 8, "mesh": 10, "metrics": 10,
+              "table1": 1, "figures": 1}  # fmt: skip
     for stage, n in expect.items():
         folders = [p for p in (res / stage).iterdir() if p.is_dir()]
         assert len(folders) == n, (stage, folders)
@@ -77,15 +78,17 @@ def test_rollouts_hold_the_budget_of_real_captures(tiny_run):
 def test_table1_has_every_row_and_column(tiny_run):
     paper = tiny_run / "results" / "paper"
     table = pd.read_csv(paper / "table1.csv")
-    assert len(table) == 7
+    assert len(table) == 9
     for col in ("chamfer", "hd95", "hd", "fscore"):
         assert col in table.columns and table[col].notna().all(), col
     captures = dict(zip(table["row"], table["captures"]))
     assert captures["coarse"] == 0 and captures["splatrl_62"] == 2 * BUDGET and captures["splatrl_geo_31"] == BUDGET
-    assert (paper / "table1.md").read_text().count("\n|") >= 8
+    assert captures["splatrl_fisher_31"] == BUDGET and captures["fisher_greedy_31"] == BUDGET
+    assert (paper / "table1.md").read_text().count("\n|") >= 10
     sets = pd.read_csv(paper / "capture_sets.csv")
-    assert "splatrl-geo" in set(sets["set"])
-    for fig in ("fig3_coverage", "fig4_splatrl_1", "fig4b_splatrl_geo", "fig5_splatrl_2", "fig6_illumination", "fig7_psnr_change", "fig8_depth"):
+    assert {"splatrl-geo", "splatrl-fisher", "fisher-greedy (reference)"} <= set(sets["set"])
+    for fig in ("fig3_coverage", "fig4_splatrl_1", "fig4b_splatrl_geo", "fig4c_splatrl_fisher", "fig5_splatrl_2",
+                "fig6_illumination", "fig7_psnr_change", "fig8_depth"):
         assert_figure(paper / f"{fig}.png", 600, 400, pdf=True)
 
 

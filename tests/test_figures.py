@@ -15,8 +15,8 @@ from splatrl.env.coverage import fibonacci_waypoints
 from splatrl.stages.figures import run
 from conftest import assert_figure, no_figure_files
 
-FIGURES = ("fig3_coverage", "fig4_splatrl_1", "fig4b_splatrl_geo", "fig5_splatrl_2", "fig6_illumination", "fig7_psnr_change",
-           "fig7_psnr_change_contexts")  # fmt: skip
+FIGURES = ("fig3_coverage", "fig4_splatrl_1", "fig4b_splatrl_geo", "fig4c_splatrl_fisher", "fig5_splatrl_2",
+           "fig6_illumination", "fig7_psnr_change", "fig7_psnr_change_contexts")  # fmt: skip
 
 
 

@@ -146,7 +146,8 @@ def _table_inputs(folders, root: Path, chamfers: dict) -> dict:
         inputs[role] = folders / "gs"
     for role, n, dv in (("rollout_coverage", 31, 1.25), ("rollout_splatrl_1", 31, 0.5),
                         ("rollout_splatrl_2", 30, 0.25), ("rollout_splatrl_geo", 31, 0.75),
-                        ("control_random", 31, 0.0)):  # fmt: skip
+                        ("rollout_splatrl_fisher", 31, 0.6), ("control_random", 31, 0.0),
+                        ("control_fisher_greedy", 31, 0.0)):  # fmt: skip
         d = root / role
         d.mkdir()
         (d / "metrics.json").write_text(json.dumps({"n_captures": n, "delta_v_used": dv, "budget": 31}))
@@ -168,7 +169,7 @@ def test_table1_rows_columns_paper_values_and_ordering(folders, tmp_path):
     from splatrl.stages import table1
 
     good = {"coarse": 0.05, "coverage_31": 0.04, "random_31": 0.045, "splatrl_31": 0.03, "splatrl_62": 0.02,
-            "splatrl_geo_31": 0.028, "gt_floor": 0.002}  # fmt: skip
+            "splatrl_geo_31": 0.028, "splatrl_fisher_31": 0.029, "fisher_greedy_31": 0.025, "gt_floor": 0.002}  # fmt: skip
     (tmp_path / "in").mkdir()
     (tmp_path / "out").mkdir()
     table1.run({"coverage": RULE}, _table_inputs(folders, tmp_path / "in", good), tmp_path / "out")
@@ -190,7 +191,8 @@ def test_table1_rows_columns_paper_values_and_ordering(folders, tmp_path):
     assert "ordering (Splat-RL 62 < Splat-RL 31 < heuristic coverage on Chamfer, HD95 and HD) holds" in md
     assert json.loads((tmp_path / "out" / "ordering.json").read_text())["paper_ordering_holds"] is True
     sets = pd.read_csv(tmp_path / "out" / "capture_sets.csv").set_index("set")
-    assert list(sets.index) == ["coverage", "splatrl-1", "splatrl-2", "splatrl-geo", "random (control)"]
+    assert list(sets.index) == ["coverage", "splatrl-1", "splatrl-2", "splatrl-geo", "splatrl-fisher",
+                                "random (control)", "fisher-greedy (reference)"]
     assert rows.loc["splatrl_geo_31", "captures"] == 31 and rows.loc["splatrl_geo_31", "delta_v_mps"] == 0.75
     assert sets.loc["splatrl-1", "in_cone_fraction"] == 1.0 and sets.loc["coverage", "in_cone_fraction"] == 0.0
     assert sets.loc["splatrl-2", "n_captures"] == 30

@@ -271,11 +271,11 @@ def test_the_factors_pair_with_the_sweep_and_rerun_only_what_they_change(repo_ro
 
     for stage in ("dataset", "coarse_gs", "control"):
         assert keys(base, stage) == keys(d, stage), stage
-    # iteration 1 is shared (the coarse reward maps, the three iteration-1 policies, their
+    # iteration 1 is shared (the coarse reward maps, the four iteration-1 policies, their
     # rollouts); iteration 2 reads splatrl-31's error map, which the factor changes, so it reruns
-    for stage, shared, total in (("reward_model", 2, 3), ("train_policy", 3, 4), ("rollout", 3, 4)):
+    for stage, shared, total in (("reward_model", 3, 4), ("train_policy", 4, 5), ("rollout", 4, 5)):
         assert len(keys(base, stage) & keys(d, stage)) == shared and len(keys(d, stage)) == total, stage
-    assert keys(base, "refine").isdisjoint(keys(d, "refine")) and len(keys(d, "refine")) == len(keys(base, "refine")) == 5
+    assert keys(base, "refine").isdisjoint(keys(d, "refine")) and len(keys(d, "refine")) == len(keys(base, "refine")) == 7
     assert cfg["sensitivity"]["settings"]["refine_3x"]["refine"]["iterations"] == 3 * cfg["gs"]["iterations"]
 
 

@@ -55,6 +55,12 @@ stages:
     local: {mem_mb: 4000, runtime: 60}
     est_s: 28
     cluster: {runtime: 60, mem_mb: 16000, cpus_per_task: 8, gpu: true}
+  fisher_grid:            # FisherRF's EIG on the lattice: H_train over the training views, one Fisher backward per lit pair (C kernels, CPU only)
+    threads: 1
+    uses: cores
+    local: {mem_mb: 4000, runtime: 60}
+    est_s: 180
+    cluster: {runtime: 120, mem_mb: 16000, cpus_per_task: 8}
   reward_model:           # SH-MLP fit, 5000 epochs on 4800 samples: one thread (the fit runs single-threaded, a claimed second core idled)
     threads: 1
     local: {mem_mb: 2000, runtime: 30}

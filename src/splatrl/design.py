@@ -43,7 +43,8 @@ class RewardField:
 
 
 REWARD_FIELDS: dict[str, RewardField] = {
-    f.name: f for f in [RewardField("psnr"), RewardField("geometry", suffix="geo")]
+    f.name: f for f in [RewardField("psnr"), RewardField("geometry", suffix="geo"),
+                        RewardField("fisher", suffix="fisher", stage="fisher_grid")]
 }
 """Every reward field a policy may learn on."""
 
@@ -73,9 +74,12 @@ class Control:
     """How a control's capture set is made: a ``control`` job, no policy and no dynamics."""
 
     rule: str
-    """Selection rule (:data:`splatrl.core.variants.CONTROL_RULES`): ``random`` or ``oracle``."""
-    reads_grid: bool = False
-    """Whether the rule reads :attr:`model`'s PSNR grid (the oracle's measured reward)."""
+    """Selection rule (:data:`splatrl.core.variants.CONTROL_RULES`): ``random``, ``oracle`` or
+    ``fisher_greedy``."""
+    grid: str | None = None
+    """The grid stage of :attr:`model` whose folder the rule reads (input role of that name):
+    ``psnr_grid`` (the oracle's measured reward), ``fisher_grid`` (fisher-greedy's information
+    gain), or None (random)."""
     model: str = COARSE
     """The model whose pre-capture PSNR the captures record (and whose grid the rule may read)."""
 
@@ -140,15 +144,24 @@ CAPTURE_SOURCES: dict[str, CaptureSource] = {
         CaptureSource("rollout_splatrl_geo", "splatrl-geo", Policy("splatrl", reward="geometry"),
                       Trajectory("splatrl_geo", "Splat-RL, geometric reward", "fig4b_splatrl_geo",
                                  "Splat-RL, geometric reward", color="tab:green")),
+        CaptureSource("rollout_splatrl_fisher", "splatrl-fisher", Policy("splatrl", reward="fisher"),
+                      Trajectory("splatrl_fisher", "Splat-RL, information-gain reward", "fig4c_splatrl_fisher",
+                                 "Splat-RL, information-gain reward", color="tab:purple")),
         CaptureSource("control_random", "random (control)", Control("random"),
                       Trajectory("random", "random (control, ignores dynamics)", color="0.45", linestyle="--")),
-        CaptureSource("control_oracle", "oracle (reference)", Control("oracle", reads_grid=True), compared=False),
+        CaptureSource("control_fisher_greedy", "fisher-greedy (reference)", Control("fisher_greedy", grid="fisher_grid"),
+                      Trajectory("fisher_greedy", "FisherRF greedy (reference, ignores dynamics)", color="tab:brown",
+                                 linestyle=":")),
+        CaptureSource("control_oracle", "oracle (reference)", Control("oracle", grid="psnr_grid"), compared=False),
     ]
 }  # fmt: skip
 """Every capture set of the experiment, by job name, in the capture-set comparison's order.
-Geometry-aware Splat-RL (beyond the paper) is the same PPO, dynamics, start, budget and seed on the
-reward map of the coarse model's geometric error grid (:mod:`splatrl.reward.geo`); oracle-31 is
-the upper reference: the 31 best lit, mutually novel views by the coarse model's measured reward."""
+Geometry-aware Splat-RL and information-gain Splat-RL (beyond the paper) are the same PPO,
+dynamics, start, budget and seed on the reward map of the coarse model's geometric error grid
+(:mod:`splatrl.reward.geo`) and of its FisherRF information-gain grid (:mod:`splatrl.reward.fisher`);
+fisher-greedy is FisherRF's own selection on that grid (the largest EIG, its information added,
+repeated), and oracle-31 the 31 best lit, mutually novel views by the coarse model's measured
+reward: both upper references that ignore the dynamics."""
 
 
 @dataclass(frozen=True)
@@ -213,9 +226,13 @@ MODELS: dict[str, Model] = {
               paper_name=("Splat-RL {images}",) * 2, compare_with=("splatrl_31", "random_31")),
         Model("splatrl_geo_31", "Splat-RL geometric reward ({images})", "Splat-RL geometric, {images} images",
               ("rollout_splatrl_geo",), fig8="Splat-RL geo ({images})", compare_with=("coverage_31", "splatrl_31")),
+        Model("splatrl_fisher_31", "Splat-RL information gain ({images})", "Splat-RL info-gain, {images} images",
+              ("rollout_splatrl_fisher",), fig8="Splat-RL EIG ({images})", compare_with=("splatrl_31", "coverage_31")),
+        Model("fisher_greedy_31", "FisherRF greedy reference ({images}, no dynamics)",
+              "FisherRF greedy, {images} images (reference)", ("control_fisher_greedy",)),
         Model("gt_floor", "Ground-truth depth floor", kind="floor"),
         Model("oracle_31", "Oracle reference ({images})", captures=("control_oracle",), table1=False,
-              reference_for=("splatrl_31", "coverage_31")),
+              reference_for=("splatrl_31", "coverage_31", "fisher_greedy_31")),
     ]
 }  # fmt: skip
 """Every model, in Table 1's row order (rows with ``table1=False`` are measured but not tabulated)."""

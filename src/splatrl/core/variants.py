@@ -18,7 +18,7 @@ POLICY_KINDS = ("splatrl", "coverage")
 START_MODES = ("random", "continue")
 """Where a policy's training episodes start: the env's random shell, or where the ``previous``
 rollout ended."""
-CONTROL_RULES = ("random", "oracle")
+CONTROL_RULES = ("random", "oracle", "fisher_greedy")
 """Selection rules of the ``control`` stage (:mod:`splatrl.rl.controls`)."""
 PAPER_REWARD = "psnr"
 """The reward field of the paper's eq. (10): a variant without ``field`` / ``reward`` fits it."""

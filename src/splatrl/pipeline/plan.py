@@ -115,7 +115,7 @@ def plan_source(cfg: dict, jobs: dict[str, Job], s: CaptureSource) -> None:
     common = {"target": jobs["target"], "dataset": jobs["dataset"]}
     gs = jobs[gs_job_name(s.make.model)]
     if isinstance(s.make, Control):
-        grid = {"psnr_grid": grid_job(cfg, jobs, s.make.model)} if s.make.reads_grid else {}
+        grid = {s.make.grid: grid_job(cfg, jobs, s.make.model, s.make.grid)} if s.make.grid else {}
         jobs[s.job] = make_job("control", cfg, ControlVariant(s.make.rule).as_dict(), gs=gs, **grid, **common)
         return
     p = s.make

@@ -91,10 +91,17 @@ STAGES: dict[str, Stage] = {
             doc="PSNR and reward of a GS model over Sun contexts x view directions, and its geometric error grid",
         ),
         Stage(
+            "fisher_grid",
+            reads=("psnr_grid.n_views", "psnr_grid.width", "psnr_grid.height", "fisher_grid"),
+            inputs=("gs", "dataset", "lattice_gt"),
+            doc="FisherRF's expected information gain of a GS model over the PSNR grid's lattice (Sun contexts x "
+                "view directions), its reward and the training views' Fisher information",
+        ),
+        Stage(
             "reward_model",
             reads=("reward_model", "seed"),
-            inputs=("psnr_grid",),
-            optional=tuple(sorted({f.stage for f in REWARD_FIELDS.values()} - {"psnr_grid"})),  # other grid stages
+            inputs=(),
+            optional=tuple(sorted({f.stage for f in REWARD_FIELDS.values()})),  # the field's grid stage, one of them
             doc="Sun-conditioned degree-4 SH reward model of one reward field, fit report, polar heatmaps",
         ),
         Stage(
@@ -117,9 +124,10 @@ STAGES: dict[str, Stage] = {
             "control",
             reads=("env", "orbit", "render", "seed"),
             inputs=("gs", "target", "dataset"),
-            optional=("psnr_grid",),
-            doc="random-31 / oracle-31: 31 lit, mutually novel views without dynamics (random: a control; oracle: "
-                "greedy by the coarse model's PSNR-grid reward, an upper reference)",
+            optional=("psnr_grid", "fisher_grid"),
+            doc="random-31 / oracle-31 / fisher-greedy-31: 31 lit, mutually novel views without dynamics (random: a "
+                "control; oracle: greedy by the coarse model's PSNR-grid reward; fisher-greedy: FisherRF's greedy "
+                "information gain; both upper references)",
         ),
         Stage(
             "refine",

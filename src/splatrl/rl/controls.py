@@ -7,6 +7,10 @@
 * ``oracle`` (``oracle-31``, an upper reference): the (Sun context, view direction) pairs of the
   coarse model's measured PSNR grid with the highest reward (eq. 10), taken greedily, each view at
   least ``novelty_deg`` from the views already taken (:func:`oracle_views`).
+* ``fisher_greedy`` (``fisher-greedy-31``, an upper reference): FisherRF's greedy selection on the
+  coarse model's information-gain grid: the lit pair of largest EIG among those novel to the views
+  taken, its Fisher information added to H, repeated (:class:`FisherGreedy`,
+  :func:`splatrl.reward.fisher.fisher_greedy_views`).
 
 :func:`control_captures` gives either as capture requests for
 :func:`splatrl.rl.captures.write_capture_set`.
@@ -29,6 +33,8 @@ from splatrl.reward.psnr import GRID_FILE
 LABELS = {  # the "label" of a control folder's metrics.json
     "random": "control: random views, no dynamics, no policy",
     "oracle": "upper reference: greedy by the coarse model's measured PSNR-grid reward, no dynamics, no policy",
+    "fisher_greedy": "upper reference: FisherRF's greedy information gain on the coarse model's Fisher grid, "
+                     "no dynamics, no policy",
 }
 ORACLE_COLUMNS = ("context", "true_anomaly", "eclipse", "sun_x", "sun_y", "sun_z", "view", "view_x", "view_y",
                   "view_z", "psnr", "reward")  # fmt: skip
@@ -114,14 +120,77 @@ def oracle_views(grid: pd.DataFrame, n: int, novelty_deg: float) -> pd.DataFrame
                          "view": rows["view"].to_numpy(int), "reward_seen": rows["reward"].to_numpy(float)})  # fmt: skip
 
 
+class FisherGreedy:
+    """FisherRF's greedy selection from a ``fisher_grid`` stage folder (:mod:`splatrl.reward.fisher`)
+    and the GS model it was computed on: :meth:`select` gives the views of
+    :func:`~splatrl.reward.fisher.fisher_greedy_views`, each pair's Fisher diagonal recomputed at the
+    grid's lattice camera and Sun context (the grid keeps only its EIG), against the folder's H_train
+    with the grid's own prior λ and excluded parameters (its ``grid_meta.json``)."""
+
+    def __init__(self, grid_dir: Path, gs_dir: Path, dataset_dir: Path):
+        import torch
+
+        from splatrl.core.stagefiles import read_stage_json
+        from splatrl.gs.model import MODEL_FILE, GaussianModel
+        from splatrl.render.dataset import read_meta
+        from splatrl.reward.evaluate import load_psnr_grid
+        from splatrl.reward.fisher import FISHER_COLUMNS, FISHER_GRID_FILE, H_TRAIN_FILE, ViewFisher, selected_mask
+        from splatrl.reward.lattice import lattice_cameras
+        from splatrl.reward.psnr import GRID_META_FILE
+
+        grid_dir = Path(grid_dir)
+        self.grid = load_psnr_grid(grid_dir, FISHER_GRID_FILE, FISHER_COLUMNS)
+        meta = read_stage_json(grid_dir / GRID_META_FILE, "the grid's settings (JSON with psnr_grid, fisher_grid, width, height)")
+        self.prior_lambda = float(meta["fisher_grid"]["prior_lambda"])
+        self.vf = ViewFisher(GaussianModel.load(Path(gs_dir) / MODEL_FILE, device="cpu"))
+        self.keep = selected_mask(self.vf, meta["fisher_grid"]["exclude"])
+        self.width, self.height = int(meta["width"]), int(meta["height"])
+        views, self.camera = lattice_cameras(read_meta(dataset_dir), int(meta["psnr_grid"]["n_views"]),
+                                             self.width, self.height)  # fmt: skip
+        got = self.grid.groupby("view")[["view_x", "view_y", "view_z"]].first().to_numpy(float)
+        if got.shape != views.shape or not np.allclose(got, views, atol=1e-6):
+            raise ValueError(f"{grid_dir / FISHER_GRID_FILE}: its view directions are not the lattice's "
+                             f"({len(views)} views of the dataset {dataset_dir})")  # fmt: skip
+        self.views = views
+        self.suns = {int(c): np.asarray(g[["sun_x", "sun_y", "sun_z"]].iloc[0], float)
+                     for c, g in self.grid.groupby("context")}  # fmt: skip
+        path = grid_dir / H_TRAIN_FILE
+        try:
+            h = torch.load(path, map_location="cpu", weights_only=True)
+            self.H_train = torch.cat([h[name].reshape(self.vf.N, -1).float() for name in self.vf.layout], 1)
+        except (OSError, RuntimeError, KeyError) as e:
+            raise stage_file_error(path, f"H_train of the fisher grid's model ({self.vf.N} Gaussians, parameters "
+                                         f"{list(self.vf.layout)})", e) from e  # fmt: skip
+        if self.H_train.shape != (self.vf.N, self.vf.P):
+            raise stage_file_error(path, f"H_train [{self.vf.N}, {self.vf.P}]", f"shape {tuple(self.H_train.shape)}")
+        self._cam: dict[int, dict] = {}
+
+    def fisher_of(self, context: int, view: int):
+        """The flat Fisher diagonal [N, P] of lattice pair (``context``, ``view``)."""
+        if view not in self._cam:
+            self._cam = {view: self.vf.camera(*self.camera(self.views[view]), self.width, self.height)}
+        return self.vf.diagonal(self._cam[view], self.suns[context])
+
+    def select(self, n: int, novelty_deg: float) -> pd.DataFrame:
+        """The ``n`` views of :func:`~splatrl.reward.fisher.fisher_greedy_views` (columns as
+        :func:`oracle_views`'s, plus ``eig_gain``)."""
+        from splatrl.gs import raster
+        from splatrl.reward.fisher import fisher_greedy_views
+
+        with raster.render_threads():
+            return fisher_greedy_views(self.grid, n, novelty_deg, self.H_train, self.fisher_of, self.prior_lambda,
+                                       self.keep)  # fmt: skip
+
+
 def control_captures(kind: str, n: int, novelty_deg: float, seed: int, orbit: OrbitConfig | None = None,
-                     grid: pd.DataFrame | None = None) -> tuple[pd.DataFrame, dict]:  # fmt: skip
+                     grid: pd.DataFrame | None = None, greedy: FisherGreedy | None = None) -> tuple[pd.DataFrame, dict]:  # fmt: skip
     """The ``n`` capture requests of a control of ``kind`` and what to report of their choice.
 
     ``random`` needs ``orbit`` (:func:`random_views`, seeded by ``seed``), ``oracle`` the coarse
-    model's PSNR ``grid`` (:func:`oracle_views`). Returns (requests: true_anomaly, view_x..z,
-    sun_x..z, with ``step`` 0..n-1, ``delta_v_used`` 0 and ``forced`` 0; extra ``metrics.json``
-    fields: for the oracle the mean grid reward of the chosen pairs and their Sun contexts).
+    model's PSNR ``grid`` (:func:`oracle_views`), ``fisher_greedy`` a :class:`FisherGreedy`.
+    Returns (requests: true_anomaly, view_x..z, sun_x..z, with ``step`` 0..n-1, ``delta_v_used`` 0
+    and ``forced`` 0; extra ``metrics.json`` fields: for the references the mean grid reward of the
+    chosen pairs and their Sun contexts, for fisher-greedy also each pick's EIG when taken).
     """
     if kind not in CONTROL_RULES:
         raise ValueError(f"control: variant kind must be one of {CONTROL_RULES}, got {kind!r}")
@@ -129,8 +198,13 @@ def control_captures(kind: str, n: int, novelty_deg: float, seed: int, orbit: Or
     if kind == "random":
         caps = random_views(n, novelty_deg, orbit, seed)
     else:
-        chosen = oracle_views(grid, n, novelty_deg)
-        extra = {"mean_reward_seen": float(chosen["reward_seen"].mean()),
-                 "contexts_used": sorted({int(c) for c in chosen["context"]})}  # fmt: skip
+        if kind == "oracle":
+            chosen = oracle_views(grid, n, novelty_deg)
+        else:
+            chosen = greedy.select(n, novelty_deg)
+            extra["eig_gain"] = [float(g) for g in chosen["eig_gain"]]
+            chosen = chosen.drop(columns=["eig_gain"])
+        extra.update(mean_reward_seen=float(chosen["reward_seen"].mean()),
+                     contexts_used=sorted({int(c) for c in chosen["context"]}))  # fmt: skip
         caps = chosen.drop(columns=["context", "view"])
     return caps.assign(step=np.arange(len(caps)), delta_v_used=0.0, forced=0), extra

@@ -10,8 +10,10 @@ from pathlib import Path
 from splatrl.core.io import write_json, write_timings
 from splatrl.core.stagefiles import METRICS_FILE
 from splatrl.core.variants import RewardModelVariant
+from splatrl.design import REWARD_FIELDS
 from splatrl.reward.config import RewardModelConfig
 from splatrl.reward.evaluate import fit_models, grid_eclipse_gate, load_psnr_grid, score_fields, split_grid
+from splatrl.reward.fisher import FISHER_COLUMNS, FISHER_GRID_FILE
 from splatrl.reward.geo import GEO_COLUMNS, GEO_GRID_FILE
 from splatrl.reward.model import REWARD_MAP_FILE
 from splatrl.reward.psnr import GRID_COLUMNS, GRID_FILE
@@ -21,18 +23,22 @@ FIT_REPORT_FILE = "fit_report.csv"
 FIT_REPORT_CONTEXT_FILE = "fit_report_per_context.csv"
 FIT_REPORT_JSON = "fit_report.json"
 """The fit's settings, scores and training histories."""
-FIELDS = {"psnr": (GRID_FILE, GRID_COLUMNS), "geometry": (GEO_GRID_FILE, GEO_COLUMNS)}
+FIELDS = {"psnr": (GRID_FILE, GRID_COLUMNS), "geometry": (GEO_GRID_FILE, GEO_COLUMNS),
+          "fisher": (FISHER_GRID_FILE, FISHER_COLUMNS)}
 """Reward field (:data:`splatrl.design.REWARD_FIELDS`, :class:`RewardModelVariant`) -> the grid file
 and columns it fits in the folder of its grid stage (``psnr``: the paper's eq. 10 reward;
-``geometry``: the geometric error grid of splatrl-geo)."""
+``geometry``: the geometric error grid of splatrl-geo; ``fisher``: the information-gain grid of
+splatrl-fisher, stage ``fisher_grid``)."""
 
 
 
 def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
-    """Stage ``reward_model``: fit eqs. (5)–(6) to ``inputs["psnr_grid"]``, report, plot.
+    """Stage ``reward_model``: fit eqs. (5)–(6) to the variant's field, report, plot.
 
-    Reads ``cfg["reward_model"]`` (:class:`RewardModelConfig`) and ``cfg["seed"]``;
-    ``inputs["psnr_grid"]`` holds ``psnr_grid.csv`` and ``grid_meta.json``. Writes
+    Reads ``cfg["reward_model"]`` (:class:`RewardModelConfig`) and ``cfg["seed"]``; the input of
+    the field's grid stage (:attr:`splatrl.design.RewardField.stage`: ``inputs["psnr_grid"]`` for
+    ``psnr`` and ``geometry``, ``inputs["fisher_grid"]`` for ``fisher``) holds its grid file
+    (:data:`FIELDS`) and ``grid_meta.json``. Writes
     ``reward_model.npz`` (load with :meth:`SunSHRewardMap.load`), ``fit_report.json`` and
     ``fit_report.csv`` (MSE and R² per method and split), ``fit_report_per_context.csv``,
     ``metrics.json``, ``timings.json`` (fit seconds per method) and the polar heatmaps
@@ -44,8 +50,11 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     mcfg = RewardModelConfig.from_dict(cfg["reward_model"])
     seed = int(cfg["seed"])
     field = RewardModelVariant.from_cfg(cfg, FIELDS).field
-    table = load_psnr_grid(inputs["psnr_grid"], *FIELDS[field])
-    gate = grid_eclipse_gate(inputs["psnr_grid"], table)
+    role = REWARD_FIELDS[field].stage
+    if role not in inputs:
+        raise KeyError(f"reward_model (field {field!r}) needs input {role!r}, got {sorted(inputs)}")
+    table = load_psnr_grid(inputs[role], *FIELDS[field])
+    gate = grid_eclipse_gate(inputs[role], table)
     train, val = split_grid(table, mcfg.val_contexts)
     fields, infos = fit_models(train, mcfg, seed, gate, val)
     chosen = "sun_mlp+gate" if mcfg.eclipse_gate else "sun_mlp"

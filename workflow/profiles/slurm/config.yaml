@@ -48,6 +48,10 @@ set-resources:
     mem_mb: 16000
     cpus_per_task: 8
     slurm_extra: "'--gres=gpu:1'"
+  fisher_grid_job:
+    runtime: 120
+    mem_mb: 16000
+    cpus_per_task: 8
   reward_model_job:
     runtime: 30
     mem_mb: 4000
@@ -112,6 +116,7 @@ set-threads:
   coarse_gs_job: 8
   lattice_gt_job: 8
   psnr_grid_job: 8
+  fisher_grid_job: 8
   reward_model_job: 2
   train_policy_job: 1
   rollout_job: 1
