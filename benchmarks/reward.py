@@ -26,10 +26,12 @@ and the grid itself.
   is linear in the view count). The GS model is a crude one of ``--gaussians`` Gaussians on the
   target's surface, or a trained one (``--gs results/coarse_gs/<key>``).
 * fisher: wall seconds of the information-gain grid (:mod:`splatrl.reward.fisher`, FisherRF's EIG)
-  at the default lattice: H_train over ``--train`` training views (measured on 8, scaled) and the
-  grid's Fisher diagonal and EIG per lit pair, against its target, today's PSNR grid's GS renders
+  at the default lattice as ``compute_fisher_grid`` computes it: H_train over ``--train`` training
+  views (full Fisher diagonals, measured on 8, scaled) and per lit pair ``ViewFisher.eig`` (the EIG
+  without the [N, P] diagonal), against its target, today's PSNR grid's GS renders
   (``infer.Renderer``, one call per view) plus one ordinary backward per lattice pair (the model's
-  render and a loss backward), all on ``--views`` views scaled to 200.
+  render and a loss backward), all on ``--views`` views scaled to 200; also the full diagonal and
+  ``eig()`` per pair (the grid's path before) and the largest relative difference of the two EIGs.
 """
 
 import argparse
@@ -237,7 +239,10 @@ def bench_grid(n_gaussians: int, size: int, n_views: int, gs_dir) -> None:
 
 
 def bench_fisher(n_gaussians: int, size: int, n_views: int, gs_dir, n_train: int) -> None:
-    """The information-gain grid's cost per grid against today's PSNR grid renders + one backward per pair."""
+    """The information-gain grid's cost per grid, as compute_fisher_grid computes it (H_train from
+    full Fisher diagonals; per lit pair ViewFisher.eig, no diagonal), against today's PSNR grid
+    renders + one backward per pair; and the full diagonal's EIG per pair (the grid's path before)
+    with the largest relative difference of the two."""
     import torch
 
     from splatrl.gs import raster
@@ -257,11 +262,18 @@ def bench_fisher(n_gaussians: int, size: int, n_views: int, gs_dir, n_train: int
             H_train += vf.diagonal(cam, suns[(5 * i) % len(suns)])
         train_view_s = (time.perf_counter() - t0) / 8
         t0 = time.perf_counter()
+        W = vf.eig_weights(H_train, 1e-6)
+        fast = []
+        for viewmat, K in cams:
+            cam = vf.weighted_camera(vf.camera(viewmat, K, size, size), W)
+            fast += [vf.eig(cam, s) for s in suns]
+        fisher_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        full = []
         for viewmat, K in cams:
             cam = vf.camera(viewmat, K, size, size)
-            for s in suns:
-                eig(vf.diagonal(cam, s), H_train, 1e-6)
-        fisher_s = time.perf_counter() - t0
+            full += [eig(vf.diagonal(cam, s), H_train, 1e-6) for s in suns]
+        full_s = time.perf_counter() - t0
         renderer = Renderer(gs)
         t0 = time.perf_counter()
         for viewmat, K in cams:
@@ -276,11 +288,15 @@ def bench_fisher(n_gaussians: int, size: int, n_views: int, gs_dir, n_train: int
     n = len(cams) * len(suns)
     scale = 200 / len(cams)
     h_train_s = train_view_s * n_train
+    rel = float(np.max(np.abs(np.asarray(fast) / np.asarray(full) - 1.0)))
     print(f"fisher {what}, {len(lit)} lit contexts x {len(cams)} views at {size}x{size} ({n} pairs; per grid: x{scale:.0f} "
           f"to 200 views)")  # fmt: skip
-    print(f"  EIG grid: {fisher_s * scale:.1f} s per grid ({1e3 * fisher_s / n:.1f} ms per pair: projection Jacobian "
-          f"per view, colour Jacobian, forward, Fisher backward, EIG) + H_train {h_train_s:.1f} s ({n_train} training "
-          f"views at {1e3 * train_view_s:.1f} ms) = {fisher_s * scale + h_train_s:.1f} s")  # fmt: skip
+    print(f"  EIG grid: {fisher_s * scale:.1f} s per grid ({1e3 * fisher_s / n:.2f} ms per pair: projection Jacobian "
+          f"and weights per view, colour terms, forward, Fisher backward, EIG sums) + H_train {h_train_s:.1f} s "
+          f"({n_train} training views at {1e3 * train_view_s:.1f} ms, full diagonals) = "
+          f"{fisher_s * scale + h_train_s:.1f} s")  # fmt: skip
+    print(f"  full diagonal per pair, then eig(): {full_s * scale:.1f} s per grid ({1e3 * full_s / n:.2f} ms per "
+          f"pair); largest relative EIG difference {rel:.1e}")  # fmt: skip
     print(f"  target: PSNR grid's GS renders {psnr_s * scale:.1f} s + one backward per pair {backward_s * scale:.1f} s "
           f"({1e3 * backward_s / n:.1f} ms) = {(psnr_s + backward_s) * scale:.1f} s per grid")  # fmt: skip
 

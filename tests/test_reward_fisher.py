@@ -9,7 +9,7 @@ import torch
 from splatrl.gs.model import GaussianModel
 from splatrl.render.camera import look_at
 from splatrl.reward.fisher import (FISHER_COLUMNS, ViewFisher, compute_fisher_grid, eig, eig_reward,
-                                   fisher_diagonal, fisher_greedy_views)
+                                   fisher_diagonal, fisher_greedy_views, selected_mask)
 
 
 def _small_model(n=6, seed=0, appearance="sun", backend="cpu"):
@@ -75,6 +75,57 @@ def test_fisher_of_an_eclipse_view_is_zero_and_of_a_lit_one_not():
     assert float(lit["means"].sum()) > 0 and float(lit["albedo_logits"].sum()) > 0
 
 
+@pytest.mark.parametrize("deg", [0, 2])
+def test_sun_colour_fisher_terms_are_autograds(deg):
+    """The C pass (GaussianModel.sun_colors_fisher) gives the channel sums of the squared gradients
+    of three autograd backward passes and their means' gradients bit for bit."""
+    from splatrl.gs.model import SUN_COLOR_PARAMS
+
+    m = _small_model(n=40, seed=2)
+    m.active_sh_degree = deg
+    center, sun = torch.tensor([0.4, -1.2, 2.5]), m.sun_tensor(np.array([0.6, 0.3, 0.75]))
+    col, sq, jm = m.sun_colors_fisher(center, sun)
+    ref = m.colors(center, sun)
+    assert torch.equal(col, ref.detach())
+    params = [getattr(m, n) for n in SUN_COLOR_PARAMS]
+    jac = torch.zeros(3, m.num_gaussians, sq.shape[1])
+    for ch in range(3):
+        grads = torch.autograd.grad(ref[:, ch].sum(), params, retain_graph=True, allow_unused=True)
+        jac[ch] = torch.cat([(torch.zeros_like(p) if g is None else g).reshape(m.num_gaussians, -1)
+                             for g, p in zip(grads, params)], 1)  # fmt: skip
+    assert torch.equal(jm, jac[:, :, :3].transpose(0, 1))
+    torch.testing.assert_close(sq, (jac * jac).sum(0), rtol=1e-6, atol=0)
+    rest = sq[:, -m.sh_rest[0].numel():]
+    assert float(rest.abs().max()) == 0 if deg == 0 else bool((sq.amax(0) > 0).all())  # every column exercised
+    dark = m.sun_colors_fisher(center, torch.zeros(3))
+    assert all(float(t.abs().max()) == 0 for t in dark)
+
+
+@pytest.mark.parametrize("appearance", ["sun", "sh"])
+def test_fast_eig_is_the_full_diagonals(appearance):
+    """ViewFisher.eig (the grid's path, no [N, P] diagonal) equals eig() of the full diagonal with
+    excluded columns, against an H_train that leaves some Gaussians unseen (weight 1/λ)."""
+    m = _small_model(n=30, seed=3, appearance=appearance)
+    vf = ViewFisher(m)
+    w, h = 16, 12
+    cams = [vf.camera(*look_at(d / np.linalg.norm(d), 3.0, 0.9, w, h), w, h)
+            for d in (np.array([0.3, -0.5, 0.8]), np.array([-0.7, 0.2, 0.4]), np.array([0.1, 0.9, -0.3]))]
+    suns = [np.array([0.6, 0.0, 0.8]), np.array([-0.3, 0.9, 0.2])]
+    H_train = vf.diagonal(cams[2], suns[1])
+    keep = selected_mask(vf, ["quats", "sh_rest"])
+    assert not bool(keep.all())
+    for lam in (1e-6, 1e-2):
+        W = vf.eig_weights(H_train, lam, keep)
+        for cam in cams[:2]:
+            wcam = vf.weighted_camera(cam, W)
+            for s in suns:
+                full = eig(vf.diagonal(cam, s), H_train, lam, keep)
+                assert full > 0
+                assert vf.eig(wcam, s) == pytest.approx(full, rel=1e-4)
+        assert vf.eig(vf.weighted_camera(cams[0], vf.eig_weights(H_train, lam)), suns[0]) == pytest.approx(
+            eig(vf.diagonal(cams[0], suns[0]), H_train, lam), rel=1e-4)
+
+
 def test_eig_reward_maps_log_eig_like_eq10():
     e = np.array([1.0, 10.0, 100.0, np.nan, 1000.0])
     r = eig_reward(e, 0.0, 1.0)
@@ -104,6 +155,8 @@ def test_fisher_grid_table_and_greedy():
     # two identical candidate views: the same gain; after taking one the other's drops
     e = table.set_index(["context", "view"])["eig"]
     assert e[(0, 0)] == pytest.approx(e[(0, 1)], rel=1e-6)
+    for v in range(4):  # the grid's EIG (ViewFisher.eig) is eig() of the pair's full diagonal
+        assert e[(0, v)] == pytest.approx(eig(info["H_pairs"][(0, v)], info["H_train"], 1e-6), rel=1e-4)
     H0 = info["H_pairs"][(0, 0)]
     after = eig(info["H_pairs"][(0, 1)], info["H_train"] + H0, 1e-6)
     assert after < 0.5 * e[(0, 1)]

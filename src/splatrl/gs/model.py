@@ -76,6 +76,22 @@ def _as_float_tensor(v, shape: tuple, name: str) -> torch.Tensor:
     return t
 
 
+def _sun_inputs(means, normals, albedo_logits, specular_logits, sun_vis, sh_rest, cam_center, sun_dir, vis_basis,
+                deg: int) -> tuple[torch.Tensor, ...]:
+    """The inputs of csrc/appearance.c's "sun" colours as its entry points take them (detached,
+    contiguous float32): means, normals, albedo_logits, specular_logits, sun_vis, vis_basis,
+    sh_rest, cam_center, sun_dir; ValueError for an active SH degree ``deg`` they cannot hold."""
+    if not 0 <= deg <= 3 or (deg + 1) ** 2 - 1 > sh_rest.shape[1]:
+        raise ValueError(f"active SH degree {deg} needs 0..3 and {(deg + 1) ** 2 - 1} sh_rest rows")
+    return tuple(t.detach().float().contiguous()
+                 for t in (means, normals, albedo_logits, specular_logits, sun_vis, vis_basis, sh_rest, cam_center,
+                           sun_dir))  # fmt: skip
+
+
+SUN_COLOR_PARAMS = ("means", "normals", "albedo_logits", "specular_logits", "sun_vis", "sh_rest")
+"""The parameters of the "sun" colours, in the order of the C kernels' gradients and Fisher columns."""
+
+
 class _SunColorsCPU(torch.autograd.Function):
     """The "sun" colours [N,3] of :meth:`GaussianModel.colors_reference` by the C library
     (csrc/appearance.c), differentiable w.r.t. means, normals, albedo_logits, specular_logits,
@@ -85,12 +101,9 @@ class _SunColorsCPU(torch.autograd.Function):
     @staticmethod
     def forward(ctx, means, normals, albedo_logits, specular_logits, sun_vis, sh_rest, cam_center, sun_dir,
                 vis_basis, deg, exponent):
-        if not 0 <= deg <= 3 or (deg + 1) ** 2 - 1 > sh_rest.shape[1]:
-            raise ValueError(f"active SH degree {deg} needs 0..3 and {(deg + 1) ** 2 - 1} sh_rest rows")
         lib = native.lib()
-        m, nrm, alb, spec, vis, vb, rest, cam, sun = (
-            t.detach().float().contiguous()
-            for t in (means, normals, albedo_logits, specular_logits, sun_vis, vis_basis, sh_rest, cam_center, sun_dir))
+        m, nrm, alb, spec, vis, vb, rest, cam, sun = _sun_inputs(means, normals, albedo_logits, specular_logits,
+                                                                 sun_vis, sh_rest, cam_center, sun_dir, vis_basis, deg)
         n = m.shape[0]
         colors = torch.empty(n, 3)
         state = torch.empty(n, lib.gs_sun_state_floats())  # per-Gaussian values the backward reuses
@@ -237,6 +250,30 @@ class GaussianModel(torch.nn.Module):
                                        self.sun_vis, self.sh_rest, cam_center, sun_dir, vis_basis,
                                        self.active_sh_degree, self.specular_exponent)
         return self.colors_reference(cam_center, sun_dir)
+
+    def sun_colors_fisher(self, cam_center: torch.Tensor, sun_dir: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """What FisherRF's diagonal (:mod:`splatrl.reward.fisher`) needs of the "sun" colours'
+        Jacobian, by one C pass (csrc/appearance.c, gs_sun_colors_fisher; no autograd: three
+        backward passes per (view, Sun) pair cost several times as much): (colours [N,3] of
+        :meth:`colors` on the C backend, sq [N, Pc] = Σ_ch (∂col_ch/∂θ)² over the flattened columns
+        of :data:`SUN_COLOR_PARAMS` in that order, ∂col_ch/∂mean_j [N,3,3]); each channel's
+        gradients are those of the autograd backward bit for bit. Eclipse (zero ``sun_dir``): zeros."""
+        if self.appearance != "sun" or self.means.is_cuda or self.render_backend != "cpu":
+            raise ValueError("sun_colors_fisher needs a 'sun' model on the CPU with the C backend")
+        n = self.num_gaussians
+        n_cols = sum(int(np.prod(getattr(self, name).shape[1:], dtype=np.int64)) for name in SUN_COLOR_PARAMS)
+        if float(sun_dir.norm()) == 0.0:  # eclipse: no light at all
+            return torch.zeros(n, 3), torch.zeros(n, n_cols), torch.zeros(n, 3, 3)
+        m, nrm, alb, spec, vis, vb, rest, cam, sun = _sun_inputs(
+            *(getattr(self, name) for name in SUN_COLOR_PARAMS), cam_center, sun_dir,
+            _sun_basis(sun_dir, self.sun_vis_degree), self.active_sh_degree)  # fmt: skip
+        colors, sq, jac_means = torch.empty(n, 3), torch.empty(n, n_cols), torch.empty(n, 3, 3)
+        native.lib().gs_sun_colors_fisher(n, m.data_ptr(), nrm.data_ptr(), alb.data_ptr(), spec.data_ptr(),
+                                          vis.data_ptr(), vis.shape[1], vb.data_ptr(), rest.data_ptr(),
+                                          rest.shape[1], self.active_sh_degree, cam.data_ptr(), sun.data_ptr(),
+                                          self.specular_exponent, colors.data_ptr(), sq.data_ptr(),
+                                          jac_means.data_ptr(), native.threads())  # fmt: skip
+        return colors, sq, jac_means
 
     def colors_reference(self, cam_center: torch.Tensor, sun_dir: torch.Tensor) -> torch.Tensor:
         """:meth:`colors` by PyTorch ops and autograd (the obviously-correct form)."""

@@ -96,6 +96,8 @@ def lib() -> ctypes.CDLL:
         lib.gs_sun_colors_forward.restype = None
         lib.gs_sun_colors_backward.argtypes = [i64, i32, p, p, i32, i32, p, f32, p, p, p, p, p, p, p, p, i32]
         lib.gs_sun_colors_backward.restype = None
+        lib.gs_sun_colors_fisher.argtypes = [i64, p, p, p, p, p, i32, p, p, i32, i32, p, p, f32, p, p, p, i32]
+        lib.gs_sun_colors_fisher.restype = None
         lib.gs_photometric_loss.argtypes = [i32, i32, p, p, p, i32, f32, p, p, p, i32]
         lib.gs_photometric_loss.restype = i32
         lib.gs_adam_step.argtypes = [i32, p, p, p, p, p, p, p, ctypes.c_double, ctypes.c_double, ctypes.c_double, i32]

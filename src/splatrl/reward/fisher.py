@@ -26,6 +26,12 @@ the model's own parameterisation (the raw tensors the optimizer steps).
 ``train`` split; eclipse views carry none: the image is black whatever the parameters). For a
 lattice pair (s, v): EIG(s, v) = Σ_θ H_(s,v)(θ) / (H_train(θ) + λ), λ = ``fisher_grid.prior_lambda``
 (FisherRF's ``--reg_lambda``, 1e-6 in its code). Eclipse pairs are not computed: EIG NaN, reward 0.
+The grid never forms H_(s,v) [N, P] (:meth:`ViewFisher.eig`): with weights W = 1/(H_train + λ) (0
+on the excluded columns) the EIG of a pair is per Gaussian <M, G> + S Σ_θ W_θ Σ_ch Jc_ch,θ² + the
+means' cross term, where G = Jz diag(W) Jzᵀ [6, 6] depends on the camera alone (computed once per
+view, :meth:`ViewFisher.weighted_camera`) and the colour's terms come from one C pass
+(:meth:`splatrl.gs.model.GaussianModel.sun_colors_fisher`); H_train and the greedy selection use
+the full diagonals (:meth:`ViewFisher.diagonal`).
 
 **Reward.** Eq. (10) maps PSNR [dB], a log-scale quantity, linearly between two bounds and clips;
 the same map is applied to g = 10·log10(EIG) (EIG spans orders of magnitude: a Gaussian never seen
@@ -74,9 +80,11 @@ class ViewFisher:
     """Fisher diagonals of one GS model (:class:`splatrl.gs.model.GaussianModel`, CPU, C backend)
     at many (camera, Sun) pairs: :meth:`camera` projects a camera once (with the projection's
     per-Gaussian Jacobian), :meth:`diagonal` gives the flat Fisher diagonal [N, P] of a Sun
-    direction at it. Columns: :attr:`layout` (name → column slice), in :func:`param_names` order."""
+    direction at it, :meth:`eig` its EIG against weights fixed per camera (:meth:`weighted_camera`)
+    without forming it. Columns: :attr:`layout` (name → column slice), in :func:`param_names` order."""
 
     def __init__(self, model):
+        from splatrl.gs.model import SUN_COLOR_PARAMS
         from splatrl.gs.raster import resolve_backend
 
         if model.means.is_cuda or resolve_backend(model.backend, model.means.device) != "cpu":
@@ -91,8 +99,10 @@ class ViewFisher:
         self.P, self.N = col, model.num_gaussians
         with torch.no_grad():
             self.opacities = model.opacities.detach().float().contiguous()
-        # compact Jacobian columns: the geometry's (means first) and the colour's (means first)
-        self.colour_params = [n for n in self.names if n not in GEOMETRY[1:]]  # the mean: the view direction
+        # compact Jacobian columns: the geometry's (means first) and the colour's (means first: the
+        # view direction; "sun": in the C kernel's order, splatrl.gs.model.SUN_COLOR_PARAMS)
+        self.colour_params = (list(SUN_COLOR_PARAMS) if model.appearance == "sun"
+                              else [n for n in self.names if n not in GEOMETRY[1:]])  # fmt: skip
         self.geo_cols = self._columns(("means", "quats", "log_scales", "opacity_logits"))
         self.col_cols = self._columns(self.colour_params)
 
@@ -127,37 +137,72 @@ class ViewFisher:
         proj.update(means2d=m2.detach().contiguous(), conics=cn.detach().contiguous(), depths=proj["depths"].detach())
         return {"proj": proj, "Jz": Jz, "center": center, "width": int(width), "height": int(height)}
 
-    def colour_jacobian(self, center: torch.Tensor, sun: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(colours [N,3], Jc [N, 3, Pc] = ∂col_ch/∂θ over the colour's columns :attr:`col_cols`) at
-        camera centre ``center`` and unit Sun ``sun``."""
+    def colour_terms(self, center: torch.Tensor, sun: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The colours at camera centre ``center`` and unit Sun ``sun`` and what the Fisher diagonal
+        needs of their Jacobian Jc [N, 3, Pc] = ∂col_ch/∂θ over the colour's columns :attr:`col_cols`:
+        (colours [N,3], Σ_ch Jc_ch² [N, Pc], ∂col_ch/∂mean [N, 3, 3]). "sun": the C backward once per
+        channel in one pass (:meth:`splatrl.gs.model.GaussianModel.sun_colors_fisher`); "sh" (the
+        linear SH colours, kept for comparison): torch autograd, one backward pass per channel."""
         m = self.model
+        if m.appearance == "sun":
+            return m.sun_colors_fisher(center, sun)
         Jc = torch.zeros(self.N, 3, len(self.col_cols))
         with torch.enable_grad():
             col = m.colors(center, sun)
-            if not col.requires_grad:  # eclipse: black, whatever the parameters
-                return col.detach().float().contiguous(), Jc
             tensors = [getattr(m, n) for n in self.colour_params]
             for ch in range(3):
                 grads = torch.autograd.grad(col[:, ch].sum(), tensors, retain_graph=ch < 2, allow_unused=True)
                 Jc[:, ch] = torch.cat([torch.zeros(self.N, int(np.prod(t.shape[1:]))) if g is None else g.reshape(self.N, -1)
                                        for g, t in zip(grads, tensors)], 1)  # fmt: skip
-        return col.detach().float().contiguous(), Jc
+        return col.detach().float().contiguous(), (Jc * Jc).sum(1), Jc[:, :, :3]
 
     def diagonal(self, cam: dict, sun_dir) -> torch.Tensor:
         """The flat Fisher diagonal [N, P] of the view ``cam`` (:meth:`camera`) under ``sun_dir`` [3]."""
         from splatrl.gs.raster import composite_fisher
 
-        sun = self.model.sun_tensor(sun_dir)
-        col, Jc = self.colour_jacobian(cam["center"], sun)
+        col, sq, jm = self.colour_terms(cam["center"], self.model.sun_tensor(sun_dir))
         f = composite_fisher(cam["proj"], self.opacities, col, cam["width"], cam["height"])
         Jz = cam["Jz"]
         # Σ_{p,ch} (Jz·u + Jc_ch w)² = Jzᵀ M Jz + 2 Σ_ch Jzᵀ X_ch Jc_ch + S Σ_ch Jc_ch²; only the
         # means are in both Jacobians (the first 3 columns of each), so only they have the cross term
         H = torch.zeros(self.N, self.P)
-        H[:, self.geo_cols] = (Jz * torch.bmm(f["M"], Jz)).sum(1)
-        H[:, self.col_cols] += f["S"][:, None] * (Jc * Jc).sum(1)
-        H[:, self.layout["means"]] += 2.0 * (torch.bmm(f["X"], Jz[:, :, :3]) * Jc[:, :, :3]).sum(1)
+        H.index_copy_(1, self.geo_cols, (Jz * torch.bmm(f["M"], Jz)).sum(1))
+        H.index_add_(1, self.col_cols, f["S"][:, None] * sq)
+        H[:, self.layout["means"]] += 2.0 * (torch.bmm(f["X"], Jz[:, :, :3]) * jm).sum(1)
         return H.clamp_min_(0.0)  # rounding of the cross term can leave -0 ulp where the sum is 0
+
+    def eig_weights(self, H_train: torch.Tensor, prior_lambda: float, keep: torch.Tensor | None = None) -> torch.Tensor:
+        """W [N, P] = 1 / (H_train + λ) on the columns ``keep`` (all when None), 0 on the others:
+        EIG(view) = Σ W·H_view, the weights of :meth:`weighted_camera`."""
+        W = 1.0 / (H_train + float(prior_lambda))
+        return W if keep is None else W * keep.to(W.dtype)
+
+    def weighted_camera(self, cam: dict, W: torch.Tensor) -> dict:
+        """:meth:`camera`'s ``cam`` with what :meth:`eig` needs of the weights ``W``
+        (:meth:`eig_weights`) at this camera, computed once for all its Sun directions:
+        ``G`` [N,6,6] = Jz diag(W_geo) Jzᵀ (Σ_θ W_θ (Jzᵀ M Jz)_θθ = <M, G>), ``JzW`` [N,6,3] = the
+        means' columns of Jz times their weights (the cross term) and ``Wc`` [N, Pc] = W over
+        :attr:`col_cols`."""
+        Jz = cam["Jz"]
+        JzW = Jz * W[:, None, self.geo_cols]
+        return {**cam, "G": torch.bmm(JzW, Jz.transpose(1, 2)), "JzW": JzW[:, :, :3].contiguous(),
+                "Wc": W[:, self.col_cols].contiguous()}  # fmt: skip
+
+    def eig(self, wcam: dict, sun_dir) -> float:
+        """EIG = Σ_θ W_θ H_θ of the view ``wcam`` (:meth:`weighted_camera`) under ``sun_dir`` [3]
+        without the diagonal H [N, P] of :meth:`diagonal`: per Gaussian the geometry's <M, G>, the
+        colour's S Σ_θ W_θ Σ_ch Jc_ch,θ² and the cross term 2 Σ_ch Σ_j W_j Jc_ch,j (X_ch Jz_j) over
+        the means' columns j, summed in float64. The same sum as ``eig(diagonal(...), H_train, λ,
+        keep)`` to float32 rounding (there each H_θ is clamped at 0, which removes only the -0 ulp
+        that rounding of the cross term can leave where the exact sum is 0)."""
+        from splatrl.gs.raster import composite_fisher
+
+        col, sq, jm = self.colour_terms(wcam["center"], self.model.sun_tensor(sun_dir))
+        f = composite_fisher(wcam["proj"], self.opacities, col, wcam["width"], wcam["height"])
+        per = (f["M"] * wcam["G"]).sum((1, 2))
+        per += f["S"] * (sq * wcam["Wc"]).sum(1)
+        per += 2.0 * (torch.bmm(f["X"], wcam["JzW"]) * jm).sum((1, 2))
+        return float(per.sum(dtype=torch.float64))
 
 
 def fisher_diagonal(model, viewmat, K, width: int, height: int, sun_dir) -> dict[str, torch.Tensor]:
@@ -245,14 +290,15 @@ def compute_fisher_grid(model, train_views, sun_contexts: Sequence[dict], view_d
         bar = tqdm(total=len(lit) * len(view_dirs), desc="fisher_grid", disable=not progress, mininterval=1.0)
         t0 = time.perf_counter()
         values, pairs = {}, {}
+        W = vf.eig_weights(H_train, prior_lambda, keep)
         for vi, v in enumerate(view_dirs):
             viewmat, K = camera(v)
-            cam = vf.camera(viewmat, K, width, height)
+            cam = vf.weighted_camera(vf.camera(viewmat, K, width, height), W)
             for ctx in lit:
-                H = vf.diagonal(cam, np.asarray(ctx["sun_dir"], dtype=np.float64))
-                values[(int(ctx["index"]), vi)] = eig(H, H_train, prior_lambda, keep)
+                sun = np.asarray(ctx["sun_dir"], dtype=np.float64)
+                values[(int(ctx["index"]), vi)] = vf.eig(cam, sun)
                 if keep_views:
-                    pairs[(int(ctx["index"]), vi)] = H
+                    pairs[(int(ctx["index"]), vi)] = vf.diagonal(cam, sun)
                 bar.update()
         bar.close()
         info["grid_s"] = time.perf_counter() - t0

@@ -1,6 +1,7 @@
 /*
  * The Sun-conditioned appearance of splatrl/gs/model.py (GaussianModel.colors, "sun" mode),
- * forward and hand-written backward in one pass per Gaussian, 8 Gaussians at a time (one per vector
+ * forward and hand-written backward (and, for FisherRF's information gain, the channel sums of the
+ * squared Jacobian: gs_sun_colors_fisher) in one pass per Gaussian, 8 Gaussians at a time (one per vector
  * lane, simd.h: each lane does the operations of the one-at-a-time form, so the bits are those),
  * parallel over chunks of Gaussians (threads.h). Loaded through ctypes with the rasterizer (same
  * library); the PyTorch version in model.py is the reference the tests compare against. Per
@@ -202,6 +203,7 @@ typedef struct {
     float *colors, *state;
     const float *g_colors;
     float *g_means, *g_normals, *g_albedo_logits, *g_spec_logits, *g_sun_vis, *g_sh_rest;
+    float *sq, *jac_means; /* gs_sun_colors_fisher's outputs */
 } SunJob;
 
 static void sun_forward_range(void *ctx, int64_t begin, int64_t end) {
@@ -235,10 +237,68 @@ void gs_sun_colors_forward(int64_t n, const float *means, const float *normals, 
     gs_parallel_range(nthreads, n, SUN_CHUNK, sun_forward_range, &job);
 }
 
+/* The gradients of the colours of one block of Gaussians w.r.t. their parameters: means, normals,
+ * albedo_logits [3]; spec_logits; z = sum_k sun_vis_k Y_k(s) (sun_vis_k's is z's times Y_k(s), the
+ * vis_basis); sh_rest [3 * MAX_REST] (row k, channel c at 3 k + c; the active rows only). */
+typedef struct {
+    v8f means[3], normals[3], alb[3], spec, z, rest[3 * MAX_REST];
+} SunGrads;
+
+/* The backward of the nl (1..8) Gaussians g.. with forward state st, from the gradient g_colors[3]
+ * w.r.t. their colours (max(0, x) passes it where x >= 0), into gr. */
+static void sun_grads(const SunInputs *in, int64_t g, int nl, const SunState *st, const v8f *g_colors, SunGrads *gr) {
+    const float *s = in->sun, exponent = in->exponent;
+    const int na = (in->deg + 1) * (in->deg + 1) - 1;
+    const int64_t rs = (int64_t)in->n_rest_stored * 3;
+    v8f gx[3];
+    for (int c = 0; c < 3; ++c) gx[c] = vsel(st->x[c] >= 0.0f, g_colors[c], vsplat(0.0f));
+    /* view-dependent residual */
+    v8f gv[3] = {vsplat(0.0f), vsplat(0.0f), vsplat(0.0f)};
+    if (na > 0) {
+        v8f b[MAX_REST], db[MAX_REST][3], R[3 * MAX_REST];
+        sh_rest_basis(in->deg, st->v, b, db);
+        vload_fields(in->sh_rest + g * rs, rs, 3 * na, nl, R);
+        for (int k = 0; k < na; ++k) {
+            v8f gb = vsplat(0.0f);
+            for (int c = 0; c < 3; ++c) {
+                gr->rest[3 * k + c] = b[k] * gx[c];
+                gb += R[3 * k + c] * gx[c];
+            }
+            for (int i = 0; i < 3; ++i) gv[i] += gb * db[k][i];
+        }
+    }
+    /* lit = vis (albedo ndl + spec) */
+    const v8f ndl = vsel(st->ndl_raw < 0.0f, vsplat(0.0f), st->ndl_raw), spec = st->ks * st->pw;
+    v8f g_vis = vsplat(0.0f), g_ndl = vsplat(0.0f), g_spec = vsplat(0.0f);
+    for (int c = 0; c < 3; ++c) {
+        g_vis += gx[c] * (st->alb[c] * ndl + spec);
+        g_ndl += gx[c] * st->alb[c];
+        g_spec += gx[c];
+        gr->alb[c] = gx[c] * st->vis * ndl * st->alb[c] * (1.0f - st->alb[c]);
+    }
+    g_ndl *= st->vis, g_spec *= st->vis;
+    gr->z = g_vis * st->vis * (1.0f - st->vis);
+    gr->spec = g_spec * st->pw * st->ks * (1.0f - st->ks);
+    const v8f g_nh = vsel(st->nh_raw >= 0.0f, g_spec * st->ks * exponent * vpow_pos(st->nh, exponent - 1.0f), vsplat(0.0f));
+    const v8f g_ndl_raw = vsel(st->ndl_raw >= 0.0f, g_ndl, vsplat(0.0f));
+    /* n.h and n.s with n = ±n0; h = normalise(s + v) */
+    const v8f sign = vsel((v8i)st->flip, vsplat(-1.0f), vsplat(1.0f));
+    v8f g_n0[3], g_h[3], g_hr[3], gd[3];
+    for (int i = 0; i < 3; ++i) {
+        g_n0[i] = sign * (g_nh * st->h[i] + g_ndl_raw * s[i]);
+        g_h[i] = g_nh * sign * st->n0[i];
+    }
+    normalise3_backward(st->h, st->hr_len, g_h, g_hr);
+    for (int i = 0; i < 3; ++i) gv[i] += g_hr[i];
+    normalise3_backward(st->n0, st->nrm_len, g_n0, gr->normals);
+    normalise3_backward(st->v, st->view_len, gv, gd);
+    for (int i = 0; i < 3; ++i) gr->means[i] = -gd[i];
+}
+
 static void sun_backward_range(void *ctx, int64_t begin, int64_t end) {
     const SunJob *job = (const SunJob *)ctx;
     const int n_vis = job->in.n_vis, n_rest_stored = job->in.n_rest_stored, deg = job->in.deg;
-    const float *vis_basis = job->in.vis_basis, *sh_rest = job->in.sh_rest, *s = job->in.sun, exponent = job->in.exponent;
+    const float *vis_basis = job->in.vis_basis;
     const int na = (deg + 1) * (deg + 1) - 1;
     const int64_t rs = (int64_t)n_rest_stored * 3;
     for (int64_t g = begin; g < end; g += V8) {
@@ -251,60 +311,21 @@ static void sun_backward_range(void *ctx, int64_t begin, int64_t end) {
         for (int k = 0; k < SUN_STATE_FIELDS; ++k) *f[k] = vload_n(blk + k * stride, nl);
         v8f gx[3];
         vload3(job->g_colors + 3 * g, nl, &gx[0], &gx[1], &gx[2]);
-        for (int c = 0; c < 3; ++c) gx[c] = vsel(st->x[c] >= 0.0f, gx[c], vsplat(0.0f));
-        /* view-dependent residual */
+        SunGrads gr;
+        sun_grads(&job->in, g, nl, st, gx, &gr);
         float *gR = job->g_sh_rest + g * rs;
-        v8f gv[3] = {vsplat(0.0f), vsplat(0.0f), vsplat(0.0f)};
-        if (na > 0) {
-            v8f b[MAX_REST], db[MAX_REST][3], R[3 * MAX_REST], gRf[3 * MAX_REST];
-            sh_rest_basis(deg, st->v, b, db);
-            vload_fields(sh_rest + g * rs, rs, 3 * na, nl, R);
-            for (int k = 0; k < na; ++k) {
-                v8f gb = vsplat(0.0f);
-                for (int c = 0; c < 3; ++c) {
-                    gRf[3 * k + c] = b[k] * gx[c];
-                    gb += R[3 * k + c] * gx[c];
-                }
-                for (int i = 0; i < 3; ++i) gv[i] += gb * db[k][i];
-            }
-            vstore_fields(gR, rs, 3 * na, nl, gRf);
-        }
+        if (na > 0) vstore_fields(gR, rs, 3 * na, nl, gr.rest);
         for (int l = 0; l < nl; ++l) memset(gR + l * rs + 3 * na, 0, sizeof(float) * (size_t)(n_rest_stored - na) * 3);
-        /* lit = vis (albedo ndl + spec) */
-        const v8f ndl = vsel(st->ndl_raw < 0.0f, vsplat(0.0f), st->ndl_raw), spec = st->ks * st->pw;
-        v8f g_vis = vsplat(0.0f), g_ndl = vsplat(0.0f), g_spec = vsplat(0.0f);
-        v8f g_alb[3];
-        for (int c = 0; c < 3; ++c) {
-            g_vis += gx[c] * (st->alb[c] * ndl + spec);
-            g_ndl += gx[c] * st->alb[c];
-            g_spec += gx[c];
-            g_alb[c] = gx[c] * st->vis * ndl * st->alb[c] * (1.0f - st->alb[c]);
-        }
-        vstore3(job->g_albedo_logits + 3 * g, nl, g_alb[0], g_alb[1], g_alb[2]);
-        g_ndl *= st->vis, g_spec *= st->vis;
-        const v8f g_z = g_vis * st->vis * (1.0f - st->vis);
+        vstore3(job->g_albedo_logits + 3 * g, nl, gr.alb[0], gr.alb[1], gr.alb[2]);
         for (int k0 = 0; k0 < n_vis; k0 += V8) { /* 8 coefficients at a time */
             v8f gw[V8];
             const int m = n_vis - k0 < V8 ? n_vis - k0 : V8;
-            for (int k = 0; k < m; ++k) gw[k] = g_z * vis_basis[k0 + k];
+            for (int k = 0; k < m; ++k) gw[k] = gr.z * vis_basis[k0 + k];
             vstore_fields(job->g_sun_vis + g * n_vis + k0, n_vis, m, nl, gw);
         }
-        vstore_n(job->g_spec_logits + g, nl, g_spec * st->pw * st->ks * (1.0f - st->ks));
-        const v8f g_nh = vsel(st->nh_raw >= 0.0f, g_spec * st->ks * exponent * vpow_pos(st->nh, exponent - 1.0f), vsplat(0.0f));
-        const v8f g_ndl_raw = vsel(st->ndl_raw >= 0.0f, g_ndl, vsplat(0.0f));
-        /* n.h and n.s with n = ±n0; h = normalise(s + v) */
-        const v8f sign = vsel((v8i)st->flip, vsplat(-1.0f), vsplat(1.0f));
-        v8f g_n0[3], g_h[3], g_hr[3], g_nrm[3], gd[3];
-        for (int i = 0; i < 3; ++i) {
-            g_n0[i] = sign * (g_nh * st->h[i] + g_ndl_raw * s[i]);
-            g_h[i] = g_nh * sign * st->n0[i];
-        }
-        normalise3_backward(st->h, st->hr_len, g_h, g_hr);
-        for (int i = 0; i < 3; ++i) gv[i] += g_hr[i];
-        normalise3_backward(st->n0, st->nrm_len, g_n0, g_nrm);
-        normalise3_backward(st->v, st->view_len, gv, gd);
-        vstore3(job->g_normals + 3 * g, nl, g_nrm[0], g_nrm[1], g_nrm[2]);
-        vstore3(job->g_means + 3 * g, nl, -gd[0], -gd[1], -gd[2]);
+        vstore_n(job->g_spec_logits + g, nl, gr.spec);
+        vstore3(job->g_normals + 3 * g, nl, gr.normals[0], gr.normals[1], gr.normals[2]);
+        vstore3(job->g_means + 3 * g, nl, gr.means[0], gr.means[1], gr.means[2]);
     }
 }
 
@@ -322,3 +343,78 @@ void gs_sun_colors_backward(int64_t n, int n_vis, const float *vis_basis,
                   .g_sh_rest = g_sh_rest};
     gs_parallel_range(nthreads, n, SUN_CHUNK, sun_backward_range, &job);
 }
+
+/* infer.c includes this file for its helpers with the entry points above renamed (the library has
+ * them from here); the Fisher entry point below is compiled here only, as infer.c has no use for it. */
+#ifndef gs_sun_colors_forward
+static void sun_fisher_range(void *ctx, int64_t begin, int64_t end) {
+    const SunJob *job = (const SunJob *)ctx;
+    const int n_vis = job->in.n_vis, deg = job->in.deg, na = (deg + 1) * (deg + 1) - 1;
+    const float *vis_basis = job->in.vis_basis;
+    const int64_t rs = (int64_t)job->in.n_rest_stored * 3, n_cols = 10 + n_vis + rs;
+    const v8f zero = vsplat(0.0f);
+    for (int64_t g = begin; g < end; g += V8) {
+        const int nl = end - g < V8 ? (int)(end - g) : V8;
+        SunState st;
+        sun_state(&job->in, g, nl, &st);
+        v8f col[3];
+        for (int c = 0; c < 3; ++c) col[c] = vsel(st.x[c] < 0.0f, zero, st.x[c]);
+        vstore3(job->colors + 3 * g, nl, col[0], col[1], col[2]);
+        /* sums over the channels of the squared gradients: means, normals, albedo (3 each), spec;
+         * the active sh_rest rows; sun_vis_k's from z's gradient per channel at the store */
+        v8f sq[10], sq_rest[3 * MAX_REST], z[3], jm[9];
+        for (int k = 0; k < 10; ++k) sq[k] = zero;
+        for (int k = 0; k < 3 * na; ++k) sq_rest[k] = zero;
+        for (int ch = 0; ch < 3; ++ch) {
+            v8f one_hot[3] = {zero, zero, zero};
+            one_hot[ch] = vsplat(1.0f);
+            SunGrads gr;
+            sun_grads(&job->in, g, nl, &st, one_hot, &gr);
+            for (int i = 0; i < 3; ++i) {
+                sq[i] += gr.means[i] * gr.means[i];
+                sq[3 + i] += gr.normals[i] * gr.normals[i];
+                sq[6 + i] += gr.alb[i] * gr.alb[i];
+                jm[3 * ch + i] = gr.means[i];
+            }
+            sq[9] += gr.spec * gr.spec;
+            for (int k = 0; k < 3 * na; ++k) sq_rest[k] += gr.rest[k] * gr.rest[k];
+            z[ch] = gr.z;
+        }
+        float *out = job->sq + g * n_cols;
+        vstore_fields(out, n_cols, 10, nl, sq);
+        for (int k0 = 0; k0 < n_vis; k0 += V8) { /* 8 coefficients at a time */
+            v8f w[V8];
+            const int m = n_vis - k0 < V8 ? n_vis - k0 : V8;
+            for (int k = 0; k < m; ++k) {
+                w[k] = zero;
+                for (int ch = 0; ch < 3; ++ch) {
+                    const v8f gk = z[ch] * vis_basis[k0 + k];
+                    w[k] += gk * gk;
+                }
+            }
+            vstore_fields(out + 10 + k0, n_cols, m, nl, w);
+        }
+        if (na > 0) vstore_fields(out + 10 + n_vis, n_cols, 3 * na, nl, sq_rest);
+        for (int l = 0; l < nl; ++l) /* the inactive sh_rest rows */
+            memset(out + l * n_cols + 10 + n_vis + 3 * na, 0, sizeof(float) * (size_t)(rs - 3 * na));
+        vstore_fields(job->jac_means + 9 * g, 9, 9, nl, jm);
+    }
+}
+
+/* What FisherRF's diagonal (splatrl/reward/fisher.py) needs of the colours' Jacobian, without the
+ * Jacobian [n, 3, n_cols] itself: colors [n,3] as gs_sun_colors_forward gives them; sq [n, n_cols]
+ * = sum over the channels c of (d color_c / d theta)^2 for theta over means, normals, albedo_logits
+ * (3 each), spec_logits, sun_vis (n_vis), sh_rest (n_rest_stored * 3, rows beyond the active degree
+ * zero), in that order, n_cols = 10 + n_vis + 3 n_rest_stored; jac_means [n, 3, 3] = d color_c /
+ * d mean_j. Each channel's gradients are those of gs_sun_colors_backward from a one-hot g_colors,
+ * bit for bit (sun_grads). Inputs as gs_sun_colors_forward's. */
+void gs_sun_colors_fisher(int64_t n, const float *means, const float *normals, const float *albedo_logits,
+                          const float *spec_logits, const float *sun_vis, int n_vis, const float *vis_basis,
+                          const float *sh_rest, int n_rest_stored, int deg, const float *cam, const float *sun,
+                          float exponent, float *colors, float *sq, float *jac_means, int nthreads) {
+    SunJob job = {.in = {means, normals, albedo_logits, spec_logits, sun_vis, vis_basis, sh_rest, cam, sun, n_vis,
+                         n_rest_stored, deg, exponent},
+                  .n = n, .colors = colors, .sq = sq, .jac_means = jac_means};
+    gs_parallel_range(nthreads, n, SUN_CHUNK, sun_fisher_range, &job);
+}
+#endif
