@@ -166,9 +166,9 @@ class ViewFisher:
         # Σ_{p,ch} (Jz·u + Jc_ch w)² = Jzᵀ M Jz + 2 Σ_ch Jzᵀ X_ch Jc_ch + S Σ_ch Jc_ch²; only the
         # means are in both Jacobians (the first 3 columns of each), so only they have the cross term
         H = torch.zeros(self.N, self.P)
-        H.index_copy_(1, self.geo_cols, (Jz * torch.bmm(f["M"], Jz)).sum(1))
+        H.index_copy_(1, self.geo_cols, _geometry_diagonal(f["M"], Jz))
         H.index_add_(1, self.col_cols, f["S"][:, None] * sq)
-        H[:, self.layout["means"]] += 2.0 * (torch.bmm(f["X"], Jz[:, :, :3]) * jm).sum(1)
+        H[:, self.layout["means"]] += 2.0 * (torch.bmm(f["X"][:, :, :5], Jz[:, :5, :3]) * jm).sum(1)
         return H.clamp_min_(0.0)  # rounding of the cross term can leave -0 ulp where the sum is 0
 
     def eig_weights(self, H_train: torch.Tensor, prior_lambda: float, keep: torch.Tensor | None = None) -> torch.Tensor:
@@ -180,12 +180,12 @@ class ViewFisher:
     def weighted_camera(self, cam: dict, W: torch.Tensor) -> dict:
         """:meth:`camera`'s ``cam`` with what :meth:`eig` needs of the weights ``W``
         (:meth:`eig_weights`) at this camera, computed once for all its Sun directions:
-        ``G`` [N,6,6] = Jz diag(W_geo) Jzᵀ (Σ_θ W_θ (Jzᵀ M Jz)_θθ = <M, G>), ``JzW`` [N,6,3] = the
-        means' columns of Jz times their weights (the cross term) and ``Wc`` [N, Pc] = W over
-        :attr:`col_cols`."""
+        ``G`` [N,6,6] = Jz diag(W_geo) Jzᵀ (Σ_θ W_θ (Jzᵀ M Jz)_θθ = <M, G>), ``JzW`` [N,5,3] = the
+        means' columns of Jz times their weights (the cross term; the opacity's row is 0 there) and
+        ``Wc`` [N, Pc] = W over :attr:`col_cols`."""
         Jz = cam["Jz"]
         JzW = Jz * W[:, None, self.geo_cols]
-        return {**cam, "G": torch.bmm(JzW, Jz.transpose(1, 2)), "JzW": JzW[:, :, :3].contiguous(),
+        return {**cam, "G": torch.bmm(JzW, Jz.transpose(1, 2)), "JzW": JzW[:, :5, :3].contiguous(),
                 "Wc": W[:, self.col_cols].contiguous()}  # fmt: skip
 
     def eig(self, wcam: dict, sun_dir) -> float:
@@ -201,8 +201,22 @@ class ViewFisher:
         f = composite_fisher(wcam["proj"], self.opacities, col, wcam["width"], wcam["height"])
         per = (f["M"] * wcam["G"]).sum((1, 2))
         per += f["S"] * (sq * wcam["Wc"]).sum(1)
-        per += 2.0 * (torch.bmm(f["X"], wcam["JzW"]) * jm).sum((1, 2))
+        per += 2.0 * (torch.bmm(f["X"][:, :, :5], wcam["JzW"]) * jm).sum((1, 2))
         return float(per.sum(dtype=torch.float64))
+
+
+def _geometry_diagonal(M: torch.Tensor, Jz: torch.Tensor) -> torch.Tensor:
+    """diag(Jzᵀ M Jz) [N, 11] per Gaussian (M [N,6,6], Jz [N,6,11] of :meth:`ViewFisher.camera`) over
+    the blocks of Jz that are not 0 by construction: the screen position (rows 0-1) depends on the
+    means (columns 0-2) alone and the opacity (row 5) on the opacity logit (column 10) alone, so the
+    means' columns take rows 0-4, the quats' and scales' (3-9) the conic's rows 2-4 and the
+    opacity's M_55 (the same products as the whole bmm less its exact zeros, at half its cost)."""
+    out = torch.empty(Jz.shape[0], Jz.shape[2])
+    A, B = Jz[:, :5, :3], Jz[:, 2:5, 3:10]
+    out[:, :3] = (A * torch.bmm(M[:, :5, :5], A)).sum(1)
+    out[:, 3:10] = (B * torch.bmm(M[:, 2:5, 2:5], B)).sum(1)
+    out[:, 10] = M[:, 5, 5] * Jz[:, 5, 10] ** 2
+    return out
 
 
 def fisher_diagonal(model, viewmat, K, width: int, height: int, sun_dir) -> dict[str, torch.Tensor]:
