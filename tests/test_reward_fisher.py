@@ -103,8 +103,9 @@ def test_sun_colour_fisher_terms_are_autograds(deg):
 
 @pytest.mark.parametrize("appearance", ["sun", "sh"])
 def test_fast_eig_is_the_full_diagonals(appearance):
-    """ViewFisher.eig (the grid's path, no [N, P] diagonal) equals eig() of the full diagonal with
-    excluded columns, against an H_train that leaves some Gaussians unseen (weight 1/λ)."""
+    """ViewFisher.eig (the grid's path, no [N, P] diagonal) equals eig() of the full diagonal, with
+    and without excluded columns (the means' too: their cross term), against an H_train of one view
+    with some Gaussians unseen (weight 1/λ)."""
     m = _small_model(n=30, seed=3, appearance=appearance)
     vf = ViewFisher(m)
     w, h = 16, 12
@@ -112,18 +113,17 @@ def test_fast_eig_is_the_full_diagonals(appearance):
             for d in (np.array([0.3, -0.5, 0.8]), np.array([-0.7, 0.2, 0.4]), np.array([0.1, 0.9, -0.3]))]
     suns = [np.array([0.6, 0.0, 0.8]), np.array([-0.3, 0.9, 0.2])]
     H_train = vf.diagonal(cams[2], suns[1])
-    keep = selected_mask(vf, ["quats", "sh_rest"])
-    assert not bool(keep.all())
-    for lam in (1e-6, 1e-2):
-        W = vf.eig_weights(H_train, lam, keep)
-        for cam in cams[:2]:
-            wcam = vf.weighted_camera(cam, W)
-            for s in suns:
-                full = eig(vf.diagonal(cam, s), H_train, lam, keep)
-                assert full > 0
-                assert vf.eig(wcam, s) == pytest.approx(full, rel=1e-4)
-        assert vf.eig(vf.weighted_camera(cams[0], vf.eig_weights(H_train, lam)), suns[0]) == pytest.approx(
-            eig(vf.diagonal(cams[0], suns[0]), H_train, lam), rel=1e-4)
+    H_train[::4] = 0.0  # Gaussians never seen in training
+    for exclude in ([], ["quats", "sh_rest"], ["means", "opacity_logits"]):
+        keep = selected_mask(vf, exclude) if exclude else None
+        for lam in (1e-6, 1e-2):
+            W = vf.eig_weights(H_train, lam, keep)
+            for cam in cams[:2]:
+                wcam = vf.weighted_camera(cam, W)
+                for s in suns:
+                    full = eig(vf.diagonal(cam, s), H_train, lam, keep)
+                    assert full > 0
+                    assert vf.eig(wcam, s) == pytest.approx(full, rel=1e-4), (exclude, lam)
 
 
 def test_eig_reward_maps_log_eig_like_eq10():

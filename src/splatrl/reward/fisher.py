@@ -171,22 +171,26 @@ class ViewFisher:
         H[:, self.layout["means"]] += 2.0 * (torch.bmm(f["X"][:, :, :5], Jz[:, :5, :3]) * jm).sum(1)
         return H.clamp_min_(0.0)  # rounding of the cross term can leave -0 ulp where the sum is 0
 
-    def eig_weights(self, H_train: torch.Tensor, prior_lambda: float, keep: torch.Tensor | None = None) -> torch.Tensor:
-        """W [N, P] = 1 / (H_train + λ) on the columns ``keep`` (all when None), 0 on the others:
-        EIG(view) = Σ W·H_view, the weights of :meth:`weighted_camera`."""
+    def eig_weights(self, H_train: torch.Tensor, prior_lambda: float, keep: torch.Tensor | None = None) -> dict:
+        """The EIG's weights W = 1 / (H_train + λ) [N, P] on the columns ``keep`` (all when None), 0
+        on the others (EIG(view) = Σ W·H_view), over the Jacobians' columns as
+        :meth:`weighted_camera` takes them, gathered once per grid: ``geo`` [N, 11] (:attr:`geo_cols`)
+        and ``colour`` [N, Pc] (:attr:`col_cols`)."""
         W = 1.0 / (H_train + float(prior_lambda))
-        return W if keep is None else W * keep.to(W.dtype)
+        if keep is not None:
+            W = W * keep.to(W.dtype)
+        return {"geo": W.index_select(1, self.geo_cols), "colour": W.index_select(1, self.col_cols)}
 
-    def weighted_camera(self, cam: dict, W: torch.Tensor) -> dict:
+    def weighted_camera(self, cam: dict, W: dict) -> dict:
         """:meth:`camera`'s ``cam`` with what :meth:`eig` needs of the weights ``W``
         (:meth:`eig_weights`) at this camera, computed once for all its Sun directions:
         ``G`` [N,6,6] = Jz diag(W_geo) Jzᵀ (Σ_θ W_θ (Jzᵀ M Jz)_θθ = <M, G>), ``JzW`` [N,5,3] = the
         means' columns of Jz times their weights (the cross term; the opacity's row is 0 there) and
-        ``Wc`` [N, Pc] = W over :attr:`col_cols`."""
+        ``Wc`` [N, Pc], the colour's weights."""
         Jz = cam["Jz"]
-        JzW = Jz * W[:, None, self.geo_cols]
+        JzW = Jz * W["geo"][:, None, :]
         return {**cam, "G": torch.bmm(JzW, Jz.transpose(1, 2)), "JzW": JzW[:, :5, :3].contiguous(),
-                "Wc": W[:, self.col_cols].contiguous()}  # fmt: skip
+                "Wc": W["colour"]}  # fmt: skip
 
     def eig(self, wcam: dict, sun_dir) -> float:
         """EIG = Σ_θ W_θ H_θ of the view ``wcam`` (:meth:`weighted_camera`) under ``sun_dir`` [3]
