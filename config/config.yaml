@@ -163,9 +163,16 @@ rollout:                      # paper: "Matched-Budget Rollout and Reconstructio
 
 refine:                       # paper: matched refinement settings for every refined model
   iterations: null            # null: gs.iterations (the coarse count)
-  init_views: all             # depth maps seeding the initial points: all (coarse set + captures, ~4 % of the points from
-                              # each capture set's exact depth) | coarse (coarse set only: captures supervise by images
-                              # alone, as a chaser without a depth sensor); factor (d) of config/factors.yaml measures it
+  capture_points: sfm         # what the captures add to the initial points (the coarse set's depth points stand for the
+                              # prior model): sfm (COLMAP triangulates the captured images at their known poses) |
+                              # depth (ORACLE: the captures' ground-truth depth, a sensor the chaser does not carry; the
+                              # earlier default) | none (captures supervise by their images alone; factor (d))
+  sfm:                        # refine.capture_points: sfm (splatrl.gs.sfm); COLMAP's SIFT, matching and triangulator
+    max_pair_angle_deg: 30.0  # pairs matched: view directions within this (captures among themselves, and each
+    coarse_neighbours: 4      # capture with its nearest this many coarse views)
+    min_inliers: 8            # verified matches a pair needs (COLMAP: 15; a textureless target gives 10-20 keypoints)
+    max_reproj_error_px: 4.0  # COLMAP's default
+    min_track_length: 2       # two-view tracks kept
 
 mesh:                         # TSDF meshes (paper: TSDF fusion of GS depth; it gives no parameters)
   n_views: 96                 # full-sphere Fibonacci views, the same for every model (48 measured the same floor)

@@ -17,5 +17,5 @@ sensitivity:
     refine_3x: {refine: {iterations: 9000}}             # (a) 3x the refinement iterations (3000 -> 9000)
     coverage_sun_90: {coverage: {sun_angle_deg: 90.0}}  # (b) the coverage rule's Sun angle loosened from 60 deg
     self_shadow: {target: {shade_dish_radius_m: 0.22}}  # (c) a boom-mounted dish shading the withheld wing near zenith Sun
-    captures_no_depth: {refine: {init_views: coarse}}   # (d) refined models initialised from the coarse set's depth only:
+    captures_no_depth: {refine: {capture_points: none}}  # (d) refined models initialised from the coarse set's depth only:
                                                         #     the captures supervise by their images alone

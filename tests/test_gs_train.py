@@ -159,29 +159,41 @@ def test_densifier_schedule_boundaries_match_3dgs(monkeypatch):
     assert densified == [4, 6, 8, 10] and reset == [6]
 
 
-def test_init_views_seed_the_initial_points_and_key_the_checkpoint(views, monkeypatch):
+def test_init_views_and_extra_points_seed_the_initial_points_and_key_the_checkpoint(views, monkeypatch):
     """``train(..., init_views=)`` back-projects only those views' depth (a refinement whose
-    captures carry no depth: ``refine.init_views: coarse``); the training views stay all of them,
-    and a checkpoint of the other initialisation is not resumed."""
+    captures carry no depth: ``refine.capture_points: none`` or ``sfm``) and ``extra_points`` are
+    appended after the depth-sampled points (the draws of those unchanged); the training views stay
+    all of them, and a checkpoint of another initialisation is not resumed."""
     import splatrl.gs.train as gt
-    from splatrl.stages.refine import init_views_of
+    from splatrl.gs.config import GSConfig
+    from splatrl.stages.refine import capture_points_mode
 
     first = views.subset(np.arange(len(views)) < 6)
     seen = []
     real = gt.initial_model
-    monkeypatch.setattr(gt, "initial_model", lambda v, cfg, rng: (seen.append(len(v)), real(v, cfg, rng))[1])
+    monkeypatch.setattr(gt, "initial_model",
+                        lambda v, cfg, rng, extra=None: (seen.append(len(v)), real(v, cfg, rng, extra))[1])
     cfg = dict(CFG, iterations=2)
     train(views, cfg, seed=3, progress=False)
     train(views, cfg, seed=3, progress=False, init_views=first)
     assert seen == [len(views), 6]
-    from splatrl.gs.config import GSConfig
-
     g = GSConfig.from_dict(cfg)
+    rng = np.random.default_rng(3)
+    base, _ = real(first, g, np.random.default_rng(3))
+    extra = (np.array([[0.1, 0.2, 0.3], [0.0, -0.1, 0.2]], np.float32), np.full((2, 3), 0.4, np.float32),
+             np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]], np.float32))  # fmt: skip
+    more, _ = real(first, g, rng, extra)
+    n = base.num_gaussians
+    assert more.num_gaussians == n + 2
+    assert torch.equal(more.means[:n], base.means) and torch.allclose(more.means[n:], torch.as_tensor(extra[0]))
     assert gt.gs_checkpoint_digest(views, g, 3) != gt.gs_checkpoint_digest(views, g, 3, init_views=first)
-    assert init_views_of({"refine": {"init_views": "coarse"}}, first, views) is first
-    assert init_views_of({"refine": {"init_views": "all"}}, first, views) is views
-    with pytest.raises(ValueError, match="init_views"):
-        init_views_of({"refine": {"init_views": "captures"}}, first, views)
+    assert (gt.gs_checkpoint_digest(views, g, 3, init_views=first)
+            != gt.gs_checkpoint_digest(views, g, 3, init_views=first, extra_points=extra))  # fmt: skip
+    assert capture_points_mode({"refine": {"capture_points": "sfm"}}) == "sfm"
+    with pytest.raises(ValueError, match="capture_points"):
+        capture_points_mode({"refine": {"capture_points": "captures"}})
+    with pytest.raises(ValueError, match="gs.init"):
+        real(first, GSConfig.from_dict(dict(cfg, init="random")), rng, extra)
 
 
 def test_densifier_state_dict_round_trip():

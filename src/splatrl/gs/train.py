@@ -151,13 +151,20 @@ def scene_bound(views) -> float:
     return float(np.median(dist * half))
 
 
-def initial_model(views, cfg: GSConfig, rng: np.random.Generator) -> tuple[GaussianModel, float]:
+def initial_model(views, cfg: GSConfig, rng: np.random.Generator, extra_points=None) -> tuple[GaussianModel, float]:
     """The starting Gaussians and the scene extent [m] (radius of the initial cloud), which scales
-    the means' learning rate and the split/prune size thresholds."""
+    the means' learning rate and the split/prune size thresholds. ``extra_points``: (points [M,3],
+    colours [M,3], unit directions towards their cameras [M,3]) appended to the depth-seeded ones
+    (``gs.init: depth``; e.g. a refinement's structure-from-motion points), or None."""
     kw = dict(opacity=cfg.init_opacity, appearance=cfg.appearance, sh_degree=cfg.sh_degree,
               sun_vis_degree=cfg.sun_vis_degree, specular_exponent=cfg.specular_exponent, backend=cfg.backend)
+    if extra_points is not None and cfg.init != "depth":
+        raise ValueError(f"train: extra initial points need gs.init 'depth', got {cfg.init!r}")
     if cfg.init == "depth":
         pts, cols, dirs = backproject_depths(views, cfg.init_points, rng)
+        if extra_points is not None and len(extra_points[0]):
+            pts, cols, dirs = (np.concatenate([a, np.asarray(b, np.float32).reshape(-1, 3)])
+                               for a, b in zip((pts, cols, dirs), extra_points))  # fmt: skip
         # "sun" albedo starts mid-grey: pixel colours mix albedo with the (unknown) shading.
         base = cols if cfg.appearance == "sh" else np.full_like(cols, 0.5)
         model = GaussianModel.from_points(pts, base, normals=dirs, **kw)
@@ -465,14 +472,14 @@ class TrainingState:
     t0: float = field(default_factory=time.perf_counter)  # perf_counter() at 0 s of training
 
     @classmethod
-    def start(cls, init_views, cfg: GSConfig, seed: int) -> "TrainingState":
+    def start(cls, init_views, cfg: GSConfig, seed: int, extra_points=None) -> "TrainingState":
         """Iteration 0 of a run: the generators seeded with ``seed``, the initial model from
-        ``init_views`` (:func:`initial_model`) with SH degree 0 on the training device, its
+        ``init_views`` and ``extra_points`` (:func:`initial_model`) with SH degree 0 on the training device, its
         optimizer and an empty densifier. The device is :func:`splatrl.gs.raster.resolve_device`
         of ``cfg.backend``, strict: "gsplat" raises RuntimeError without CUDA and gsplat."""
         rng = np.random.default_rng(int(seed))
         gen = torch.Generator().manual_seed(int(seed))
-        model, extent = initial_model(init_views, cfg, rng)
+        model, extent = initial_model(init_views, cfg, rng, extra_points)
         device = raster.resolve_device(cfg.backend, strict=True, setting="gs.backend")
         model = model.to(device)
         model.active_sh_degree = 0
@@ -523,7 +530,7 @@ class TrainingState:
 
 
 def train(views, cfg, seed: int, eval_views=None, progress: bool = True, checkpoint_dir=None,
-          checkpoint_interval: int | None = None, init_views=None):
+          checkpoint_interval: int | None = None, init_views=None, extra_points=None):
     """Fit a Gaussian model to ``views`` (a :class:`splatrl.render.dataset.Views`).
 
     Args:
@@ -542,6 +549,9 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True, checkpo
         checkpoint_interval: iterations between checkpoints (0: none); None: ``cfg.checkpoint_interval``.
         init_views: the views whose depth maps seed the initial points (``gs.init: depth``); None:
             ``views`` (e.g. a refinement whose captures carry no depth passes the coarse set).
+        extra_points: (points [M,3], colours [M,3], unit directions towards their cameras [M,3])
+            added to the depth-seeded initial points (a refinement's structure-from-motion points,
+            :mod:`splatrl.gs.sfm`), or None.
 
     Returns:
         (model, curve) with curve a DataFrame of :data:`GS_CURVE_COLUMNS`, one row per ``log_interval``.
@@ -562,7 +572,7 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True, checkpo
     if eval_views is not None:
         eval_lit = eval_views.subset(~np.asarray(eval_views.eclipse, dtype=bool))
     with raster.render_threads(cfg.threads):  # see GSConfig.threads
-        state = TrainingState.start(views if init_views is None else init_views, cfg, seed)
+        state = TrainingState.start(views if init_views is None else init_views, cfg, seed, extra_points)
         images = torch.as_tensor(views.images)
         W, H = views.width, views.height
         interval = cfg.checkpoint_interval if checkpoint_interval is None else int(checkpoint_interval)
@@ -570,7 +580,7 @@ def train(views, cfg, seed: int, eval_views=None, progress: bool = True, checkpo
         if checkpoint_dir is not None and interval > 0:
             ckpt_path = Path(checkpoint_dir) / CHECKPOINT_FILE
             Path(checkpoint_dir).mkdir(parents=True, exist_ok=True)
-            digest = gs_checkpoint_digest(views, cfg, seed, eval_views, init_views)
+            digest = gs_checkpoint_digest(views, cfg, seed, eval_views, init_views, extra_points)
             if state.load(ckpt_path, digest):
                 print(f"gs train: resumed from checkpoint {ckpt_path} at iteration {state.iteration} "
                       f"of {cfg.iterations} ({state.model.num_gaussians} Gaussians)", flush=True)
@@ -639,10 +649,10 @@ def _views_digest(h, views) -> None:
         h.update(a.tobytes())
 
 
-def gs_checkpoint_digest(views, cfg: GSConfig, seed: int, eval_views=None, init_views=None) -> str:
+def gs_checkpoint_digest(views, cfg: GSConfig, seed: int, eval_views=None, init_views=None, extra_points=None) -> str:
     """SHA-256 of what determines a training run: the config (without ``checkpoint_interval``,
-    which does not change the result), the seed, the training views, the evaluation views and the
-    initialisation views when they are not the training views.
+    which does not change the result), the seed, the training views, the evaluation views, the
+    initialisation views when they are not the training views and the extra initial points.
     A checkpoint is resumed only when its stored digest equals the run's."""
     h = hashlib.sha256()
     doc = {k: v for k, v in cfg.to_dict().items() if k != "checkpoint_interval"}
@@ -654,6 +664,10 @@ def gs_checkpoint_digest(views, cfg: GSConfig, seed: int, eval_views=None, init_
     if init_views is not None:
         h.update(b"init")
         _views_digest(h, init_views)
+    if extra_points is not None:
+        h.update(b"extra")
+        for a in extra_points:
+            h.update(np.ascontiguousarray(a, dtype=np.float32).tobytes())
     return h.hexdigest()
 
 

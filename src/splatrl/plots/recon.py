@@ -135,3 +135,31 @@ def plot_fig8(rows: dict[str, np.ndarray], col_titles: list[str], path: Path, su
     if suptitle:
         fig.suptitle(suptitle, fontsize=9)
     _save(fig, path)
+
+
+def plot_point_cloud(mesh, points: np.ndarray, dist_D: np.ndarray, path: Path, title: str = "",
+                     n_surface: int = 6000) -> None:
+    """A point cloud (``points`` [M,3] m, coloured by ``dist_D``, its distance to ``mesh`` ÷ D) over
+    the ground-truth mesh (``n_surface`` points sampled on it, grey), from three sides: the
+    withheld +wing's (+z), the other wing's (−z) and a side view (+y). Seeded sampling."""
+    import trimesh
+
+    surf, _ = trimesh.sample.sample_surface(mesh, n_surface, seed=0)
+    fig = plt.figure(figsize=(13.5, 4.8))
+    panels = (("+z (withheld wing side)", 90, -90), ("-z (other wing side)", -90, -90), ("+y (side)", 0, 90))
+    sc = None
+    for k, (name, elev, azim) in enumerate(panels):
+        ax = fig.add_subplot(1, 3, k + 1, projection="3d")
+        ax.scatter(surf[:, 0], surf[:, 1], surf[:, 2], s=0.4, c="0.75", alpha=0.5, depthshade=False, rasterized=True)
+        if len(points):
+            sc = ax.scatter(points[:, 0], points[:, 1], points[:, 2], s=9, c=dist_D, cmap="plasma", vmin=0.0,
+                            vmax=0.05, depthshade=False, edgecolors="k", linewidths=0.2)  # fmt: skip
+        ax.view_init(elev=elev, azim=azim)
+        lim = float(np.abs(surf).max())
+        ax.set(xlim=(-lim, lim), ylim=(-lim, lim), zlim=(-lim, lim), xlabel="x [m]", ylabel="y [m]", zlabel="z [m]")
+        ax.set_box_aspect((1, 1, 1))
+        ax.set_title(name, fontsize=10)
+    if sc is not None:
+        fig.colorbar(sc, ax=fig.axes, shrink=0.7, label="distance to the true surface ÷ D", extend="max")
+    fig.suptitle(title or f"{len(points)} points over the ground-truth mesh", fontsize=11)
+    _save(fig, path)

@@ -117,3 +117,18 @@ def evaluate_surface(pred_pts, gt_pts, gt_part, part_id: int, threshold: float, 
     out["threshold_m"] = float(threshold)
     out["n_pred_points"], out["n_gt_points"] = int(len(d_pg)), int(len(d_gp))
     return out
+
+
+def point_to_surface(mesh: trimesh.Trimesh, pts) -> tuple[np.ndarray, np.ndarray]:
+    """(distance [M], nearest face index [M]) of each point of ``pts`` [M,3] to the surface of
+    ``mesh`` (exact closest points on its triangles: open3d's ``RaycastingScene``)."""
+    import open3d as o3d
+
+    pts = _points("pts", pts) if len(pts) else np.zeros((0, 3), np.float32)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)),
+                        o3d.core.Tensor(np.asarray(mesh.faces, np.uint32)))  # fmt: skip
+    q = o3d.core.Tensor(np.asarray(pts, np.float32).reshape(-1, 3))
+    ans = scene.compute_closest_points(q)
+    closest = ans["points"].numpy().astype(np.float64)
+    return np.linalg.norm(closest - np.asarray(pts, np.float64).reshape(-1, 3), axis=1), ans["primitive_ids"].numpy().astype(np.int64)

@@ -356,15 +356,15 @@ def fisher_grid(cfg: dict, gs_dir: Path, dataset_dir: Path, lattice_gt_dir: Path
     from splatrl.core.io import write_json
     from splatrl.gs.model import MODEL_FILE, GaussianModel
     from splatrl.render.dataset import load_views, read_meta
-    from splatrl.reward.config import FisherGridConfig, PSNRGridConfig
+    from splatrl.reward.config import FisherGridConfig
     from splatrl.reward.lattice import LatticeGT, lattice_cameras, lattice_size, lit_contexts
     from splatrl.reward.psnr import GRID_META_FILE
 
-    gcfg = PSNRGridConfig.from_dict(cfg["psnr_grid"])
+    lattice = {k: cfg["psnr_grid"][k] for k in ("n_views", "width", "height")}  # the lattice: all a Fisher grid reads
     fcfg = FisherGridConfig.from_dict(cfg["fisher_grid"])
     meta = read_meta(dataset_dir)
     width, height = lattice_size(cfg["psnr_grid"], meta)
-    views, camera = lattice_cameras(meta, gcfg.n_views, width, height)
+    views, camera = lattice_cameras(meta, int(lattice["n_views"]), width, height)
     LatticeGT(lattice_gt_dir).check(lit_contexts(meta), views, width, height)
     model = GaussianModel.load(Path(gs_dir) / MODEL_FILE, device="cpu")
     table, info = compute_fisher_grid(model, load_views(dataset_dir, "train"), meta["sun_contexts"], views, camera,
@@ -373,7 +373,7 @@ def fisher_grid(cfg: dict, gs_dir: Path, dataset_dir: Path, lattice_gt_dir: Path
     if out is not None:
         out = Path(out)
         table.to_csv(out / FISHER_GRID_FILE, index=False, float_format="%.9g")
-        write_json(out / GRID_META_FILE, {"orbit": meta["orbit"], "psnr_grid": vars(gcfg), "fisher_grid": vars(fcfg),
+        write_json(out / GRID_META_FILE, {"orbit": meta["orbit"], "psnr_grid": lattice, "fisher_grid": vars(fcfg),
                                           "width": width, "height": height,
                                           "camera_distance": meta["camera_distance"],
                                           "target_radius": meta["target_radius"]})  # fmt: skip

@@ -231,10 +231,20 @@ properties:
     description: GS refinement on the coarse set plus policy captures; every other setting is the gs section's.
     type: object
     additionalProperties: false
-    required: [iterations, init_views]
+    required: [iterations, capture_points, sfm]
     properties:
       iterations: {type: [integer, "null"], minimum: 1}
-      init_views: {enum: [all, coarse]}
+      capture_points: {enum: [sfm, depth, none]}
+      sfm:
+        type: object
+        additionalProperties: false
+        required: [max_pair_angle_deg, coarse_neighbours, min_inliers, max_reproj_error_px, min_track_length]
+        properties:
+          max_pair_angle_deg: {type: number, exclusiveMinimum: 0, maximum: 180}
+          coarse_neighbours: {type: integer, minimum: 0}
+          min_inliers: {type: integer, minimum: 1}
+          max_reproj_error_px: {type: number, exclusiveMinimum: 0}
+          min_track_length: {type: integer, minimum: 2}
   mesh:
     description: TSDF meshes of the GS models and the ground-truth floor (splatrl.recon.MeshConfig).
     type: object

@@ -8,8 +8,11 @@ span D: Chamfer, HD95 and HD (the paper's eqs. 16–18), the F-score at ``metric
 (:func:`splatrl.recon.metrics.evaluate_surface`). With ``inputs["gs"]`` the PSNR fields of the GS
 stage's metrics.json (held-out evaluation views, inside and outside the withheld cone) are copied.
 
+For a refined model, ``capture_points`` says what its captures added to the initial points, and
+for structure-from-motion points how near the true surface they lie (:func:`capture_cloud`).
+
 Outputs: metrics.json, mesh_distance.png/.pdf (the mesh coloured by distance to the ground
-truth), timings.json.
+truth), sfm_points.png (a model refined from SfM points), timings.json.
 """
 
 from __future__ import annotations
@@ -18,12 +21,13 @@ import json
 import time
 from pathlib import Path
 
+import numpy as np
 import trimesh
 
 from splatrl.core.io import TIMINGS_FILE, write_json
 from splatrl.core.stagefiles import METRICS_FILE, read_stage_json
 from splatrl.recon.config import MetricsConfig
-from splatrl.recon.metrics import evaluate_surface, sample_surface
+from splatrl.recon.metrics import evaluate_surface, point_to_surface, sample_surface
 from splatrl.recon.shade import mesh_distance_image, wing_view_dirs
 from splatrl.recon.tsdf import MESH_FILE
 from splatrl.render.camera import look_at
@@ -54,6 +58,42 @@ def photometric_fields(gs: Path) -> dict:
     if not any(k.startswith("psnr_") for k in fields):
         raise KeyError(f"{path} has no psnr_* field")
     return fields
+
+
+def capture_cloud(gs: Path, target, part_id: int, tol_m: float, out: Path) -> dict:
+    """What a refined model's captures added to its initial points (the refine stage's
+    ``capture_points`` and ``n_capture_points``), and for structure-from-motion points (an
+    ``sfm_points.ply`` in ``gs``) how they lie: the share within ``tol_m`` of the true surface, the
+    median distance ÷ D, the share whose nearest surface is the withheld part, and the figure
+    ``sfm_points.png`` (the cloud over the ground-truth mesh). Empty for a model without captures."""
+    from splatrl.gs.sfm import SFM_POINTS_FILE, SFM_REPORT_FILE, read_points
+
+    m = read_stage_json(Path(gs) / METRICS_FILE, "a GS stage folder's metrics")
+    if "capture_points" not in m:
+        return {}
+    doc = {"mode": m["capture_points"], "n_points": m.get("n_capture_points")}
+    path = Path(gs) / SFM_POINTS_FILE
+    if m["capture_points"] != "sfm" or not path.exists():
+        return doc
+    from splatrl.plots.recon import plot_point_cloud
+
+    pts = read_points(path)
+    report = read_stage_json(Path(gs) / SFM_REPORT_FILE, "the structure-from-motion report")
+    doc.update({k: report[k] for k in ("n_pairs", "n_verified_pairs", "keypoints_per_capture", "track_length",
+                                       "reprojection_error_px") if k in report})  # fmt: skip
+    span = float(target.span)
+    if len(pts):
+        dist, face = point_to_surface(target.mesh, pts)
+        doc.update(share_within_tol=float((dist <= tol_m).mean()), median_distance_D=float(np.median(dist) / span),
+                   withheld_part_share=float((target.face_labels[face] == part_id).mean()))  # fmt: skip
+    else:
+        dist = np.zeros(0)
+        doc.update(share_within_tol=None, median_distance_D=None, withheld_part_share=None)
+    plot_point_cloud(target.mesh, pts, dist / span, out / "sfm_points.png",
+                     title=f"structure-from-motion points of the captures: {len(pts)} points, "
+                           f"{0 if doc['share_within_tol'] is None else 100 * doc['share_within_tol']:.0f} % "
+                           f"within {tol_m / span:.3f} D of the surface")  # fmt: skip
+    return doc
 
 
 def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
@@ -87,9 +127,12 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     if mesh_meta.exists():
         m = read_stage_json(mesh_meta, "the mesh stage's metrics")
         doc["mesh"] = {k: m[k] for k in ("source", "depth_mode", "n_vertices", "n_triangles") if k in m}
+    out = Path(out)
     if inputs.get("gs") is not None:
         doc.update(photometric_fields(inputs["gs"]))
-    out = Path(out)
+        cloud = capture_cloud(Path(inputs["gs"]), target, part_id, mcfg.fscore_threshold * span, out)
+        if cloud:
+            doc["capture_points"] = cloud
     write_json(out / METRICS_FILE, doc)
 
     t0 = time.perf_counter()
