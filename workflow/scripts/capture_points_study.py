@@ -1,0 +1,158 @@
+"""What the captures add to a refined model's initial points, measured before a default is chosen:
+``docs/results/capture_points/``.
+
+For each seed, the default experiment's coverage-31 and Splat-RL-31 models are refined under each
+``refine.capture_points`` setting (``sfm``: COLMAP's points from the captured images; ``depth``:
+the captures' ground-truth depth, an oracle; ``none``: nothing), on the same rollouts (nothing
+upstream of ``refine`` reads ``refine``), then meshed and measured as the experiment does. Per
+(seed, model, setting): the captures' initial points (count; for sfm their share within 0.01 D of
+the true surface, median distance, keypoints, verified pairs, track length, reprojection error),
+Chamfer, HD95, wing completeness and in-cone PSNR (``metrics.json`` of the metrics stage).
+
+    python workflow/scripts/capture_points_study.py run --seeds 0 1 2 [--cores 2]   # Snakemake, results/
+    python workflow/scripts/capture_points_study.py collect --to docs/results/capture_points
+    python workflow/scripts/capture_points_study.py summarise docs/results/capture_points   # runs.csv -> summary
+
+``summarise`` is a pure function of ``runs.csv`` (``tests/test_capture_points_record.py``
+recomputes it from the record and compares).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[2]
+MODELS = ("coverage_31", "splatrl_31")
+SETTINGS = ("sfm", "depth", "none")
+METRICS = ("chamfer", "hd95", "wing_completeness", "psnr_in_cone")
+RUN_COLUMNS = ["seed", "model", "capture_points", "n_capture_points", "share_within_tol", "median_distance_D",
+               "withheld_part_share", "keypoints_median", "keypoints_zero", "n_pairs", "n_verified_pairs",
+               "track_length_mean", "reprojection_error_px_mean", *METRICS, "refine_key", "metrics_key"]  # fmt: skip
+
+
+def _config(seed: int, setting: str) -> dict:
+    from splatrl.config import deep_update
+    from splatrl.pipeline import load_config
+
+    return deep_update(load_config([ROOT / "config" / "config.yaml"]),
+                       {"seed": int(seed), "refine": {"capture_points": setting}})  # fmt: skip
+
+
+def _jobs(seed: int, setting: str) -> dict:
+    from splatrl.pipeline import plan
+
+    jobs = plan(_config(seed, setting))
+    return {m: (jobs[f"refine_{m}"], jobs[f"metrics_{m}"]) for m in MODELS}
+
+
+def run(seeds: list[int], cores: int) -> None:
+    """Snakemake the metrics jobs of both models under every setting at every seed (one results/)."""
+    for seed in seeds:
+        for setting in SETTINGS:
+            targets = [str(Path("results") / m.stage / m.key) for _, m in _jobs(seed, setting).values()]
+            overlay = ROOT / "results" / f".capture_points_{setting}.yaml"
+            overlay.parent.mkdir(exist_ok=True)
+            overlay.write_text(json.dumps({"refine": {"capture_points": setting}}))
+            cmd = [sys.executable, "-m", "snakemake", *targets, "--cores", str(cores), "--configfile", str(overlay),
+                   "--config", f"seed={seed}"]  # fmt: skip
+            print(f"capture_points: seed {seed} {setting}: {' '.join(cmd)}", flush=True)
+            subprocess.run(cmd, cwd=ROOT, check=True)
+
+
+def collect(results: Path, seeds: list[int]) -> pd.DataFrame:
+    """One row per (seed, model, setting) from the finished stage folders under ``results``."""
+    rows = []
+    for seed in seeds:
+        for setting in SETTINGS:
+            for model, (refine, metrics) in _jobs(seed, setting).items():
+                m = json.loads((results / "metrics" / metrics.key / "metrics.json").read_text())
+                cp = m.get("capture_points", {})
+                kp = cp.get("keypoints_per_capture", {})
+                rows.append({"seed": seed, "model": model, "capture_points": setting,
+                             "n_capture_points": cp.get("n_points"), "share_within_tol": cp.get("share_within_tol"),
+                             "median_distance_D": cp.get("median_distance_D"),
+                             "withheld_part_share": cp.get("withheld_part_share"),
+                             "keypoints_median": kp.get("median"), "keypoints_zero": kp.get("zero"),
+                             "n_pairs": cp.get("n_pairs"), "n_verified_pairs": cp.get("n_verified_pairs"),
+                             "track_length_mean": cp.get("track_length", {}).get("mean"),
+                             "reprojection_error_px_mean": cp.get("reprojection_error_px", {}).get("mean"),
+                             **{k: m[k] for k in METRICS}, "refine_key": refine.key, "metrics_key": metrics.key})  # fmt: skip
+    return pd.DataFrame(rows, columns=RUN_COLUMNS)
+
+
+def summarise(runs: pd.DataFrame) -> tuple[pd.DataFrame, str]:
+    """Per (model, setting) the mean over seeds of each column; per model and metric the paired
+    differences sfm − depth and none − depth (mean, min, max over seeds); and the Splat-RL-31 −
+    coverage-31 Chamfer difference per setting and seed. Returns (summary table, markdown)."""
+    num = ["n_capture_points", "share_within_tol", "median_distance_D", "keypoints_median", "n_verified_pairs",
+           *METRICS]  # fmt: skip
+    table = runs.groupby(["model", "capture_points"], sort=False)[num].mean().reset_index()
+    lines = ["# What the captures add to the refined models' initial points", "",
+             f"Seeds {sorted(runs['seed'].unique().tolist())}; means over seeds (sfm: COLMAP's points from the "
+             "captured images; depth: the captures' ground-truth depth, an oracle; none: nothing).", "",
+             "| model | capture points | points | within 0.01 D | median dist / D | keypoints / capture | "
+             "verified pairs | Chamfer | HD95 | wing compl. | PSNR in [dB] |", "|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+
+    def f(x, d):
+        return "–" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.{d}f}"
+
+    for r in table.itertuples():
+        lines.append(f"| {r.model} | {r.capture_points} | {f(r.n_capture_points, 0)} | {f(r.share_within_tol, 2)} | "
+                     f"{f(r.median_distance_D, 4)} | {f(r.keypoints_median, 1)} | {f(r.n_verified_pairs, 0)} | "
+                     f"{f(r.chamfer, 4)} | {f(r.hd95, 4)} | {f(r.wing_completeness, 3)} | {f(r.psnr_in_cone, 2)} |")  # fmt: skip
+    wide = runs.pivot_table(index=["seed", "model"], columns="capture_points", values="chamfer")
+    lines += ["", "Chamfer / D per seed:", "", "| seed | model | " + " | ".join(SETTINGS) + " |",
+              "|---|---|" + "---|" * len(SETTINGS)]  # fmt: skip
+    for (seed, model), r in wide.iterrows():
+        lines.append(f"| {seed} | {model} | " + " | ".join(f(r.get(s), 4) for s in SETTINGS) + " |")
+    adv = runs[runs["model"] == "coverage_31"].set_index(["seed", "capture_points"])["chamfer"] - \
+        runs[runs["model"] == "splatrl_31"].set_index(["seed", "capture_points"])["chamfer"]
+    lines += ["", "Splat-RL-31's Chamfer advantage (coverage-31 − Splat-RL-31, / D; positive: Splat-RL better):", "",
+              "| setting | " + " | ".join(f"seed {s}" for s in sorted(runs['seed'].unique())) + " | mean |",
+              "|---|" + "---|" * (runs["seed"].nunique() + 1)]  # fmt: skip
+    for s in SETTINGS:
+        vals = adv.xs(s, level="capture_points").sort_index()
+        lines.append(f"| {s} | " + " | ".join(f"{v:+.5f}" for v in vals) + f" | {vals.mean():+.5f} |")
+    return table, "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run")
+    r.add_argument("--seeds", type=int, nargs="+", required=True)
+    r.add_argument("--cores", type=int, default=2)
+    c = sub.add_parser("collect")
+    c.add_argument("--to", type=Path, required=True)
+    c.add_argument("--results", type=Path, default=ROOT / "results")
+    c.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    s = sub.add_parser("summarise")
+    s.add_argument("folder", type=Path)
+    a = ap.parse_args()
+    if a.cmd == "run":
+        run(a.seeds, a.cores)
+    elif a.cmd == "collect":
+        a.to.mkdir(parents=True, exist_ok=True)
+        runs = collect(a.results, a.seeds)
+        runs.to_csv(a.to / "runs.csv", index=False, float_format="%.9g")
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+        (a.to / "study.json").write_text(json.dumps({"commit": commit, "seeds": a.seeds, "models": list(MODELS),
+                                                     "settings": list(SETTINGS)}, indent=2))  # fmt: skip
+        table, md = summarise(runs)
+        table.to_csv(a.to / "summary.csv", index=False, float_format="%.9g")
+        (a.to / "summary.md").write_text(md)
+        print(md)
+    else:
+        table, md = summarise(pd.read_csv(a.folder / "runs.csv"))
+        print(md)
+
+
+if __name__ == "__main__":
+    main()
