@@ -81,7 +81,7 @@ def test_points_lie_on_the_target_and_a_rerun_gives_the_same(scene, target, tmp_
     assert np.median(dist) < 0.03 * target.span
     assert (a.track_lengths >= 2).all() and (a.errors <= cfg.max_reproj_error_px).all()
     assert np.allclose(np.linalg.norm(a.dirs, axis=1), 1.0, atol=1e-5)
-    assert a.report["n_capture_images"] == 6 and a.report["n_pairs"] > 0
+    assert a.report["n_capture_images"] == 6 and 0 < a.report["n_verified_pairs"] <= a.report["n_pairs"]
     write_points(tmp_path, a)
     assert np.allclose(read_points(tmp_path / SFM_POINTS_FILE), a.points, atol=1e-5)
     assert json.loads((tmp_path / SFM_REPORT_FILE).read_text())["n_points"] == len(a.points)
@@ -94,3 +94,4 @@ def test_a_dark_capture_set_hands_over_nothing(tmp_path, target, scene):
     dark = _split(tmp_path / "dark", target, [axis / np.linalg.norm(axis), *_ring(axis, 6.0, 3)], -axis / np.linalg.norm(axis))
     out = capture_points(coarse, [dark], SfMConfig())
     assert out.report["keypoints_per_capture"]["zero"] == 4 and out.report["n_points"] == 0
+    assert out.report["n_verified_pairs"] == 0

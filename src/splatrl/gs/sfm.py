@@ -206,8 +206,11 @@ def capture_points(coarse: ImageSet, captures: list[ImageSet], cfg: SfMConfig, w
             database = pycolmap.Database.open(db)
             try:
                 keypoints = {im.name: database.num_keypoints_for_image(im.image_id) for im in database.read_all_images()}
-                report.update(n_verified_pairs=int(database.num_verified_image_pairs()),
-                              n_inlier_matches=int(database.num_inlier_matches()))  # fmt: skip
+                _, geometries = database.read_two_view_geometries()
+                inliers = [int(g.inlier_matches.shape[0]) for g in geometries]
+                # a pair is verified when COLMAP kept at least min_inliers geometric inliers
+                report.update(n_verified_pairs=int(sum(n >= cfg.min_inliers for n in inliers)),
+                              n_inlier_matches=int(sum(n for n in inliers if n >= cfg.min_inliers)))  # fmt: skip
                 rec = pycolmap.Reconstruction()
                 camera = database.read_all_cameras()[0]
                 rec.add_camera_with_trivial_rig(camera)
