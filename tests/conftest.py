@@ -100,3 +100,16 @@ def assert_figure(path: Path, min_width: int = 300, min_height: int = 200, *, pd
     height, width = img.shape
     # PNG and PDF of one figure: width / height agree to the PNG's rounding to whole pixels
     assert abs(width - height * page[0] / page[1]) <= 1.5, (path, img.shape, page)
+
+
+def load_script(relpath: str):
+    """A script of the repository (e.g. ``workflow/scripts/ppo_equivalence.py``) as a module, for
+    the tests of the records it writes."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / relpath
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+

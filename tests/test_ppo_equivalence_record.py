@@ -2,12 +2,12 @@
 code computes from its recorded runs, it covers at least five paired seeds per policy kind, and
 its runs name the jobs of the config the study states (numpy and sb3 on the same upstream)."""
 
-import importlib.util
 import json
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from conftest import load_script
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -15,10 +15,7 @@ RECORD = ROOT / "docs" / "results" / "ppo_equivalence"
 
 
 def _study():
-    spec = importlib.util.spec_from_file_location("ppo_equivalence", ROOT / "workflow" / "scripts" / "ppo_equivalence.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("workflow/scripts/ppo_equivalence.py")
 
 
 def test_record_summary_is_recomputed_from_its_runs():

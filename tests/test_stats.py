@@ -320,6 +320,15 @@ def test_a_model_short_of_its_budget_is_left_out_of_its_comparisons(tmp_path, wi
     assert r["n_seeds"] == 3 and r["n_excluded"] == 1 and r["max"] < 1.0
     md = (out / "summary.md").read_text()
     assert "Unmatched budgets, left out:** splatrl_62 at seed 0" in md
+    # the primary comparisons both ways: with seed 0 left out, and with every seed (its 55 images)
+    both = pd.read_csv(out / "primary_both_ways.csv", keep_default_na=False)
+    two = both[both["comparison"] == "splatrl_62 - splatrl_31"].set_index("rule")
+    assert list(two.index) == ["matched", "all seeds"] and set(both["metric"]) == {"chamfer"}
+    assert two.loc["matched", "n_seeds"] == 3 and two.loc["all seeds", "n_seeds"] == 4
+    assert float(two.loc["matched", "mean_diff"]) == pytest.approx(float(c["mean_diff"]))
+    assert float(two.loc["all seeds", "mean_a"]) > 2.0  # seed 0's 9.0 enters
+    assert (both[both["comparison"] == "splatrl_31 - coverage_31"]["n_seeds"] == 4).all()
+    assert "## The primary comparisons two ways (Chamfer / D)" in md
 
 
 def test_table1_marks_a_row_short_of_its_budget():

@@ -9,6 +9,8 @@ Inputs: ``table1_seed<s>`` for every seed ``s`` of ``sweep.seeds`` (at least 2),
 * ``comparisons.csv``: per paired comparison (A − B) and metric, the mean difference and its
   interval, wins/losses/ties, win rate, Wilcoxon p, probability of improvement, and a sentence;
 * ``paired_differences.csv``: the per-seed values and differences behind each comparison;
+* ``primary_both_ways.csv``: each comparison on the primary metric with short seeds left out and
+  with every seed (each model with the images it really got);
 * ``seed_values.csv``: every seed's value of every (model, metric), long format;
 * ``image_sets.csv`` and ``image_tracking.csv`` (when the seeds' folders have capture-set
   tables): the capture sets' image quantities over seeds, and how their paired differences track
@@ -34,11 +36,13 @@ from splatrl.core.stagefiles import METRICS_FILE, TABLE1_FILE
 from splatrl.stats.captures import markdown as image_markdown
 from splatrl.stats.captures import read_capture_sets, set_statistics, tracking
 from splatrl.stats.config import SweepConfig
-from splatrl.stats.seeds import (METRIC_LABELS, METRICS, fmt, read_seed_tables, smallest_wilcoxon_p, summarise,
-                                 unmatched)
+from splatrl.stats.seeds import (METRIC_LABELS, METRICS, fmt, primary_both_ways, read_seed_tables,
+                                 smallest_wilcoxon_p, summarise, unmatched)
 
 SUMMARY_FILE = "summary.csv"
 COMPARISONS_FILE = "comparisons.csv"
+BOTH_WAYS_FILE = "primary_both_ways.csv"
+"""The primary comparisons with short seeds left out and with every seed (:func:`primary_both_ways`)."""
 PAIRED_FILE = "paired_differences.csv"
 SEED_VALUES_FILE = "seed_values.csv"
 CAPTURE_COUNTS_FILE = "captures.csv"
@@ -105,7 +109,7 @@ def captures_markdown(counts: pd.DataFrame) -> list[str]:
 
 def summary_markdown(models: pd.DataFrame, comps: pd.DataFrame, seeds: list[int], cfg: SweepConfig,
                      counts: pd.DataFrame | None = None, excluded: list[tuple[int, str]] = (),
-                     images: list[str] = ()) -> str:  # fmt: skip
+                     images: list[str] = (), both: pd.DataFrame | None = None) -> str:  # fmt: skip
     """``summary.md``: the per-model table of each metric, the comparison tables, the sentences,
     (with ``counts``) the captures per seed and ``images``, the lines of the image diagnostics
     (:func:`splatrl.stats.captures.markdown`); ``excluded`` lists the (seed, row) values left out
@@ -172,10 +176,30 @@ def summary_markdown(models: pd.DataFrame, comps: pd.DataFrame, seeds: list[int]
                          f"{r.wilcoxon_p:.3g} | {r.wilcoxon_p_holm:.3g} | {r.poi:.2f} | "
                          f"[{_f(r.poi_ci_low, 2)}, {_f(r.poi_ci_high, 2)}] |")  # fmt: skip
         lines += [""] + [f"- {v}" for v in sub["verdict"]] + [""]
+    if both is not None and len(both):
+        lines += both_ways_markdown(both, models, pct)
     if counts is not None:
         lines += captures_markdown(counts)
     lines += list(images)
     return "\n".join(lines)
+
+
+def both_ways_markdown(both: pd.DataFrame, models: pd.DataFrame, pct: str) -> list[str]:
+    """The primary comparisons with short seeds left out and with every seed
+    (:func:`splatrl.stats.seeds.primary_both_ways`)."""
+    label = dict(zip(models["row"], models["method"]))
+    metric = METRIC_LABELS[both["metric"].iloc[0]]
+    lines = [f"## The primary comparisons two ways ({metric})", "",
+             "Matched: a model short of its image budget at a seed is left out there (the rule above); all "
+             "seeds: every seed, each model with the images it really got. Leaving a seed out conditions on what "
+             "the policy did, so both are given.", "",
+             f"| A − B | rule | seeds | left out | mean A − B | {pct} CI (t) | t p | W / L / T |",
+             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in both.itertuples(index=False):
+        lines.append(f"| {label.get(r.a, r.a)} − {label.get(r.b, r.b)} | {r.rule} | {r.n_seeds} | "
+                     f"{r.excluded_seeds or '–'} | {_f(r.mean_diff)} | [{_f(r.diff_ci_low)}, {_f(r.diff_ci_high)}] | "
+                     f"{_f(r.ttest_p, 3)} | {r.wins} / {r.losses} / {r.ties} |")  # fmt: skip
+    return lines + [""]
 
 
 def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
@@ -200,8 +224,11 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
     if not caps.empty:
         set_stats.to_csv(out / IMAGE_SETS_FILE, index=False, float_format="%.6g")
         track.to_csv(out / IMAGE_TRACKING_FILE, index=False, float_format="%.6g")
+    both = primary_both_ways(long, scfg.bootstrap_reps, scfg.confidence, scfg.bootstrap_seed, scfg.significance,
+                             scfg.primary_metric)  # fmt: skip
+    both.to_csv(out / BOTH_WAYS_FILE, index=False, float_format="%.6g")
     (out / SUMMARY_MD).write_text(summary_markdown(models, comps, seeds, scfg, counts, unmatched(long),
-                                                   image_markdown(set_stats, track, scfg.significance)))  # fmt: skip
+                                                   image_markdown(set_stats, track, scfg.significance), both))  # fmt: skip
     plot_sweep(long, models, out / FIGURE_FILE, scfg.confidence)
     plot_paired(paired, comps, out / PAIRED_FIGURE_FILE, scfg.confidence, scfg.significance)
     write_json(out / METRICS_FILE, {"seeds": seeds, "n_seeds": len(seeds), "n_comparisons": int(len(comps)),

@@ -367,7 +367,7 @@ def summarise(long: pd.DataFrame, reps: int, confidence: float, bootstrap_seed: 
     for metric in METRICS:
         wide = long[long["metric"] == metric].pivot(index="seed", columns="row", values="value")
         lower = LOWER_IS_BETTER[metric]
-        for row in rows:
+        for row in [r for r in rows if r in wide.columns]:  # a table may lack a metric (e.g. one metric's long)
             x = wide[row].to_numpy(float)
             x = x[np.isfinite(x)]
             if len(x):
@@ -402,3 +402,28 @@ def summarise(long: pd.DataFrame, reps: int, confidence: float, bootstrap_seed: 
         comps["verdict"] = [verdict(labels[r["a"]], labels[r["b"]], r["metric"], r, significance)
                             for r in comps.to_dict("records")]  # fmt: skip
     return pd.DataFrame(models), comps, pd.DataFrame(paired)
+
+
+def primary_both_ways(long: pd.DataFrame, reps: int, confidence: float, bootstrap_seed: int, significance: float,
+                      primary: str = "chamfer") -> pd.DataFrame:
+    """Each paired comparison on the ``primary`` metric two ways: as :func:`summarise` decides it
+    (a model short of its image budget at a seed left out there: ``rule`` "matched"), and with every
+    seed, each model with the images it really got (``rule`` "all seeds"). Leaving a seed out
+    conditions on what the policy did there (a rollout that fell short), so both are reported.
+    One row per (comparison, rule) with :func:`compare`'s columns, ``excluded_seeds`` and the
+    verdict."""
+    everything = long[long["metric"] == primary].copy()
+    matched = summarise(everything, reps, confidence, bootstrap_seed, significance, primary)[1]
+    everything["matched"] = True
+    every = summarise(everything, reps, confidence, bootstrap_seed, significance, primary)[1]
+    out = []
+    for rule, comps in (("matched", matched), ("all seeds", every)):
+        if len(comps):
+            out.append(comps.assign(rule=rule))
+    if not out:
+        return pd.DataFrame()
+    both = pd.concat(out, ignore_index=True)
+    order = {c: i for i, c in enumerate(dict.fromkeys(both["comparison"]))}
+    return both.sort_values(["comparison", "rule"], key=lambda c: c.map(order) if c.name == "comparison" else
+                            c.map({"matched": 0, "all seeds": 1}), kind="stable", ignore_index=True)  # fmt: skip
+
