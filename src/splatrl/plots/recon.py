@@ -138,28 +138,26 @@ def plot_fig8(rows: dict[str, np.ndarray], col_titles: list[str], path: Path, su
 
 
 def plot_point_cloud(mesh, points: np.ndarray, dist_D: np.ndarray, path: Path, title: str = "",
-                     n_surface: int = 6000) -> None:
+                     n_surface: int = 8000) -> None:
     """A point cloud (``points`` [M,3] m, coloured by ``dist_D``, its distance to ``mesh`` ÷ D) over
-    the ground-truth mesh (``n_surface`` points sampled on it, grey), from three sides: the
-    withheld +wing's (+z), the other wing's (−z) and a side view (+y). Seeded sampling."""
+    the ground-truth mesh (``n_surface`` points sampled on it, grey), in three orthographic
+    projections of the body frame: seen from +x (y–z), from +y (x–z) and from +z (x–y); the wing
+    axis is z. Seeded sampling."""
     import trimesh
 
     surf, _ = trimesh.sample.sample_surface(mesh, n_surface, seed=0)
-    fig = plt.figure(figsize=(13.5, 4.8))
-    panels = (("+z (withheld wing side)", 90, -90), ("-z (other wing side)", -90, -90), ("+y (side)", 0, 90))
+    lim = 1.05 * float(np.abs(surf).max())
+    fig, axes = plt.subplots(1, 3, figsize=(14.0, 5.0), constrained_layout=True)
     sc = None
-    for k, (name, elev, azim) in enumerate(panels):
-        ax = fig.add_subplot(1, 3, k + 1, projection="3d")
-        ax.scatter(surf[:, 0], surf[:, 1], surf[:, 2], s=0.4, c="0.75", alpha=0.5, depthshade=False, rasterized=True)
+    for ax, (name, i, j) in zip(axes, (("seen from +x", 1, 2), ("seen from +y", 0, 2), ("seen from +z", 0, 1))):
+        ax.scatter(surf[:, i], surf[:, j], s=0.5, c="0.8", rasterized=True)
         if len(points):
-            sc = ax.scatter(points[:, 0], points[:, 1], points[:, 2], s=9, c=dist_D, cmap="plasma", vmin=0.0,
-                            vmax=0.05, depthshade=False, edgecolors="k", linewidths=0.2)  # fmt: skip
-        ax.view_init(elev=elev, azim=azim)
-        lim = float(np.abs(surf).max())
-        ax.set(xlim=(-lim, lim), ylim=(-lim, lim), zlim=(-lim, lim), xlabel="x [m]", ylabel="y [m]", zlabel="z [m]")
-        ax.set_box_aspect((1, 1, 1))
-        ax.set_title(name, fontsize=10)
+            order = np.argsort(-np.asarray(dist_D))  # nearest drawn last, on top
+            sc = ax.scatter(points[order, i], points[order, j], s=12, c=np.asarray(dist_D)[order], cmap="plasma",
+                            vmin=0.0, vmax=0.05, edgecolors="k", linewidths=0.25)  # fmt: skip
+        ax.set(xlim=(-lim, lim), ylim=(-lim, lim), aspect="equal", title=name,
+               xlabel="xyz"[i] + " [m]", ylabel="xyz"[j] + " [m]")  # fmt: skip
     if sc is not None:
-        fig.colorbar(sc, ax=fig.axes, shrink=0.7, label="distance to the true surface ÷ D", extend="max")
+        fig.colorbar(sc, ax=axes, shrink=0.8, label="distance to the true surface ÷ D", extend="max")
     fig.suptitle(title or f"{len(points)} points over the ground-truth mesh", fontsize=11)
     _save(fig, path)
