@@ -291,8 +291,8 @@ def bench_fisher(n_gaussians: int, size: int, n_views: int, gs_dir, n_train: int
     rel = float(np.max(np.abs(np.asarray(fast) / np.asarray(full) - 1.0)))
     print(f"fisher {what}, {len(lit)} lit contexts x {len(cams)} views at {size}x{size} ({n} pairs; per grid: x{scale:.0f} "
           f"to 200 views)")  # fmt: skip
-    print(f"  EIG grid: {fisher_s * scale:.1f} s per grid ({1e3 * fisher_s / n:.2f} ms per pair: projection Jacobian "
-          f"and weights per view, colour terms, forward, Fisher backward, EIG sums) + H_train {h_train_s:.1f} s "
+    print(f"  EIG grid: {fisher_s * scale:.1f} s per grid ({1e3 * fisher_s / n:.2f} ms per pair: projection Jacobian, "
+          f"compositing forward and weights per view; colour terms, Fisher backward, EIG sums per pair) + H_train {h_train_s:.1f} s "
           f"({n_train} training views at {1e3 * train_view_s:.1f} ms, full diagonals) = "
           f"{fisher_s * scale + h_train_s:.1f} s")  # fmt: skip
     print(f"  full diagonal per pair, then eig(): {full_s * scale:.1f} s per grid ({1e3 * full_s / n:.2f} ms per "

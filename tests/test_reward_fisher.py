@@ -126,6 +126,36 @@ def test_fast_eig_is_the_full_diagonals(appearance):
                     assert vf.eig(wcam, s) == pytest.approx(full, rel=1e-4), (exclude, lam)
 
 
+def test_fisher_forward_is_the_colours_forward_and_the_packed_m_the_full():
+    """The per-view forward (fisher_forward: T and stopping positions of one channel of zeros) is
+    bit for bit that of the colours of any Sun direction, so composite_fisher gives the same sums
+    with it as with its own; fisher_full unpacks the upper triangle into the symmetric M."""
+    from splatrl.gs import raster
+
+    m = _small_model(n=30, seed=4)
+    vf = ViewFisher(m)
+    w, h = 20, 14
+    cam = vf.camera(*look_at(np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8]), 3.0, 0.9, w, h), w, h)
+    T, last = cam["forward"]
+    for sun in (np.array([0.6, 0.0, 0.8]), np.array([-0.3, 0.9, 0.2])):
+        col = vf.colour_terms(cam["center"], m.sun_tensor(sun))[0]
+        p = cam["proj"]
+        img, T_col, last_col = torch.empty(h, w, 3), torch.empty(h, w), torch.empty(h, w, dtype=torch.int32)
+        assert raster.native.lib().gs_forward(m.num_gaussians, 3, p["means2d"].data_ptr(), p["radii"].data_ptr(),
+                                              p["conics"].data_ptr(), vf.opacities.data_ptr(), col.data_ptr(),
+                                              p["offsets"].data_ptr(), p["ids"].data_ptr(), w, h, img.data_ptr(),
+                                              T_col.data_ptr(), last_col.data_ptr(), 1) == 0  # fmt: skip
+        assert float(img.max()) > 0 and float(T.min()) < 1
+        assert torch.equal(T_col, T) and torch.equal(last_col, last)
+        shared = raster.composite_fisher(p, vf.opacities, col, w, h, forward=cam["forward"])
+        own = raster.composite_fisher(p, vf.opacities, col, w, h, forward=(T_col, last_col))
+        assert all(torch.equal(own[k], shared[k]) for k in ("M21", "X", "S"))
+    M = raster.fisher_full(shared["M21"])
+    iu = raster.FISHER_TRIU
+    assert torch.equal(M, M.transpose(1, 2)) and torch.equal(M[:, iu[0], iu[1]], shared["M21"])
+    assert float(M.abs().max()) > 0
+
+
 def test_eig_reward_maps_log_eig_like_eq10():
     e = np.array([1.0, 10.0, 100.0, np.nan, 1000.0])
     r = eig_reward(e, 0.0, 1.0)

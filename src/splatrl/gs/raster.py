@@ -296,8 +296,39 @@ FISHER_GEO = ("mx", "my", "conic_a", "conic_b", "conic_c", "opacity")
 """The screen-space values of each Gaussian that :func:`composite_fisher`'s sums are over."""
 
 
+def fisher_forward(proj: dict, opacities: torch.Tensor, width: int, height: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """What :func:`composite_fisher` needs of the forward pass at the projection ``proj``: the
+    final transmittance T [H,W] and the tile-list position at which each pixel stopped [H,W]
+    (gs_forward's out_T, out_last). Both follow from the alphas alone (the opacities and the
+    projection), never from the colours, so one pass serves every colouring of a view (every Sun
+    direction): it composites a single channel of zeros, bit for bit the T and last of any colours."""
+    n = opacities.shape[0]
+    T, last = torch.empty(height, width), torch.empty(height, width, dtype=torch.int32)
+    zeros, img = torch.zeros(n, 1), torch.empty(height, width, 1)
+    rc = native.lib().gs_forward(n, 1, proj["means2d"].data_ptr(), proj["radii"].data_ptr(), proj["conics"].data_ptr(),
+                                 opacities.data_ptr(), zeros.data_ptr(), proj["offsets"].data_ptr(),
+                                 proj["ids"].data_ptr(), width, height, img.data_ptr(), T.data_ptr(), last.data_ptr(),
+                                 native.threads())  # fmt: skip
+    if rc != 0:
+        raise MemoryError("gs_forward failed (out of memory)")
+    return T, last
+
+
+FISHER_TRIU = torch.triu_indices(6, 6)
+"""The (row, column) of the 21 packed entries of :func:`composite_fisher`'s ``M21`` (upper triangle, row-major)."""
+_FISHER_FULL = torch.zeros(6, 6, dtype=torch.long)
+_FISHER_FULL[FISHER_TRIU[0], FISHER_TRIU[1]] = torch.arange(21)
+_FISHER_FULL[FISHER_TRIU[1], FISHER_TRIU[0]] = torch.arange(21)
+_FISHER_FULL = _FISHER_FULL.reshape(36)
+
+
+def fisher_full(M21: torch.Tensor) -> torch.Tensor:
+    """The symmetric [N,6,6] of :func:`composite_fisher`'s packed ``M21`` [N,21] (one gather)."""
+    return M21.index_select(1, _FISHER_FULL).reshape(-1, 6, 6)
+
+
 def composite_fisher(proj: dict, opacities: torch.Tensor, colors: torch.Tensor, width: int, height: int,
-                     background: torch.Tensor | None = None) -> dict:
+                     background: torch.Tensor | None = None, forward: tuple | None = None) -> dict:
     """The C compositor's Fisher mode (csrc/raster.c, gs_backward_fisher), no autograd: for one
     view, per Gaussian the sums over pixels p and channels ch of the squared derivatives of the
     rendered colour C_p,ch (background ``background`` [C] or None: black), in the form from which
@@ -305,30 +336,26 @@ def composite_fisher(proj: dict, opacities: torch.Tensor, colors: torch.Tensor, 
 
     At a pixel the derivative of C_p,ch w.r.t. a Gaussian's screen-space values z (:data:`FISHER_GEO`)
     is one term, dalpha_ch(p) v(p) with v the same for every channel, and w.r.t. its colour col_ch
-    it is w(p) = alpha T. Returns dict ``M`` [N,6,6] = Σ_p (Σ_ch dalpha_ch²) v vᵀ (symmetric),
-    ``X`` [N,C,6] = Σ_p dalpha_ch w v and ``S`` [N] = Σ_p w², at the projection ``proj`` of
-    :func:`project_forward` with ``colors`` [N,C] (contiguous float32) as :func:`rasterize`
-    composites them on the ``"cpu"`` backend.
+    it is w(p) = alpha T. Returns dict ``M21`` [N,21]: the upper triangle (row-major,
+    :data:`FISHER_TRIU`; :func:`fisher_full` gives the whole) of the symmetric M [N,6,6] =
+    Σ_p (Σ_ch dalpha_ch²) v vᵀ, ``X`` [N,C,6] = Σ_p dalpha_ch w v and ``S`` [N] = Σ_p w², at the
+    projection ``proj`` of :func:`project_forward` with ``colors`` [N,C] (contiguous float32) as
+    :func:`rasterize` composites them on the ``"cpu"`` backend. ``forward``: the view's
+    :func:`fisher_forward` (T, last), computed here when None (it does not depend on the colours:
+    pass it to reuse one for all the colourings of a view).
     """
     lib = native.lib()
     n, C = colors.shape
-    T, last = torch.empty(height, width), torch.empty(height, width, dtype=torch.int32)
-    img = torch.empty(height, width, C)
+    T, last = fisher_forward(proj, opacities, width, height) if forward is None else forward
     args = (proj["means2d"].data_ptr(), proj["radii"].data_ptr(), proj["conics"].data_ptr(), opacities.data_ptr(),
             colors.data_ptr(), proj["offsets"].data_ptr(), proj["ids"].data_ptr(), width, height)  # fmt: skip
-    if lib.gs_forward(n, C, *args, img.data_ptr(), T.data_ptr(), last.data_ptr(), native.threads()) != 0:
-        raise MemoryError("gs_forward failed (out of memory)")
     bg = None if background is None else background.detach().float().reshape(C).contiguous()
     geo, cross, w2 = torch.empty(n, 21), torch.empty(n, 6 * C), torch.empty(n)
     rc = lib.gs_backward_fisher(n, C, *args, T.data_ptr(), last.data_ptr(), None if bg is None else bg.data_ptr(),
                                 geo.data_ptr(), cross.data_ptr(), w2.data_ptr(), native.threads())  # fmt: skip
     if rc != 0:
         raise MemoryError("gs_backward_fisher failed (out of memory)")
-    iu = torch.triu_indices(6, 6)
-    M = torch.zeros(n, 6, 6)
-    M[:, iu[0], iu[1]] = geo
-    M[:, iu[1], iu[0]] = geo
-    return {"M": M, "X": cross.reshape(n, C, 6), "S": w2, "image": img, "T": T}
+    return {"M21": geo, "X": cross.reshape(n, C, 6), "S": w2}
 
 
 def _composite_torch(means2d, conics, opacities, colors, radii, depths, width: int, height: int):

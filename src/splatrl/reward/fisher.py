@@ -115,9 +115,11 @@ class ViewFisher:
 
     def camera(self, viewmat, K, width: int, height: int) -> dict:
         """The projection of camera (viewmat [4,4], K [3,3]) at width × height px: the C
-        projection and tile lists, and Jz [N, 6, G] = ∂(mx, my, conic a, b, c, opacity)/∂θ over
-        the geometry's columns :attr:`geo_cols` (means, quats, log_scales, opacity_logits)."""
-        from splatrl.gs.raster import project_autograd
+        projection and tile lists, the compositing forward's transmittance and stopping positions
+        (``forward``, :func:`splatrl.gs.raster.fisher_forward`: they do not depend on the colours, so
+        one serves every Sun direction) and Jz [N, 6, G] = ∂(mx, my, conic a, b, c, opacity)/∂θ
+        over the geometry's columns :attr:`geo_cols` (means, quats, log_scales, opacity_logits)."""
+        from splatrl.gs.raster import fisher_forward, project_autograd
 
         m = self.model
         vm, Kt, center = m.camera_tensors(viewmat, K)
@@ -135,7 +137,8 @@ class ViewFisher:
         op = self.opacities
         Jz[:, 5, 10] = op * (1 - op)
         proj.update(means2d=m2.detach().contiguous(), conics=cn.detach().contiguous(), depths=proj["depths"].detach())
-        return {"proj": proj, "Jz": Jz, "center": center, "width": int(width), "height": int(height)}
+        return {"proj": proj, "forward": fisher_forward(proj, self.opacities, width, height), "Jz": Jz,
+                "center": center, "width": int(width), "height": int(height)}  # fmt: skip
 
     def colour_terms(self, center: torch.Tensor, sun: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """The colours at camera centre ``center`` and unit Sun ``sun`` and what the Fisher diagonal
@@ -158,15 +161,15 @@ class ViewFisher:
 
     def diagonal(self, cam: dict, sun_dir) -> torch.Tensor:
         """The flat Fisher diagonal [N, P] of the view ``cam`` (:meth:`camera`) under ``sun_dir`` [3]."""
-        from splatrl.gs.raster import composite_fisher
+        from splatrl.gs.raster import composite_fisher, fisher_full
 
         col, sq, jm = self.colour_terms(cam["center"], self.model.sun_tensor(sun_dir))
-        f = composite_fisher(cam["proj"], self.opacities, col, cam["width"], cam["height"])
+        f = composite_fisher(cam["proj"], self.opacities, col, cam["width"], cam["height"], forward=cam["forward"])
         Jz = cam["Jz"]
         # Σ_{p,ch} (Jz·u + Jc_ch w)² = Jzᵀ M Jz + 2 Σ_ch Jzᵀ X_ch Jc_ch + S Σ_ch Jc_ch²; only the
         # means are in both Jacobians (the first 3 columns of each), so only they have the cross term
         H = torch.zeros(self.N, self.P)
-        H.index_copy_(1, self.geo_cols, _geometry_diagonal(f["M"], Jz))
+        H.index_copy_(1, self.geo_cols, _geometry_diagonal(fisher_full(f["M21"]), Jz))
         H.index_add_(1, self.col_cols, f["S"][:, None] * sq)
         H[:, self.layout["means"]] += 2.0 * (torch.bmm(f["X"][:, :, :5], Jz[:, :5, :3]) * jm).sum(1)
         return H.clamp_min_(0.0)  # rounding of the cross term can leave -0 ulp where the sum is 0
@@ -184,26 +187,32 @@ class ViewFisher:
     def weighted_camera(self, cam: dict, W: dict) -> dict:
         """:meth:`camera`'s ``cam`` with what :meth:`eig` needs of the weights ``W``
         (:meth:`eig_weights`) at this camera, computed once for all its Sun directions:
-        ``G`` [N,6,6] = Jz diag(W_geo) Jzᵀ (Σ_θ W_θ (Jzᵀ M Jz)_θθ = <M, G>), ``JzW`` [N,5,3] = the
-        means' columns of Jz times their weights (the cross term; the opacity's row is 0 there) and
-        ``Wc`` [N, Pc], the colour's weights."""
+        ``G21`` [N,21], the upper triangle (:data:`splatrl.gs.raster.FISHER_TRIU`) of G = Jz
+        diag(W_geo) Jzᵀ [N,6,6] with its off-diagonal entries doubled (Σ_θ W_θ (Jzᵀ M Jz)_θθ =
+        <M, G> = Σ of the packed M21 times G21), ``JzW`` [N,5,3] = the means' columns of Jz times
+        their weights (the cross term; the opacity's row is 0 there) and ``Wc`` [N, Pc], the
+        colour's weights."""
+        from splatrl.gs.raster import FISHER_TRIU
+
         Jz = cam["Jz"]
         JzW = Jz * W["geo"][:, None, :]
-        return {**cam, "G": torch.bmm(JzW, Jz.transpose(1, 2)), "JzW": JzW[:, :5, :3].contiguous(),
-                "Wc": W["colour"]}  # fmt: skip
+        G = torch.bmm(JzW, Jz.transpose(1, 2))[:, FISHER_TRIU[0], FISHER_TRIU[1]]
+        G[:, FISHER_TRIU[0] != FISHER_TRIU[1]] *= 2.0
+        return {**cam, "G21": G, "JzW": JzW[:, :5, :3].contiguous(), "Wc": W["colour"]}
 
     def eig(self, wcam: dict, sun_dir) -> float:
         """EIG = Σ_θ W_θ H_θ of the view ``wcam`` (:meth:`weighted_camera`) under ``sun_dir`` [3]
-        without the diagonal H [N, P] of :meth:`diagonal`: per Gaussian the geometry's <M, G>, the
-        colour's S Σ_θ W_θ Σ_ch Jc_ch,θ² and the cross term 2 Σ_ch Σ_j W_j Jc_ch,j (X_ch Jz_j) over
-        the means' columns j, summed in float64. The same sum as ``eig(diagonal(...), H_train, λ,
-        keep)`` to float32 rounding (there each H_θ is clamped at 0, which removes only the -0 ulp
-        that rounding of the cross term can leave where the exact sum is 0)."""
+        without the diagonal H [N, P] of :meth:`diagonal`: per Gaussian the geometry's <M, G> (over
+        the packed triangles), the colour's S Σ_θ W_θ Σ_ch Jc_ch,θ² and the cross term 2 Σ_ch Σ_j
+        W_j Jc_ch,j (X_ch Jz_j) over the means' columns j, summed in float64. The same sum as
+        ``eig(diagonal(...), H_train, λ, keep)`` to float32 rounding (there each H_θ is clamped at
+        0, which removes only the -0 ulp that rounding of the cross term can leave where the exact
+        sum is 0)."""
         from splatrl.gs.raster import composite_fisher
 
         col, sq, jm = self.colour_terms(wcam["center"], self.model.sun_tensor(sun_dir))
-        f = composite_fisher(wcam["proj"], self.opacities, col, wcam["width"], wcam["height"])
-        per = (f["M"] * wcam["G"]).sum((1, 2))
+        f = composite_fisher(wcam["proj"], self.opacities, col, wcam["width"], wcam["height"], forward=wcam["forward"])
+        per = (f["M21"] * wcam["G21"]).sum(1)
         per += f["S"] * (sq * wcam["Wc"]).sum(1)
         per += 2.0 * (torch.bmm(f["X"][:, :, :5], wcam["JzW"]) * jm).sum((1, 2))
         return float(per.sum(dtype=torch.float64))
