@@ -192,8 +192,8 @@ def test_snakemake_schedules_the_added_row_with_no_rule_edited(dummy_row, tmp_pa
                         "--cores", "2", "all"], env=env, capture_output=True, text=True, cwd=wd)  # fmt: skip
     assert d.returncode == 0, (d.stdout + d.stderr)[-3000:]
     out = d.stdout + d.stderr
-    assert out.count("rule refine_job:") == 8 and out.count("rule mesh_job:") == 10  # 6 + 2 refinements, 8 + 2 meshes
-    assert out.count("rule train_policy_job:") == 5 and out.count("rule reward_model_job:") == 4  # 4 + 1, 3 + 1
+    assert out.count("rule refine_job:") == 10 and out.count("rule mesh_job:") == 12  # 8 + 2 refinements, 10 + 2 meshes
+    assert out.count("rule train_policy_job:") == 6 and out.count("rule reward_model_job:") == 5  # 5 + 1, 4 + 1
 
 
 def test_the_plans_dag_names_every_job(base_config):
