@@ -95,7 +95,7 @@ def test_table1_has_every_row_and_column(tiny_run):
 def test_a_late_value_reruns_only_what_reads_it(tiny_run):
     (tiny_run / "later.yaml").write_text("metrics:\n  fscore_threshold: 0.03\n")
     dry = snakemake(tiny_run, "-n", "all", "--configfile", "config/tiny.yaml", "later.yaml")
-    assert scheduled(dry) == {"metrics_job": 8, "table1_job": 1, "paper": 1}
+    assert scheduled(dry) == {"metrics_job": 10, "table1_job": 1, "paper": 1}
     back = snakemake(tiny_run, "-n", "all", "--configfile", "config/tiny.yaml")  # set back: nothing to do
     assert scheduled(back) == {}
 
