@@ -80,6 +80,8 @@ def test_points_lie_on_the_target_and_a_rerun_gives_the_same(scene, target, tmp_
     # point along its ray to ~1 px / sin(baseline); points spread in the target's sphere lie ~0.1 D off
     assert np.median(dist) < 0.03 * target.span
     assert (a.track_lengths >= 2).all() and (a.errors <= cfg.max_reproj_error_px).all()
+    bound = a.report["framing_radius_m"]
+    assert bound == pytest.approx(1.05 * target.radius, rel=0.02) and (np.linalg.norm(a.points, axis=1) <= bound).all()
     assert np.allclose(np.linalg.norm(a.dirs, axis=1), 1.0, atol=1e-5)
     assert a.report["n_capture_images"] == 6 and 0 < a.report["n_verified_pairs"] <= a.report["n_pairs"]
     write_points(tmp_path, a)

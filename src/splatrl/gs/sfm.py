@@ -9,7 +9,8 @@ captures themselves give. ``refine.capture_points`` says what that is:
   ``max_pair_angle_deg``: captures among themselves, and each capture with its
   ``coarse_neighbours`` nearest coarse views), then COLMAP's point triangulator at the known poses
   (a chaser knows its relative pose from navigation; no pose is estimated). A dark capture yields
-  no features, so it hands over no geometry.
+  no features, so it hands over no geometry. Points outside the sphere the cameras frame
+  (:func:`framing_radius`) are dropped: they cannot be the target the images show.
 * ``depth``: every foreground pixel of each capture's ground-truth depth map (**an oracle**: a
   depth sensor the chaser does not carry; shadowed pixels included), the earlier default.
 * ``none``: no points from the captures: they supervise by their images alone.
@@ -108,6 +109,20 @@ class ImageSet:
             raise ValueError(f"{folder}: {len(names)} frames against {len(views)} views")
         return cls(Path(folder), names, np.asarray(views.viewmats, np.float64), np.asarray(views.Ks, np.float64),
                    np.asarray(views.view_dirs, np.float64))  # fmt: skip
+
+
+def framing_radius(sets: list[ImageSet]) -> float:
+    """Radius [m] of the sphere about the body origin that the cameras of ``sets`` frame: the
+    median over their views of range × (half the image's smaller side) / focal length, as
+    :func:`splatrl.gs.train.scene_bound` (the dataset's framing: 1.05 × the target's radius)."""
+    vals = []
+    for s in sets:
+        for vm, K in zip(s.viewmats, s.Ks):
+            centre = -vm[:3, :3].T @ vm[:3, 3]
+            vals.append(float(np.linalg.norm(centre)) * min(K[0, 2], K[1, 2]) / K[0, 0])
+    if not vals:
+        raise ValueError("sfm: no camera to bound the scene by")
+    return float(np.median(vals))
 
 
 def select_pairs(captures: np.ndarray, coarse: np.ndarray, max_angle_deg: float, neighbours: int) -> tuple:
@@ -236,8 +251,13 @@ def capture_points(coarse: ImageSet, captures: list[ImageSet], cfg: SfMConfig, w
             (tmp / "sparse").mkdir(exist_ok=True)
             rec = pycolmap.triangulate_points(rec, db, images, tmp / "sparse", options=options) if pair_names else rec
             tri_s = time.perf_counter() - t0
-        pts = [p for _, p in sorted(rec.points3D.items()) if p.track.length() >= cfg.min_track_length
-               and p.error <= cfg.max_reproj_error_px]  # fmt: skip
+        kept = [p for _, p in sorted(rec.points3D.items()) if p.track.length() >= cfg.min_track_length
+                and p.error <= cfg.max_reproj_error_px]  # fmt: skip
+        # a point outside the sphere the cameras frame cannot be the target they imaged: nearly
+        # parallel rays of a narrow pair triangulate far along them (at seed 2 of the study, 14 m out)
+        bound = framing_radius([coarse, *captures])
+        pts = [p for p in kept if float(np.linalg.norm(p.xyz)) <= bound]
+        report.update(framing_radius_m=bound, n_outside_framing=len(kept) - len(pts))
         xyz = np.asarray([p.xyz for p in pts], np.float64).reshape(-1, 3)
         rgb = np.asarray([p.color for p in pts], np.float64).reshape(-1, 3) / 255.0
         tracks = np.asarray([p.track.length() for p in pts], int)
