@@ -86,7 +86,12 @@ def test_points_lie_on_the_target_and_a_rerun_gives_the_same(scene, target, tmp_
     assert a.report["n_capture_images"] == 6 and 0 < a.report["n_verified_pairs"] <= a.report["n_pairs"]
     write_points(tmp_path, a)
     assert np.allclose(read_points(tmp_path / SFM_POINTS_FILE), a.points, atol=1e-5)
-    assert json.loads((tmp_path / SFM_REPORT_FILE).read_text())["n_points"] == len(a.points)
+    report = json.loads((tmp_path / SFM_REPORT_FILE).read_text())
+    assert report["n_points"] == len(a.points) and "seconds" not in report  # a rerun writes the same bytes
+    (tmp_path / "again").mkdir()
+    write_points(tmp_path / "again", b)
+    for name in (SFM_POINTS_FILE, SFM_REPORT_FILE):
+        assert (tmp_path / name).read_bytes() == (tmp_path / "again" / name).read_bytes()
 
 
 @pytest.mark.slow

@@ -42,7 +42,7 @@ CAPTURE_POINT_MODES = ("sfm", "depth", "none")
 SFM_POINTS_FILE = "sfm_points.ply"
 """The triangulated cloud in a refine folder (x, y, z [m], RGB, track length, reprojection error)."""
 SFM_REPORT_FILE = "sfm.json"
-"""Its report: counts, track lengths, reprojection errors, keypoints per image, pairs, timings."""
+"""Its report: counts, track lengths, reprojection errors, keypoints per image, pairs (no times)."""
 
 
 @dataclass(frozen=True)
@@ -289,7 +289,8 @@ def capture_points(coarse: ImageSet, captures: list[ImageSet], cfg: SfMConfig, w
 
 def write_points(out: Path, sfm: SfMPoints) -> None:
     """:data:`SFM_POINTS_FILE` (ASCII PLY: x y z, red green blue, track length, error) and
-    :data:`SFM_REPORT_FILE` in ``out``."""
+    :data:`SFM_REPORT_FILE` in ``out``; the report's ``seconds`` are left out (a rerun gives the
+    same bytes; the stage puts its times in ``timings.json``)."""
     from splatrl.core.io import write_json
 
     out = Path(out)
@@ -300,7 +301,7 @@ def write_points(out: Path, sfm: SfMPoints) -> None:
     lines += [f"{p[0]:.6f} {p[1]:.6f} {p[2]:.6f} {c[0]} {c[1]} {c[2]} {t} {e:.4f}"
               for p, c, t, e in zip(sfm.points, rgb, sfm.track_lengths, sfm.errors)]  # fmt: skip
     (out / SFM_POINTS_FILE).write_text("\n".join(lines) + "\n")
-    write_json(out / SFM_REPORT_FILE, sfm.report)
+    write_json(out / SFM_REPORT_FILE, {k: v for k, v in sfm.report.items() if k != "seconds"})
 
 
 def read_points(path: Path) -> np.ndarray:

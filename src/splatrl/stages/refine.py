@@ -86,6 +86,7 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path, scratch: Path | None = No
                              SfMConfig.from_dict(cfg["refine"]["sfm"]))  # fmt: skip
         write_points(out, sfm)
         timings["sfm_s"] = time.perf_counter() - t0
+        timings["sfm_steps_s"] = sfm.report["seconds"]
         points = (sfm.points, sfm.colors, sfm.dirs)
     t0 = time.perf_counter()
     model, curve = train(views, gs_cfg, seed, progress=True, checkpoint_dir=scratch,
