@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -54,25 +53,23 @@ def _jobs(seed: int, setting: str) -> dict:
 
 def run(seeds: list[int], cores: int) -> None:
     """Snakemake the metrics jobs of both models under every setting at every seed (one results/)."""
+    from study_run import snakemake_jobs  # beside this script (run as a script, its folder is on sys.path)
+
     for seed in seeds:
         for setting in SETTINGS:
-            targets = [str(Path("results") / m.stage / m.key) for _, m in _jobs(seed, setting).values()]
-            overlay = ROOT / "results" / f".capture_points_{setting}.yaml"
-            overlay.parent.mkdir(exist_ok=True)
-            overlay.write_text(json.dumps({"refine": {"capture_points": setting}}))
-            cmd = [sys.executable, "-m", "snakemake", *targets, "--cores", str(cores), "--configfile", str(overlay),
-                   "--config", f"seed={seed}"]  # fmt: skip
-            print(f"capture_points: seed {seed} {setting}: {' '.join(cmd)}", flush=True)
-            subprocess.run(cmd, cwd=ROOT, check=True)
+            snakemake_jobs([m for _, m in _jobs(seed, setting).values()], {"refine": {"capture_points": setting}},
+                           f"capture_points_{setting}", seed, cores, f"capture_points: seed {seed} {setting}")  # fmt: skip
 
 
 def collect(results: Path, seeds: list[int]) -> pd.DataFrame:
     """One row per (seed, model, setting) from the finished stage folders under ``results``."""
+    from splatrl.core.stagefiles import read_stage_json
+
     rows = []
     for seed in seeds:
         for setting in SETTINGS:
             for model, (refine, metrics) in _jobs(seed, setting).items():
-                m = json.loads((results / "metrics" / metrics.key / "metrics.json").read_text())
+                m = read_stage_json(results / "metrics" / metrics.key / "metrics.json", "the metrics stage's metrics")
                 cp = m.get("capture_points", {})
                 kp = cp.get("keypoints_per_capture", {})
                 rows.append({"seed": seed, "model": model, "capture_points": setting,

@@ -59,15 +59,12 @@ def _jobs(seed: int, implementation: str) -> dict:
 
 def run(seeds: list[int], cores: int) -> None:
     """One Snakemake run per seed and implementation, targets the two policies' rollout folders."""
+    from study_run import snakemake_jobs  # beside this script (run as a script, its folder is on sys.path)
+
     for seed in seeds:
         for impl in IMPLEMENTATIONS:
-            targets = [str(Path("results") / roll.stage / roll.key) for _, roll in _jobs(seed, impl).values()]
-            overlay = ROOT / "results" / f".ppo_equivalence_{impl}.yaml"
-            overlay.parent.mkdir(exist_ok=True)
-            overlay.write_text(json.dumps({"ppo": {"implementation": impl}}))
-            cmd = ["snakemake", *targets, "--cores", str(cores), "--configfile", str(overlay), "--config", f"seed={seed}"]
-            print(f"ppo_equivalence: seed {seed} {impl}: {' '.join(cmd)}", flush=True)
-            subprocess.run(cmd, cwd=ROOT, check=True)
+            snakemake_jobs([roll for _, roll in _jobs(seed, impl).values()], {"ppo": {"implementation": impl}},
+                           f"ppo_equivalence_{impl}", seed, cores, f"ppo_equivalence: seed {seed} {impl}")  # fmt: skip
 
 
 def collect(seeds: list[int], dest: Path, results: Path) -> pd.DataFrame:
