@@ -1,42 +1,78 @@
-"""The record ``docs/results/capture_points/`` is consistent: its summary is what the current code
-computes from its recorded runs, it covers seeds 0-2 for both models under every setting, the
-settings share nothing but their upstream (one refine job per seed, model and setting), and the
-oracle setting's captures come from exact depth while sfm's are measured against the surface."""
+"""The records of the capture-points study are consistent: ``docs/results/capture_points/`` (seeds
+0-2, measured before the default was chosen) and ``docs/results/capture_points_interaction/`` (the
+init × policy interaction at the sweep's seeds, recorded seed by seed). Each summary and interaction
+table is what the current code computes from its recorded runs, each covers its seeds for both
+models under every setting, the settings share nothing but their upstream (one refine job per seed,
+model and setting), and the oracle setting's captures come from exact depth while sfm's are
+measured against the surface."""
 
 import json
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pytest
 from conftest import load_script
 
 ROOT = Path(__file__).resolve().parents[1]
 RECORD = ROOT / "docs" / "results" / "capture_points"
+INTERACTION = ROOT / "docs" / "results" / "capture_points_interaction"
+RECORDS = [RECORD, *([INTERACTION] if (INTERACTION / "runs.csv").is_file() else [])]
 
 
 def _study():
     return load_script("workflow/scripts/capture_points_study.py")
 
 
-def test_record_summary_is_recomputed_from_its_runs():
+@pytest.mark.parametrize("record", RECORDS, ids=[p.name for p in RECORDS])
+def test_record_summary_is_recomputed_from_its_runs(record):
     study = _study()
-    runs = pd.read_csv(RECORD / "runs.csv")
+    runs = pd.read_csv(record / "runs.csv")
     assert list(runs.columns) == study.RUN_COLUMNS
     table, md = study.summarise(runs)
-    recorded = pd.read_csv(RECORD / "summary.csv")
+    recorded = pd.read_csv(record / "summary.csv")
     assert list(recorded[["model", "capture_points"]].itertuples(index=False)) == \
         list(table[["model", "capture_points"]].itertuples(index=False))
     for col in table.columns[2:]:
         np.testing.assert_allclose(recorded[col].to_numpy(float), table[col].to_numpy(float), rtol=1e-6,
                                    equal_nan=True, err_msg=col)  # fmt: skip
-    assert (RECORD / "summary.md").read_text() == md
+    assert (record / "summary.md").read_text() == md
+    inter, recorded = study.interaction(runs), pd.read_csv(record / "interaction.csv")
+    assert list(recorded[["metric", "quantity"]].itertuples(index=False)) == \
+        list(inter[["metric", "quantity"]].itertuples(index=False))
+    for col in ("n", "mean", "ci_low", "ci_high", "ttest_p", "wilcoxon_p", "positive"):
+        np.testing.assert_allclose(recorded[col].to_numpy(float), inter[col].to_numpy(float), rtol=1e-6,
+                                   equal_nan=True, err_msg=col)  # fmt: skip
 
 
-def test_record_covers_every_setting_model_and_seed():
+def test_the_interaction_contrasts_are_differences_of_the_advantages():
+    """On made-up runs: the advantage is coverage − Splat-RL (Splat-RL − coverage for wing
+    completeness), and each contrast the seed-wise difference of two settings' advantages."""
     study = _study()
-    runs = pd.read_csv(RECORD / "runs.csv")
-    meta = json.loads((RECORD / "study.json").read_text())
-    assert len(meta["commit"]) == 40 and set(meta["seeds"]) >= {0, 1, 2}
+    rows = []
+    for seed in range(4):
+        for i, (k, shift) in enumerate(zip(study.SETTINGS, (0.0, 0.002, -0.001))):
+            cov = 0.012 + shift + 0.001 * seed + 0.0001 * seed * i
+            for model, c in (("coverage_31", cov), ("splatrl_31", 0.011 + 0.0005 * seed)):
+                rows.append({"seed": seed, "model": model, "capture_points": k, "chamfer": c, "hd95": 4 * c,
+                             "wing_completeness": 0.5 + (0.1 + 0.01 * seed if model == "splatrl_31" else 0.0)})  # fmt: skip
+    t = study.interaction(pd.DataFrame(rows)).set_index(["metric", "quantity"])
+    assert study.SETTINGS == ("sfm", "depth", "none")
+    assert t.loc[("chamfer", "advantage sfm"), "mean"] == pytest.approx(0.001 + 0.0005 * 1.5)
+    assert t.loc[("chamfer", "advantage depth − advantage sfm"), "mean"] == pytest.approx(0.002 + 0.0001 * 1.5)
+    assert t.loc[("chamfer", "advantage depth − advantage none"), "mean"] == pytest.approx(0.003 - 0.0001 * 1.5)
+    assert t.loc[("chamfer", "advantage none − advantage sfm"), "positive"] == 0
+    assert t.loc[("wing_completeness", "advantage none"), "mean"] == pytest.approx(0.115)
+    assert (t["n"] == 4).all()
+
+
+@pytest.mark.parametrize("record", RECORDS, ids=[p.name for p in RECORDS])
+def test_record_covers_every_setting_model_and_seed(record):
+    study = _study()
+    runs = pd.read_csv(record / "runs.csv")
+    meta = json.loads((record / "study.json").read_text())
+    # the seeds-0-2 study is whole; the interaction is recorded seed by seed as the sweep runs
+    assert len(meta["commit"]) == 40 and len(meta["seeds"]) >= (3 if record == RECORD else 1)
     grid = {(r.seed, r.model, r.capture_points) for r in runs.itertuples()}
     assert grid == {(s, m, c) for s in meta["seeds"] for m in study.MODELS for c in study.SETTINGS}
     assert runs["refine_key"].nunique() == len(runs)  # every setting its own refinement

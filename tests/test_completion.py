@@ -80,11 +80,11 @@ def test_completion_actions_are_the_mean_until_the_limit_then_sampled_when_asked
 
 
 def test_the_recorded_completion_study_matches_its_rows():
-    """docs/results/completion: the committed summary is what this code makes of the committed
+    """docs/results/oracle_depth/completion: the committed summary is what this code makes of the committed
     rows (a record that drifts from the code fails here), and the rows are self-consistent."""
     from pathlib import Path
 
-    folder = Path(__file__).resolve().parents[1] / "docs" / "results" / "completion"
+    folder = Path(__file__).resolve().parents[1] / "docs" / "results" / "oracle_depth" / "completion"
     table = cs.read_completion_record(folder)
     assert (folder / cs.RECORD_SUMMARY).read_text() == cs.completion_markdown(table)
     assert (table["captures_total"] == table["captures_1"] + table["captures_2"]).all()

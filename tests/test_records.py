@@ -15,7 +15,7 @@ from test_sensitivity import _mechanism_folder
 from test_stats import SWEEP, base_values, better_splatrl, write_table
 
 ROOT = Path(__file__).resolve().parents[1]
-RECORDS = sorted(p.parent for p in (ROOT / "docs" / "results").glob(f"*/{RECORD_FILE}"))
+RECORDS = sorted(p.parent for p in (ROOT / "docs" / "results").rglob(RECORD_FILE))
 
 
 def _finished_table(results: Path, seed: int, tag: str = "") -> Job:
@@ -62,6 +62,40 @@ def test_a_sweep_is_recorded_seed_by_seed_and_its_summary_recomputed(tmp_path):
 
     assert main(["record-check", str(dest)]) == 1
     assert main(["record-check", str(dest), "--rewrite"]) == 0 and check(dest) == []
+
+
+@pytest.mark.slow
+def test_a_sweep_recorded_in_part_has_an_interim_summary_of_its_seeds_so_far(tmp_path):
+    """Three of four seeds recorded: the interim summary is the summary stage's over those three
+    (checked like a full one, and rewritten when a record from code without it is refreshed); the
+    last seed replaces it by the full summary."""
+    import shutil
+
+    from splatrl.cli import main
+    from splatrl.record import INTERIM_MIN_SWEEP_SEEDS, refresh_interim
+
+    results, dest = tmp_path / "results", tmp_path / "rec"
+    jobs = _sweep_jobs(results, [0, 1, 2, 3], finished={0, 1})
+    doc = record_study("sweep", {"seed": 0}, jobs, results, dest, "test", repo=ROOT)
+    assert INTERIM_MIN_SWEEP_SEEDS == 3 and doc["interim"] is None and not (dest / INTERIM_DIR).exists()
+    _finished_table(results, 2)
+    doc = record_study("sweep", {"seed": 0}, jobs, results, dest, "test", repo=ROOT)
+    assert doc["interim"]["seeds"] == [0, 1, 2] and doc["interim"]["not_run"] == [3] and not doc["summary"]
+    assert "# Seed sweep: 3 seeds (0, 1, 2)" in (dest / INTERIM_DIR / "summary.md").read_text()
+    assert check(dest) == []
+    # a record written by code that kept no interim summary for a sweep: reported, then refreshed
+    rec = read_record(dest)
+    rec.pop("interim")
+    (dest / RECORD_FILE).write_text(json.dumps(rec))
+    shutil.rmtree(dest / INTERIM_DIR)
+    assert any("interim plan" in d for d in check(dest))
+    assert main(["record-check", str(dest), "--rewrite"]) == 0 and check(dest) == []
+    assert (dest / INTERIM_DIR / "summary.csv").is_file() and not refresh_interim(dest)
+    # the last seed and the summary job: the full summary replaces the interim one
+    _finished_table(results, 3)
+    run_spec(jobs["sweep_summary"].spec(results))
+    doc = record_study("sweep", {"seed": 0}, jobs, results, dest, "test", repo=ROOT)
+    assert doc["summary"] and "interim" not in doc and not (dest / INTERIM_DIR).exists() and check(dest) == []
 
 
 @pytest.mark.slow
@@ -201,7 +235,7 @@ def test_recording_refuses_a_damaged_folder(tmp_path):
         record_study("sensitivity", {}, jobs, results, tmp_path / "rec", "test", repo=ROOT)
 
 
-@pytest.mark.parametrize("record", RECORDS, ids=[p.name for p in RECORDS])
+@pytest.mark.parametrize("record", RECORDS, ids=[str(p.relative_to(ROOT / "docs" / "results")) for p in RECORDS])
 def test_every_recorded_summary_matches_the_current_code(record):
     diffs = check(record)
     assert not diffs, (f"{record}: the recorded summary drifted from the current statistics code: {diffs}; "

@@ -186,11 +186,15 @@ def _record_check(args) -> int:
     with --rewrite, replace) a recorded summary that differs."""
     import tempfile
 
-    from splatrl.record import INTERIM_DIR, SUMMARY_DIR, check, read_record, replace_folder, resummarise, summary_files
+    from splatrl.record import (INTERIM_DIR, SUMMARY_DIR, check, read_record, refresh_interim, replace_folder,
+                                resummarise, summary_files)  # fmt: skip
 
     bad = 0
     for dest in map(Path, args.records):
         diffs = check(dest)
+        if diffs and args.rewrite and refresh_interim(dest):
+            print(f"{dest}: interim plan and summary rewritten by the current code")
+            diffs = check(dest)
         if diffs and args.rewrite:
             folder = SUMMARY_DIR if read_record(dest)["summary"] else INTERIM_DIR
             with tempfile.TemporaryDirectory() as tmp:

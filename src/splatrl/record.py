@@ -137,7 +137,7 @@ def record_study(kind: str, cfg: dict, jobs: dict, results: Path, dest: Path, co
         "command": command, "roles": recorded, "missing": missing, "summary": False,
         "reproduced": reproduced, "replaced": replaced,
     }  # fmt: skip
-    if missing and kind == "sensitivity":
+    if missing:
         doc["interim"] = interim_plan(doc)
     (dest / CONFIG_FILE).write_text(yaml.safe_dump(cfg, sort_keys=False))
     _write_record(dest, doc)
@@ -226,22 +226,39 @@ def read_record(dest: Path) -> dict:
 
 
 INTERIM_MIN_SEEDS = 2
-"""Seeds a setting needs recorded to enter the interim summary (a paired interval needs two)."""
+"""Seeds a setting needs recorded to enter a sensitivity record's interim summary (a paired
+interval needs two)."""
+INTERIM_MIN_SWEEP_SEEDS = 3
+"""Seeds a sweep record needs recorded for its interim summary (the summary stage's intervals and
+tests over fewer say nothing)."""
 
 
 def interim_plan(doc: dict) -> dict | None:
-    """For a sensitivity record with inputs missing: the settings to summarise in the meantime,
-    ``{"cfg": summary cfg, "roles": [...], "run": [...], "not_run": [...], "seeds": {setting:
-    [seeds recorded]}}``, or None. A setting is summarised over the seeds recorded so far once its
+    """For a record with inputs missing: what to summarise in the meantime, or None.
+
+    A sweep: the seeds recorded so far, once there are :data:`INTERIM_MIN_SWEEP_SEEDS`,
+    ``{"cfg": summary cfg with sweep.seeds cut to them, "roles": [...], "seeds": [...],
+    "not_run": [seeds still missing]}``.
+
+    A sensitivity study: ``{"cfg", "roles", "run": [...], "not_run": [...], "seeds": {setting:
+    [seeds recorded]}}``. A setting is summarised over the seeds recorded so far once its
     mechanism and at least :data:`INTERIM_MIN_SEEDS` seeds' tables are recorded (the summary's
     settings table gives each setting's seed count, and its paired statistics use the seeds both
     sides have); the interim needs the base (``default``) and at least one other such setting. Its
     summary cfg is the study's with ``variant.settings`` cut to the settings whose mechanism is
     recorded and ``variant.run`` to the summarised ones, so the summary stage's code runs on it
     unchanged."""
+    have = set(doc["roles"])
+    if doc.get("kind") == "sweep":
+        sweep = doc["summary_cfg"].get("sweep", {})
+        seeds = [s for s in sweep.get("seeds", []) if f"table1_seed{s}" in have]
+        if len(seeds) < INTERIM_MIN_SWEEP_SEEDS:
+            return None
+        return {"cfg": {**doc["summary_cfg"], "sweep": {**sweep, "seeds": seeds}},
+                "roles": [f"table1_seed{s}" for s in seeds], "seeds": seeds,
+                "not_run": [s for s in sweep.get("seeds", []) if s not in seeds]}  # fmt: skip
     variant = doc["summary_cfg"].get("variant", {})
     settings, seeds = variant.get("settings", {}), variant.get("seeds", [])
-    have = set(doc["roles"])
     mechs = [n for n in settings if f"mechanism_{n}" in have]
     order = variant.get("run") or list(settings)
     recorded = {n: [s for s in seeds if f"table1_{n}_seed{s}" in have] for n in order}
@@ -254,6 +271,33 @@ def interim_plan(doc: dict) -> dict | None:
             "seeds": {n: recorded[n] for n in ran}}  # fmt: skip
 
 
+def _json_form(x):
+    """``x`` as it reads back from RECORD.json (tuples as lists, keys as strings)."""
+    return json.loads(json.dumps(x))
+
+
+def refresh_interim(dest: Path) -> bool:
+    """Bring a record's interim plan (``RECORD.json`` ``interim``) and its ``interim/`` summary up
+    to the current code's :func:`interim_plan` (e.g. a sweep recorded by code that kept no interim
+    summary). Returns whether anything was rewritten; a complete record is left alone."""
+    dest = Path(dest)
+    doc = read_record(dest)
+    if not doc["missing"]:
+        return False
+    plan = _json_form(interim_plan(doc))
+    if doc.get("interim") == plan and (plan is None or (dest / INTERIM_DIR).is_dir()):
+        return False
+    doc["interim"] = plan
+    _write_record(dest, doc)
+    if plan is None:
+        shutil.rmtree(dest / INTERIM_DIR, ignore_errors=True)
+    else:
+        with tempfile.TemporaryDirectory() as tmp:
+            fresh = resummarise(dest, Path(tmp) / INTERIM_DIR, interim=True)
+            replace_folder(dest / INTERIM_DIR, summary_files(fresh))
+    return True
+
+
 def resummarise(dest: Path, out: Path, interim: bool = False) -> Path:
     """Run the record's summary stage with the current code on the recorded inputs into ``out``
     (``interim``: on the settings of its :func:`interim_plan`)."""
@@ -261,8 +305,9 @@ def resummarise(dest: Path, out: Path, interim: bool = False) -> Path:
     if interim:
         plan = interim_plan(doc)
         if plan is None:
-            raise ValueError(f"record {dest}: no setting besides the base has {INTERIM_MIN_SEEDS} seeds recorded; "
-                             f"no interim summary")  # fmt: skip
+            need = (f"{INTERIM_MIN_SWEEP_SEEDS} seeds recorded" if doc.get("kind") == "sweep" else
+                    f"a setting besides the base with {INTERIM_MIN_SEEDS} seeds recorded")  # fmt: skip
+            raise ValueError(f"record {dest}: no interim summary before {need}")
         cfg, roles = plan["cfg"], plan["roles"]
     elif doc["missing"]:
         raise ValueError(f"record {dest}: inputs {doc['missing']} are not recorded yet; no summary can be made")
@@ -280,6 +325,8 @@ def check(dest: Path) -> list[str]:
     one recomputed from the recorded inputs by the current code ([] when they agree): one line per
     summary file that differs, is missing or is new."""
     doc = read_record(dest)
+    if doc["missing"] and _json_form(interim_plan(doc)) != doc.get("interim"):
+        return ["RECORD.json: its interim plan is not the current code's (splatrl record-check --rewrite)"]
     folder = SUMMARY_DIR if doc["summary"] else INTERIM_DIR if doc.get("interim") else None
     if folder is None:
         return []

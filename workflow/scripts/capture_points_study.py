@@ -84,6 +84,40 @@ def collect(results: Path, seeds: list[int]) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=RUN_COLUMNS)
 
 
+ADVANTAGE_METRICS = {"chamfer": True, "hd95": True, "wing_completeness": False}
+"""Metrics of the interaction, each with whether lower is better."""
+CONTRASTS = (("depth", "sfm"), ("none", "sfm"), ("depth", "none"))
+"""Setting pairs whose difference of Splat-RL-31's advantage is the init x policy interaction."""
+
+
+def interaction(runs: pd.DataFrame, confidence: float = 0.95) -> pd.DataFrame:
+    """Splat-RL-31's advantage over coverage-31 per setting (coverage − Splat-RL for a metric where
+    lower is better, Splat-RL − coverage otherwise: positive means Splat-RL better) and its change
+    between settings (:data:`CONTRASTS`: the init × policy interaction), each over the seeds that
+    have both models under the settings involved: mean, Student-t interval, two-sided t-test and
+    exact Wilcoxon p (:func:`splatrl.stats.seeds.paired_tests`), and the seeds with a positive
+    value. One row per (metric, quantity)."""
+    from splatrl.stats.seeds import paired_tests
+
+    rows = []
+    for metric, lower in ADVANTAGE_METRICS.items():
+        wide = runs.pivot_table(index="seed", columns=["capture_points", "model"], values=metric)
+        adv = {}
+        for k in SETTINGS:
+            if (k, "coverage_31") in wide and (k, "splatrl_31") in wide:
+                d = wide[(k, "coverage_31")] - wide[(k, "splatrl_31")]
+                adv[k] = (d if lower else -d).dropna()
+        quantities = [(f"advantage {k}", adv[k]) for k in SETTINGS if k in adv]
+        quantities += [(f"advantage {a} − advantage {b}", (adv[a] - adv[b]).dropna())
+                       for a, b in CONTRASTS if a in adv and b in adv]  # fmt: skip
+        for name, d in quantities:
+            t = paired_tests(d.to_numpy(float), confidence)
+            rows.append({"metric": metric, "quantity": name, "n": t["n"], "mean": float(d.mean()) if len(d) else np.nan,
+                         "ci_low": t["ci_low"], "ci_high": t["ci_high"], "ttest_p": t["ttest_p"],
+                         "wilcoxon_p": t["wilcoxon_p"], "positive": int((d > 0).sum())})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
 def summarise(runs: pd.DataFrame) -> tuple[pd.DataFrame, str]:
     """Per (model, setting) the mean over seeds of each column; per model and metric the paired
     differences sfm − depth and none − depth (mean, min, max over seeds); and the Splat-RL-31 −
@@ -117,7 +151,25 @@ def summarise(runs: pd.DataFrame) -> tuple[pd.DataFrame, str]:
     for s in SETTINGS:
         vals = adv.xs(s, level="capture_points").sort_index()
         lines.append(f"| {s} | " + " | ".join(f"{v:+.5f}" for v in vals) + f" | {vals.mean():+.5f} |")
+    inter = interaction(runs)
+    lines += ["", "The init × policy interaction: Splat-RL-31's advantage per setting (positive: Splat-RL better; "
+              "for wing completeness Splat-RL − coverage) and its change between settings, over seeds, with the "
+              "95 % Student-t interval, the two-sided t-test and exact Wilcoxon p, and the seeds where it is positive:",
+              "", "| metric | quantity | seeds | mean | 95 % interval | t-test p | Wilcoxon p | positive |",
+              "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in inter.itertuples():
+        lines.append(f"| {r.metric} | {r.quantity} | {r.n} | {r.mean:+.5f} | [{r.ci_low:+.5f}, {r.ci_high:+.5f}] | "
+                     f"{r.ttest_p:.3g} | {r.wilcoxon_p:.3g} | {r.positive} of {r.n} |")  # fmt: skip
     return table, "\n".join(lines) + "\n"
+
+
+def write_summary(folder: Path, runs: pd.DataFrame) -> str:
+    """``summary.csv``, ``summary.md`` and ``interaction.csv`` of ``runs`` in ``folder``; returns the markdown."""
+    table, md = summarise(runs)
+    table.to_csv(folder / "summary.csv", index=False, float_format="%.9g")
+    interaction(runs).to_csv(folder / "interaction.csv", index=False, float_format="%.9g")
+    (folder / "summary.md").write_text(md)
+    return md
 
 
 def main() -> None:
@@ -132,6 +184,8 @@ def main() -> None:
     c.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     s = sub.add_parser("summarise")
     s.add_argument("folder", type=Path)
+    s.add_argument("--write", action="store_true", help="rewrite the folder's summary.csv, summary.md and "
+                   "interaction.csv from its runs.csv")  # fmt: skip
     a = ap.parse_args()
     if a.cmd == "run":
         run(a.seeds, a.cores)
@@ -142,13 +196,10 @@ def main() -> None:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
         (a.to / "study.json").write_text(json.dumps({"commit": commit, "seeds": a.seeds, "models": list(MODELS),
                                                      "settings": list(SETTINGS)}, indent=2))  # fmt: skip
-        table, md = summarise(runs)
-        table.to_csv(a.to / "summary.csv", index=False, float_format="%.9g")
-        (a.to / "summary.md").write_text(md)
-        print(md)
+        print(write_summary(a.to, runs))
     else:
-        table, md = summarise(pd.read_csv(a.folder / "runs.csv"))
-        print(md)
+        runs = pd.read_csv(a.folder / "runs.csv")
+        print(write_summary(a.folder, runs) if a.write else summarise(runs)[1])
 
 
 if __name__ == "__main__":

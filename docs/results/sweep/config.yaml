@@ -98,6 +98,11 @@ geo_grid:
   error_low: 0.0
   error_high: 0.5
   median_bins: 16
+fisher_grid:
+  prior_lambda: 1.0e-06
+  exclude: []
+  reward_low_quantile: 0.05
+  reward_high_quantile: 0.95
 reward_model:
   degree: 4
   hidden: 64
@@ -130,6 +135,7 @@ ppo:
   eval_episodes: 50
   eval_seed: 777
   threads: 1
+  implementation: numpy
   checkpoint_interval: 100000
 rollout:
   extra_orbits: 10.0
@@ -138,7 +144,13 @@ rollout:
   shortfall: record
 refine:
   iterations: null
-  init_views: all
+  capture_points: sfm
+  sfm:
+    max_pair_angle_deg: 30.0
+    coarse_neighbours: 4
+    min_inliers: 8
+    max_reproj_error_px: 4.0
+    min_track_length: 2
 mesh:
   n_views: 96
   width: null
@@ -165,6 +177,16 @@ sweep:
   - 7
   - 8
   - 9
+  - 10
+  - 11
+  - 12
+  - 13
+  - 14
+  - 15
+  - 16
+  - 17
+  - 18
+  - 19
   bootstrap_reps: 2000
   confidence: 0.95
   bootstrap_seed: 0

@@ -113,6 +113,11 @@ class ViewFisher:
         """A flat [N, P] diagonal as parameter name → tensor of that parameter's shape."""
         return {n: flat[:, s].reshape(getattr(self.model, n).shape) for n, s in self.layout.items()}
 
+    def params_to_flat(self, params: dict[str, torch.Tensor]) -> torch.Tensor:
+        """The inverse of :meth:`flat_to_params`: name → tensor (e.g. a saved :data:`H_TRAIN_FILE`)
+        as a flat float32 [N, P] in :attr:`layout` order (KeyError for a missing parameter)."""
+        return torch.cat([params[n].reshape(self.N, -1).float() for n in self.layout], 1)
+
     def camera(self, viewmat, K, width: int, height: int) -> dict:
         """The projection of camera (viewmat [4,4], K [3,3]) at width × height px: the C
         projection and tile lists, the compositing forward's transmittance and stopping positions

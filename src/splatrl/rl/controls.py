@@ -157,7 +157,7 @@ class FisherGreedy:
         path = grid_dir / H_TRAIN_FILE
         try:
             h = torch.load(path, map_location="cpu", weights_only=True)
-            self.H_train = torch.cat([h[name].reshape(self.vf.N, -1).float() for name in self.vf.layout], 1)
+            self.H_train = self.vf.params_to_flat(h)
         except (OSError, RuntimeError, KeyError) as e:
             raise stage_file_error(path, f"H_train of the fisher grid's model ({self.vf.N} Gaussians, parameters "
                                          f"{list(self.vf.layout)})", e) from e  # fmt: skip

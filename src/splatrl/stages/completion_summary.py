@@ -110,7 +110,7 @@ RECORD_SUMMARY = COMPLETION_MD  # a record folder's summary, as the stage's
 
 
 def read_completion_record(folder: Path) -> pd.DataFrame:
-    """The rows of a completion record in the repository (``docs/results/completion``): every
+    """The rows of a completion record in the repository (``docs/results/oracle_depth/completion``): every
     ``seed*.csv`` (one seed's rows of ``completion.csv``, committed as each seed finished), in
     seed and perturbation order."""
     files = sorted(Path(folder).glob(RECORD_GLOB))

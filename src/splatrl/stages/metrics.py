@@ -17,7 +17,6 @@ truth), sfm_points.png (a model refined from SfM points), timings.json.
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -50,25 +49,28 @@ def load_mesh(folder: Path) -> trimesh.Trimesh:
     return mesh
 
 
-def photometric_fields(gs: Path) -> dict:
-    """The PSNR fields (``psnr_*`` and view counts) of a GS stage folder's metrics.json."""
+def gs_metrics(gs: Path) -> dict:
+    """A GS stage folder's metrics.json (checked for its PSNR fields)."""
     path = Path(gs) / METRICS_FILE
     doc = read_stage_json(path, "a GS stage folder's metrics (JSON with psnr_* fields)")
-    fields = {k: v for k, v in doc.items() if k.startswith(PHOTOMETRIC_PREFIXES)}
-    if not any(k.startswith("psnr_") for k in fields):
+    if not any(k.startswith("psnr_") for k in doc):
         raise KeyError(f"{path} has no psnr_* field")
-    return fields
+    return doc
 
 
-def capture_cloud(gs: Path, target, part_id: int, tol_m: float, out: Path) -> dict:
-    """What a refined model's captures added to its initial points (the refine stage's
-    ``capture_points`` and ``n_capture_points``), and for structure-from-motion points (an
-    ``sfm_points.ply`` in ``gs``) how they lie: the share within ``tol_m`` of the true surface, the
-    median distance ÷ D, the share whose nearest surface is the withheld part, and the figure
+def photometric_fields(m: dict) -> dict:
+    """The PSNR fields (``psnr_*`` and view counts) of a GS stage folder's metrics (:func:`gs_metrics`)."""
+    return {k: v for k, v in m.items() if k.startswith(PHOTOMETRIC_PREFIXES)}
+
+
+def capture_cloud(gs: Path, m: dict, target, part_id: int, tol_m: float, out: Path) -> dict:
+    """What a refined model's captures added to its initial points (``capture_points`` and
+    ``n_capture_points`` of the refine stage's metrics ``m``), and for structure-from-motion points
+    (an ``sfm_points.ply`` in ``gs``) how they lie: the share within ``tol_m`` of the true surface,
+    the median distance ÷ D, the share whose nearest surface is the withheld part, and the figure
     ``sfm_points.png`` (the cloud over the ground-truth mesh). Empty for a model without captures."""
     from splatrl.gs.sfm import SFM_POINTS_FILE, SFM_REPORT_FILE, read_points
 
-    m = read_stage_json(Path(gs) / METRICS_FILE, "a GS stage folder's metrics")
     if "capture_points" not in m:
         return {}
     doc = {"mode": m["capture_points"], "n_points": m.get("n_capture_points")}
@@ -129,8 +131,9 @@ def run(cfg: dict, inputs: dict[str, Path], out: Path) -> None:
         doc["mesh"] = {k: m[k] for k in ("source", "depth_mode", "n_vertices", "n_triangles") if k in m}
     out = Path(out)
     if inputs.get("gs") is not None:
-        doc.update(photometric_fields(inputs["gs"]))
-        cloud = capture_cloud(Path(inputs["gs"]), target, part_id, mcfg.fscore_threshold * span, out)
+        gs = gs_metrics(inputs["gs"])
+        doc.update(photometric_fields(gs))
+        cloud = capture_cloud(Path(inputs["gs"]), gs, target, part_id, mcfg.fscore_threshold * span, out)
         if cloud:
             doc["capture_points"] = cloud
     write_json(out / METRICS_FILE, doc)
