@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import torch
+import trimesh
 
 from splatrl.recon.metrics import sample_surface, surface_distances
 from splatrl.recon.tsdf import canonical_mesh, fuse_tsdf, gt_depth_maps, median_depth, mesh_views
@@ -78,6 +79,26 @@ def test_canonical_mesh_keeps_orientation():
 
     np.testing.assert_allclose(np.sort(m.face_normals, 0), np.sort(Trimesh(v, f, process=False).face_normals, 0))
 
+
+
+def test_canonical_mesh_merges_coincident_vertices_whatever_their_order():
+    """Two equal vertices (as Open3D's block-wise extraction emits at a block boundary) given in
+    either order give the same arrays: the merge, not the threads, decides the faces' indices."""
+    v = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [1, 0, 0], [2, 0.5, 0]])  # 1 and 4 coincide
+    f = np.array([[0, 1, 2], [4, 3, 2], [4, 5, 3]])
+    m = canonical_mesh(v, f)
+    swap = np.array([0, 4, 2, 3, 1, 5])  # the coincident pair in the other order
+    m2 = canonical_mesh(v[swap], np.argsort(swap)[f])
+    np.testing.assert_array_equal(m.vertices, m2.vertices)
+    np.testing.assert_array_equal(m.faces, m2.faces)
+    assert len(m.vertices) == 5 and len(m.faces) == 3
+    assert m.area == pytest.approx(trimesh.Trimesh(v, f, process=False).area)
+    # a face the merge collapses is dropped, and a repeated face kept once
+    v3 = np.array([[0.0, 0, 0], [1, 0, 0], [1, 0, 0], [0, 1, 0]])
+    m3 = canonical_mesh(v3, np.array([[0, 1, 2], [0, 1, 3], [0, 2, 3]]))
+    assert m3.vertices.tolist() == [[0, 0, 0], [0, 1, 0], [1, 0, 0]] and m3.faces.tolist() == [[0, 2, 1]]
+    # without coincident vertices nothing is merged
+    assert len(canonical_mesh(v[:4], np.array([[0, 1, 2], [1, 3, 2]])).vertices) == 4
 
 def _two_layers(front_opacity=0.2):
     """Gaussians on two parallel planes 1 m apart seen from +x at 6 m: a semi-transparent front

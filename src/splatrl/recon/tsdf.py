@@ -135,16 +135,28 @@ def gs_depth_maps(model, viewmats, Ks, width: int, height: int, mode: str, alpha
 def canonical_mesh(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Trimesh:
     """The mesh with vertices in lexicographic order and faces sorted (each face rotated to start
     at its smallest index, orientation kept), so the same surface always gives the same file
-    whatever order a multi-threaded extraction produced."""
+    whatever order a multi-threaded extraction produced.
+
+    Vertices at exactly the same position are merged first: Open3D's block-wise marching cubes
+    emits a few such pairs where a surface crosses a block boundary (0-8 of about 10^5 vertices in
+    4 of the 14 meshes of one default run), and the order between two equal vertices is the
+    threads' order, so without the merge the faces that use them changed index from run to run (the
+    same surface, a different ``mesh.ply``). Faces that the merge leaves with a repeated vertex are
+    dropped, as are repeated faces. A mesh without coincident vertices keeps its vertex and face
+    order."""
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
     order = np.lexsort(vertices.T[::-1])
+    v = vertices[order]
+    fresh = np.r_[True, np.any(v[1:] != v[:-1], axis=1)] if len(v) else np.zeros(0, bool)
+    group = np.cumsum(fresh) - 1  # sorted position -> merged vertex
     inv = np.empty_like(order)
-    inv[order] = np.arange(len(order))
-    v, f = vertices[order], inv[faces]
+    inv[order] = group
+    v, f = v[fresh], inv[faces]
+    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
     shift = np.argmin(f, axis=1)
     f = np.take_along_axis(f, (shift[:, None] + np.arange(3)[None]) % 3, axis=1)
-    f = f[np.lexsort(f.T[::-1])]
+    f = np.unique(f, axis=0)  # sorted rows, repeats dropped
     return trimesh.Trimesh(vertices=v, faces=f, process=False)
 
 
