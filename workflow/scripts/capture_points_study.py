@@ -20,6 +20,7 @@ recomputes it from the record and compares).
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import subprocess
 from pathlib import Path
@@ -172,6 +173,24 @@ def write_summary(folder: Path, runs: pd.DataFrame) -> str:
     return md
 
 
+def merge_runs(path: Path, runs: pd.DataFrame, seeds: list[int]) -> tuple[pd.DataFrame, list[int]]:
+    """``runs`` (the rows of ``seeds``) with the rows of every other seed already recorded in the
+    ``runs.csv`` at ``path`` (kept as recorded, so a record resumed on a machine whose ``results/``
+    holds only the new seeds keeps the earlier ones), in seed order; and the seeds the rows hold."""
+    if Path(path).is_file():
+        before = pd.read_csv(path)
+        if list(before.columns) != RUN_COLUMNS:
+            raise SystemExit(f"{path}: columns {list(before.columns)} are not this script's {RUN_COLUMNS}")
+        kept = before[~before["seed"].isin(seeds)]
+        if len(kept):  # the new rows as they read back from the file, so both halves have its dtypes
+            fresh = pd.read_csv(io.StringIO(runs.to_csv(index=False, float_format="%.9g")))
+            runs = pd.concat([kept, fresh], ignore_index=True)
+    order = {(m, s): i for i, (m, s) in enumerate((m, s) for s in SETTINGS for m in MODELS)}
+    rank = [order[(m, s)] for m, s in zip(runs["model"], runs["capture_points"])]
+    runs = runs.assign(_rank=rank).sort_values(["seed", "_rank"], kind="stable").drop(columns="_rank")
+    return runs.reset_index(drop=True), sorted(int(s) for s in runs["seed"].unique())
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -191,10 +210,10 @@ def main() -> None:
         run(a.seeds, a.cores)
     elif a.cmd == "collect":
         a.to.mkdir(parents=True, exist_ok=True)
-        runs = collect(a.results, a.seeds)
+        runs, seeds = merge_runs(a.to / "runs.csv", collect(a.results, a.seeds), a.seeds)
         runs.to_csv(a.to / "runs.csv", index=False, float_format="%.9g")
         commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-        (a.to / "study.json").write_text(json.dumps({"commit": commit, "seeds": a.seeds, "models": list(MODELS),
+        (a.to / "study.json").write_text(json.dumps({"commit": commit, "seeds": seeds, "models": list(MODELS),
                                                      "settings": list(SETTINGS)}, indent=2))  # fmt: skip
         print(write_summary(a.to, runs))
     else:
