@@ -66,6 +66,31 @@ def test_the_interaction_contrasts_are_differences_of_the_advantages():
     assert (t["n"] == 4).all()
 
 
+
+def test_collect_keeps_the_seeds_already_recorded(tmp_path):
+    """A record resumed on a machine whose results/ holds only the new seeds: the rows of the seeds
+    recorded before stay byte for byte, a recollected seed replaces its rows, and the rows keep the
+    collect order (seed, then setting, then model); a runs.csv of other columns is refused."""
+    study = _study()
+    rows = [{c: None for c in study.RUN_COLUMNS} | {"seed": seed, "model": m, "capture_points": k,
+            "n_capture_points": 100 + seed, "chamfer": 0.0123456789 + seed * 1e-4, "refine_key": f"r{seed}{m}{k}"}
+            for seed in (0, 1) for k in study.SETTINGS for m in study.MODELS]  # fmt: skip
+    path = tmp_path / "runs.csv"
+    pd.DataFrame(rows, columns=study.RUN_COLUMNS).to_csv(path, index=False, float_format="%.9g")
+    before = path.read_text()
+    new = pd.DataFrame([r | {"seed": 2} for r in rows[:6]][::-1], columns=study.RUN_COLUMNS)
+    runs, seeds = study.merge_runs(path, new, [2])
+    assert seeds == [0, 1, 2]
+    assert list(zip(runs["seed"], runs["capture_points"], runs["model"]))[12:] == \
+        [(2, k, m) for k in study.SETTINGS for m in study.MODELS]
+    text = runs.to_csv(index=False, float_format="%.9g")
+    assert text.startswith(before) and text.count("\n") == 19
+    again, seeds = study.merge_runs(path, pd.read_csv(path)[lambda d: d["seed"] == 1].assign(chamfer=0.5), [1])
+    assert seeds == [0, 1] and (again[again["seed"] == 1]["chamfer"] == 0.5).all() and len(again) == 12
+    pd.DataFrame({"seed": [0]}).to_csv(path, index=False)
+    with pytest.raises(SystemExit, match="columns"):
+        study.merge_runs(path, new, [2])
+
 @pytest.mark.parametrize("record", RECORDS, ids=[p.name for p in RECORDS])
 def test_record_covers_every_setting_model_and_seed(record):
     study = _study()
