@@ -1,4 +1,5 @@
-"""Build of the C kernels of splatrl.gs (src/splatrl/gs/csrc: rasterizer, appearance, loss, Adam).
+"""Build of the C kernels of splatrl.gs (src/splatrl/gs/csrc: rasterizer, appearance, loss, Adam) and of
+splatrl.rl (src/splatrl/rl/csrc/ppo.c: PPO's policy forward and minibatch update).
 
 It is compiled as a plain shared library (no Python C API) that ``splatrl.gs.native`` loads with
 ctypes, so the build needs only setuptools and a C compiler: no torch or numpy headers. Flags are
@@ -35,7 +36,13 @@ setup(
             depends=["src/splatrl/gs/csrc/threads.h", "src/splatrl/gs/csrc/simd.h"],  # infer.c includes appearance.c, a listed source
             extra_compile_args=_CFLAGS,
             extra_link_args=["-pthread"],
-        )
+        ),
+        Extension(
+            "splatrl.rl._ppo_c",  # sMDP PPO's policy forward and minibatch update (ppo.implementation: c)
+            sources=["src/splatrl/rl/csrc/ppo.c"],
+            depends=["src/splatrl/gs/csrc/simd.h"],
+            extra_compile_args=_CFLAGS,
+        ),
     ],
     cmdclass={"build_ext": _BuildPlainLibrary},
 )

@@ -7,7 +7,9 @@ copy per rollout, minibatch 256, 10 epochs, one thread) on the same env and seed
 * "sb3 exact": ``ppo.implementation: sb3`` (SerialVecEnv, SMDPPPO's exact fast paths), which must
   end with stock SB3's weights (the script checks);
 * "numpy": ``ppo.implementation: numpy``, the default (:mod:`splatrl.rl.fused`: the same algorithm
-  in numpy; float-level differences, so its weights are not compared).
+  in numpy; float-level differences, so its weights are not compared);
+* "c": ``ppo.implementation: c`` (:mod:`splatrl.rl.cfused`: fused.py's algorithm on the project's
+  C kernels, csrc/ppo.c; float-level differences from both).
 
 It prints wall-clock and process-CPU decisions/s (the CPU figure is the steadier one on a busy
 machine), the CPU µs per decision spent collecting rollouts (policy step, env step, buffer,
@@ -81,7 +83,8 @@ def main() -> None:
     ppo = dataclasses.replace(PPOConfig.from_dict(cfg["ppo"]), total_timesteps=args.decisions, checkpoint_interval=0)
     changes = {k: yaml.safe_load(v) for k, v in (s.split("=", 1) for s in args.set)}
     sb3 = dataclasses.replace(ppo, implementation="sb3")
-    runs = {"stock SB3": (sb3, False), "sb3 exact": (sb3, True), "numpy": (dataclasses.replace(ppo, implementation="numpy"), True)}
+    runs = {"stock SB3": (sb3, False), "sb3 exact": (sb3, True), "numpy": (dataclasses.replace(ppo, implementation="numpy"), True),
+            "c": (dataclasses.replace(ppo, implementation="c"), True)}
     if changes:
         changed = dataclasses.replace(ppo, **{k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()})
         runs["default*"] = (changed, True)

@@ -150,7 +150,8 @@ ppo:                          # sMDP PPO (paper: "Proximal Policy Optimization";
   eval_seed: 777
   threads: 1
   implementation: numpy       # numpy: SB3's PPO algorithm and settings in numpy (equal in distribution, ~3x faster;
-                              # docs/results/ppo_equivalence/) | sb3: SB3's own arithmetic, bit for bit
+                              # docs/results/ppo_equivalence/) | c: the same on the project's C kernels (~1.2x the
+                              # numpy path; no equivalence record yet) | sb3: SB3's own arithmetic, bit for bit
   checkpoint_interval: 100000 # timesteps between resumable checkpoints (at rollout ends); 0 = off
 
 rollout:                      # paper: "Matched-Budget Rollout and Reconstruction Update"

@@ -1,5 +1,5 @@
-"""The numpy PPO path (``ppo.implementation: numpy``, :mod:`splatrl.rl.fused`) computes SB3's
-PPO: its loss, gradient, clipping and Adam step agree with torch autograd on SB3's own
+"""The fused PPO paths (``ppo.implementation: numpy``, :mod:`splatrl.rl.fused`, and
+``ppo.implementation: c``, :mod:`splatrl.rl.cfused` on csrc/ppo.c) compute SB3's PPO: its loss, gradient, clipping and Adam step agree with torch autograd on SB3's own
 ``evaluate_actions`` to float32 rounding, its rollout step with SB3's policy step, and a training
 through it is deterministic, never falls back to SB3's loops and saves a policy.zip that stock
 ``PPO.load`` reads and that acts as the trained model."""
@@ -16,12 +16,16 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from splatrl.config import deep_update, default_config
 from splatrl.rl.config import PPOConfig
+from splatrl.rl.cfused import CFusedUpdate, CPolicy
 from splatrl.rl.fused import FusedUpdate, NumpyPolicy, fused_layers
 from splatrl.rl import smdp
 from splatrl.rl.smdp import SMDPPPO
 from splatrl.rl.train import make_env_factory, save_policy, train_policy
 
 SHORT = deep_update(default_config(), {"env": {"max_orbits": 0.3}})
+UPDATES = {"numpy": FusedUpdate, "c": CFusedUpdate}
+POLICIES = {"numpy": NumpyPolicy, "c": CPolicy}
+IMPLS = pytest.mark.parametrize("impl", list(UPDATES))
 
 
 def _model(n_envs=2, **kwargs):
@@ -63,17 +67,24 @@ def _sb3_loss(policy, batch, clip_range, clip_range_vf, normalize, ent_coef, vf_
     dict(clip_range=0.2, clip_range_vf=None, normalize=True, ent_coef=0.0, vf_coef=0.5),
     dict(clip_range=0.1, clip_range_vf=0.3, normalize=False, ent_coef=0.01, vf_coef=0.7),
 ])  # fmt: skip
-def test_fused_loss_and_gradient_match_torch_autograd(opts):
-    model = _model()
+@pytest.mark.parametrize("impl,net_arch,n", [
+    ("numpy", None, 96), ("c", None, 96),
+    # other depths and widths (the C spec's generic layers; no further actor layer; a batch of 250
+    # and widths that leave edges in every block of 6 rows by 16 columns)
+    ("numpy", dict(pi=[32, 16, 8], vf=[24]), 250), ("c", dict(pi=[32, 16, 8], vf=[24]), 250),
+    ("c", dict(pi=[20], vf=[40, 17]), 7),
+])  # fmt: skip
+def test_fused_loss_and_gradient_match_torch_autograd(opts, impl, net_arch, n):
+    model = _model(**({"policy_kwargs": {"net_arch": net_arch}} if net_arch else {}))
     p = model.policy
     with torch.no_grad():
         p.log_std.copy_(torch.tensor([0.1, -0.3, 0.2, 0.0, -0.5]))  # unequal σ: the log σ gradient is checked
-    batch = _batch(p)
+    batch = _batch(p, n=n)
     loss, (pl, vl, el) = _sb3_loss(p, batch, **opts)
     p.optimizer.zero_grad()
     loss.backward()
     want = np.concatenate([q.grad.numpy().ravel() for q in p.parameters()])
-    upd = FusedUpdate(p, p.optimizer)
+    upd = UPDATES[impl](p, p.optimizer)
     out = upd.loss_and_grad(*batch, opts["clip_range"], opts["clip_range_vf"], opts["normalize"], opts["ent_coef"],
                             opts["vf_coef"])  # fmt: skip
     assert out["policy_loss"] == pytest.approx(pl.item(), rel=1e-5, abs=1e-6)
@@ -85,14 +96,15 @@ def test_fused_loss_and_gradient_match_torch_autograd(opts):
     np.testing.assert_allclose(got, want, rtol=2e-4, atol=2e-6 * np.abs(want).max())
 
 
-def test_fused_clip_and_adam_match_torch():
+@IMPLS
+def test_fused_clip_and_adam_match_torch(impl):
     """Two steps (the second with Adam moments and bias corrections of step 2) against
     clip_grad_norm_ and torch's Adam on the same gradients; then the state written back."""
     model = _model()
     p, opt = model.policy, model.policy.optimizer
     ref = _model()
     ref.policy.load_state_dict(p.state_dict())
-    upd = FusedUpdate(p, opt)
+    upd = UPDATES[impl](p, opt)
     for seed in (0, 1):
         batch = _batch(p, seed=seed)
         upd.loss_and_grad(*batch, 0.2, None, True, 0.0, 0.5)
@@ -113,13 +125,14 @@ def test_fused_clip_and_adam_match_torch():
             np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4 * np.abs(b).max(), err_msg=f"{i} {name}")
 
 
-def test_numpy_policy_step_matches_sb3s():
+@IMPLS
+def test_fused_policy_step_matches_sb3s(impl):
     """Same torch generator state → the same noise draw; actions, values and log-densities agree."""
     model = _model()
     p = model.policy
     obs = np.random.default_rng(3).uniform(-1, 1, (4, p.observation_space.shape[0])).astype(np.float32)
     torch.manual_seed(7)
-    actions, values, logp = NumpyPolicy(p)(obs)
+    actions, values, logp = POLICIES[impl](p)(obs)
     torch.manual_seed(7)
     with torch.no_grad():
         a_ref, v_ref, l_ref = p(torch.from_numpy(obs))
@@ -138,11 +151,12 @@ def _no_sb3_loops(monkeypatch):
     monkeypatch.setattr(smdp, "_AdamStep", refuse)
 
 
+@IMPLS
 @pytest.mark.parametrize("kind", ["coverage", "splatrl"])
-def test_numpy_training_is_deterministic_and_loads_in_stock_sb3(kind, tmp_path, monkeypatch):
+def test_fused_training_is_deterministic_and_loads_in_stock_sb3(kind, impl, tmp_path, monkeypatch):
     make = make_env_factory(SHORT, kind)
     cfg = PPOConfig.default(total_timesteps=1536, n_envs=3, n_steps=128, batch_size=96, n_epochs=3,
-                            implementation="numpy")  # fmt: skip
+                            implementation=impl)  # fmt: skip
     digests, models = [], []
     for i in range(2):
         with monkeypatch.context() as m:
@@ -153,6 +167,7 @@ def test_numpy_training_is_deterministic_and_loads_in_stock_sb3(kind, tmp_path, 
         digests.append(hashlib.sha256((tmp_path / f"{i}.zip").read_bytes()).hexdigest())
         models.append(model)
     assert digests[0] == digests[1]
+    assert models[0].implementation == impl
     assert curve["event_time_limit"].sum() > 0  # the truncation bootstrap ran
     opt_state = models[0].policy.optimizer.state_dict()["state"]
     assert float(opt_state[0]["step"]) == 4 * 4 * 3  # rollouts × minibatches × epochs, written back
@@ -167,8 +182,8 @@ def test_numpy_training_is_deterministic_and_loads_in_stock_sb3(kind, tmp_path, 
 
 
 def test_sb3_implementation_keeps_sb3s_arithmetic():
-    """``implementation="sb3"`` never enters the numpy path; an unknown name is refused."""
+    """``implementation="sb3"`` never enters the fused paths; an unknown name is refused."""
     assert not _model(implementation="sb3")._numpy_path()
-    assert _model()._numpy_path()
+    assert _model()._numpy_path() and _model(implementation="c")._numpy_path()
     with pytest.raises(ValueError, match="implementation must be one of"):
         _model(implementation="jax")

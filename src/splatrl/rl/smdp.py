@@ -63,10 +63,12 @@ from torch import nn
 
 from splatrl.rl.fused import ENTROPY_CONST, LOG_SQRT_2PI, FusedUpdate, NumpyPolicy, fused_layers
 
-IMPLEMENTATIONS = ("numpy", "sb3")
+IMPLEMENTATIONS = ("numpy", "sb3", "c")
 """``ppo.implementation``: "numpy" (:mod:`splatrl.rl.fused`: the same algorithm and settings in
-numpy, equal to SB3 in distribution, not bit for bit) or "sb3" (SB3's arithmetic, bit for bit:
-the exact fast paths of this module, or SB3's own code with ``fast=False``)."""
+numpy, equal to SB3 in distribution, not bit for bit), "c" (:mod:`splatrl.rl.cfused`: fused.py's
+algorithm with its arithmetic in the project's C, one call per policy step and per minibatch) or
+"sb3" (SB3's arithmetic, bit for bit: the exact fast paths of this module, or SB3's own code with
+``fast=False``)."""
 _ROLLOUT_FIELDS = ("observations", "actions", "values", "log_probs", "advantages", "returns")  # RolloutBuffer.get's
 
 
@@ -316,10 +318,19 @@ class SMDPPPO(PPO):
         return self.fast and mirrors_sb3(self)
 
     def _numpy_path(self) -> bool:
-        """Whether rollouts and updates run on :mod:`splatrl.rl.fused` (``implementation``
-        "numpy", the fast paths on, a tanh MLP policy in float32 and torch's plain Adam)."""
-        return getattr(self, "implementation", "sb3") == "numpy" and self._fast_collect() \
+        """Whether rollouts and updates run on :mod:`splatrl.rl.fused` or its C twin
+        :mod:`splatrl.rl.cfused` (``implementation`` "numpy" or "c", the fast paths on, a tanh MLP
+        policy in float32 and torch's plain Adam)."""
+        return getattr(self, "implementation", "sb3") in ("numpy", "c") and self._fast_collect() \
             and fused_layers(self.policy) is not None and _plain_adam(self.policy.optimizer)  # fmt: skip
+
+    def _fused_classes(self):
+        """(rollout policy step, minibatch update) classes of the fused path's ``implementation``."""
+        if self.implementation == "c":
+            from splatrl.rl.cfused import CFusedUpdate, CPolicy
+
+            return CPolicy, CFusedUpdate
+        return NumpyPolicy, FusedUpdate
 
     def learn(self, total_timesteps: int, callback=None, **kwargs):
         # SB3's rollout path learns τ_t through a callback; the fast path records it itself
@@ -342,7 +353,7 @@ class SMDPPPO(PPO):
         rollout_buffer.reset()
         callback.on_rollout_start()
         numpy_path = self._numpy_path()
-        act = NumpyPolicy(self.policy) if numpy_path else _Actor(self.policy, env.num_envs)
+        act = self._fused_classes()[0](self.policy) if numpy_path else _Actor(self.policy, env.num_envs)
         low, high = self.action_space.low, self.action_space.high
         buf = rollout_buffer
         action_shape = (buf.n_envs, buf.action_dim)
@@ -516,7 +527,7 @@ class SMDPPPO(PPO):
         self._update_learning_rate(p.optimizer)
         clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]
         clip_range_vf = None if self.clip_range_vf is None else self.clip_range_vf(self._current_progress_remaining)  # type: ignore[operator]
-        update = FusedUpdate(p, p.optimizer)
+        update = self._fused_classes()[1](p, p.optimizer)
         buf = self.rollout_buffer
         n = buf.buffer_size * buf.n_envs
         batch_size = n if self.batch_size is None else self.batch_size

@@ -215,7 +215,7 @@ properties:
       eval_episodes: {type: integer, minimum: 1}
       eval_seed: {type: integer, minimum: 0}
       threads: {type: integer, minimum: 1}
-      implementation: {enum: [numpy, sb3]}
+      implementation: {enum: [numpy, sb3, c]}
       checkpoint_interval: {type: integer, minimum: 0}
   rollout:
     description: The deterministic evaluation episode whose captures refine the GS model (splatrl.rl.config.RolloutConfig).
