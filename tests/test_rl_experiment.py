@@ -134,6 +134,12 @@ def test_policy_training_is_byte_reproducible(tmp_path):
     # another process (e.g. the job under SLURM) has other memory addresses: none are in the file
     data = zipfile.ZipFile(tmp_path / "a.zip").read("data")
     assert b" at 0x" not in data and b"<function ActorCriticPolicy.forward>" in data
+    # nor the kernel build or C library (another machine with the same environment has others)
+    import platform
+
+    info = zipfile.ZipFile(tmp_path / "a.zip").read("system_info.txt").decode()
+    assert platform.release() not in info and "glibc" not in info and "- OS: Linux\n" in info
+    assert "- Stable-Baselines3: " in info and "- PyTorch: " in info
     loaded = PPO.load(tmp_path / "a.zip", device="cpu")
     obs = make_env().reset(seed=1)[0]
     assert np.array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])

@@ -267,9 +267,12 @@ def save_policy(model, path: Path) -> None:
     SMDPPPO's ``fast`` flag are left out; the readable copies of class attributes in ``data``, which carry
     the process's memory addresses (``<function ... at 0x7f...>``: another process, e.g. the same
     job under SLURM, gives other ones), lose the address (SB3 loads from the pickled
-    ``:serialized:`` fields, not from these); and the entries, which SB3 stamps with the current
-    time, are rewritten with a fixed one (1980-01-01) in the same order and compression
-    (``SMDPPPO.load``/``PPO.load`` read it as usual)."""
+    ``:serialized:`` fields, not from these); ``system_info.txt`` (which SB3 only prints) keeps the
+    library versions and loses the OS line's kernel build and C library (``platform.platform()``:
+    two machines with the same locked environment gave other bytes from it alone); and the
+    entries, which SB3 stamps with the current time, are rewritten with a fixed one (1980-01-01) in
+    the same order and compression (``SMDPPPO.load``/``PPO.load`` read it as usual)."""
+    import platform
     import re
     import zipfile
 
@@ -279,8 +282,9 @@ def save_policy(model, path: Path) -> None:
     model.save(path, exclude=["start_time", "tensorboard_log", "fast"])
     with zipfile.ZipFile(path) as src:
         entries = [(info, src.read(info.filename)) for info in src.infolist()]
-    entries = [(info, re.sub(rb" at 0x[0-9a-fA-F]+>", b">", data) if info.filename == "data" else data)
-               for info, data in entries]
+    machine = {"data": lambda b: re.sub(rb" at 0x[0-9a-fA-F]+>", b">", b),
+               "system_info.txt": lambda b: re.sub(rb"(?m)^- OS: .*$", f"- OS: {platform.system()}".encode(), b)}
+    entries = [(info, machine.get(info.filename, lambda b: b)(data)) for info, data in entries]
     with zipfile.ZipFile(path, "w") as dst:
         for info, data in entries:
             fixed = zipfile.ZipInfo(info.filename, date_time=(1980, 1, 1, 0, 0, 0))
