@@ -107,12 +107,14 @@ def test_gs_mismatching_checkpoint_is_ignored(views, tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_ppo_resumed_run_equals_uninterrupted(tmp_path, monkeypatch, capsys):
+@pytest.mark.parametrize("implementation", ["numpy", "c"])
+def test_ppo_resumed_run_equals_uninterrupted(implementation, tmp_path, monkeypatch, capsys):
     """PPO on the Splat-RL env (synthetic reward map) stopped after its checkpoint at 2048 of
-    4096 timesteps and rerun: identical final weights (bit for bit) and training curve."""
+    4096 timesteps and rerun: identical final weights (bit for bit) and training curve, on the
+    numpy and the C arithmetic."""
     make_env = rl_train.make_env_factory(default_config(), "splatrl")
     cfg = PPOConfig.default(**{"total_timesteps": 4096, "n_envs": 2, "n_steps": 256, "batch_size": 256,
-                               "n_epochs": 2, "checkpoint_interval": 1024})
+                               "n_epochs": 2, "checkpoint_interval": 1024, "implementation": implementation})
     ref, ref_curve, _ = rl_train.train_policy(make_env, cfg, 0, progress_bar=False)
     save = rl_train.PolicyCheckpoint._on_rollout_start
     saved: list[int] = []
