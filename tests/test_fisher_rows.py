@@ -70,3 +70,26 @@ def test_fisher_greedy_takes_the_grid_best_first_and_gains_never_grow(tiny_run):
     assert m["delta_v_used"] == 0.0 and "upper reference" in m["label"]
     fit = json.loads((_folder(tiny_run, "reward_model", "field", "fisher") / "fit_report.json").read_text())
     assert fit["field"] == "fisher" and np.isfinite(fit["scores"]["sun_mlp/val"]["r2"])
+
+
+@pytest.mark.slow
+@pytest.mark.e2e
+def test_fisher_greedy_camera_cache_changes_nothing(tiny_run, monkeypatch):
+    """The lattice cameras FisherGreedy keeps between evaluations (least recently used out, within
+    CAMERA_CACHE_BYTES) give the picks and gains of the control stage's run, as does a cache of
+    one camera (a budget of 0 bytes)."""
+    from splatrl.rl import controls
+
+    folder = _folder(tiny_run, "control", "kind", "fisher_greedy")
+    stage = json.loads((folder / "stage.json").read_text())
+    res, cfg = tiny_run / "results", stage["cfg"]
+    want = json.loads((folder / "metrics.json").read_text())["eig_gain"]
+    n, novelty = len(want), float(cfg["env"]["novelty_deg"])
+    for budget in (controls.CAMERA_CACHE_BYTES, 0):
+        monkeypatch.setattr(controls, "CAMERA_CACHE_BYTES", budget)
+        greedy = controls.FisherGreedy(res / stage["inputs"]["fisher_grid"], res / stage["inputs"]["gs"],
+                                       res / stage["inputs"]["dataset"])  # fmt: skip
+        got = greedy.select(n, novelty)
+        assert [float(g) for g in got["eig_gain"]] == want
+        assert greedy._cam_bytes == sum(b for _, b in greedy._cam.values())
+        assert len(greedy._cam) == 1 if budget == 0 else len(greedy._cam) > 1

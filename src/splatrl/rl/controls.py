@@ -120,6 +120,24 @@ def oracle_views(grid: pd.DataFrame, n: int, novelty_deg: float) -> pd.DataFrame
                          "view": rows["view"].to_numpy(int), "reward_seen": rows["reward"].to_numpy(float)})  # fmt: skip
 
 
+CAMERA_CACHE_BYTES = 2 * 1024**3
+"""The tensors of the lattice cameras :class:`FisherGreedy` keeps between evaluations (the default
+coarse model's 200 views take about 1.4 GB: all of them)."""
+
+
+def _tensor_bytes(x) -> int:
+    """Bytes of the tensors inside ``x`` (nested dicts, lists and tuples)."""
+    import torch
+
+    if torch.is_tensor(x):
+        return x.numel() * x.element_size()
+    if isinstance(x, dict):
+        return sum(map(_tensor_bytes, x.values()))
+    if isinstance(x, (list, tuple)):
+        return sum(map(_tensor_bytes, x))
+    return 0
+
+
 class FisherGreedy:
     """FisherRF's greedy selection from a ``fisher_grid`` stage folder (:mod:`splatrl.reward.fisher`)
     and the GS model it was computed on: :meth:`select` gives the views of
@@ -163,13 +181,24 @@ class FisherGreedy:
                                          f"{list(self.vf.layout)})", e) from e  # fmt: skip
         if self.H_train.shape != (self.vf.N, self.vf.P):
             raise stage_file_error(path, f"H_train [{self.vf.N}, {self.vf.P}]", f"shape {tuple(self.H_train.shape)}")
-        self._cam: dict[int, dict] = {}
+        self._cam: dict[int, tuple[dict, int]] = {}  # view -> (camera, its tensors' bytes), oldest first
+        self._cam_bytes = 0
 
     def fisher_of(self, context: int, view: int):
-        """The flat Fisher diagonal [N, P] of lattice pair (``context``, ``view``)."""
-        if view not in self._cam:
-            self._cam = {view: self.vf.camera(*self.camera(self.views[view]), self.width, self.height)}
-        return self.vf.diagonal(self._cam[view], self.suns[context])
+        """The flat Fisher diagonal [N, P] of lattice pair (``context``, ``view``). The view's
+        camera (projection, compositing forward, Jacobians: the same for every Sun context) is
+        kept, least recently used first out, while the cameras held stay within
+        :data:`CAMERA_CACHE_BYTES`: the lazy greedy evaluates pairs in EIG order, which walks
+        across views, so a cache of one view recomputed a camera at almost every evaluation."""
+        entry = self._cam.pop(view, None)
+        if entry is None:
+            cam = self.vf.camera(*self.camera(self.views[view]), self.width, self.height)
+            entry = (cam, _tensor_bytes(cam))
+            self._cam_bytes += entry[1]
+        self._cam[view] = entry  # the most recent last
+        while len(self._cam) > 1 and self._cam_bytes > CAMERA_CACHE_BYTES:
+            self._cam_bytes -= self._cam.pop(next(iter(self._cam)))[1]
+        return self.vf.diagonal(entry[0], self.suns[context])
 
     def select(self, n: int, novelty_deg: float) -> pd.DataFrame:
         """The ``n`` views of :func:`~splatrl.reward.fisher.fisher_greedy_views` (columns as
