@@ -78,9 +78,9 @@ stages:
     local: {mem_mb: 3000, runtime: 20}
     est_s: 30
     cluster: {runtime: 30, mem_mb: 4000, cpus_per_task: 1}
-  control:                # 31 captures ray traced (random or oracle)
+  control:                # 31 captures ray traced (random, oracle or FisherRF's greedy: its lattice cameras kept, up to 1.5 GiB)
     threads: 1
-    local: {mem_mb: 2000, runtime: 10}
+    local: {mem_mb: 3000, runtime: 10}
     est_s: 15
     cluster: {runtime: 20, mem_mb: 4000, cpus_per_task: 1}
   refine:                 # the same training on the coarse set plus 31 or 62 captures

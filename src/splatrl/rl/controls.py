@@ -120,9 +120,11 @@ def oracle_views(grid: pd.DataFrame, n: int, novelty_deg: float) -> pd.DataFrame
                          "view": rows["view"].to_numpy(int), "reward_seen": rows["reward"].to_numpy(float)})  # fmt: skip
 
 
-CAMERA_CACHE_BYTES = 2 * 1024**3
-"""The tensors of the lattice cameras :class:`FisherGreedy` keeps between evaluations (the default
-coarse model's 200 views take about 1.4 GB: all of them)."""
+CAMERA_CACHE_BYTES = 3 * 1024**3 // 2
+"""The tensors of the lattice cameras :class:`FisherGreedy` keeps between evaluations: 1.5 GiB, so
+that the default coarse model's 200 views (1.06 GB of tensors, about 1.4 GB of memory) are all
+kept, and a larger model or image (config/paper.yaml: 256 px) keeps what fits beside the control
+job's 4 GB (workflow/stages.yaml)."""
 
 
 def _tensor_bytes(x) -> int:
