@@ -1,15 +1,16 @@
-"""The numpy PPO path against SB3's arithmetic, in distribution: ``docs/results/ppo_equivalence/``.
+"""A fused PPO path against SB3's arithmetic, in distribution: ``docs/results/ppo_equivalence/``
+(the numpy path).
 
 For each seed, the default experiment's coverage and Splat-RL (iteration 1) policies are trained
-twice, with ``ppo.implementation: numpy`` (the default) and ``sb3`` (SB3's arithmetic bit for
-bit), on the same upstream stages (the seed's dataset, coarse GS model and reward map: nothing
+twice, with the candidate ``ppo.implementation`` (``--candidate``: numpy, the default, or c) and
+``sb3`` (SB3's arithmetic bit for bit), on the same upstream stages (the seed's dataset, coarse GS model and reward map: nothing
 upstream of ``train_policy`` reads ``ppo``), then rolled out as the experiment does. Paired over
 seeds, per policy kind: the evaluation return (50 episodes from random starts,
 ``train_policy``'s ``metrics.json``), and of the deterministic 31-capture rollout the captures
 made, the ΔV used and the mean pre-capture PSNR of its captures (``captures.csv``).
 
-    python workflow/scripts/ppo_equivalence.py run --seeds 0 1 2 3 4 [--cores 2]   # Snakemake, results/
-    python workflow/scripts/ppo_equivalence.py collect --to docs/results/ppo_equivalence
+    python workflow/scripts/ppo_equivalence.py run --seeds 0 1 2 3 4 [--cores 2] [--candidate c]   # Snakemake, results/
+    python workflow/scripts/ppo_equivalence.py collect --to docs/results/ppo_equivalence [--candidate c]
     python workflow/scripts/ppo_equivalence.py summarise docs/results/ppo_equivalence   # runs.csv -> summary
 
 ``collect`` also writes ``study.json`` (not a ``splatrl record`` RECORD.json: the study keeps no stage folders). ``summarise`` is a pure function of ``runs.csv`` (``tests/test_ppo_equivalence_record.py``
@@ -29,7 +30,9 @@ import pandas as pd
 
 ROOT = Path(__file__).resolve().parents[2]
 KINDS = {"coverage": "coverage", "splatrl": "splatrl_1"}  # policy kind: its job suffix in the plan
-IMPLEMENTATIONS = ("numpy", "sb3")
+REFERENCE = "sb3"
+CANDIDATES = ("numpy", "c")
+"""``ppo.implementation`` values compared with :data:`REFERENCE` (one per record)."""
 METRICS = {  # column: (what, relative criterion applies)
     "eval_return": ("mean evaluation return (50 episodes)", True),
     "rollout_captures": ("captures of the 31-capture rollout", False),
@@ -57,23 +60,30 @@ def _jobs(seed: int, implementation: str) -> dict:
     return {kind: (jobs[f"train_policy_{v}"], jobs[f"rollout_{v}"]) for kind, v in KINDS.items()}
 
 
-def run(seeds: list[int], cores: int) -> None:
+def _implementations(candidate: str) -> tuple[str, str]:
+    if candidate not in CANDIDATES:
+        raise SystemExit(f"ppo_equivalence: --candidate must be one of {CANDIDATES}, got {candidate!r}")
+    return candidate, REFERENCE
+
+
+def run(seeds: list[int], cores: int, candidate: str = "numpy") -> None:
     """One Snakemake run per seed and implementation, targets the two policies' rollout folders."""
     from study_run import snakemake_jobs  # beside this script (run as a script, its folder is on sys.path)
 
     for seed in seeds:
-        for impl in IMPLEMENTATIONS:
+        for impl in _implementations(candidate):
             snakemake_jobs([roll for _, roll in _jobs(seed, impl).values()], {"ppo": {"implementation": impl}},
                            f"ppo_equivalence_{impl}", seed, cores, f"ppo_equivalence: seed {seed} {impl}")  # fmt: skip
 
 
-def collect(seeds: list[int], dest: Path, results: Path) -> pd.DataFrame:
+def collect(seeds: list[int], dest: Path, results: Path, candidate: str = "numpy") -> pd.DataFrame:
     """``runs.csv``: one row per policy kind, seed and implementation, from the stage folders."""
     from splatrl.core.stagefiles import read_stage_json, verify_stage_folder
 
     rows = []
+    impls = _implementations(candidate)
     for seed in seeds:
-        for impl in IMPLEMENTATIONS:
+        for impl in impls:
             for kind, (train, roll) in _jobs(seed, impl).items():
                 tdir, rdir = results / train.stage / train.key, results / roll.stage / roll.key
                 verify_stage_folder(tdir), verify_stage_folder(rdir)
@@ -92,27 +102,39 @@ def collect(seeds: list[int], dest: Path, results: Path) -> pd.DataFrame:
     cpu = next((l.split(":", 1)[1].strip() for l in Path("/proc/cpuinfo").read_text().splitlines()
                 if l.startswith("model name")), "unknown")  # fmt: skip
     (dest / "study.json").write_text(json.dumps({
-        "commit": commit, "seeds": seeds, "implementations": list(IMPLEMENTATIONS), "kinds": KINDS, "cpu": cpu,
-        "command": f"python workflow/scripts/ppo_equivalence.py run --seeds {' '.join(map(str, seeds))}",
+        "commit": commit, "seeds": seeds, "implementations": list(impls), "kinds": KINDS, "cpu": cpu,
+        "command": f"python workflow/scripts/ppo_equivalence.py run --seeds {' '.join(map(str, seeds))}"
+                   + ("" if candidate == "numpy" else f" --candidate {candidate}"),
     }, indent=2) + "\n")  # fmt: skip
     return df
 
 
+def candidate_of(runs: pd.DataFrame) -> str:
+    """The implementation a record's runs compare with :data:`REFERENCE`."""
+    found = sorted(set(runs["implementation"]) - {REFERENCE})
+    if len(found) != 1 or found[0] not in CANDIDATES or REFERENCE not in set(runs["implementation"]):
+        raise ValueError(f"ppo_equivalence: runs must hold {REFERENCE} and one of {CANDIDATES}, got "
+                         f"{sorted(set(runs['implementation']))}")  # fmt: skip
+    return found[0]
+
+
 def summarise(runs: pd.DataFrame) -> pd.DataFrame:
-    """Per kind and metric: the two means, the paired difference numpy − sb3 with its 95 % t
+    """Per kind and metric: the two means, the paired difference candidate − sb3 (the candidate:
+    :func:`candidate_of`, numpy or c; columns ``mean_<candidate>``, ``mean_sb3``) with its 95 % t
     interval and t-test p (``splatrl.stats.seeds.paired_tests``), whether the interval includes 0
-    and, for the return, whether numpy's mean is within 5 % of SB3's."""
+    and, for the return, whether the candidate's mean is within 5 % of SB3's."""
     from splatrl.stats.seeds import paired_tests
 
+    cand = candidate_of(runs)
     out = []
     for kind in KINDS:
         sub = runs[runs["kind"] == kind]
-        wide = {impl: sub[sub["implementation"] == impl].set_index("seed").sort_index() for impl in IMPLEMENTATIONS}
-        seeds = sorted(set(wide["numpy"].index) & set(wide["sb3"].index))
+        wide = {impl: sub[sub["implementation"] == impl].set_index("seed").sort_index() for impl in (cand, REFERENCE)}
+        seeds = sorted(set(wide[cand].index) & set(wide[REFERENCE].index))
         for metric, (what, relative) in METRICS.items():
-            a, b = wide["numpy"].loc[seeds, metric].to_numpy(float), wide["sb3"].loc[seeds, metric].to_numpy(float)
+            a, b = wide[cand].loc[seeds, metric].to_numpy(float), wide[REFERENCE].loc[seeds, metric].to_numpy(float)
             t = paired_tests(a - b, 0.95)
-            row = {"kind": kind, "metric": metric, "n_seeds": len(seeds), "mean_numpy": a.mean(), "mean_sb3": b.mean(),
+            row = {"kind": kind, "metric": metric, "n_seeds": len(seeds), f"mean_{cand}": a.mean(), "mean_sb3": b.mean(),
                    "diff_mean": (a - b).mean(), "ci_low": t["ci_low"], "ci_high": t["ci_high"], "ttest_p": t["ttest_p"],
                    "ci_includes_0": bool(t["ci_low"] <= 0 <= t["ci_high"]) if t["nonzero"] else True}  # fmt: skip
             row["rel_diff"] = row["diff_mean"] / abs(row["mean_sb3"]) if row["mean_sb3"] else math.nan
@@ -124,12 +146,13 @@ def summarise(runs: pd.DataFrame) -> pd.DataFrame:
 def write_summary(dest: Path) -> pd.DataFrame:
     runs = pd.read_csv(dest / "runs.csv")
     s = summarise(runs)
+    cand = candidate_of(runs)
     s.to_csv(dest / "summary.csv", index=False, float_format="%.6g")
-    lines = ["| kind | metric | seeds | numpy | sb3 | numpy − sb3 [95 % CI] | t p | CI ∋ 0 | within 5 % |",
+    lines = [f"| kind | metric | seeds | {cand} | sb3 | {cand} − sb3 [95 % CI] | t p | CI ∋ 0 | within 5 % |",
              "|---|---|---|---|---|---|---|---|---|"]
     for r in s.itertuples():
         w = "" if r.within_5pct is None or (isinstance(r.within_5pct, float) and math.isnan(r.within_5pct)) else ("yes" if r.within_5pct else "**no**")
-        lines.append(f"| {r.kind} | {r.metric} | {r.n_seeds} | {r.mean_numpy:.4g} | {r.mean_sb3:.4g} | {r.diff_mean:+.3g} "
+        lines.append(f"| {r.kind} | {r.metric} | {r.n_seeds} | {getattr(r, f'mean_{cand}'):.4g} | {r.mean_sb3:.4g} | {r.diff_mean:+.3g} "
                      f"[{r.ci_low:+.3g}, {r.ci_high:+.3g}] | {r.ttest_p:.3g} | {'yes' if r.ci_includes_0 else '**no**'} | {w} |")  # fmt: skip
     (dest / "summary.md").write_text("\n".join(lines) + "\n")
     return s
@@ -141,17 +164,19 @@ def main(argv=None) -> int:
     r = sub.add_parser("run")
     r.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     r.add_argument("--cores", type=int, default=2)
+    r.add_argument("--candidate", default="numpy", help=f"the implementation compared with sb3: {CANDIDATES}")
     c = sub.add_parser("collect")
     c.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     c.add_argument("--to", type=Path, required=True)
     c.add_argument("--results", type=Path, default=ROOT / "results")
+    c.add_argument("--candidate", default="numpy", help=f"the implementation compared with sb3: {CANDIDATES}")
     s = sub.add_parser("summarise")
     s.add_argument("record", type=Path)
     args = ap.parse_args(argv)
     if args.cmd == "run":
-        run(args.seeds, args.cores)
+        run(args.seeds, args.cores, args.candidate)
     elif args.cmd == "collect":
-        collect(args.seeds, args.to, args.results)
+        collect(args.seeds, args.to, args.results, args.candidate)
         print(write_summary(args.to).to_string())
     else:
         print(write_summary(args.record).to_string())
