@@ -64,6 +64,14 @@ static int read_spec(const int32_t *s, Spec *p) {
     return 0;
 }
 
+/* The widest of the observation and every layer's output: the backward's gradient rows (the
+ * workspace's size and its layout in ppo_loss_grad both read it). */
+static int widest_width(const Spec *p) {
+    int w = p->H1 > p->D ? p->H1 : p->D;
+    for (int k = 0; k < p->n_pi; ++k) w = p->pi[k].out > w ? p->pi[k].out : w;
+    for (int k = 0; k < p->n_vf; ++k) w = p->vf[k].out > w ? p->vf[k].out : w;
+    return w;
+}
 static int pi_width(const Spec *p) { return p->n_pi ? p->pi[p->n_pi - 1].out : p->W; }
 static int vf_width(const Spec *p) { return p->n_vf ? p->vf[p->n_vf - 1].out : p->H1 - p->W; }
 
@@ -268,9 +276,7 @@ int ppo_transpose(const int32_t *spec, const float *theta, float *wt) {
 int64_t ppo_workspace_floats(const int32_t *spec, int B) {
     Spec p;
     if (read_spec(spec, &p)) return -1;
-    int widest = p.H1 > p.D ? p.H1 : p.D;
-    for (int k = 0; k < p.n_pi; ++k) widest = p.pi[k].out > widest ? p.pi[k].out : widest;
-    for (int k = 0; k < p.n_vf; ++k) widest = p.vf[k].out > widest ? p.vf[k].out : widest;
+    const int widest = widest_width(&p);
     /* forward's layer outputs; mean, value; then the backward's: two gradient rows of the widest
      * layer, the first layers' gradient [B, H1], per-row vectors (d_logp, d_values, ...) */
     return forward_floats(&p, B) + (int64_t)B * (p.A + 1) + 2 * (int64_t)B * widest + (int64_t)B * p.H1 +
@@ -374,9 +380,7 @@ int ppo_loss_grad(const int32_t *spec, const float *theta, float *wt, float *gra
     float *mean = ws + forward_floats(&p, B), *values = mean + (int64_t)B * A;
     forward(&p, theta, wt, B, obs, ws, mean, values, acts_pi, lds_pi, acts_vf, lds_vf);
 
-    int widest = p.H1 > p.D ? p.H1 : p.D;
-    for (int k = 0; k < p.n_pi; ++k) widest = p.pi[k].out > widest ? p.pi[k].out : widest;
-    for (int k = 0; k < p.n_vf; ++k) widest = p.vf[k].out > widest ? p.vf[k].out : widest;
+    const int widest = widest_width(&p);
     float *ga = values + B, *gb = ga + (int64_t)B * widest, *g1 = gb + (int64_t)B * widest;
     float *d_mean = g1 + (int64_t)B * p.H1, *diff = d_mean + (int64_t)B * A;
     float *adv = diff + (int64_t)B * A, *ratio = adv + B, *d_logp = ratio + B, *d_values = d_logp + B;
