@@ -26,14 +26,24 @@ def _metric_panels(n: int, height: float):
     return fig, list(axes.flat)
 
 
+def _seed_colour(j: int, n: int):
+    """The colour of the ``j``-th of ``n`` seeds: tab10 up to 10 seeds, tab20 up to 20 (each seed
+    its own colour), repeating beyond."""
+    return plt.get_cmap("tab10")(j % 10) if n <= 10 else plt.get_cmap("tab20")(j % 20)
+
+
+LEGEND_COLUMNS = 11
+"""At most this many legend entries per row: a sweep of 20 seeds (and the interval's marker) gets
+two rows inside the figure."""
+
+
 def _seed_points(ax, x: float, values: dict, seeds: list, ms: float, alpha: float) -> None:
     """The seeds' values at ``x`` (spread a little, one colour per seed, the same in every panel)."""
-    colours = plt.get_cmap("tab10")
     offsets = np.linspace(-0.18, 0.18, len(seeds)) if len(seeds) > 1 else np.zeros(1)
     for j, s in enumerate(seeds):
         v = values.get(s, math.nan)
         if np.isfinite(v):
-            ax.plot(x + offsets[j], v, "o", ms=ms, color=colours(j % 10), alpha=alpha)
+            ax.plot(x + offsets[j], v, "o", ms=ms, color=_seed_colour(j, len(seeds)), alpha=alpha)
 
 
 def _save_panels(fig, axes: list, n: int, seeds: list, title: str, path: Path) -> None:
@@ -44,14 +54,16 @@ def _save_panels(fig, axes: list, n: int, seeds: list, title: str, path: Path) -
 
     for ax in axes[n:]:
         ax.axis("off")
-    colours = plt.get_cmap("tab10")
-    handles = [Line2D([], [], ls="", marker="o", ms=4, color=colours(j % 10)) for j in range(len(seeds))]
+    handles = [Line2D([], [], ls="", marker="o", ms=4, color=_seed_colour(j, len(seeds))) for j in range(len(seeds))]
     labels = [f"seed {s}" for s in seeds]
     more, more_labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles + more, labels + more_labels, loc="lower center", ncol=len(labels) + len(more_labels),
-               fontsize=8, frameon=False)  # fmt: skip
+    entries = len(labels) + len(more_labels)
+    rows = max(math.ceil(entries / LEGEND_COLUMNS), 1)
+    ncol = max(math.ceil(entries / rows), 1)  # rows as full as they can be
+    fig.legend(handles + more, labels + more_labels, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
     fig.suptitle(title, fontsize=11)
-    fig.tight_layout(rect=(0, 0.05, 1, 0.96))
+    legend_h = rows * 0.22 / fig.get_figheight()  # about 0.22 inch per legend row at fontsize 8
+    fig.tight_layout(rect=(0, 0.01 + legend_h, 1, 0.96))
     path = Path(path)
     fig.savefig(path, dpi=120)
     fig.savefig(path.with_suffix(".pdf"), metadata={"CreationDate": None})  # no timestamp: reruns give the same bytes
