@@ -6,10 +6,10 @@ copy per rollout, minibatch 256, 10 epochs, one thread) on the same env and seed
 * "stock SB3": ``fast=False`` (DummyVecEnv, SB3's own collect_rollouts and train);
 * "sb3 exact": ``ppo.implementation: sb3`` (SerialVecEnv, SMDPPPO's exact fast paths), which must
   end with stock SB3's weights (the script checks);
-* "numpy": ``ppo.implementation: numpy``, the default (:mod:`splatrl.rl.fused`: the same algorithm
-  in numpy; float-level differences, so its weights are not compared);
-* "c": ``ppo.implementation: c`` (:mod:`splatrl.rl.cfused`: fused.py's algorithm on the project's
-  C kernels, csrc/ppo.c; float-level differences from both).
+* "numpy": ``ppo.implementation: numpy`` (:mod:`splatrl.rl.fused`: the same algorithm in numpy;
+  float-level differences, so its weights are not compared);
+* "c": ``ppo.implementation: c``, the default (:mod:`splatrl.rl.cfused`: fused.py's algorithm on
+  the project's C kernels, csrc/ppo.c; float-level differences from both).
 
 It prints wall-clock and process-CPU decisions/s (the CPU figure is the steadier one on a busy
 machine), the CPU µs per decision spent collecting rollouts (policy step, env step, buffer,

@@ -149,9 +149,9 @@ ppo:                          # sMDP PPO (paper: "Proximal Policy Optimization";
   eval_episodes: 50           # evaluation episodes from random starts after training
   eval_seed: 777
   threads: 1
-  implementation: numpy       # numpy: SB3's PPO algorithm and settings in numpy (equal in distribution, ~3x faster;
-                              # docs/results/ppo_equivalence/) | c: the same on the project's C kernels (~1.2x the
-                              # numpy path; no equivalence record yet) | sb3: SB3's own arithmetic, bit for bit
+  implementation: c           # c: SB3's PPO algorithm and settings on the project's C kernels (equal in distribution,
+                              # docs/results/ppo_equivalence_c/; ~3.4-3.8x stock SB3's decisions/s) | numpy: the same
+                              # in numpy (docs/results/ppo_equivalence/; ~2.9-3.2x) | sb3: SB3's own arithmetic, bit for bit
   checkpoint_interval: 100000 # timesteps between resumable checkpoints (at rollout ends); 0 = off
 
 rollout:                      # paper: "Matched-Budget Rollout and Reconstruction Update"

@@ -1,17 +1,17 @@
-"""A fused PPO path against SB3's arithmetic, in distribution: ``docs/results/ppo_equivalence/``
-(the numpy path).
+"""A fused PPO path against SB3's arithmetic, in distribution: ``docs/results/ppo_equivalence_c/``
+(the c path, the default) and ``docs/results/ppo_equivalence/`` (the numpy path).
 
 For each seed, the default experiment's coverage and Splat-RL (iteration 1) policies are trained
-twice, with the candidate ``ppo.implementation`` (``--candidate``: numpy, the default, or c) and
+twice, with the candidate ``ppo.implementation`` (``--candidate``: c, the default, or numpy) and
 ``sb3`` (SB3's arithmetic bit for bit), on the same upstream stages (the seed's dataset, coarse GS model and reward map: nothing
 upstream of ``train_policy`` reads ``ppo``), then rolled out as the experiment does. Paired over
 seeds, per policy kind: the evaluation return (50 episodes from random starts,
 ``train_policy``'s ``metrics.json``), and of the deterministic 31-capture rollout the captures
 made, the ΔV used and the mean pre-capture PSNR of its captures (``captures.csv``).
 
-    python workflow/scripts/ppo_equivalence.py run --seeds 0 1 2 3 4 [--cores 2] [--candidate c]   # Snakemake, results/
-    python workflow/scripts/ppo_equivalence.py collect --to docs/results/ppo_equivalence [--candidate c]
-    python workflow/scripts/ppo_equivalence.py summarise docs/results/ppo_equivalence   # runs.csv -> summary
+    python workflow/scripts/ppo_equivalence.py run --seeds 0 1 2 3 4 [--cores 2] [--candidate numpy]   # Snakemake, results/
+    python workflow/scripts/ppo_equivalence.py collect --to docs/results/ppo_equivalence_c [--candidate numpy]
+    python workflow/scripts/ppo_equivalence.py summarise docs/results/ppo_equivalence_c   # runs.csv -> summary
 
 ``collect`` also writes ``study.json`` (not a ``splatrl record`` RECORD.json: the study keeps no stage folders). ``summarise`` is a pure function of ``runs.csv`` (``tests/test_ppo_equivalence_record.py``
 recomputes it from the record and compares).
@@ -66,7 +66,7 @@ def _implementations(candidate: str) -> tuple[str, str]:
     return candidate, REFERENCE
 
 
-def run(seeds: list[int], cores: int, candidate: str = "numpy") -> None:
+def run(seeds: list[int], cores: int, candidate: str = "c") -> None:
     """One Snakemake run per seed and implementation, targets the two policies' rollout folders."""
     from study_run import snakemake_jobs  # beside this script (run as a script, its folder is on sys.path)
 
@@ -76,7 +76,7 @@ def run(seeds: list[int], cores: int, candidate: str = "numpy") -> None:
                            f"ppo_equivalence_{impl}", seed, cores, f"ppo_equivalence: seed {seed} {impl}")  # fmt: skip
 
 
-def collect(seeds: list[int], dest: Path, results: Path, candidate: str = "numpy") -> pd.DataFrame:
+def collect(seeds: list[int], dest: Path, results: Path, candidate: str = "c") -> pd.DataFrame:
     """``runs.csv``: one row per policy kind, seed and implementation, from the stage folders."""
     from splatrl.core.stagefiles import read_stage_json, verify_stage_folder
 
@@ -104,7 +104,7 @@ def collect(seeds: list[int], dest: Path, results: Path, candidate: str = "numpy
     (dest / "study.json").write_text(json.dumps({
         "commit": commit, "seeds": seeds, "implementations": list(impls), "kinds": KINDS, "cpu": cpu,
         "command": f"python workflow/scripts/ppo_equivalence.py run --seeds {' '.join(map(str, seeds))}"
-                   + ("" if candidate == "numpy" else f" --candidate {candidate}"),
+                   + f" --candidate {candidate}",
     }, indent=2) + "\n")  # fmt: skip
     return df
 
@@ -164,12 +164,12 @@ def main(argv=None) -> int:
     r = sub.add_parser("run")
     r.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     r.add_argument("--cores", type=int, default=2)
-    r.add_argument("--candidate", default="numpy", help=f"the implementation compared with sb3: {CANDIDATES}")
+    r.add_argument("--candidate", default="c", help=f"the implementation compared with sb3: {CANDIDATES}")
     c = sub.add_parser("collect")
     c.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     c.add_argument("--to", type=Path, required=True)
     c.add_argument("--results", type=Path, default=ROOT / "results")
-    c.add_argument("--candidate", default="numpy", help=f"the implementation compared with sb3: {CANDIDATES}")
+    c.add_argument("--candidate", default="c", help=f"the implementation compared with sb3: {CANDIDATES}")
     s = sub.add_parser("summarise")
     s.add_argument("record", type=Path)
     args = ap.parse_args(argv)

@@ -1,12 +1,13 @@
-"""sMDP PPO's arithmetic in the project's C (``ppo.implementation: c``): :mod:`splatrl.rl.fused`'s
-rollout step and minibatch update, each one call into ``csrc/ppo.c``.
+"""sMDP PPO's arithmetic in the project's C (``ppo.implementation: c``, the default):
+:mod:`splatrl.rl.fused`'s rollout step and minibatch update, each one call into ``csrc/ppo.c``.
 
 The algorithm, settings, parameter layout (:class:`~splatrl.rl.fused.FlatParams`), RNG draws and
 SB3 bookkeeping are fused.py's; only the arithmetic moves: the matrix products, tanh and the
 loss's gradient are the C file's own loops (see its header), so the numbers round differently
 from the numpy path's (OpenBLAS, numpy's tanh) and from SB3's, and they do not depend on which
 BLAS or which SIMD loops the machine picks. Per minibatch of 256 the numpy path makes about 60
-numpy calls and the C path one (``benchmarks/ppo.py`` measures both).
+numpy calls and the C path one (``benchmarks/ppo.py`` measures both). Equal to SB3's PPO in
+distribution over seeds: ``docs/results/ppo_equivalence_c/``.
 """
 
 from __future__ import annotations

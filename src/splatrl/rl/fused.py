@@ -1,5 +1,6 @@
 """sMDP PPO's arithmetic in numpy: the rollout's policy step and the whole minibatch update of
-SB3's ``MlpPolicy`` as a few array operations each (``ppo.implementation: numpy``, the default).
+SB3's ``MlpPolicy`` as a few array operations each (``ppo.implementation: numpy``; the default,
+``c``, is this algorithm with its arithmetic in C: :mod:`splatrl.rl.cfused`).
 
 SB3's PPO spends most of a decision in the bookkeeping around tiny tensors: per minibatch of 256
 its update makes dozens of torch calls (each with dispatch, autograd graph and version tracking)
