@@ -2,7 +2,8 @@
 ``docs/results/ppo_equivalence_c/`` (c against sb3) are consistent: each summary is what the current
 code computes from its recorded runs, each covers at least five paired seeds per policy kind, and
 its runs name the jobs of the config the study states (the candidate and sb3 on the same upstream).
-The default config's ``ppo.implementation`` is one with a record that passes the issue's criteria."""
+The default config's ``ppo.implementation`` has a record that passes: every interval includes 0
+and each mean return is within 5 % of SB3's."""
 
 import json
 from pathlib import Path
