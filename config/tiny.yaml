@@ -31,6 +31,9 @@ env:                          # a short, gentle episode: the barely trained tiny
   init_r_max_m: 60.0
   novelty_deg: 2.0            # a tiny bounded orbit repeats its views: the second rollout needs room
 ppo:
+  implementation: numpy       # not the default c: at this scale the c path's second Splat-RL rollout made 7 of its
+                              # 8 captures (commit 740b6e2; the tiny orbit repeats its views); the numpy path's runs
+                              # make their budget. The c path runs end to end in tests/test_e2e.py's completion test
   total_timesteps: 24576
   n_steps: 512
   batch_size: 512

@@ -103,9 +103,10 @@ def test_a_late_value_reruns_only_what_reads_it(tiny_run):
 def test_iteration2_completes_its_budget_under_both_float_perturbations(tmp_path_factory):
     """The tiny experiment's second Splat-RL iteration, once per float-level perturbation of the
     models (gs.init_perturb_ulp +1 and -1: different model bytes, as another machine's floats give),
-    reaches its budget: 2 x 8 captures in each run."""
+    reaches its budget: 2 x 8 captures in each run, on the default PPO path (c)."""
     wd = new_workdir(tmp_path_factory, "completion")
-    (wd / "completion.yaml").write_text("completion:\n  seeds: [0]\n  perturb_ulp: [1, -1]\n")
+    # the default PPO path (config/tiny.yaml keeps numpy for the main tiny run): c end to end
+    (wd / "completion.yaml").write_text("completion:\n  seeds: [0]\n  perturb_ulp: [1, -1]\nppo:\n  implementation: c\n")
     snakemake(wd, "--cores", "2", "completion", "--configfile", "config/tiny.yaml", "completion.yaml")
     table = pd.read_csv(wd / "results" / "completion" / "completion.csv")
     assert sorted(table["perturb_ulp"]) == [-1, 1]
