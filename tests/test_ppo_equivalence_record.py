@@ -14,12 +14,13 @@ from conftest import load_script
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-RECORDS = {"numpy": ROOT / "docs" / "results" / "ppo_equivalence", "c": ROOT / "docs" / "results" / "ppo_equivalence_c"}
-"""candidate implementation: its record (each against sb3)."""
 
 
 def _study():
     return load_script("workflow/scripts/ppo_equivalence.py")
+
+
+RECORDS = _study().RECORDS
 
 
 @pytest.mark.parametrize("cand", sorted(RECORDS))
@@ -71,9 +72,9 @@ def test_summary_md_states_what_summary_csv_says(kind, cand):
 def test_the_default_ppo_path_has_a_passing_equivalence_record():
     """``config/config.yaml``'s ``ppo.implementation`` is sb3 itself or a candidate whose record
     passes: every interval includes 0 and each mean return is within 5 % of stock SB3's."""
-    import yaml
+    from splatrl.pipeline import load_config
 
-    impl = yaml.safe_load((ROOT / "config" / "config.yaml").read_text())["ppo"]["implementation"]
+    impl = load_config([ROOT / "config" / "config.yaml"])["ppo"]["implementation"]
     if impl == "sb3":
         return
     assert impl in RECORDS, f"ppo.implementation {impl!r} has no equivalence record"

@@ -33,6 +33,8 @@ KINDS = {"coverage": "coverage", "splatrl": "splatrl_1"}  # policy kind: its job
 REFERENCE = "sb3"
 CANDIDATES = ("numpy", "c")
 """``ppo.implementation`` values compared with :data:`REFERENCE` (one per record)."""
+RECORDS = {"numpy": ROOT / "docs" / "results" / "ppo_equivalence", "c": ROOT / "docs" / "results" / "ppo_equivalence_c"}
+"""Each candidate's record (``collect --to``), against :data:`REFERENCE`."""
 METRICS = {  # column: (what, relative criterion applies)
     "eval_return": ("mean evaluation return (50 episodes)", True),
     "rollout_captures": ("captures of the 31-capture rollout", False),
