@@ -16,6 +16,11 @@ machine), the CPU µs per decision spent collecting rollouts (policy step, env s
 callbacks) and in the PPO update, and each path's ratio to stock; runs alternate, best of
 ``--repeats``.
 
+Last, the deterministic action of one observation as the evaluation episodes take it (the stage's
+2 × ``eval_episodes`` episodes after training): SB3's ``model.predict`` against
+:class:`splatrl.rl.train.DeterministicActor` (the same torch operations; the script checks the
+actions are equal), µs per decision.
+
 ``--set KEY=VALUE`` (repeatable; ``ppo`` section keys, e.g. ``--set n_envs=16 --set n_steps=128``)
 also times the default implementation at those settings and prints its ratio to stock SB3 at the
 default ones: what a setting change would buy.
@@ -28,18 +33,21 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import hashlib
+import math
 import time
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from splatrl.rl import smdp
 from splatrl.rl.config import PPOConfig
-from splatrl.rl.train import make_env_factory, train_policy
+from splatrl.rl.train import DeterministicActor, make_env_factory, train_policy
 from splatrl.validation import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 _PARTS = {"collect_rollouts": 0.0, "train": 0.0}  # CPU s inside SMDPPPO's methods during one()
+_LAST: dict = {}  # the model of the latest one()
 
 
 def _timed(name: str):
@@ -59,6 +67,31 @@ for _name in _PARTS:
     setattr(smdp.SMDPPPO, _name, _timed(_name))
 
 
+def eval_decisions(model, make_env, n_obs: int = 2000, repeats: int = 3) -> tuple[float, float]:
+    """CPU µs per deterministic action of one observation: (SB3's predict, DeterministicActor),
+    best of ``repeats``, over ``n_obs`` observations of random-action episodes of the env."""
+    env = make_env()
+    rng = np.random.default_rng(0)
+    obs_list, (obs, _) = [], env.reset(seed=0)
+    while len(obs_list) < n_obs:
+        obs_list.append(obs)
+        obs, _, terminated, truncated, _ = env.step(rng.uniform(-1.0, 1.0, 5).astype(np.float32))
+        if terminated or truncated:
+            obs, _ = env.reset()
+    actor = DeterministicActor(model)
+    ways = {"predict": lambda o: model.predict(o, deterministic=True)[0], "actor": lambda o: actor.predict(o)[0]}
+    if not np.array_equal(np.stack([ways["predict"](o) for o in obs_list]), np.stack([ways["actor"](o) for o in obs_list])):
+        raise SystemExit("ppo benchmark: DeterministicActor's actions differ from SB3's predict")
+    best = {}
+    for _ in range(repeats):
+        for name, f in ways.items():
+            c0 = time.process_time()
+            for o in obs_list:
+                f(o)
+            best[name] = min(best.get(name, math.inf), (time.process_time() - c0) / n_obs * 1e6)
+    return best["predict"], best["actor"]
+
+
 def one(make_env, cfg: PPOConfig, fast: bool) -> tuple[float, float, float, float, str]:
     """(wall s, CPU s, collection CPU s, update CPU s, weights digest) of one training."""
     for k in _PARTS:
@@ -66,6 +99,7 @@ def one(make_env, cfg: PPOConfig, fast: bool) -> tuple[float, float, float, floa
     w0, c0 = time.perf_counter(), time.process_time()
     model, _, _ = train_policy(make_env, cfg, seed=0, progress_bar=False, fast=fast)
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+    _LAST["model"] = model
     digest = hashlib.sha256(b"".join(v.numpy().tobytes() for v in model.policy.state_dict().values())).hexdigest()
     return wall, cpu, _PARTS["collect_rollouts"], _PARTS["train"], digest[:16]
 
@@ -111,6 +145,9 @@ def main() -> None:
         what = {"sb3 exact": f"; the same final weights as stock ({digests[name].pop()})",
                 "default*": " at " + ", ".join(f"{k}={v}" for k, v in changes.items())}.get(name, "")
         print(f"{name} / stock: {ws / w:.2f}x wall, {cs / c:.2f}x CPU{what}")
+    sb3_us, actor_us = eval_decisions(_LAST["model"], make_env)
+    print(f"evaluation action: SB3 predict {sb3_us:.1f} µs, DeterministicActor {actor_us:.1f} µs CPU per decision "
+          f"({sb3_us / actor_us:.2f}x; the same actions)")
 
 
 if __name__ == "__main__":

@@ -83,3 +83,34 @@ def test_one_job_of_a_multi_job_stage_runs_from_the_cli(tiny_run, tmp_path):
     theirs = json.loads((job.path(tiny_run / "results") / "stage.json").read_text())["manifest"]
     assert {k: v for k, v in ours.items() if k != "timings.json"} == {k: v for k, v in theirs.items() if k != "timings.json"}
     assert not [j for j in jobs.values() if j.stage == "metrics" and j is not job and j.path(results).exists()]
+
+
+def test_a_stage_job_exits_with_its_output_written(tmp_path):
+    """``--job`` through the command's entry (which ends a completed job with ``os._exit``): exit
+    status 0, the folder printed (stdout to a pipe, so buffered until the flush) and complete; a
+    job refused before it starts exits 2 with its message, through the normal exit."""
+    from splatrl.core.stagefiles import verify_stage_folder
+
+    cfg = load_config([ROOT / "config" / "config.yaml", ROOT / "config" / "tiny.yaml"])
+    spec = plan(cfg)["target"].spec(tmp_path / "results")
+    p = _cli("target", "--job", json.dumps(spec), "--threads", "1")
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip().splitlines()[-1] == spec["out"]
+    verify_stage_folder(Path(spec["out"]))
+    bad = _cli("dataset", "--job", json.dumps(spec))
+    assert bad.returncode == 2 and "--job is for stage 'target', not 'dataset'" in bad.stderr
+
+
+def test_stage_imports_leave_the_collector_on(monkeypatch):
+    import gc
+
+    from splatrl import cli
+
+    def boom(n):
+        raise RuntimeError("no threads")
+
+    monkeypatch.setattr(cli, "_threads", boom)
+    with pytest.raises(RuntimeError, match="no threads"):
+        cli._imports_without_gc("target", 1)
+    assert gc.isenabled()
+    gc.unfreeze()

@@ -62,3 +62,22 @@ def test_a_network_beyond_the_kernels_is_refused():
     p = _policy(net_arch=[8] * 18)
     with pytest.raises(ValueError, match="18 and 18 layers"):
         cfused.spec(p, FlatParams(p))
+
+
+def test_policy_step_keeps_its_batch_buffers_apart_and_takes_any_layout():
+    """The step keeps a noise buffer per batch size: calls of other sizes between two draws, and
+    float64 or strided observations, give what a fresh step gives on float32 contiguous input."""
+    p = _policy()
+    obs = np.random.default_rng(2).uniform(-1, 1, (4, 37)).astype(np.float32)
+    torch.manual_seed(5)
+    want = [cfused.CPolicy(p)(obs) for _ in range(2)]
+    step = cfused.CPolicy(p)
+    torch.manual_seed(5)
+    first = step(obs.astype(np.float64))
+    state = torch.get_rng_state()
+    step(obs[:3])  # another batch size: its own buffer, which must not change the next draw of 4
+    torch.set_rng_state(state)
+    second = step(np.asfortranarray(obs))
+    for got, ref in zip((first, second), want):
+        assert all(g.tobytes() == r.tobytes() for g, r in zip(got, ref))
+    assert first[0] is not second[0]  # the actions are new arrays (the rollout buffer keeps them)

@@ -145,3 +145,25 @@ def test_policies_it_cannot_mirror_take_sb3s_path():
     assert not mirrors_sb3(m)
     m.learn(64)  # SB3's own collect_rollouts (gSDE): runs, and the fast flag changes nothing
     assert m.num_timesteps == 64
+
+
+@pytest.mark.parametrize("kind", ["coverage", "splatrl"])
+def test_the_evaluation_actor_acts_as_sb3s_predict(kind):
+    """DeterministicActor gives SB3's ``predict(obs, deterministic=True)`` bit for bit, clipping
+    included (a scaled action net makes the mean leave [-1, 1]), and refuses sampled actions."""
+    from splatrl.rl.train import DeterministicActor
+
+    env = make_env_factory(SHORT, kind)()
+    model = PPO("MlpPolicy", env, seed=3, device="cpu")
+    with torch.no_grad():
+        model.policy.action_net.weight.mul_(300.0)  # SB3 initialises the mean near 0; make it leave [-1, 1]
+    actor = DeterministicActor(model)
+    obs = np.random.default_rng(0).normal(scale=4.0, size=(300, *env.observation_space.shape)).astype(np.float32)
+    want = np.stack([model.predict(o, deterministic=True)[0] for o in obs])
+    got = np.stack([actor.predict(o)[0] for o in obs])
+    assert got.dtype == want.dtype and got.tobytes() == want.tobytes()
+    assert (np.abs(want) == 1.0).any()  # the clip was exercised
+    with pytest.raises(ValueError, match="deterministically"):
+        actor.predict(obs[0], deterministic=False)
+    with pytest.raises(ValueError, match="one observation"):
+        actor.predict(obs[:2])

@@ -16,6 +16,7 @@ Snakemake's rules call ``splatrl <stage> --job '<json spec>'`` with the job comp
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import sys
@@ -29,6 +30,7 @@ from splatrl.core.stagefiles import STAGE_FILE, UNMANIFESTED, StageFileError, st
 from splatrl.pipeline import STAGES, load_config, ordered, plan, run_spec
 
 DEFAULT_BASE = DEFAULT_CONFIG_PATH  # config/config.yaml, found from the package (not the working directory)
+_JOB_DONE = False  # set once a ``--job`` stage job has completed (its folder in place): see :func:`entry`
 
 
 def _parse_set(items: list[str]) -> dict:
@@ -81,14 +83,34 @@ def select_jobs(jobs: dict, stage: str, variant: str | None) -> list:
                       f"(--variant takes a job name or the part after '{stage}_')")  # fmt: skip
 
 
+def _imports_without_gc(stage: str, threads: int | None) -> None:
+    """torch's threads (:func:`_threads`) and the stage's module imported with Python's cyclic
+    garbage collector off, then every object they made frozen out of its reach (``gc.freeze``)
+    and the collector on again. Importing torch and the rest creates some million long-lived
+    objects, and the full collections that their allocation triggers, each walking all of them,
+    cost about a second of a job's CPU (``benchmarks/job_overhead.py``); frozen, they are not walked
+    again by the collections the stage itself triggers. Modules carry no garbage cycles worth
+    collecting, and no result depends on when the collector runs."""
+    gc.disable()
+    try:
+        _threads(threads)
+        STAGES[stage].func  # noqa: B018  (imports the stage's module)
+    finally:
+        gc.freeze()
+        gc.enable()
+
+
 def _run_stage(args) -> int:
-    _threads(args.threads)
+    global _JOB_DONE
     if args.job:
         spec = json.loads(args.job)
         if spec.get("stage") != args.stage:
             raise ConfigError(f"--job is for stage {spec.get('stage')!r}, not {args.stage!r}")
+        _imports_without_gc(args.stage, args.threads)
         print(run_spec(spec))
+        _JOB_DONE = True
         return 0
+    _threads(args.threads)
     cfg = load_config([args.base, *args.configfile], _parse_set(args.set))
     jobs = plan(cfg)
     chosen = select_jobs(jobs, args.stage, args.variant)
@@ -296,5 +318,27 @@ def main(argv: list[str] | None = None) -> int:
         return 1
 
 
+def entry() -> None:
+    """The ``splatrl`` command (and ``python -m splatrl.cli``): :func:`main`, then exit with its status.
+
+    After a stage job that completed (``--job``: its folder renamed into place with the manifest of
+    every file in it), the process ends at once: stdout, stderr and logging are flushed and
+    ``os._exit`` skips the interpreter's teardown. Finalising torch, open3d and the rest costs
+    about a second of CPU per job (``benchmarks/job_overhead.py``), and Snakemake runs 46 to 57 jobs
+    of the default config; nothing a job writes waits for the teardown (a file finished after the
+    manifest would make the folder fail its check). Every other use of the command, a failing job
+    included, exits normally.
+    """
+    code = main()
+    if code == 0 and _JOB_DONE:
+        import logging
+
+        logging.shutdown()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -113,6 +113,7 @@ class CPolicy:
         self.std = _c_array(np.exp(log_std))
         self.two_var = _c_array(2 * self.std * self.std)
         self.logp_const = np.float32(-(log_std.sum() + LOG_SQRT_2PI * log_std.size))
+        self._batches: dict[int, tuple] = {}
 
     def _forward(self, obs):
         x = np.asarray(obs)
@@ -127,15 +128,28 @@ class CPolicy:
         """V(obs) [B] float32."""
         return self._forward(obs)[1]
 
+    def _batch(self, n: int) -> tuple:
+        """Per batch size: the noise tensor and its numpy view, and the addresses of the arrays
+        every call passes (the parameters, the workspace, the noise, the std terms)."""
+        got = self._batches.get(n)
+        if got is None:
+            noise_t = th.empty((n, self.n_actions), dtype=th.float32)
+            noise = noise_t.numpy()
+            got = self._batches[n] = (noise_t, noise, _ptr(self.spec), _ptr(self.theta), _ptr(self.wt),
+                                      _ptr(self.ws.get(n)), _ptr(noise), _ptr(self.std), _ptr(self.two_var))  # fmt: skip
+        return got
+
     def __call__(self, obs):
-        x = np.asarray(obs)
-        x = _c_array(x.reshape(len(x), -1))
+        x = obs
+        if type(x) is not np.ndarray or x.ndim != 2 or x.dtype != np.float32 or not x.flags.c_contiguous:
+            x = np.asarray(obs)
+            x = _c_array(x.reshape(len(x), -1))
         n = len(x)
-        noise = th.empty((n, self.n_actions), dtype=th.float32).normal_().numpy()
+        noise_t, noise, p_spec, p_theta, p_wt, p_ws, p_noise, p_std, p_two_var = self._batch(n)
+        noise_t.normal_()  # torch's generator, as SB3's Normal.rsample draws it
         actions, values, log_prob = np.empty_like(noise), np.empty(n, np.float32), np.empty(n, np.float32)
-        lib().ppo_policy_step(_ptr(self.spec), _ptr(self.theta), _ptr(self.wt), n, _ptr(x), _ptr(self.ws.get(n)),
-                              _ptr(noise), _ptr(self.std), _ptr(self.two_var), self.logp_const, _ptr(actions),
-                              _ptr(values), _ptr(log_prob))  # fmt: skip
+        lib().ppo_policy_step(p_spec, p_theta, p_wt, n, x.ctypes.data, p_ws, p_noise, p_std, p_two_var, self.logp_const,
+                              actions.ctypes.data, values.ctypes.data, log_prob.ctypes.data)  # fmt: skip
         return actions, values, log_prob
 
 
