@@ -91,8 +91,7 @@ def test_a_stage_job_exits_with_its_output_written(tmp_path):
     job refused before it starts exits 2 with its message, through the normal exit."""
     from splatrl.core.stagefiles import verify_stage_folder
 
-    cfg = load_config([ROOT / "config" / "config.yaml", ROOT / "config" / "tiny.yaml"])
-    spec = plan(cfg)["target"].spec(tmp_path / "results")
+    spec = _target_spec(tmp_path)
     p = _cli("target", "--job", json.dumps(spec), "--threads", "1")
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip().splitlines()[-1] == spec["out"]
@@ -111,6 +110,30 @@ def test_stage_imports_leave_the_collector_on(monkeypatch):
 
     monkeypatch.setattr(cli, "_threads", boom)
     with pytest.raises(RuntimeError, match="no threads"):
-        cli._imports_without_gc("target", 1)
+        cli._imports_without_gc("refine", 1)
     assert gc.isenabled()
     gc.unfreeze()
+
+
+def _target_spec(tmp_path) -> dict:
+    cfg = load_config([ROOT / "config" / "config.yaml", ROOT / "config" / "tiny.yaml"])
+    return plan(cfg)["target"].spec(tmp_path / "results")
+
+
+def test_a_torch_free_stage_runs_without_loading_torch(tmp_path):
+    """A job of a stage registered ``torch=False`` (target) through the command loads no torch,
+    and the runner fails one that does, before its folder is in place."""
+    assert not STAGES["target"].torch and STAGES["refine"].torch
+    spec = _target_spec(tmp_path)
+    code = ("import sys, json; from splatrl.cli import main; "
+            "rc = main(['target', '--job', sys.argv[1], '--threads', '1']); print('torch' in sys.modules); sys.exit(rc)")
+    p = subprocess.run([sys.executable, "-c", code, json.dumps(spec)], capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode == 0 and p.stdout.split()[-1] == "False", p.stdout + p.stderr
+    spec = _target_spec(tmp_path / "again")
+    code = ("import sys, json; from splatrl.pipeline import run_spec; from splatrl.stages import target; "
+            "real = target.run\n"
+            "def run(cfg, inputs, out):\n    import torch\n    return real(cfg, inputs, out)\n"
+            "target.run = run; run_spec(json.loads(sys.argv[1]))")
+    p = subprocess.run([sys.executable, "-c", code, json.dumps(spec)], capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode != 0 and "stage target is registered torch-free" in p.stderr, p.stderr
+    assert not Path(spec["out"]).exists()

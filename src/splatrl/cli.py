@@ -93,7 +93,8 @@ def _imports_without_gc(stage: str, threads: int | None) -> None:
     collecting, and no result depends on when the collector runs."""
     gc.disable()
     try:
-        _threads(threads)
+        if STAGES[stage].torch:  # a torch-free stage (the registry's ``torch=False``) is spared its import
+            _threads(threads)
         STAGES[stage].func  # noqa: B018  (imports the stage's module)
     finally:
         gc.freeze()

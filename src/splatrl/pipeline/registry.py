@@ -29,6 +29,12 @@ class Stage:
     not read, left out of its config slice and key (a Splat-RL policy never sees the coverage rule,
     so a sensitivity setting that changes only the rule shares it)."""
 
+    torch: bool = True
+    """Whether the stage may import torch. ``False``: the command does not import torch to set its
+    threads (about a second of CPU per job: ``benchmarks/job_overhead.py``), and :func:`run_spec`
+    fails the job, before its folder is in place, if a process that had not loaded torch loads it
+    during the stage."""
+
     def reads_for(self, variant: dict | None) -> tuple[str, ...]:
         """The sections a job with ``variant`` reads."""
         unread = dict(self.unread_by_kind).get((variant or {}).get("kind"), ())
@@ -64,12 +70,14 @@ STAGES: dict[str, Stage] = {
             reads=("target",),
             inputs=(),
             doc="procedural spacecraft mesh, part labels, materials, characteristic span D",
+            torch=False,
         ),
         Stage(
             "dataset",
             reads=("dataset", "orbit", "render", "seed"),
             inputs=("target",),
             doc="ground-truth training images (withheld cone) and the fixed evaluation set",
+            torch=False,
         ),
         Stage(
             "coarse_gs",
@@ -83,6 +91,7 @@ STAGES: dict[str, Stage] = {
             inputs=("target", "dataset"),
             doc="ground truth of the reward lattice (lit Sun contexts x view directions), ray traced once for every "
                 "PSNR and geometric error grid on it",
+            torch=False,
         ),
         Stage(
             "psnr_grid",
@@ -149,6 +158,7 @@ STAGES: dict[str, Stage] = {
             inputs=("mesh", "target", "dataset"),
             optional=("gs",),
             doc="Chamfer, HD95, HD (/ D), withheld-wing distances and completeness, F-score, held-out PSNR",
+            torch=False,
         ),
         Stage(
             "table1",

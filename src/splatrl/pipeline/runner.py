@@ -148,6 +148,7 @@ def run_spec(spec: dict) -> Path:
         shutil.rmtree(tmp)
     tmp.mkdir()
     t0, c0 = time.perf_counter(), _cpu_s()
+    torch_before = "torch" in sys.modules
     try:
         with _TermAsExit():
             kwargs = {}
@@ -155,6 +156,10 @@ def run_spec(spec: dict) -> Path:
                 scratch.mkdir(exist_ok=True)
                 kwargs["scratch"] = scratch
             stage.func(spec["cfg"], {r: Path(p) for r, p in spec["inputs"].items()}, tmp, **kwargs)
+            if not stage.torch and not torch_before and "torch" in sys.modules:
+                raise RuntimeError(f"stage {stage.name} is registered torch-free (torch=False in "
+                                   f"splatrl.pipeline.registry) but loaded torch, whose threads the command "
+                                   f"then did not set; register it with torch=True")  # fmt: skip
             write_timings(tmp, {"stage_wall_s": time.perf_counter() - t0, "stage_cpu_s": _cpu_s() - c0})
             record = {
                 "stage": stage.name,
