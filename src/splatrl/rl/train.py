@@ -22,8 +22,8 @@ import pandas as pd
 import torch
 import torch.nn.functional as F
 from stable_baselines3.common.callbacks import BaseCallback
-from torch.nn import Linear, Tanh
 from stable_baselines3.common.vec_env import DummyVecEnv
+from torch.nn import Linear, Tanh
 
 from splatrl.core.checkpoint import load_checkpoint, save_checkpoint
 from splatrl.core.guards import check_step
@@ -355,7 +355,10 @@ def evaluate(env: InspectionEnv, policy, n_episodes: int, seed: int, determinist
     and for the coverage env mean_final_inspected (fraction of waypoints inspected at the end).
     """
     if deterministic and hasattr(policy, "predict"):  # an SB3 model or policy: its deterministic actions, faster
-        policy = DeterministicActor(policy)
+        try:
+            policy = DeterministicActor(policy)
+        except TypeError:  # a policy the actor does not mirror acts through its own predict
+            pass
     rows = []
     for i in range(n_episodes):
         res = run_episode(env, policy, seed=seed + i, deterministic=deterministic)
