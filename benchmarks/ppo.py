@@ -18,7 +18,7 @@ callbacks) and in the PPO update, and each path's ratio to stock; runs alternate
 
 Last, the deterministic action of one observation as the evaluation episodes take it (the stage's
 2 × ``eval_episodes`` episodes after training): SB3's ``model.predict`` against
-:class:`splatrl.rl.train.DeterministicActor` (the same torch operations; the script checks the
+:class:`splatrl.rl.smdp.DeterministicActor` (the same torch operations; the script checks the
 actions are equal), µs per decision.
 
 ``--set KEY=VALUE`` (repeatable; ``ppo`` section keys, e.g. ``--set n_envs=16 --set n_steps=128``)
@@ -42,7 +42,8 @@ import yaml
 
 from splatrl.rl import smdp
 from splatrl.rl.config import PPOConfig
-from splatrl.rl.train import DeterministicActor, make_env_factory, train_policy
+from splatrl.rl.smdp import DeterministicActor
+from splatrl.rl.train import make_env_factory, train_policy
 from splatrl.validation import load_config
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -151,7 +151,7 @@ def test_policies_it_cannot_mirror_take_sb3s_path():
 def test_the_evaluation_actor_acts_as_sb3s_predict(kind):
     """DeterministicActor gives SB3's ``predict(obs, deterministic=True)`` bit for bit, clipping
     included (a scaled action net makes the mean leave [-1, 1]), and refuses sampled actions."""
-    from splatrl.rl.train import DeterministicActor
+    from splatrl.rl.smdp import DeterministicActor
 
     env = make_env_factory(SHORT, kind)()
     model = PPO("MlpPolicy", env, seed=3, device="cpu")

@@ -237,6 +237,41 @@ class _Actor:
         return actions, values, log_prob
 
 
+class DeterministicActor:
+    """``model.predict(obs, deterministic=True)`` of a :func:`mirrors_sb3` model for one
+    observation, by the same operations on the same shapes without predict's per-call work (the
+    training-mode switch through every module, the observation checks and copies, the Gaussian
+    distribution object): features = obs.float().flatten(1), the actor MLP and the action net
+    (the Gaussian's mean, :func:`_layer_calls`), clipped to the action space. The same actions bit
+    for bit (tests/test_ppo_fast.py), in about a third of the time per decision
+    (``benchmarks/ppo.py`` prints both); :func:`splatrl.rl.train.evaluate` acts through it. The
+    policy is put in evaluation mode once, here."""
+
+    def __init__(self, model):
+        if not mirrors_sb3(model):
+            raise TypeError(f"DeterministicActor needs a model whose policy SMDPPPO's fast paths mirror (mirrors_sb3), "
+                            f"got {type(model).__name__} with {type(getattr(model, 'policy', None)).__name__}")  # fmt: skip
+        p = model.policy
+        p.set_training_mode(False)
+        self.mean = _layer_calls([*p.mlp_extractor.policy_net, p.action_net])
+        self.device = p.device
+        self.obs_shape = p.observation_space.shape
+        self.low, self.high = p.action_space.low, p.action_space.high
+        self.action_shape = p.action_space.shape
+
+    def predict(self, observation, deterministic: bool = True):
+        if not deterministic:
+            raise ValueError("DeterministicActor acts deterministically; use the model's predict for sampled actions")
+        obs = np.asarray(observation)
+        if obs.shape != self.obs_shape:
+            raise ValueError(f"DeterministicActor takes one observation of shape {self.obs_shape}, got {obs.shape}")
+        with th.no_grad():
+            x = th.as_tensor(obs.reshape((1, *self.obs_shape)), device=self.device).float().flatten(1)
+            mean = _run(self.mean, x)
+        actions = np.clip(mean.cpu().numpy().reshape((-1, *self.action_shape)), self.low, self.high)
+        return actions.squeeze(axis=0), None
+
+
 class _AdamStep:
     """One step of ``optimizer`` (a :func:`_plain_adam`), the same foreach calls with the same
     arguments as torch's ``_multi_tensor_adam`` (whose arithmetic equals the single-tensor Adam

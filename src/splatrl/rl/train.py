@@ -20,10 +20,8 @@ from collections.abc import Callable, Mapping
 import numpy as np
 import pandas as pd
 import torch
-import torch.nn.functional as F
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv
-from torch.nn import Linear, Tanh
 
 from splatrl.core.checkpoint import load_checkpoint, save_checkpoint
 from splatrl.core.guards import check_step
@@ -38,7 +36,7 @@ from splatrl.rl.config import PPOConfig
 from splatrl.render.dataset import view_geometry
 from splatrl.reward.model import REWARD_MAP_FILE, SunSHRewardMap
 from splatrl.rl.fused import blas_threads
-from splatrl.rl.smdp import SMDPPPO
+from splatrl.rl.smdp import SMDPPPO, DeterministicActor
 from splatrl.rl.vec_env import SerialVecEnv
 
 POLICY_FILE = "policy.zip"  # the SB3 model in a train_policy stage folder
@@ -300,52 +298,6 @@ def random_policy(seed: int) -> Callable[[np.ndarray], np.ndarray]:
     return lambda obs: rng.uniform(-1.0, 1.0, size=5)
 
 
-class DeterministicActor:
-    """``model.predict(obs, deterministic=True)`` of an SB3 PPO model (or its policy) for single
-    observations, as the same torch operations without predict's per-call work (the training-mode
-    switch through every module, the observation checks and copies, the Gaussian distribution
-    object): the action net's mean of the actor's features, clipped to the action space. The same
-    actions bit for bit (tests/test_ppo_fast.py), in about a third of the time per decision
-    (``benchmarks/ppo.py`` prints both). The policy is put in evaluation mode once, here.
-    """
-
-    def __init__(self, model):
-        from gymnasium import spaces
-        from stable_baselines3.common.distributions import DiagGaussianDistribution
-        from stable_baselines3.common.policies import ActorCriticPolicy, BaseModel
-
-        policy = getattr(model, "policy", model)
-        if not (isinstance(policy, ActorCriticPolicy) and isinstance(policy.action_dist, DiagGaussianDistribution)
-                and isinstance(policy.action_space, spaces.Box) and isinstance(policy.observation_space, spaces.Box)
-                and not policy.squash_output and isinstance(policy.mlp_extractor.policy_net, torch.nn.Sequential)):  # fmt: skip
-            raise TypeError(f"DeterministicActor needs SB3's ActorCriticPolicy with a Gaussian over a Box action space "
-                            f"and a Box observation space, got {type(policy).__name__}")  # fmt: skip
-        policy.set_training_mode(False)
-        self.policy = policy
-        self.obs_shape = policy.observation_space.shape
-        self.low, self.high = policy.action_space.low, policy.action_space.high
-        self.action_shape = policy.action_space.shape
-        self._features = BaseModel.extract_features  # what ActorCriticPolicy.get_distribution calls
-        # forward_actor is policy_net(features); the action net's output is the Gaussian's mean
-        self._layers = [*policy.mlp_extractor.policy_net, policy.action_net]
-
-    def predict(self, observation, deterministic: bool = True):
-        if not deterministic:
-            raise ValueError("DeterministicActor acts deterministically; use the model's predict for sampled actions")
-        obs = np.asarray(observation)
-        if obs.shape != self.obs_shape:
-            raise ValueError(f"DeterministicActor takes one observation of shape {self.obs_shape}, got {obs.shape}")
-        p = self.policy
-        with torch.no_grad():
-            x = self._features(p, torch.as_tensor(obs.reshape((-1, *self.obs_shape)), device=p.device),
-                               p.pi_features_extractor)  # fmt: skip
-            for layer in self._layers:  # the modules' own forward: F.linear for Linear, torch.tanh for Tanh
-                x = F.linear(x, layer.weight, layer.bias) if type(layer) is Linear else (
-                    torch.tanh(x) if type(layer) is Tanh else layer(x))
-        actions = np.clip(x.cpu().numpy().reshape((-1, *self.action_shape)), self.low, self.high)
-        return actions.squeeze(axis=0), None
-
-
 def evaluate(env: InspectionEnv, policy, n_episodes: int, seed: int, deterministic: bool = True) -> dict:
     """Statistics of ``n_episodes`` episodes from the env's random initial states (episode i uses
     reset seed ``seed + i``, so every policy meets the same starts).
@@ -357,7 +309,7 @@ def evaluate(env: InspectionEnv, policy, n_episodes: int, seed: int, determinist
     if deterministic and hasattr(policy, "predict"):  # an SB3 model or policy: its deterministic actions, faster
         try:
             policy = DeterministicActor(policy)
-        except TypeError:  # a policy the actor does not mirror acts through its own predict
+        except TypeError:  # a model whose policy the fast paths do not mirror acts through its own predict
             pass
     rows = []
     for i in range(n_episodes):
